@@ -1,0 +1,1 @@
+"""Agent factories: `make_*(config, obs_size, action_size) -> Agent(init, update, act)`."""

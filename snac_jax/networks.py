@@ -1,0 +1,99 @@
+"""Actor and critic MLPs, counted as in the paper, and the tanh-Gaussian policy.
+
+Each network has `hidden_layers + 2` linear layers: `layer0` (input), `layer1 ...
+layerH` (hidden), then the output: `layer{H+1}` for a critic, the `mean` and `log_std`
+heads for the actor (one position, so index -1 normalises both heads).
+"""
+
+import math
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from snac_jax.spectral import linear
+
+
+@struct.dataclass
+class NetState:
+  """One network's (or a stack of networks') parameters and power-iteration vectors."""
+
+  params: Any
+  spectral: Any  # the `batch_stats` collection: u and σ per normalised layer; {} if none
+
+
+class _Trunk(nn.Module):
+  """Input layer and hidden layers, ReLU after each; shared by actor and critic."""
+
+  hidden_layers: int
+  width: int
+  sn_positions: frozenset[int]
+  power_steps: int
+
+  def layer(self, x, position, features, name, update_stats):
+    return linear(x, features, name, normalised=position in self.sn_positions,
+                  update_stats=update_stats, power_steps=self.power_steps)
+
+
+class Actor(_Trunk):
+  """Gaussian policy before squashing: returns (mean, clipped log std)."""
+
+  action_size: int = 1
+  log_std_min: float = -20.0
+  log_std_max: float = 2.0
+
+  @nn.compact
+  def __call__(self, obs, *, update_stats: bool):
+    x = obs
+    for i in range(self.hidden_layers + 1):
+      x = nn.relu(self.layer(x, i, self.width, f"layer{i}", update_stats))
+    out = self.hidden_layers + 1
+    mean = self.layer(x, out, self.action_size, "mean", update_stats)
+    log_std = self.layer(x, out, self.action_size, "log_std", update_stats)
+    return mean, jnp.clip(log_std, self.log_std_min, self.log_std_max)
+
+
+class Critic(_Trunk):
+  """Q(s, a) of one critic: returns shape `obs.shape[:-1]`."""
+
+  @nn.compact
+  def __call__(self, obs, action, *, update_stats: bool):
+    x = jnp.concatenate([obs, action], axis=-1)
+    for i in range(self.hidden_layers + 1):
+      x = nn.relu(self.layer(x, i, self.width, f"layer{i}", update_stats))
+    out = self.hidden_layers + 1
+    return self.layer(x, out, 1, f"layer{out}", update_stats)[..., 0]
+
+
+def init(module: nn.Module, key: jax.Array, *inputs) -> NetState:
+  """Initial parameters and power-iteration vectors (u ~ N(0, I), σ = 1)."""
+  variables = module.init(key, *inputs, update_stats=False)
+  return NetState(params=variables["params"], spectral=variables.get("batch_stats", {}))
+
+
+def apply(module: nn.Module, net: NetState, *inputs, update_stats: bool):
+  """Runs `module`; with `update_stats`, one power step whose vectors are kept.
+
+  Returns:
+    (output, net) where net carries the new vectors (unchanged if not `update_stats`).
+  """
+  variables = {"params": net.params, "batch_stats": net.spectral}
+  if not update_stats:
+    return module.apply(variables, *inputs, update_stats=False), net
+  out, new = module.apply(variables, *inputs, update_stats=True, mutable=["batch_stats"])
+  return out, net.replace(spectral=new.get("batch_stats", net.spectral))
+
+
+def sample_tanh_gaussian(mean: jax.Array, log_std: jax.Array, key: jax.Array):
+  """a = tanh(mean + std·ε) and log π(a|s), with the change-of-variables correction.
+
+  log(1 − tanh(u)²) is computed as 2(log 2 − u − softplus(−2u)) for stability
+  (Haarnoja et al. 2018, Appendix C).
+  """
+  eps = jax.random.normal(key, mean.shape, mean.dtype)
+  u = mean + jnp.exp(log_std) * eps
+  log_gauss = -0.5 * jnp.square(eps) - log_std - 0.5 * math.log(2 * math.pi)
+  log_jacobian = 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+  return jnp.tanh(u), jnp.sum(log_gauss - log_jacobian, axis=-1)

@@ -1,0 +1,262 @@
+"""The agent: a NumPy reference update, spectral norm, purity under jit/vmap, learning."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import snac_jax as sj
+
+OBS, ACT = 3, 2
+
+
+def random_batch(key, size, obs=OBS, act=ACT):
+  k = jax.random.split(key, 5)
+  return sj.Transition(
+      obs=jax.random.normal(k[0], (size, obs)),
+      action=jax.random.uniform(k[1], (size, act), minval=-1, maxval=1),
+      reward=jax.random.normal(k[2], (size,)),
+      next_obs=jax.random.normal(k[3], (size, obs)),
+      done=(jax.random.uniform(k[4], (size,)) < 0.5).astype(jnp.float32))
+
+
+# NumPy reference of one network pass (float64), one power step from the stored u.
+
+def _np(x):
+  return np.asarray(x, np.float64)
+
+
+def ref_layer(x, params, spectral, name):
+  w, b = _np(params[name]["kernel"]), _np(params[name]["bias"])
+  sn = spectral.get(f"sn_{name}")
+  if sn is not None:
+    u = _np(sn[f"{name}/kernel/u"])
+    v = u @ w.T
+    v /= np.linalg.norm(v)
+    u = v @ w
+    u /= np.linalg.norm(u)
+    w = w / (v @ w @ u.T)[0, 0]
+  return x @ w + b
+
+
+def ref_actor(net, obs, hidden):
+  x = obs
+  for i in range(hidden + 1):
+    x = np.maximum(ref_layer(x, net.params, net.spectral, f"layer{i}"), 0)
+  mean = ref_layer(x, net.params, net.spectral, "mean")
+  log_std = np.clip(ref_layer(x, net.params, net.spectral, "log_std"), -20, 2)
+  return mean, log_std
+
+
+def ref_critics(net, obs, action, hidden, n_critics):
+  qs = []
+  for c in range(n_critics):
+    params = jax.tree.map(lambda p: p[c], net.params)
+    spectral = jax.tree.map(lambda s: s[c], net.spectral)
+    x = np.concatenate([obs, action], -1)
+    for i in range(hidden + 1):
+      x = np.maximum(ref_layer(x, params, spectral, f"layer{i}"), 0)
+    qs.append(ref_layer(x, params, spectral, f"layer{hidden + 1}")[:, 0])
+  return np.stack(qs)
+
+
+def ref_sample(mean, log_std, key):
+  eps = _np(jax.random.normal(key, mean.shape))
+  u = mean + np.exp(log_std) * eps
+  log_prob = np.sum(-0.5 * eps**2 - log_std - 0.5 * math.log(2 * math.pi)
+                    - np.log(1 - np.tanh(u) ** 2), -1)
+  return np.tanh(u), log_prob
+
+
+@pytest.mark.parametrize("name", ["sac", "snac", "snac_one", "snac_2[-3,-1]"])
+def test_update_matches_numpy_reference(name):
+  cfg = sj.preset(name, width=5)
+  agent = sj.make_agent(cfg, OBS, ACT)
+  state = agent.init(jax.random.key(0))
+  state = state.replace(target_critic=jax.tree.map(  # targets unlike the critics
+      lambda x: x * 0.9, state.target_critic))
+  batch = random_batch(jax.random.key(1), 6)
+  new, metrics = jax.jit(agent.update)(state, batch)
+
+  h, n = cfg.hidden_layers, cfg.n_critics
+  _, key_next, key_actor = jax.random.split(state.key, 3)
+  obs, next_obs = _np(batch.obs), _np(batch.next_obs)
+  next_action, next_log_prob = ref_sample(*ref_actor(state.actor, next_obs, h), key_next)
+  next_q = ref_critics(state.target_critic, next_obs, next_action, h, n)
+  target = _np(batch.reward) + 0.99 * (1 - _np(batch.done)) * (
+      next_q.min(0) - 0.2 * next_log_prob)
+  q = ref_critics(state.critic, obs, _np(batch.action), h, n)
+  critic_loss = 0.5 * np.sum(np.mean((q - target) ** 2, -1))
+  np.testing.assert_allclose(metrics["q/target"], target.mean(), rtol=1e-4, atol=1e-5)
+  np.testing.assert_allclose(metrics["loss/critic"], critic_loss, rtol=1e-4)
+  np.testing.assert_allclose(metrics["q/mean"], q.mean(), rtol=1e-4, atol=1e-5)
+
+  # The actor step is taken against the critics after their own step.
+  action, log_prob = ref_sample(*ref_actor(state.actor, obs, h), key_actor)
+  q_pi = ref_critics(new.critic, obs, action, h, n)
+  np.testing.assert_allclose(metrics["loss/actor"], np.mean(0.2 * log_prob - q_pi.min(0)),
+                             rtol=1e-4)
+  np.testing.assert_allclose(metrics["entropy"], -log_prob.mean(), rtol=1e-4)
+
+  # Polyak: θ̄' = τθ' + (1 − τ)θ̄, with θ' the critics after this step.
+  jax.tree.map(lambda t, c, t0: np.testing.assert_allclose(
+      t, 0.005 * _np(c) + 0.995 * _np(t0), rtol=1e-5, atol=1e-7),
+      new.target_critic.params, new.critic.params, state.target_critic.params)
+  assert int(new.steps) == 1
+  assert metrics["alpha"] == pytest.approx(0.2)
+
+
+def test_each_network_takes_one_power_step_per_update():
+  cfg = sj.preset("snac", width=6)
+  agent = sj.make_agent(cfg, OBS, ACT)
+  state = agent.init(jax.random.key(0))
+  state = state.replace(target_critic=state.target_critic.replace(
+      spectral=jax.tree.map(lambda u: -u, state.target_critic.spectral)))
+  new, _ = jax.jit(agent.update)(state, random_batch(jax.random.key(1), 4))
+
+  def stepped(u, w):  # one power step from u on raw kernel w
+    v = u @ w.T
+    v /= np.linalg.norm(v)
+    u = v @ w
+    return u / np.linalg.norm(u)
+
+  u_actor = state.actor.spectral["sn_layer1"]["layer1/kernel/u"]
+  np.testing.assert_allclose(new.actor.spectral["sn_layer1"]["layer1/kernel/u"],
+                             stepped(_np(u_actor), _np(state.actor.params["layer1"]["kernel"])),
+                             rtol=1e-4, atol=1e-6)
+  for c in range(2):
+    for net_old, net_new in ((state.critic, new.critic),
+                             (state.target_critic, new.target_critic)):
+      u_old = _np(net_old.spectral["sn_layer1"]["layer1/kernel/u"][c])
+      w_old = _np(net_old.params["layer1"]["kernel"][c])
+      np.testing.assert_allclose(net_new.spectral["sn_layer1"]["layer1/kernel/u"][c],
+                                 stepped(u_old, w_old), rtol=1e-4, atol=1e-6)
+  # act and evaluation leave the vectors alone.
+  assert agent.act(new, jnp.zeros(OBS), jax.random.key(2)).shape == (ACT,)
+
+
+def test_sigma_converges_to_largest_singular_value_and_grads_reach_raw_weights():
+  cfg = sj.preset("snac_2[-3,-2]", width=32)
+  agent = sj.make_agent(cfg, OBS, ACT)
+  state = agent.init(jax.random.key(0))
+
+  @jax.jit
+  def run(state, key):
+    def body(state, key):
+      return agent.update(state, random_batch(key, 32))
+    return jax.lax.scan(body, state, jax.random.split(key, 200))
+
+  new, metrics = run(state, jax.random.key(1))
+  for net_name, net in (("actor", new.actor), ("critic0", new.critic)):
+    for layer in ("layer1", "layer2"):
+      kernel = _np(net.params[layer]["kernel"])
+      sigma = float(metrics[f"sigma/{net_name}/{layer}"][-1])
+      if net_name == "critic0":
+        kernel = kernel[0]
+      largest = np.linalg.svd(kernel, compute_uv=False)[0]
+      assert abs(sigma / largest - 1) < 0.01, (net_name, layer, sigma, largest)
+      assert abs(np.linalg.svd(kernel / sigma, compute_uv=False)[0] - 1) < 0.01
+      assert float(metrics[f"grad/{net_name}/{layer}/norm"][-1]) > 0
+  raw = lambda s: s.actor.params["layer1"]["kernel"]
+  assert not np.allclose(raw(state), raw(new))
+  assert "sigma/actor/layer0" not in metrics and "sigma/critic1/layer3" not in metrics
+
+
+def test_metric_names():
+  agent = sj.make_agent(sj.preset("snac_2[-1]", width=4), OBS, ACT)
+  _, metrics = jax.jit(agent.update)(agent.init(jax.random.key(0)),
+                                    random_batch(jax.random.key(1), 3))
+  expected = {"loss/critic", "loss/actor", "alpha", "q/mean", "q/target", "entropy"}
+  for net, layers in (("actor", ["layer0", "layer1", "layer2", "mean", "log_std"]),
+                      ("critic0", ["layer0", "layer1", "layer2", "layer3"]),
+                      ("critic1", ["layer0", "layer1", "layer2", "layer3"])):
+    expected |= {f"grad/{net}/{l}/{s}" for l in layers for s in ("mean", "norm")}
+  expected |= {"sigma/actor/mean", "sigma/actor/log_std", "sigma/critic0/layer3",
+               "sigma/critic1/layer3"}
+  assert set(metrics) == expected
+  assert all(v.shape == () for v in metrics.values())
+
+
+def test_autotuned_alpha_moves_towards_target_entropy():
+  cfg = sj.preset("sac", width=8, autotune_alpha=True, target_entropy=10.0)
+  agent = sj.make_agent(cfg, OBS, ACT)
+  state = agent.init(jax.random.key(0))
+  new, metrics = jax.jit(agent.update)(state, random_batch(jax.random.key(1), 8))
+  assert "loss/alpha" in metrics
+  assert float(new.log_alpha) > float(state.log_alpha)  # entropy below 10: α grows
+  fixed = sj.make_agent(sj.preset("sac", width=8), OBS, ACT)
+  new_fixed, metrics_fixed = jax.jit(fixed.update)(state, random_batch(jax.random.key(1), 8))
+  assert float(new_fixed.log_alpha) == float(state.log_alpha)
+  assert "loss/alpha" not in metrics_fixed
+
+
+@pytest.mark.parametrize("name", ["sac", "snac"])
+def test_vmapped_seeds_equal_separate_calls_and_differ(name):
+  agent = sj.make_agent(sj.preset(name, width=16), OBS, ACT)
+  keys = jax.random.split(jax.random.key(0), 3)
+  batches = jax.vmap(lambda k: random_batch(k, 8))(jax.random.split(jax.random.key(1), 3))
+  states = jax.vmap(agent.init)(keys)
+  kernels = states.actor.params["layer0"]["kernel"]
+  assert not np.allclose(kernels[0], kernels[1]) and not np.allclose(kernels[1], kernels[2])
+
+  new, metrics = jax.jit(jax.vmap(agent.update))(states, batches)
+  update = jax.jit(agent.update)
+  for i in range(3):
+    one = jax.tree.map(lambda x: x[i], states)
+    new_one, metrics_one = update(one, jax.tree.map(lambda x: x[i], batches))
+    for k in metrics:
+      np.testing.assert_allclose(metrics[k][i], metrics_one[k], rtol=1e-5, atol=1e-7)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a[i], b, rtol=1e-5, atol=1e-7),
+                 new.critic.params, new_one.critic.params)
+
+
+def test_update_is_deterministic_and_compiles_once():
+  agent = sj.make_agent(sj.preset("snac", width=8), OBS, ACT)
+  traces = []
+
+  def update(state, batch):
+    traces.append(1)
+    return agent.update(state, batch)
+
+  jitted = jax.jit(update)
+  state = agent.init(jax.random.key(0))
+  batch = random_batch(jax.random.key(1), 4)
+  a, ma = jitted(state, batch)
+  b, mb = jitted(state, batch)
+  c, _ = jitted(a, random_batch(jax.random.key(2), 4))
+  assert len(traces) == 1
+  jax.tree.map(np.testing.assert_array_equal, ma, mb)
+  np.testing.assert_array_equal(a.actor.params["mean"]["kernel"], b.actor.params["mean"]["kernel"])
+  assert int(c.steps) == 2
+
+
+@pytest.mark.parametrize("name", ["sac", "snac"])
+def test_learns_one_step_task(name):
+  """Reward −‖a − a*‖², done every step: the deterministic action approaches a*."""
+  target = jnp.array([0.5, -0.3])
+  agent = sj.make_agent(sj.preset(name, width=64), OBS, ACT)
+
+  def batch(key):
+    key_obs, key_action = jax.random.split(key)
+    action = jax.random.uniform(key_action, (128, ACT), minval=-1, maxval=1)
+    obs = jax.random.normal(key_obs, (128, OBS))
+    reward = -jnp.sum(jnp.square(action - target), -1)
+    return sj.Transition(obs, action, reward, obs, jnp.ones(128))
+
+  @jax.jit
+  def train(key):
+    key_init, key_run = jax.random.split(key)
+    def body(state, key):
+      state, metrics = agent.update(state, batch(key))
+      return state, metrics["loss/critic"]
+    return jax.lax.scan(body, agent.init(key_init), jax.random.split(key_run, 5000))
+
+  obs = jax.random.normal(jax.random.key(9), (16, OBS))
+  error = lambda state: float(jnp.max(jnp.linalg.norm(
+      agent.act(state, obs, jax.random.key(1), deterministic=True) - target, axis=-1)))
+  assert error(agent.init(jax.random.key(0))) > 0.3
+  state, critic_loss = train(jax.random.key(0))
+  assert error(state) < 0.08, error(state)
+  assert float(critic_loss[-100:].mean()) < float(critic_loss[:100].mean())

@@ -1,0 +1,73 @@
+"""Presets and configuration validation."""
+
+import dataclasses
+
+import pytest
+
+import snac_jax as sj
+
+TABLE = {  # DESIGN.md: name -> (hidden_layers, sn_layers, n_critics)
+    "sac": (1, (), 2),
+    "snac": (1, (-2,), 2),
+    "snac_2[-1]": (2, (-1,), 2),
+    "snac_2[-2]": (2, (-2,), 2),
+    "snac_2[-3]": (2, (-3,), 2),
+    "snac_2[-3,-2]": (2, (-3, -2), 2),
+    "snac_4": (4, (-5, -4, -3, -2), 2),
+    "snac_one": (1, (-2,), 1),
+}
+
+
+def test_presets_match_design_table():
+  assert set(sj.PRESETS) == set(TABLE)
+  for name, (hidden, sn, critics) in TABLE.items():
+    cfg = sj.preset(name)
+    assert (cfg.hidden_layers, cfg.sn_layers, cfg.n_critics) == (hidden, sn, critics), name
+    assert cfg.algo == "sac" and cfg.width == 256 and not cfg.autotune_alpha
+    assert (cfg.actor_lr, cfg.critic_lr, cfg.gamma, cfg.tau, cfg.init_alpha) == (
+        3e-4, 3e-4, 0.99, 0.005, 0.2)
+
+
+def test_grammar_beyond_the_table():
+  assert sj.preset("snac_3").sn_layers == (-4, -3, -2)
+  assert sj.preset("sac_2").hidden_layers == 2 and sj.preset("sac_2").sn_layers == ()
+  assert sj.preset("snac_2[-3, -2]").sn_layers == (-3, -2)
+  assert sj.preset("snac", width=64).width == 64
+
+
+def test_preset_does_not_share_or_mutate_state():
+  a = sj.preset("snac")
+  b = dataclasses.replace(sj.preset("snac"), width=8)
+  assert sj.preset("snac") == a and b.width == 8 and a.width == 256
+
+
+def test_config_round_trips_through_dict():
+  cfg = sj.preset("snac_2[-3,-2]", autotune_alpha=True)
+  assert sj.AgentConfig.from_dict(cfg.to_dict()) == cfg
+
+
+@pytest.mark.parametrize("build, message", [
+    (lambda: sj.preset("snac_x"), "unknown preset 'snac_x'; valid: sac, snac, snac_one"),
+    (lambda: sj.preset("__import__('os')"), "unknown preset"),
+    (lambda: sj.preset("sac[-2]"), "unknown preset"),
+    (lambda: sj.preset("snac_2[4]"), "valid indices -4..3"),
+    (lambda: sj.preset("snac_2[-5]"), "sn_layers index -5 is outside the network"),
+    (lambda: sj.preset("snac", sn_layers=(3,)), "valid indices -3..2"),
+    (lambda: sj.preset("snac", sn_layers=(-2, 1)), "names the same layer twice"),
+    (lambda: sj.preset("snac", width=0), "width must be a positive integer"),
+    (lambda: sj.preset("snac", width=-3), "width must be a positive integer"),
+    (lambda: sj.preset("sac", hidden_layers=0), "hidden_layers must be a positive integer"),
+    (lambda: sj.preset("sac", n_critics=3), "n_critics must be 1 or 2"),
+    (lambda: sj.preset("sac", n_critics=0), "n_critics must be 1 or 2"),
+    (lambda: sj.preset("sac", colour=1), "unknown AgentConfig fields"),
+    (lambda: sj.make_agent(sj.AgentConfig(algo="ppo"), 3, 1), "unknown algo 'ppo'"),
+    (lambda: sj.make_agent(sj.AgentConfig(width=0), 3, 1), "width must be"),
+    (lambda: sj.make_agent(sj.AgentConfig(sn_layers=(-4,)), 3, 1), "outside the network"),
+    (lambda: sj.make_agent(sj.preset("sac"), 0, 1), "obs_size must be a positive integer"),
+    (lambda: sj.make_agent(sj.preset("sac"), 3, -1), "action_size must be a positive"),
+])
+def test_bad_config_is_a_one_line_value_error(build, message):
+  with pytest.raises(ValueError) as info:
+    build()
+  text = str(info.value)
+  assert message in text and "\n" not in text
