@@ -1,0 +1,198 @@
+"""Brax MJX tasks with a time limit, auto-reset and episode statistics.
+
+`make_env` returns an `EpisodeEnv` for one environment. It is batched by the
+caller: `jax.vmap(env.reset)(keys)` and `jax.vmap(env.step)(states, actions)`
+for `num_envs` environments, and one more `jax.vmap` over seeds.
+"""
+
+import functools
+
+from brax import envs as brax_envs
+from flax import struct
+import jax
+import jax.numpy as jnp
+
+from snac_jax.types import Transition
+
+ENV_NAMES = (
+    "hopper",
+    "walker2d",
+    "halfcheetah",
+    "ant",
+    "humanoid",
+    "inverted_pendulum",
+    "inverted_double_pendulum",
+)
+
+
+@struct.dataclass
+class EnvState:
+  """State of one `EpisodeEnv`, with what its last step reported.
+
+  Attributes:
+    inner: brax state of the running episode; already reset when the last
+      step ended an episode.
+    key: rng that auto-resets draw from.
+    episode_return: undiscounted return so far of the running episode.
+    episode_length: int32 steps taken so far in the running episode.
+    terminated: 1.0 where the last step ended the episode by termination.
+    truncated: 1.0 where the last step hit the time limit and did not
+      terminate.
+    completed_return: return of the episode the last step ended, else 0.0.
+    completed_length: int32 length of the episode the last step ended, else 0.
+  """
+
+  inner: brax_envs.State
+  key: jax.Array
+  episode_return: jax.Array
+  episode_length: jax.Array
+  terminated: jax.Array
+  truncated: jax.Array
+  completed_return: jax.Array
+  completed_length: jax.Array
+
+  @property
+  def obs(self) -> jax.Array:
+    """Observation to act on next (a reset observation after an episode end)."""
+    return self.inner.obs
+
+  @property
+  def episode_done(self) -> jax.Array:
+    """1.0 where the last step ended an episode, by termination or time limit."""
+    return jnp.maximum(self.terminated, self.truncated)
+
+
+class EpisodeEnv:
+  """Time limit, auto-reset and episode statistics around one brax env.
+
+  The wrapper acts on a single environment; batch it with `jax.vmap`. On the
+  step that ends an episode, `step` returns a state whose `obs` is a fresh
+  reset observation (new rng each time), while the returned `Transition`
+  keeps the true final observation in `next_obs`. `Transition.done` is
+  termination only; a time-limit end shows as `state.truncated`.
+
+  With `auto_reset=False` the physics is never reset: episode counters still
+  restart when an episode ends, but the next step continues from the final
+  physics state. Use it for fixed-length rollouts (e.g. evaluation) that
+  read the first `completed_return`, or mask rewards after the first end; it
+  also skips the reset computed on every step.
+  """
+
+  def __init__(
+      self, env: brax_envs.Env, episode_length: int, auto_reset: bool = True
+  ):
+    self.env = env
+    self.episode_length = episode_length
+    self.auto_reset = auto_reset
+
+  @functools.cached_property
+  def observation_size(self) -> int:
+    """Length of the observation vector (from a trace, nothing is run)."""
+    state = jax.eval_shape(self.env.reset, jax.random.PRNGKey(0))
+    return state.obs.shape[-1]
+
+  @property
+  def action_size(self) -> int:
+    """Length of the action vector, each entry in [-1, 1]."""
+    return self.env.action_size
+
+  def reset(self, key: jax.Array) -> EnvState:
+    """Starts an episode; `key` seeds it and every later auto-reset."""
+    key_reset, key_next = jax.random.split(key)
+    # Distinct arrays per field: an eager state may be donated to a jit.
+    return EnvState(
+        inner=self.env.reset(key_reset),
+        key=key_next,
+        episode_return=jnp.zeros((), jnp.float32),
+        episode_length=jnp.zeros((), jnp.int32),
+        terminated=jnp.zeros((), jnp.float32),
+        truncated=jnp.zeros((), jnp.float32),
+        completed_return=jnp.zeros((), jnp.float32),
+        completed_length=jnp.zeros((), jnp.int32),
+    )
+
+  def step(
+      self, state: EnvState, action: jax.Array
+  ) -> tuple[EnvState, Transition]:
+    """Steps one environment, resetting it where the episode ended.
+
+    Args:
+      state: current state, from `reset` or `step`.
+      action: action of shape `(action_size,)`, entries in [-1, 1].
+
+    Returns:
+      `(next_state, transition)`. `transition.next_obs` is the observation the
+      action led to (the true final one at an episode end) and
+      `transition.done` is 1.0 only for termination, so a time-limit end is
+      bootstrapped. `next_state.obs` is what to act on next.
+    """
+    # Some brax envs (hopper, walker2d, ant, humanoid) update the input's
+    # `metrics` dict in place: step a structural copy to keep `state` intact.
+    inner = self.env.step(jax.tree.map(lambda x: x, state.inner), action)
+    # Brax steps return weak-typed or Python scalars (inverted_pendulum's
+    # reward is 1.0) where reset gave float32 arrays: match the input dtypes
+    # so that Python loops and scans see one signature.
+    inner = jax.tree.map(
+        lambda x, ref: jnp.asarray(x, ref.dtype), inner, state.inner
+    )
+    terminated = inner.done
+    episode_return = state.episode_return + inner.reward
+    episode_length = state.episode_length + 1
+    time_up = episode_length >= self.episode_length
+    truncated = jnp.where(time_up, 1.0 - terminated, 0.0)
+    ended = time_up | (terminated > 0)
+    transition = Transition(
+        obs=state.obs,
+        action=action,
+        reward=inner.reward,
+        next_obs=inner.obs,
+        done=terminated,
+    )
+    key = state.key
+    if self.auto_reset:
+      # Under vmap this reset runs for every environment on every step and
+      # `where` keeps it only where an episode ended. A fresh reset costs
+      # ~13% of a hopper step on CPU (16 envs), so no cached first state.
+      key, key_reset = jax.random.split(key)
+      fresh = self.env.reset(key_reset)
+      inner = jax.tree.map(lambda r, x: jnp.where(ended, r, x), fresh, inner)
+    next_state = EnvState(
+        inner=inner,
+        key=key,
+        episode_return=jnp.where(ended, 0.0, episode_return),
+        episode_length=jnp.where(ended, 0, episode_length),
+        terminated=terminated,
+        truncated=truncated,
+        completed_return=jnp.where(ended, episode_return, 0.0),
+        completed_length=jnp.where(ended, episode_length, 0),
+    )
+    return next_state, transition
+
+
+def make_env(
+    name: str, episode_length: int = 1000, auto_reset: bool = True
+) -> EpisodeEnv:
+  """Builds a Brax task on the MJX backend, wrapped by `EpisodeEnv`.
+
+  Args:
+    name: one of `ENV_NAMES`.
+    episode_length: time limit in environment steps; positive.
+    auto_reset: reset each ended episode (training); `False` for fixed-length
+      rollouts from one reset (evaluation).
+
+  Returns:
+    An `EpisodeEnv` for a single environment; `jax.vmap` it to batch.
+
+  Example:
+    >>> env = make_env("inverted_pendulum", episode_length=5)
+    >>> state = env.reset(jax.random.PRNGKey(0))
+    >>> state, transition = env.step(state, jnp.zeros(env.action_size))
+  """
+  if name not in ENV_NAMES:
+    raise ValueError(
+        f"Unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}."
+    )
+  if episode_length < 1:
+    raise ValueError(f"episode_length must be positive, got {episode_length}.")
+  env = brax_envs.get_environment(name, backend="mjx")
+  return EpisodeEnv(env, episode_length, auto_reset)
