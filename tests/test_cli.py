@@ -1,0 +1,67 @@
+"""experiments/run.py: a tiny run's output files, and bad flags failing fast."""
+
+import json
+import pathlib
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "experiments"))
+import run  # noqa: E402
+
+
+def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
+  code = run.main(["--env", "inverted_pendulum", "--algo", "sac,snac_2[-3,-2]", "--seeds", "2",
+                   "--steps", "300", "--num-envs", "2", "--eval-every", "150",
+                   "--eval-episodes", "2", "--buffer-size", "1000", "--warmup", "100",
+                   "--width", "8", "--batch-size", "16", "--out", str(tmp_path),
+                   "--no-progress"])
+  assert code == 0
+  dirs = sorted(tmp_path.iterdir())
+  assert {d.name.split("_")[2] for d in dirs} == {"sac", "snac"}  # inverted_pendulum_<algo>_
+  for d in dirs:
+    config = json.loads((d / "config.json").read_text())
+    assert config["train"]["steps"] == 300 and config["train"]["seeds"] == 2
+    assert config["agent"]["width"] == 8
+    lines = [json.loads(l) for l in (d / "metrics.jsonl").read_text().splitlines()]
+    assert [(l["step"], l["seed"]) for l in lines if "eval/return" in l] == [
+        (150, 0), (150, 1), (300, 0), (300, 1)]
+    last = lines[-1]
+    for key in ("eval/return", "eval/return_std", "loss/critic", "loss/actor", "alpha",
+                "grad/actor/layer0/mean", "grad/actor/log_std/norm",
+                "grad/critic0/layer2/norm", "grad/critic1/layer0/mean"):
+      assert key in last, key
+    sigmas = {k for k in last if k.startswith("sigma/")}
+    if config["algo"] == "sac":
+      assert not sigmas
+    else:
+      assert sigmas == {f"sigma/{n}/{l}" for n in ("actor", "critic0", "critic1")
+                        for l in ("layer0", "layer1")}
+    summary = json.loads((d / "summary.json").read_text())
+    assert len(summary["final_return"]) == 2 and summary["steps"] == 300
+    for key in ("return_mean", "return_std", "wall_clock_s", "compile_s",
+                "env_steps_per_s_per_seed", "env_steps_per_s_total"):
+      assert summary[key] >= 0, key
+    assert summary["final_return"] == [l["eval/return"] for l in lines[-2:]]
+    assert len(list((d / "tb").glob("seed*/events.out.tfevents.*"))) == 2
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--env", "pong"], "unknown env 'pong'; valid: hopper"),
+    (["--seeds", "0"], "seeds must be a positive integer"),
+    (["--steps", "-1"], "steps must be a positive integer"),
+    (["--algo", "snac_9[-12]"], "outside the network"),
+    (["--algo", "td9"], "unknown preset 'td9'"),
+])
+def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):
+  start = time.perf_counter()
+  proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "run.py"), *flags,
+                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
+  assert proc.returncode != 0
+  errors = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
+  assert len(errors) == 1 and message in errors[0], proc.stderr
+  assert time.perf_counter() - start < 30
+  assert not any(tmp_path.iterdir())

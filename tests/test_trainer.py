@@ -1,0 +1,105 @@
+"""The trainer: truncation in the buffer, seeds vmapped = seeds alone, learning on MJX."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import snac_jax as sj
+from snac_jax.trainer import TrainConfig, make_train, schedule, seed_keys, train
+
+TINY = dict(env="inverted_pendulum", steps=400, num_envs=2, batch_size=32, buffer_size=1000,
+            warmup=100, eval_every=200, log_every=200, eval_episodes=2, episode_length=50)
+
+
+class Recorder:
+  """A logger that keeps what it is given."""
+
+  def start(self, sched):
+    self.lines = []
+
+  def log(self, step, metrics):
+    self.lines.append((step, metrics))
+
+  def finish(self, summary, state):
+    self.summary, self.state = summary, state
+
+
+def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
+  config = TrainConfig(**TINY | dict(seeds=1, warmup=10_000, episode_length=5, num_envs=1))
+  fns = make_train(sj.preset("sac", width=8), config)
+  state = jax.jit(fns.init)(seed_keys(config))
+  # Only random actions (warm-up) for 40 steps: episodes of at most 5 steps.
+  state, _, _ = jax.jit(fns.chunk)(state, fns.metrics_like(), jnp.asarray(0, jnp.int32))
+  for _ in range(3):
+    state, _, _ = jax.jit(fns.chunk)(state, fns.metrics_like(), jnp.asarray(0, jnp.int32))
+  data = jax.tree.map(lambda x: np.asarray(x[0]), state.replay.data)
+  size = int(state.replay.size[0])
+  assert size == 4 * schedule(config).chunk_steps
+  obs, next_obs, done = data.obs[:size], data.next_obs[:size], data.done[:size]
+  continues = np.all(np.isclose(next_obs[:-1], obs[1:]), axis=-1)  # same episode goes on
+  ends = ~continues
+  truncated = ends & (done[:-1] == 0)
+  terminated = ends & (done[:-1] == 1)
+  assert truncated.any() and terminated.any()
+  # Where an episode ended, next_obs is the true final state, not the next reset state:
+  # reset states lie within 0.01 of zero, final states do not.
+  assert np.all(np.abs(next_obs[:-1][ends]).max(axis=-1) > 0.01)
+  assert np.all(np.abs(obs[1:][ends]).max(axis=-1) <= 0.01)
+  # Terminations are the pole past 0.2 rad; truncations end with the pole still up.
+  assert np.all(np.abs(next_obs[:-1][terminated][:, 1]) > 0.2)
+  assert np.all(np.abs(next_obs[:-1][truncated][:, 1]) <= 0.2)
+  assert not np.any(done[:-1][continues])
+
+
+def test_two_vmapped_seeds_equal_two_single_seed_runs():
+  agent = sj.preset("snac", width=16)
+  both = Recorder()
+  train(agent, TrainConfig(**TINY, seeds=2, seed=3), both)
+  for i, seed in enumerate((3, 4)):
+    one = Recorder()
+    train(agent, TrainConfig(**TINY, seeds=1, seed=seed), one)
+    assert [s for s, _ in one.lines] == [s for s, _ in both.lines]
+    for (_, m_one), (_, m_both) in zip(one.lines, both.lines):
+      assert set(m_one) == set(m_both)
+      for k in m_one:
+        np.testing.assert_allclose(np.asarray(m_one[k])[0], np.asarray(m_both[k])[i],
+                                   rtol=2e-4, atol=1e-5, err_msg=k)
+    assert one.summary["final_return"][0] == pytest.approx(both.summary["final_return"][i],
+                                                           rel=1e-4)
+  assert both.summary["final_return"][0] != both.summary["final_return"][1]
+
+
+def test_schedule_rounds_to_whole_iterations_and_says_so():
+  sched = schedule(TrainConfig(env="hopper", steps=1009, num_envs=16, eval_every=1000,
+                               log_every=1000))
+  assert (sched.log_every, sched.eval_every) == (1008, 1008)
+  assert sched.steps == 2016 and sched.chunk_iterations == 63
+  assert len(sched.notes) == 3
+  assert not schedule(TrainConfig()).notes
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("env", "pong", "unknown env 'pong'; valid: hopper, walker2d"),
+    ("seeds", 0, "seeds must be a positive integer"),
+    ("steps", -1, "steps must be a positive integer"),
+    ("num_envs", 0, "num_envs must be a positive integer"),
+    ("buffer_size", 0, "buffer_size must be a positive integer"),
+    ("warmup", -5, "warmup must be a non-negative integer"),
+])
+def test_bad_train_config(field, value, message):
+  with pytest.raises(ValueError, match=message):
+    make_train(sj.preset("sac"), TrainConfig(**{field: value}))
+
+
+@pytest.mark.parametrize("name", ["sac", "snac"])
+def test_learns_inverted_pendulum(name):
+  """Every seed's final deterministic return reaches 900 (of 1000) within 20k steps."""
+  config = TrainConfig(env="inverted_pendulum", steps=20_000, seeds=2, num_envs=4, utd=1,
+                       warmup=1000, eval_every=5000, log_every=5000, buffer_size=20_000)
+  log = Recorder()
+  # Adam at 1e-3 (not 3e-4) lets a 64-wide net on a CPU solve the task in this budget.
+  agent = sj.preset(name, width=64, actor_lr=1e-3, critic_lr=1e-3)
+  summary = train(agent, config, log)
+  print(name, summary)
+  assert min(summary["final_return"]) >= 900, summary["final_return"]
