@@ -5,6 +5,9 @@ seed axis; `train` is the host loop around them, which sees only chunk boundarie
 """
 
 import dataclasses
+import os
+import signal
+import threading
 import time
 from typing import Callable, NamedTuple
 
@@ -47,6 +50,13 @@ class TrainConfig:
   log_every: int = 1000
   # Time limit of an episode (truncation, bootstrapped through).
   episode_length: int = 1000
+  # Environment steps per seed between checkpoints (0: only at the end and on SIGINT/TERM),
+  # and how many checkpoints to keep.
+  checkpoint_every: int = 0
+  keep: int = 2
+  # What a non-finite loss or parameter of one seed does: "stop" the run, or "drop" the
+  # seed (it trains on, unlogged and left out of the summary).
+  nan_policy: str = "stop"
 
   def to_dict(self) -> dict:
     return dataclasses.asdict(self)
@@ -59,6 +69,7 @@ class Schedule(NamedTuple):
   chunk_iterations: int
   log_every: int
   eval_every: int
+  checkpoint_every: int  # 0: only at the end and when interrupted
   steps: int
   notes: tuple[str, ...]  # what was rounded, to be said once
 
@@ -78,26 +89,41 @@ def validate(cfg: TrainConfig) -> TrainConfig:
       raise ValueError(f"{name} must be a positive integer, got {value!r}")
   if not isinstance(cfg.warmup, int) or cfg.warmup < 0:
     raise ValueError(f"warmup must be a non-negative integer, got {cfg.warmup!r}")
+  if not isinstance(cfg.checkpoint_every, int) or cfg.checkpoint_every < 0:
+    raise ValueError(f"checkpoint_every must be a non-negative integer, got "
+                     f"{cfg.checkpoint_every!r}")
+  if not isinstance(cfg.keep, int) or cfg.keep <= 0:
+    raise ValueError(f"keep must be a positive integer, got {cfg.keep!r}")
+  if cfg.nan_policy not in ("stop", "drop"):
+    raise ValueError(f"nan_policy must be 'stop' or 'drop', got {cfg.nan_policy!r}")
   if cfg.num_envs > cfg.buffer_size:
     raise ValueError(f"num_envs ({cfg.num_envs}) exceeds buffer_size ({cfg.buffer_size})")
   return cfg
 
 
 def schedule(cfg: TrainConfig) -> Schedule:
-  """Chunk size and logging/evaluation points, rounded to whole iterations."""
+  """Chunk size and logging/evaluation/checkpoint points, rounded to whole chunks.
+
+  A chunk is the shorter of the logging and evaluation intervals (rounded up to whole
+  iterations of num_envs steps); every other interval is rounded up to whole chunks.
+  """
   notes = []
-  log_every = _round_up(cfg.log_every, cfg.num_envs)
-  if log_every != cfg.log_every:
-    notes.append(f"log_every rounded up to {log_every} (a multiple of num_envs)")
-  eval_every = _round_up(cfg.eval_every, cfg.num_envs)
-  chunk_steps = int(np.gcd(log_every, eval_every))
-  if eval_every != cfg.eval_every:
-    notes.append(f"eval_every rounded up to {eval_every} (a multiple of num_envs)")
-  steps = _round_up(cfg.steps, chunk_steps)
-  if steps != cfg.steps:
-    notes.append(f"steps rounded up to {steps} (a multiple of {chunk_steps})")
-  return Schedule(chunk_steps, chunk_steps // cfg.num_envs, log_every, eval_every, steps,
-                  tuple(notes))
+
+  def rounded(name, value, multiple, why):
+    if value % multiple:
+      notes.append(f"{name} rounded up to {_round_up(value, multiple)} ({why})")
+    return _round_up(value, multiple)
+
+  first = "log_every" if cfg.log_every <= cfg.eval_every else "eval_every"
+  chunk_steps = rounded(first, getattr(cfg, first), cfg.num_envs, "a multiple of num_envs")
+  whole = f"a multiple of {chunk_steps}"
+  log_every, eval_every = (
+      chunk_steps if first == name else rounded(name, getattr(cfg, name), chunk_steps, whole)
+      for name in ("log_every", "eval_every"))
+  steps = rounded("steps", cfg.steps, chunk_steps, whole)
+  checkpoint_every = rounded("checkpoint_every", cfg.checkpoint_every, chunk_steps, whole)
+  return Schedule(chunk_steps, chunk_steps // cfg.num_envs, log_every, eval_every,
+                  checkpoint_every, steps, tuple(notes))
 
 
 @struct.dataclass
@@ -115,7 +141,8 @@ class Train(NamedTuple):
   """Pure functions over seed-batched state; `jax.jit` them (the host loop does)."""
 
   init: Callable[[jax.Array], TrainState]  # seeds' keys -> state
-  # (state, metrics, first_step) -> (state, last update's metrics, completed episodes)
+  # (state, metrics, first_step) -> (state, last update's metrics, {completed episodes'
+  # return sum and count, per-quantity finiteness flags})
   chunk: Callable
   evaluate: Callable[[TrainState, jax.Array], Metrics]  # (state, step) -> eval metrics
   metrics_like: Callable[[], Metrics]  # zeros shaped as one chunk's update metrics
@@ -165,7 +192,13 @@ def make_train(agent_config: AgentConfig, config: TrainConfig) -> Train:
   def chunk_one(state, last, first_step):
     steps = first_step + n * jnp.arange(sched.chunk_iterations, dtype=jnp.int32)
     (state, last), (returns, counts) = jax.lax.scan(iteration, (state, last), steps)
-    return state, last, {"return_sum": jnp.sum(returns), "count": jnp.sum(counts)}
+    finite = lambda tree: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x))
+                                             for x in jax.tree.leaves(tree)]))
+    health = {f"params/{name}": finite(getattr(state.agent, name).params)
+              for name in ("actor", "critic", "target_critic")}
+    health |= {name: jnp.isfinite(value) for name, value in last.items()}
+    return state, last, {"return_sum": jnp.sum(returns), "count": jnp.sum(counts),
+                         "finite": health}
 
   def evaluate(state, step):
     return jax.vmap(lambda s: evaluate_one(s.agent, jax.random.fold_in(s.eval_key, step)))(
@@ -185,79 +218,215 @@ def make_train(agent_config: AgentConfig, config: TrainConfig) -> Train:
 
 def seed_keys(config: TrainConfig) -> jax.Array:
   """Key of each seed: seed i of a run is seed `config.seed + i` of any other run."""
-  return jnp.stack([jax.random.key(config.seed + i) for i in range(config.seeds)])
+  return jnp.stack([jax.random.PRNGKey(config.seed + i) for i in range(config.seeds)])
 
 
-def train(agent_config: AgentConfig, config: TrainConfig, logger=None) -> dict:
+def device_memory_bytes() -> int:
+  """Memory of the default device (host RAM for the CPU backend)."""
+  stats = jax.devices()[0].memory_stats() or {}
+  if "bytes_limit" in stats:
+    return int(stats["bytes_limit"])
+  return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def preflight(config: TrainConfig) -> None:
+  """Validates the run and checks that its replay buffers fit the device; compiles nothing.
+
+  Raises a one-line ValueError otherwise.
+  """
+  validate(config)
+  env = envs.make_env(config.env, config.episode_length)
+  per_seed = replay.nbytes(config.buffer_size, env.observation_size, env.action_size)
+  need, have = per_seed * config.seeds, device_memory_bytes()
+  if need > 0.8 * have:  # the rest of the run (networks, MJX, XLA workspace) needs room too
+    fits = int(0.8 * have / config.seeds / (per_seed / config.buffer_size))
+    raise ValueError(
+        f"replay buffers need {need / 2**30:.1f} GiB ({config.seeds} seeds x "
+        f"{per_seed / 2**30:.2f} GiB) but {jax.devices()[0].device_kind} has "
+        f"{have / 2**30:.1f} GiB; use --buffer-size {fits:,} or less, or fewer --seeds")
+
+
+class NonFiniteError(RuntimeError):
+  """A seed's loss or parameters became NaN/Inf; the last good checkpoint is intact."""
+
+
+class Interrupted(Exception):
+  """SIGINT/SIGTERM arrived; a checkpoint was written at `step`."""
+
+  def __init__(self, signum: int, step: int):
+    super().__init__(f"{signal.Signals(signum).name} at step {step}")
+    self.signum, self.step = signum, step
+
+
+class Run:
+  """A run in progress: compiled programs, seed-batched state and the host's counters.
+
+  Args:
+    agent_config: the agent, e.g. `preset("snac")`.
+    config: the run.
+    logger: receives `start(schedule, first_step)`, `log(step, metrics, seeds)` at every
+      logging point and `finish(summary)`; e.g. `snac_jax.logging.RunLogger`.
+    checkpointer: a `checkpoint.Checkpointer`; with `resume`, the run continues from
+      its latest checkpoint.
+  """
+
+  def __init__(self, agent_config: AgentConfig, config: TrainConfig, logger=None,
+               checkpointer=None, resume: bool = False):
+    self.start_time = time.perf_counter()
+    preflight(config)
+    self.config, self.sched = config, schedule(config)
+    self.fns = make_train(agent_config, config)
+    self.logger, self.checkpointer = logger, checkpointer
+
+    self.last = self.fns.metrics_like()
+    self.host = {"step": 0, "episode_sum": [0.0] * config.seeds,
+                 "episode_count": [0] * config.seeds, "train_s": 0.0, "eval_s": 0.0,
+                 "dropped": [], "final_return": None}
+    if resume:
+      if checkpointer is None or checkpointer.latest_step() is None:
+        raise ValueError("nothing to resume: the run directory has no checkpoint")
+      like = jax.eval_shape(self.fns.init, seed_keys(config))
+      (self.state, self.last), self.host = checkpointer.restore((like, self.last))
+      if self.host["step"] > self.sched.steps:
+        raise ValueError(f"the run is at step {self.host['step']}, past --steps "
+                         f"{self.sched.steps}")
+    else:
+      self.state = jax.jit(self.fns.init)(seed_keys(config))
+
+    step0 = jnp.asarray(0, jnp.int32)
+    t = time.perf_counter()
+    self.chunk = jax.jit(self.fns.chunk, donate_argnums=(0, 1)).lower(
+        self.state, self.last, step0).compile()
+    self.evaluate = jax.jit(self.fns.evaluate).lower(self.state, step0).compile()
+    self.compile_s = time.perf_counter() - t
+    if logger is not None:
+      logger.start(self.sched, self.host["step"])
+
+  @property
+  def active(self) -> list[int]:
+    """Indices of the seeds still reported (all but those dropped for NaN)."""
+    return [i for i in range(self.config.seeds) if i not in self.host["dropped"]]
+
+  def save(self) -> None:
+    """Checkpoints the current step (once: an interrupt right after a save adds none)."""
+    if self.checkpointer is not None and self.checkpointer.latest_step() != self.host["step"]:
+      self.checkpointer.save(self.host["step"], (self.state, self.last), self.host)
+
+  def advance(self, until: int | None = None) -> None:
+    """Trains to step `until` (default: the configured steps), chunk by chunk.
+
+    Raises:
+      NonFiniteError: a seed went NaN/Inf under `nan_policy="stop"`.
+      Interrupted: SIGINT or SIGTERM; a checkpoint of the step reached was written.
+    """
+    until = self.sched.steps if until is None else until
+    received = []
+    handler = lambda signum, frame: received.append(signum)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():  # signals reach only it
+      previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+      while self.host["step"] < until:
+        self._chunk()
+        if received:
+          self.save()
+          raise Interrupted(received[0], self.host["step"])
+    finally:
+      for s, h in previous.items():
+        signal.signal(s, h)
+
+  def _chunk(self) -> None:
+    host, sched, first = self.host, self.sched, self.host["step"]
+    t = time.perf_counter()
+    state, last, out = self.chunk(self.state, self.last, jnp.asarray(first, jnp.int32))
+    out = jax.device_get(out)
+    host["train_s"] += time.perf_counter() - t
+    step = first + sched.chunk_steps
+    self._check_finite(out["finite"], step)
+    self.state, self.last = state, last
+    host["step"] = step
+    host["episode_sum"] = (np.asarray(host["episode_sum"]) + out["return_sum"]).tolist()
+    host["episode_count"] = (np.asarray(host["episode_count"]) + out["count"]).tolist()
+
+    metrics = {}
+    if step % sched.log_every == 0 or step == sched.steps:
+      if step > self.config.warmup:
+        metrics |= jax.device_get(last)
+      count = np.asarray(host["episode_count"], np.float64)
+      if count[self.active].min() > 0:
+        metrics["train/episode_return"] = np.asarray(host["episode_sum"]) / np.maximum(count, 1)
+        host["episode_sum"] = [0.0] * self.config.seeds
+        host["episode_count"] = [0] * self.config.seeds
+    if step % sched.eval_every == 0 or step == sched.steps:
+      t = time.perf_counter()
+      evaluation = jax.device_get(self.evaluate(self.state, jnp.asarray(step, jnp.int32)))
+      host["eval_s"] += time.perf_counter() - t
+      host["final_return"] = np.asarray(evaluation["eval/return"]).tolist()
+      metrics |= evaluation
+    if self.logger is not None and metrics:
+      self.logger.log(step, metrics, self.active)
+    if (sched.checkpoint_every and step % sched.checkpoint_every == 0) or step == sched.steps:
+      self.save()
+
+  def _check_finite(self, finite: dict, step: int) -> None:
+    """Stops (or drops the seed) when any quantity of an active seed is not finite."""
+    for i in self.active:
+      rank = lambda name: (not name.startswith("params/"), not name.startswith("loss/"), name)
+      bad = sorted((name for name, ok in finite.items() if not np.asarray(ok)[i]), key=rank)
+      if not bad:
+        continue
+      seed = self.config.seed + i
+      message = (f"seed {seed} (index {i}) became non-finite by step {step}: "
+                 f"{', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
+      if self.config.nan_policy == "stop":
+        kept = None if self.checkpointer is None else self.checkpointer.latest_step()
+        raise NonFiniteError(f"{message}; last good checkpoint: step {kept}")
+      self.host["dropped"].append(i)
+      if self.logger is not None:
+        self.logger.note(f"{message}; seed dropped")
+
+  def summary(self) -> dict:
+    """Final evaluation return per seed (None if dropped), timings and throughput."""
+    active = self.active
+    returns = np.asarray(self.host["final_return"], np.float64)[active]
+    run_s = self.host["train_s"] + self.host["eval_s"]
+    steps = self.host["step"]
+    final = [self.host["final_return"][i] if i in active else None
+             for i in range(self.config.seeds)]
+    return {
+        "final_return": final,
+        "seeds": [self.config.seed + i for i in range(self.config.seeds)],
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "steps": steps,
+        "wall_clock_s": time.perf_counter() - self.start_time,
+        "compile_s": self.compile_s,
+        "train_s": self.host["train_s"],
+        "eval_s": self.host["eval_s"],
+        "env_steps_per_s_per_seed": steps / run_s,
+        "env_steps_per_s_total": steps * self.config.seeds / run_s,
+        "train_env_steps_per_s_per_seed": steps / self.host["train_s"],
+        "device": jax.devices()[0].device_kind,
+    }
+
+
+def train(agent_config: AgentConfig, config: TrainConfig, logger=None,
+          checkpointer=None, resume: bool = False) -> dict:
   """Runs `config.seeds` seeds of one agent to `config.steps`; returns the summary.
 
   Args:
     agent_config: the agent, e.g. `preset("snac")`.
     config: the run.
-    logger: receives `start(schedule)`, `log(step, metrics_per_seed)` at every logging
-      point and `finish(summary)`; e.g. `snac_jax.logging.RunLogger`.
+    logger: optional sink for metrics (see `Run`), e.g. `snac_jax.logging.RunLogger`.
+    checkpointer: optional `checkpoint.Checkpointer`.
+    resume: continue from the checkpointer's latest checkpoint.
 
   Returns:
     Summary dict: final evaluation return per seed, mean, std, timings, throughput.
   """
-  start = time.perf_counter()
-  sched = schedule(validate(config))
-  fns = make_train(agent_config, config)
+  run = Run(agent_config, config, logger, checkpointer, resume)
+  run.advance()
+  summary = run.summary()
   if logger is not None:
-    logger.start(sched)
-
-  state = jax.jit(fns.init)(seed_keys(config))
-  last = fns.metrics_like()
-  step0 = jnp.asarray(0, jnp.int32)
-  t = time.perf_counter()
-  chunk = jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(state, last, step0).compile()
-  evaluate = jax.jit(fns.evaluate).lower(state, step0).compile()
-  compile_s = time.perf_counter() - t
-
-  train_s = eval_s = 0.0
-  final = None
-  episode_sum = episode_count = np.zeros(config.seeds)
-  for first in range(0, sched.steps, sched.chunk_steps):
-    t = time.perf_counter()
-    state, last, episodes = chunk(state, last, jnp.asarray(first, jnp.int32))
-    episodes = jax.device_get(episodes)
-    train_s += time.perf_counter() - t
-    episode_sum = episode_sum + episodes["return_sum"]
-    episode_count = episode_count + episodes["count"]
-    step = first + sched.chunk_steps
-    metrics = {}
-    if step % sched.log_every == 0 or step == sched.steps:
-      if step > config.warmup:
-        metrics |= last
-      if episode_count.min() > 0:
-        metrics["train/episode_return"] = episode_sum / episode_count
-        episode_sum = episode_count = np.zeros(config.seeds)
-    if step % sched.eval_every == 0 or step == sched.steps:
-      t = time.perf_counter()
-      final = evaluate(state, jnp.asarray(step, jnp.int32))
-      metrics |= final
-      jax.block_until_ready(final)
-      eval_s += time.perf_counter() - t
-    if logger is not None and metrics:
-      logger.log(step, jax.device_get(metrics))
-
-  returns = np.asarray(final["eval/return"], np.float64)
-  run_s = train_s + eval_s
-  summary = {
-      "final_return": returns.tolist(),
-      "seeds": [config.seed + i for i in range(config.seeds)],
-      "return_mean": float(returns.mean()),
-      "return_std": float(returns.std()),
-      "steps": sched.steps,
-      "wall_clock_s": time.perf_counter() - start,
-      "compile_s": compile_s,
-      "train_s": train_s,
-      "eval_s": eval_s,
-      "env_steps_per_s_per_seed": sched.steps / run_s,
-      "env_steps_per_s_total": sched.steps * config.seeds / run_s,
-      "train_env_steps_per_s_per_seed": sched.steps / train_s,
-      "device": jax.devices()[0].device_kind,
-  }
-  if logger is not None:
-    logger.finish(summary, state)
+    logger.finish(summary)
   return summary

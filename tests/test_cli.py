@@ -12,23 +12,24 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import run  # noqa: E402
 
+from helpers import TINY_FLAGS  # noqa: E402
+
 
 def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
-  code = run.main(["--env", "inverted_pendulum", "--algo", "sac,snac_2[-3,-2]", "--seeds", "2",
-                   "--steps", "300", "--num-envs", "2", "--eval-every", "150",
-                   "--eval-episodes", "2", "--buffer-size", "1000", "--warmup", "100",
-                   "--width", "8", "--batch-size", "16", "--out", str(tmp_path),
-                   "--no-progress"])
+  # The snac run is the program of test_trainer's and test_checkpoint's TINY runs, so the
+  # session's compilation cache serves it.
+  code = run.main([*TINY_FLAGS, "--algo", "snac,sac", "--steps", "400",
+                   "--checkpoint-every", "200", "--out", str(tmp_path), "--no-progress"])
   assert code == 0
   dirs = sorted(tmp_path.iterdir())
   assert {d.name.split("_")[2] for d in dirs} == {"sac", "snac"}  # inverted_pendulum_<algo>_
   for d in dirs:
     config = json.loads((d / "config.json").read_text())
-    assert config["train"]["steps"] == 300 and config["train"]["seeds"] == 2
-    assert config["agent"]["width"] == 8
+    assert config["train"]["steps"] == 400 and config["train"]["seeds"] == 2
+    assert config["agent"]["width"] == 16 and config["agent"]["autotune_alpha"] is False
     lines = [json.loads(l) for l in (d / "metrics.jsonl").read_text().splitlines()]
     assert [(l["step"], l["seed"]) for l in lines if "eval/return" in l] == [
-        (150, 0), (150, 1), (300, 0), (300, 1)]
+        (200, 0), (200, 1), (400, 0), (400, 1)]
     last = lines[-1]
     for key in ("eval/return", "eval/return_std", "loss/critic", "loss/actor", "alpha",
                 "grad/actor/layer0/mean", "grad/actor/log_std/norm",
@@ -38,15 +39,15 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
     if config["algo"] == "sac":
       assert not sigmas
     else:
-      assert sigmas == {f"sigma/{n}/{l}" for n in ("actor", "critic0", "critic1")
-                        for l in ("layer0", "layer1")}
+      assert sigmas == {f"sigma/{n}/layer1" for n in ("actor", "critic0", "critic1")}
     summary = json.loads((d / "summary.json").read_text())
-    assert len(summary["final_return"]) == 2 and summary["steps"] == 300
+    assert len(summary["final_return"]) == 2 and summary["steps"] == 400
     for key in ("return_mean", "return_std", "wall_clock_s", "compile_s",
                 "env_steps_per_s_per_seed", "env_steps_per_s_total"):
       assert summary[key] >= 0, key
     assert summary["final_return"] == [l["eval/return"] for l in lines[-2:]]
     assert len(list((d / "tb").glob("seed*/events.out.tfevents.*"))) == 2
+    assert sorted(p.name for p in (d / "checkpoints").iterdir()) == ["200", "400"]
 
 
 @pytest.mark.parametrize("flags, message", [

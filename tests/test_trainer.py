@@ -8,22 +8,7 @@ import pytest
 import snac_jax as sj
 from snac_jax.trainer import TrainConfig, make_train, schedule, seed_keys, train
 
-TINY = dict(env="inverted_pendulum", steps=400, num_envs=2, batch_size=32, buffer_size=1000,
-            warmup=100, eval_every=200, log_every=200, eval_episodes=2, episode_length=50)
-
-
-class Recorder:
-  """A logger that keeps what it is given."""
-
-  def start(self, sched):
-    self.lines = []
-
-  def log(self, step, metrics):
-    self.lines.append((step, metrics))
-
-  def finish(self, summary, state):
-    self.summary, self.state = summary, state
-
+from helpers import TINY, TINY_AGENT, Recorder
 
 def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
   config = TrainConfig(**TINY | dict(seeds=1, warmup=10_000, episode_length=5, num_envs=1))
@@ -53,12 +38,11 @@ def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
 
 
 def test_two_vmapped_seeds_equal_two_single_seed_runs():
-  agent = sj.preset("snac", width=16)
   both = Recorder()
-  train(agent, TrainConfig(**TINY, seeds=2, seed=3), both)
+  train(TINY_AGENT, TrainConfig(**TINY), both)
   for i, seed in enumerate((3, 4)):
     one = Recorder()
-    train(agent, TrainConfig(**TINY, seeds=1, seed=seed), one)
+    train(TINY_AGENT, TrainConfig(**TINY | dict(seeds=1, seed=seed)), one)
     assert [s for s, _ in one.lines] == [s for s, _ in both.lines]
     for (_, m_one), (_, m_both) in zip(one.lines, both.lines):
       assert set(m_one) == set(m_both)

@@ -1,0 +1,52 @@
+"""Time and size of one checkpoint of a whole run (all seeds, replay buffers included).
+
+  python benchmarks/checkpoint.py --env humanoid --seeds 5 --buffer-size 1000000 --out DIR
+"""
+
+import argparse
+import json
+import pathlib
+import time
+
+import jax
+
+import snac_jax as sj
+from snac_jax.checkpoint import Checkpointer
+from snac_jax.trainer import Run, TrainConfig
+
+
+def main():
+  p = argparse.ArgumentParser(description=__doc__)
+  p.add_argument("--env", default="humanoid")
+  p.add_argument("--algo", default="snac")
+  p.add_argument("--seeds", type=int, default=5)
+  p.add_argument("--buffer-size", type=int, default=1_000_000)
+  p.add_argument("--out", required=True, help="directory for the checkpoints and JSON")
+  args = p.parse_args()
+  out = pathlib.Path(args.out)
+  config = TrainConfig(env=args.env, seeds=args.seeds, buffer_size=args.buffer_size,
+                       steps=2000, num_envs=16, warmup=1000, eval_every=2000)
+  checkpointer = Checkpointer(out / "run", keep=2)
+  run = Run(sj.preset(args.algo), config, checkpointer=checkpointer)
+  run.advance(until=config.log_every * 1)
+  jax.block_until_ready(run.state)
+  t = time.perf_counter()
+  run.save()
+  save_s = time.perf_counter() - t
+  files = [f for f in (out / "run" / "checkpoints").rglob("*") if f.is_file()]
+  size = sum(f.stat().st_size for f in files)
+  t = time.perf_counter()
+  (state, _), host = checkpointer.restore((run.state, run.last))
+  jax.block_until_ready(state)
+  restore_s = time.perf_counter() - t
+  result = {"env": args.env, "algo": args.algo, "seeds": args.seeds,
+            "buffer_size": args.buffer_size, "step": host["step"], "save_s": save_s,
+            "restore_s": restore_s, "bytes": size,
+            "state_bytes": sum(x.nbytes for x in jax.tree.leaves(run.state)),
+            "device": jax.devices()[0].device_kind}
+  print(json.dumps(result, indent=2))
+  (out / "checkpoint.json").write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+  main()

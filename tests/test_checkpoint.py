@@ -1,0 +1,165 @@
+"""Checkpoint and resume, faults (SIGINT, SIGKILL, NaN), memory and flag checks."""
+
+import json
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import snac_jax as sj
+from snac_jax.checkpoint import Checkpointer
+from snac_jax.trainer import NonFiniteError, Run, TrainConfig, preflight
+
+from helpers import TINY, TINY_AGENT, TINY_FLAGS, Recorder
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+TINY = TINY | dict(checkpoint_every=200)
+AGENT = TINY_AGENT
+
+
+def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
+  whole = Recorder()
+  uninterrupted = Run(AGENT, TrainConfig(**TINY), whole)
+  uninterrupted.advance()
+
+  first, second = Recorder(), Recorder()
+  run = Run(AGENT, TrainConfig(**TINY), first, Checkpointer(tmp_path))
+  run.advance(until=200)
+  assert Checkpointer(tmp_path).latest_step() == 200
+  resumed = Run(AGENT, TrainConfig(**TINY), second, Checkpointer(tmp_path), resume=True)
+  assert resumed.host["step"] == 200
+  resumed.advance()
+  assert int(resumed.state.agent.steps[0]) == int(run.state.agent.steps[0]) + 200 * 1
+  lines = first.lines + second.lines
+  assert [s for s, _, _ in lines] == [s for s, _, _ in whole.lines] == [200, 400]
+  for (_, a, _), (_, b, _) in zip(lines, whole.lines):
+    assert set(a) == set(b)
+    for k in a:
+      np.testing.assert_array_equal(a[k], b[k], err_msg=k)  # bit-identical on CPU
+  assert resumed.summary()["final_return"] == uninterrupted.summary()["final_return"]
+
+
+def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
+  run = Run(AGENT, TrainConfig(**TINY), Recorder(), Checkpointer(tmp_path))
+  run.advance(until=200)
+  poisoned = run.state.agent.actor.params["layer0"]["kernel"].at[1, 0, 0].set(jnp.nan)
+  run.state = run.state.replace(agent=run.state.agent.replace(
+      actor=run.state.agent.actor.replace(params={**run.state.agent.actor.params,
+                                                  "layer0": {**run.state.agent.actor.params[
+                                                      "layer0"], "kernel": poisoned}})))
+  with pytest.raises(NonFiniteError, match=r"seed 4 \(index 1\) became non-finite by step "
+                     r"400: .*params/actor.*last good checkpoint: step 200"):
+    run.advance()
+  checkpointer = Checkpointer(tmp_path)
+  assert checkpointer.latest_step() == 200
+  (state, _), host = checkpointer.restore((run.state, run.last))
+  assert host["step"] == 200
+  assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.agent.actor.params))
+
+
+def test_nan_policy_drop_goes_on_without_the_seed():
+  log = Recorder()
+  run = Run(AGENT, TrainConfig(**TINY | dict(nan_policy="drop")), log)
+  run.advance(until=200)
+  params = run.state.agent.critic.params
+  params = {**params, "layer1": {**params["layer1"],
+                                 "bias": params["layer1"]["bias"].at[0].set(jnp.inf)}}
+  run.state = run.state.replace(agent=run.state.agent.replace(
+      critic=run.state.agent.critic.replace(params=params)))
+  run.advance()
+  summary = run.summary()
+  assert summary["final_return"][0] is None and summary["final_return"][1] is not None
+  assert log.lines[-1][2] == [1] and "seed 3 (index 0)" in log.notes[0]
+
+
+def test_impossible_buffer_is_refused_at_once():
+  start = time.perf_counter()
+  with pytest.raises(ValueError, match=r"replay buffers need .* GiB .* use --buffer-size"):
+    preflight(TrainConfig(env="humanoid", seeds=5, buffer_size=10**11))
+  assert time.perf_counter() - start < 20
+
+
+def cli(*flags, wait=True):
+  """Runs experiments/run.py; it shares the session's compilation cache (conftest.py)."""
+  cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), *flags]
+  proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+  if wait:
+    out, err = proc.communicate(timeout=600)
+    return proc.returncode, err
+  return proc
+
+
+def wait_for_checkpoint(run_dir, after, proc, timeout=300):
+  start = time.perf_counter()
+  while time.perf_counter() - start < timeout:
+    steps = [int(p.name) for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit()] \
+        if (run_dir / "checkpoints").is_dir() else []
+    if steps and max(steps) > after:
+      return max(steps)
+    assert proc.poll() is None, proc.stderr.read()
+    time.sleep(0.2)
+  raise TimeoutError
+
+
+def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path):
+  out = tmp_path / "runs"
+  proc = cli(*TINY_FLAGS, "--steps", "8000", "--checkpoint-every", "400", "--out", str(out),
+             "--no-progress", wait=False)
+  deadline = time.perf_counter() + 300
+  while not out.is_dir() or not any(out.iterdir()):
+    assert time.perf_counter() < deadline and proc.poll() is None
+    time.sleep(0.2)
+  run_dir = next(out.iterdir())
+  wait_for_checkpoint(run_dir, 0, proc)
+  proc.send_signal(signal.SIGINT)
+  _, err = proc.communicate(timeout=120)
+  assert proc.returncode == 128 + signal.SIGINT, err
+  reached = int(err.split("SIGINT at step ")[1].split(";")[0])
+  assert (run_dir / "checkpoints" / str(reached)).is_dir()
+
+  proc = cli("--resume", str(run_dir), "--no-progress", wait=False)
+  killed_after = wait_for_checkpoint(run_dir, reached, proc)
+  proc.kill()
+  proc.communicate(timeout=60)
+
+  code, err = cli("--resume", str(run_dir), "--steps", "10000", "--no-progress")
+  assert code == 0, err
+  lines = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines()]
+  keys = [(l["step"], l["seed"]) for l in lines]
+  assert keys == [(s, seed) for s in range(200, 10001, 200) for seed in (0, 1)]
+  assert killed_after > reached
+  summary = json.loads((run_dir / "summary.json").read_text())
+  assert summary["steps"] == 10000
+  assert json.loads((run_dir / "config.json").read_text())["train"]["steps"] == 10000
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--resume", "/nonexistent/run"], "is not a run directory"),
+    (["--checkpoint-every", "-1"], "checkpoint_every must be a non-negative integer"),
+    (["--keep", "0"], "keep must be a positive integer"),
+    (["--env", "humanoid", "--buffer-size", "100000000000"], "replay buffers need"),
+])
+def test_bad_checkpoint_flags(flags, message, tmp_path):
+  code, err = cli(*flags, "--out", str(tmp_path))
+  assert code == 2 and message in err, err
+  assert not any(tmp_path.iterdir())
+
+
+def test_resume_with_conflicting_flags_is_refused(tmp_path):
+  run_dir = tmp_path / "run"
+  (run_dir / "checkpoints").mkdir(parents=True)
+  config = {"algo": "snac", "agent": AGENT.to_dict(), "train": TrainConfig(**TINY).to_dict()}
+  (run_dir / "config.json").write_text(json.dumps(config))
+  before = (run_dir / "config.json").read_text()
+  for flags, message in ((["--seeds", "5"], "--seeds 5 conflicts with the run's 2"),
+                         (["--algo", "sac"], "--algo sac conflicts"),
+                         (["--steps", "300"], "nothing to resume")):
+    code, err = cli("--resume", str(run_dir), *flags)
+    assert code == 2 and message in err, err
+  assert (run_dir / "config.json").read_text() == before
