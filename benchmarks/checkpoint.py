@@ -22,6 +22,8 @@ def main():
   p.add_argument("--seeds", type=int, default=5)
   p.add_argument("--buffer-size", type=int, default=1_000_000)
   p.add_argument("--out", required=True, help="directory for the checkpoints and JSON")
+  p.add_argument("--fill", action="store_true", help="fill the replay buffers with random "
+                 "numbers first, as a full buffer is (zeros compress to nothing)")
   args = p.parse_args()
   out = pathlib.Path(args.out)
   config = TrainConfig(env=args.env, seeds=args.seeds, buffer_size=args.buffer_size,
@@ -29,6 +31,12 @@ def main():
   checkpointer = Checkpointer(out / "run", keep=2)
   run = Run(sj.preset(args.algo), config, checkpointer=checkpointer)
   run.advance(until=config.log_every * 1)
+  if args.fill:
+    data = run.state.replay.data
+    noise = lambda x: jax.random.normal(jax.random.PRNGKey(x.size % 997), x.shape, x.dtype)
+    run.state = run.state.replace(replay=run.state.replay.replace(
+        data=jax.tree.map(noise, data),
+        size=jax.numpy.full_like(run.state.replay.size, args.buffer_size)))
   jax.block_until_ready(run.state)
   t = time.perf_counter()
   run.save()
@@ -39,7 +47,7 @@ def main():
   (state, _), host = checkpointer.restore((run.state, run.last))
   jax.block_until_ready(state)
   restore_s = time.perf_counter() - t
-  result = {"env": args.env, "algo": args.algo, "seeds": args.seeds,
+  result = {"env": args.env, "algo": args.algo, "seeds": args.seeds, "filled": args.fill,
             "buffer_size": args.buffer_size, "step": host["step"], "save_s": save_s,
             "restore_s": restore_s, "bytes": size,
             "state_bytes": sum(x.nbytes for x in jax.tree.leaves(run.state)),

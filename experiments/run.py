@@ -13,13 +13,17 @@ import re
 import sys
 
 DEFAULTS = dict(env="humanoid", algo="snac,sac", steps=1_000_000, seeds=5, num_envs=16,
-                utd=1, eval_every=10_000, eval_episodes=10, buffer_size=1_000_000,
+                utd=1, eval_every=None, eval_episodes=10, buffer_size=1_000_000,
                 warmup=10_000, seed=0, out="runs", batch_size=256, log_every=1000,
                 episode_length=1000, checkpoint_every=50_000, keep=2, nan_policy="stop")
 # TrainConfig fields that the flags set (the rest keep TrainConfig's defaults).
 TRAIN_FLAGS = ("env", "steps", "seeds", "seed", "num_envs", "utd", "batch_size",
                "buffer_size", "warmup", "eval_every", "eval_episodes", "log_every",
                "episode_length", "checkpoint_every", "keep", "nan_policy")
+# With --num-envs 1 (the paper's protocol) evaluation is every 1000 steps, as in the paper;
+# with more environments per seed a step costs less, so evaluating less often keeps it from
+# dominating (10 episodes of 1000 steps are 1000 sequential environment steps).
+PAPER_EVAL_EVERY, FAST_EVAL_EVERY = 1000, 10_000
 # Flags that a resumed run may change; every other flag must match the run's config.
 RESUMABLE = ("steps", "checkpoint_every", "keep", "nan_policy")
 
@@ -38,8 +42,9 @@ def parse(argv):
   p.add_argument("--num-envs", type=int, help=f"environments per seed; 1 is the paper's "
                  f"protocol {d('num_envs')}")
   p.add_argument("--utd", type=int, help=f"updates per environment step {d('utd')}")
-  p.add_argument("--eval-every", type=int, help=f"environment steps between evaluations; "
-                 f"the paper uses 1000 {d('eval_every')}")
+  p.add_argument("--eval-every", type=int, help=f"environment steps between evaluations "
+                 f"(default {PAPER_EVAL_EVERY} with --num-envs 1, as in the paper, else "
+                 f"{FAST_EVAL_EVERY})")
   p.add_argument("--eval-episodes", type=int, help=f"episodes per evaluation "
                  f"{d('eval_episodes')}")
   p.add_argument("--log-every", type=int, help=f"environment steps between logged update "
@@ -77,6 +82,8 @@ def new_runs(args):
 
   given = {k: getattr(args, k) for k in DEFAULTS if getattr(args, k, None) is not None}
   flags = DEFAULTS | given
+  if flags["eval_every"] is None:
+    flags["eval_every"] = PAPER_EVAL_EVERY if flags["num_envs"] == 1 else FAST_EVAL_EVERY
   train_config = TrainConfig(**{k: flags[k] for k in TRAIN_FLAGS})
   names = split_algos(flags["algo"])
   if not names or len(set(names)) != len(names):
@@ -142,9 +149,12 @@ def main(argv=None) -> int:
   from snac_jax.logging import RunLogger
   from snac_jax.trainer import Interrupted, NonFiniteError, TrainConfig, train
 
-  for run_dir, config in runs:
+  for n, (run_dir, config) in enumerate(runs):
     train_config = TrainConfig(**config["train"])
     seeds = [train_config.seed + i for i in range(train_config.seeds)]
+    logger = checkpointer = None
+    not_run = ", ".join(c["algo"] for _, c in runs[n + 1:])
+    not_run = f" ({not_run} not run)" if not_run else ""
     try:
       logger = RunLogger(run_dir, config, seeds, progress=not args.no_progress,
                          resume=bool(args.resume))
@@ -152,17 +162,19 @@ def main(argv=None) -> int:
       train(AgentConfig.from_dict(config["agent"]), train_config, logger, checkpointer,
             resume=bool(args.resume))
     except ValueError as e:
-      print(f"error: {e}", file=sys.stderr)
+      print(f"error: {e}{not_run}", file=sys.stderr)
       return EXIT_ERROR
     except NonFiniteError as e:
-      logger.close()
-      print(f"error: {e}", file=sys.stderr)
+      print(f"error: {e}{not_run}", file=sys.stderr)
       return EXIT_NONFINITE
     except Interrupted as e:
-      logger.close()
-      print(f"interrupted: {e}; checkpoint written; continue with --resume {run_dir}",
-            file=sys.stderr)
+      print(f"interrupted: {e}; checkpoint written; continue with --resume {run_dir}"
+            f"{not_run}", file=sys.stderr)
       return 128 + e.signum
+    finally:
+      for sink in (logger, checkpointer):
+        if sink is not None:
+          sink.close()
   return 0
 
 

@@ -26,7 +26,8 @@ def make_evaluate(env: EpisodeEnv, act: Callable, episodes: int) -> Callable:
       states, returns, lengths, running = carry
       action = act(agent_state, states.obs, None, deterministic=True)
       states, transition = jax.vmap(env.step)(states, action)
-      returns = returns + running * transition.reward
+      # where, not a product: physics left running after an end may diverge to NaN.
+      returns = returns + jnp.where(running > 0, transition.reward, 0.0)
       lengths = lengths + running
       running = running * (1.0 - states.episode_done)
       return (states, returns, lengths, running), None

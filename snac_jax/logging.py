@@ -97,6 +97,8 @@ class RunLogger:
         if k not in ("step", "seed") and math.isfinite(v):
           self.writers[i].add_scalar(k, v, step)
     self.metrics_file.flush()
+    for writer in self.writers:  # what a checkpoint covers must be on disk before it
+      writer.flush()
     fields = {}
     if step > self.step0:
       rate = (step - self.step0) / (now - self.t0)
@@ -118,6 +120,7 @@ class RunLogger:
       return
     self.progress.stop()
     self.metrics_file.close()
+    self.metrics_file = None
     for writer in self.writers:
       writer.close()
 

@@ -196,6 +196,8 @@ def make_train(agent_config: AgentConfig, config: TrainConfig) -> Train:
                                              for x in jax.tree.leaves(tree)]))
     health = {f"params/{name}": finite(getattr(state.agent, name).params)
               for name in ("actor", "critic", "target_critic")}
+    health |= {"env/obs": finite(state.env.obs), "train/episode_return": finite(returns),
+               "log_alpha": jnp.isfinite(state.agent.log_alpha)}
     health |= {name: jnp.isfinite(value) for name, value in last.items()}
     return state, last, {"return_sum": jnp.sum(returns), "count": jnp.sum(counts),
                          "finite": health}
@@ -222,11 +224,11 @@ def seed_keys(config: TrainConfig) -> jax.Array:
 
 
 def device_memory_bytes() -> int:
-  """Memory of the default device (host RAM for the CPU backend)."""
+  """Memory of the default device (available host RAM for the CPU backend)."""
   stats = jax.devices()[0].memory_stats() or {}
   if "bytes_limit" in stats:
     return int(stats["bytes_limit"])
-  return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+  return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
 
 
 def preflight(config: TrainConfig) -> None:
@@ -320,9 +322,13 @@ class Run:
       Interrupted: SIGINT or SIGTERM; a checkpoint of the step reached was written.
     """
     until = self.sched.steps if until is None else until
-    received = []
-    handler = lambda signum, frame: received.append(signum)
-    previous = {}
+    received, previous = [], {}
+
+    def handler(signum, frame):
+      del frame
+      received.append(signum)
+      signal.signal(signum, previous[signum])  # a second one is not deferred
+
     if threading.current_thread() is threading.main_thread():  # signals reach only it
       previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -342,6 +348,7 @@ class Run:
     out = jax.device_get(out)
     host["train_s"] += time.perf_counter() - t
     step = first + sched.chunk_steps
+    self.state, self.last = None, None  # donated; a non-finite stop leaves only checkpoints
     self._check_finite(out["finite"], step)
     self.state, self.last = state, last
     host["step"] = step
@@ -350,7 +357,7 @@ class Run:
 
     metrics = {}
     if step % sched.log_every == 0 or step == sched.steps:
-      if step > self.config.warmup:
+      if step - self.config.num_envs >= self.config.warmup:  # the last iteration learned
         metrics |= jax.device_get(last)
       count = np.asarray(host["episode_count"], np.float64)
       if count[self.active].min() > 0:
@@ -384,6 +391,8 @@ class Run:
       self.host["dropped"].append(i)
       if self.logger is not None:
         self.logger.note(f"{message}; seed dropped")
+    if not self.active:
+      raise NonFiniteError(f"every seed was dropped for non-finite values by step {step}")
 
   def summary(self) -> dict:
     """Final evaluation return per seed (None if dropped), timings and throughput."""

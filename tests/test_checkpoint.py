@@ -53,12 +53,14 @@ def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
       actor=run.state.agent.actor.replace(params={**run.state.agent.actor.params,
                                                   "layer0": {**run.state.agent.actor.params[
                                                       "layer0"], "kernel": poisoned}})))
+  like = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), (run.state, run.last))
   with pytest.raises(NonFiniteError, match=r"seed 4 \(index 1\) became non-finite by step "
                      r"400: .*params/actor.*last good checkpoint: step 200"):
     run.advance()
   checkpointer = Checkpointer(tmp_path)
   assert checkpointer.latest_step() == 200
-  (state, _), host = checkpointer.restore((run.state, run.last))
+  assert run.state is None  # donated to the step that went wrong
+  (state, _), host = checkpointer.restore(like)
   assert host["step"] == 200
   assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.agent.actor.params))
 

@@ -43,8 +43,8 @@ def test_two_vmapped_seeds_equal_two_single_seed_runs():
   for i, seed in enumerate((3, 4)):
     one = Recorder()
     train(TINY_AGENT, TrainConfig(**TINY | dict(seeds=1, seed=seed)), one)
-    assert [s for s, _ in one.lines] == [s for s, _ in both.lines]
-    for (_, m_one), (_, m_both) in zip(one.lines, both.lines):
+    assert [s for s, _, _ in one.lines] == [s for s, _, _ in both.lines]
+    for (_, m_one, _), (_, m_both, _) in zip(one.lines, both.lines):
       assert set(m_one) == set(m_both)
       for k in m_one:
         np.testing.assert_allclose(np.asarray(m_one[k])[0], np.asarray(m_both[k])[i],
