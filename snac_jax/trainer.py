@@ -210,7 +210,7 @@ def make_train(agent_config: AgentConfig, config: TrainConfig) -> Train:
     def first_update(key):
       state = init_one(key)
       return agent.update(state.agent, replay.sample(state.replay, key, config.batch_size))[1]
-    shapes = jax.eval_shape(first_update, jax.random.key(0))
+    shapes = jax.eval_shape(first_update, jax.random.PRNGKey(0))
     return jax.tree.map(lambda s: jnp.zeros((config.seeds,) + s.shape, s.dtype), shapes)
 
   return Train(init=jax.vmap(init_one),
