@@ -151,8 +151,9 @@ class Train(NamedTuple):
 def make_train(agent_config: AgentConfig, config: TrainConfig) -> Train:
   """Builds the seed-vmapped training functions of a run (validating both configs)."""
   validate(config)
-  sched = schedule(config)
   env = envs.make_env(config.env, config.episode_length)
+  preflight(config, env)
+  sched = schedule(config)
   eval_env = envs.make_env(config.env, config.episode_length, auto_reset=False)
   obs_size, action_size = env.observation_size, env.action_size
   agent = make_agent(agent_config, obs_size, action_size)
@@ -231,13 +232,13 @@ def device_memory_bytes() -> int:
   return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
 
 
-def preflight(config: TrainConfig) -> None:
+def preflight(config: TrainConfig, env: envs.EpisodeEnv | None = None) -> None:
   """Validates the run and checks that its replay buffers fit the device; compiles nothing.
 
-  Raises a one-line ValueError otherwise.
+  Raises a one-line ValueError otherwise. `env` saves building the task again.
   """
   validate(config)
-  env = envs.make_env(config.env, config.episode_length)
+  env = env or envs.make_env(config.env, config.episode_length)
   per_seed = replay.nbytes(config.buffer_size, env.observation_size, env.action_size)
   need, have = per_seed * config.seeds, device_memory_bytes()
   if need > 0.8 * have:  # the rest of the run (networks, MJX, XLA workspace) needs room too
@@ -266,8 +267,9 @@ class Run:
   Args:
     agent_config: the agent, e.g. `preset("snac")`.
     config: the run.
-    logger: receives `start(schedule, first_step)`, `log(step, metrics, seeds)` at every
-      logging point and `finish(summary)`; e.g. `snac_jax.logging.RunLogger`.
+    logger: receives `start(schedule, first_step)`, `log(step, metrics, active_seeds)` at
+      every logging point, `note(message)` and `finish(summary)`; e.g.
+      `snac_jax.logging.RunLogger`.
     checkpointer: a `checkpoint.Checkpointer`; with `resume`, the run continues from
       its latest checkpoint.
   """
@@ -275,9 +277,8 @@ class Run:
   def __init__(self, agent_config: AgentConfig, config: TrainConfig, logger=None,
                checkpointer=None, resume: bool = False):
     self.start_time = time.perf_counter()
-    preflight(config)
+    self.fns = make_train(agent_config, config)  # validates first, then checks memory
     self.config, self.sched = config, schedule(config)
-    self.fns = make_train(agent_config, config)
     self.logger, self.checkpointer = logger, checkpointer
 
     self.last = self.fns.metrics_like()
