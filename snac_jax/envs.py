@@ -11,6 +11,7 @@ from brax import envs as brax_envs
 from flax import struct
 import jax
 import jax.numpy as jnp
+import mujoco
 
 from snac_jax.types import Transition
 
@@ -126,6 +127,44 @@ class EpisodeEnv:
       `transition.done` is 1.0 only for termination, so a time-limit end is
       bootstrapped. `next_state.obs` is what to act on next.
     """
+    next_state, transition, key_reset = self._advance(state, action)
+    if self.auto_reset:
+      # Under vmap this reset runs for every environment on every step and
+      # `where` keeps it only where an episode ended; `step_batch` skips it
+      # on steps where no episode ended.
+      next_state = _keep_reset_where_ended(next_state, self.env.reset(key_reset))
+    return next_state, transition
+
+  def step_batch(
+      self, state: EnvState, action: jax.Array
+  ) -> tuple[EnvState, Transition]:
+    """`step` over all leading axes of `action` (e.g. runs x environments).
+
+    Gives what the same number of nested `jax.vmap(step)` give, but the
+    auto-reset is a real branch taken only on steps where some episode of the
+    batch ended, instead of a reset computed for every environment on every
+    step. Call it outside any `vmap` (under one it becomes a select again).
+    """
+    batched = lambda f: functools.reduce(
+        lambda g, _: jax.vmap(g), range(action.ndim - 1), f)
+    next_state, transition, key_reset = batched(self._advance)(state, action)
+    if self.auto_reset:
+
+      def reset(next_state):
+        fresh = batched(self.env.reset)(key_reset)
+        return batched(_keep_reset_where_ended)(next_state, fresh)
+
+      next_state = jax.lax.cond(jnp.any(next_state.episode_done > 0), reset,
+                                lambda s: s, next_state)
+    return next_state, transition
+
+  def _advance(self, state, action):
+    """One physics step and the episode bookkeeping, without the reset.
+
+    Returns the next state (physics of the step, counters already restarted
+    where the episode ended), the transition and the key of this step's
+    auto-reset.
+    """
     # Some brax envs (hopper, walker2d, ant, humanoid) update the input's
     # `metrics` dict in place: step a structural copy to keep `state` intact.
     inner = self.env.step(jax.tree.map(lambda x: x, state.inner), action)
@@ -148,14 +187,9 @@ class EpisodeEnv:
         next_obs=inner.obs,
         done=terminated,
     )
-    key = state.key
+    key, key_reset = state.key, None
     if self.auto_reset:
-      # Under vmap this reset runs for every environment on every step and
-      # `where` keeps it only where an episode ended. A fresh reset costs
-      # ~13% of a hopper step on CPU (16 envs), so no cached first state.
       key, key_reset = jax.random.split(key)
-      fresh = self.env.reset(key_reset)
-      inner = jax.tree.map(lambda r, x: jnp.where(ended, r, x), fresh, inner)
     next_state = EnvState(
         inner=inner,
         key=key,
@@ -166,11 +200,34 @@ class EpisodeEnv:
         completed_return=jnp.where(ended, episode_return, 0.0),
         completed_length=jnp.where(ended, episode_length, 0),
     )
-    return next_state, transition
+    return next_state, transition, key_reset
+
+
+def _keep_reset_where_ended(state: EnvState, fresh: brax_envs.State) -> EnvState:
+  """`state` with its physics replaced by `fresh` where its episode ended."""
+  ended = state.episode_done > 0
+  inner = jax.tree.map(lambda r, x: jnp.where(ended, r, x), fresh, state.inner)
+  return state.replace(inner=inner)
+
+
+# Brax's own MJX settings for ant and humanoid (Newton, one solver iteration,
+# four line-search steps, no implicit Euler damping), which Brax leaves out for
+# halfcheetah: there the XML's 4 iterations and MuJoCo's 50 line-search steps
+# make an MJX step about six times a humanoid step.
+FAST_SOLVER = {
+    "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
+    "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP,
+    "opt.iterations": 1,
+    "opt.ls_iterations": 4,
+}
+FAST_SOLVER_ENVS = ("halfcheetah",)
 
 
 def make_env(
-    name: str, episode_length: int = 1000, auto_reset: bool = True
+    name: str,
+    episode_length: int = 1000,
+    auto_reset: bool = True,
+    fast_solver: bool = True,
 ) -> EpisodeEnv:
   """Builds a Brax task on the MJX backend, wrapped by `EpisodeEnv`.
 
@@ -179,6 +236,9 @@ def make_env(
     episode_length: time limit in environment steps; positive.
     auto_reset: reset each ended episode (training); `False` for fixed-length
       rollouts from one reset (evaluation).
+    fast_solver: give the tasks of `FAST_SOLVER_ENVS` the solver settings
+      that Brax uses for ant and humanoid (`FAST_SOLVER`); `False` keeps
+      Brax's own settings for every task.
 
   Returns:
     An `EpisodeEnv` for a single environment; `jax.vmap` it to batch.
@@ -195,4 +255,6 @@ def make_env(
   if episode_length < 1:
     raise ValueError(f"episode_length must be positive, got {episode_length}.")
   env = brax_envs.get_environment(name, backend="mjx")
+  if fast_solver and name in FAST_SOLVER_ENVS:
+    env.sys = env.sys.tree_replace(FAST_SOLVER)
   return EpisodeEnv(env, episode_length, auto_reset)

@@ -1,6 +1,6 @@
 """Pure deterministic-policy evaluation: fixed-length rollouts from fresh resets."""
 
-from typing import Callable
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -9,33 +9,42 @@ from snac_jax.envs import EpisodeEnv
 from snac_jax.types import Metrics
 
 
-def make_evaluate(env: EpisodeEnv, act: Callable, episodes: int) -> Callable:
-  """Returns `evaluate(agent_state, key) -> {"eval/return", "eval/return_std", ...}`.
+def make_evaluate(env: EpisodeEnv, policy: Callable[[Any, jax.Array], jax.Array],
+                  episodes: int) -> Callable:
+  """Returns `evaluate(params, keys) -> {"eval/return", "eval/return_std", "eval/length"}`.
 
-  Each of `episodes` environments runs one episode of at most `env.episode_length`
-  steps with the mean action; rewards after its first end (termination or time limit)
-  are not counted. Requires an env built with `auto_reset=False`.
+  Every run (one per key) plays `episodes` episodes side by side, each of at most
+  `env.episode_length` steps; rewards after an episode's first end (termination or time
+  limit) are not counted. The environment steps of all runs are batched together.
+
+  Args:
+    env: built with `auto_reset=False`.
+    policy: `policy(params, obs) -> action` for obs of shape (runs, episodes, obs_size),
+      e.g. the mean action of each run's actor.
+    episodes: episodes per run.
+
+  Returns:
+    `evaluate(params, keys)`, whose metrics have one entry per key (run).
   """
   if env.auto_reset:
     raise ValueError("evaluation needs an env built with auto_reset=False")
 
-  def evaluate(agent_state, key) -> Metrics:
-    states = jax.vmap(env.reset)(jax.random.split(key, episodes))
+  def evaluate(params, keys) -> Metrics:
+    states = jax.vmap(lambda k: jax.vmap(env.reset)(jax.random.split(k, episodes)))(keys)
 
     def step(carry, _):
       states, returns, lengths, running = carry
-      action = act(agent_state, states.obs, None, deterministic=True)
-      states, transition = jax.vmap(env.step)(states, action)
+      states, transition = env.step_batch(states, policy(params, states.obs))
       # where, not a product: physics left running after an end may diverge to NaN.
       returns = returns + jnp.where(running > 0, transition.reward, 0.0)
       lengths = lengths + running
       running = running * (1.0 - states.episode_done)
       return (states, returns, lengths, running), None
 
-    zeros = jnp.zeros((episodes,))
+    zeros = jnp.zeros(keys.shape[:1] + (episodes,))
     (_, returns, lengths, _), _ = jax.lax.scan(
-        step, (states, zeros, zeros, jnp.ones((episodes,))), None, length=env.episode_length)
-    return {"eval/return": jnp.mean(returns), "eval/return_std": jnp.std(returns),
-            "eval/length": jnp.mean(lengths)}
+        step, (states, zeros, zeros, jnp.ones_like(zeros)), None, length=env.episode_length)
+    return {"eval/return": jnp.mean(returns, -1), "eval/return_std": jnp.std(returns, -1),
+            "eval/length": jnp.mean(lengths, -1)}
 
   return evaluate

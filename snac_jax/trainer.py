@@ -9,7 +9,7 @@ import os
 import signal
 import threading
 import time
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -54,6 +54,9 @@ class TrainConfig:
   # and how many checkpoints to keep.
   checkpoint_every: int = 0
   keep: int = 2
+  # Give halfcheetah the MJX solver settings Brax uses for ant and humanoid
+  # (`envs.FAST_SOLVER`); False keeps Brax's own settings.
+  fast_solver: bool = True
   # What a non-finite loss or parameter of one seed does: "stop" the run, or "drop" the
   # seed (it trains on, unlogged and left out of the summary).
   nan_policy: str = "stop"
@@ -94,6 +97,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                      f"{cfg.checkpoint_every!r}")
   if not isinstance(cfg.keep, int) or cfg.keep <= 0:
     raise ValueError(f"keep must be a positive integer, got {cfg.keep!r}")
+  if not isinstance(cfg.fast_solver, bool):
+    raise ValueError(f"fast_solver must be True or False, got {cfg.fast_solver!r}")
   if cfg.nan_policy not in ("stop", "drop"):
     raise ValueError(f"nan_policy must be 'stop' or 'drop', got {cfg.nan_policy!r}")
   if cfg.num_envs > cfg.buffer_size:
@@ -128,95 +133,139 @@ def schedule(cfg: TrainConfig) -> Schedule:
 
 @struct.dataclass
 class TrainState:
-  """One seed's whole run; `make_train`'s functions see a leading seed axis on all of it."""
+  """Every run of a program: `runs = len(agent configs) * seeds`, ordered config-major.
 
-  agent: AgentState
+  Run `g * seeds + s` is seed `s` of agent config `g`. `agents[g]` holds config g's
+  seeds (leading axis `seeds`); every other field has a leading axis of all runs.
+  """
+
+  agents: tuple[AgentState, ...]
   replay: replay.ReplayState
-  env: envs.EnvState  # num_envs environments
+  env: envs.EnvState  # (runs, num_envs) environments
   key: jax.Array
   eval_key: jax.Array  # folded with the step at each evaluation; never used for training
 
 
 class Train(NamedTuple):
-  """Pure functions over seed-batched state; `jax.jit` them (the host loop does)."""
+  """Pure functions over the state of all runs; `jax.jit` them (the host loop does)."""
 
   init: Callable[[jax.Array], TrainState]  # seeds' keys -> state
-  # (state, metrics, first_step) -> (state, last update's metrics, {completed episodes'
-  # return sum and count, per-quantity finiteness flags})
+  # (state, metrics, first_step) -> (state, last update's metrics per agent config,
+  # {per run: completed episodes' return sum and count, per-quantity finiteness flags})
   chunk: Callable
-  evaluate: Callable[[TrainState, jax.Array], Metrics]  # (state, step) -> eval metrics
-  metrics_like: Callable[[], Metrics]  # zeros shaped as one chunk's update metrics
+  evaluate: Callable[[TrainState, jax.Array], Metrics]  # (state, step) -> per-run metrics
+  metrics_like: Callable[[], tuple[Metrics, ...]]  # zeros shaped as `chunk`'s metrics
 
 
-def make_train(agent_config: AgentConfig, config: TrainConfig) -> Train:
-  """Builds the seed-vmapped training functions of a run (validating both configs)."""
+def _as_tuple(agent_config: AgentConfig | Sequence[AgentConfig]) -> tuple[AgentConfig, ...]:
+  return (agent_config,) if isinstance(agent_config, AgentConfig) else tuple(agent_config)
+
+
+def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainConfig) -> Train:
+  """Builds the training functions of a run (validating both configs).
+
+  With several agent configs (e.g. sac and snac) every one trains `config.seeds` seeds in
+  the same program, from the same seed keys as when trained alone; the environments of all
+  runs step as one batch, and each config's updates are vmapped over its seeds.
+  """
   validate(config)
-  env = envs.make_env(config.env, config.episode_length)
-  preflight(config, env)
+  configs = _as_tuple(agent_config)
+  if not configs:
+    raise ValueError("make_train needs at least one agent config")
+  env = envs.make_env(config.env, config.episode_length, fast_solver=config.fast_solver)
+  preflight(config, env, len(configs))
   sched = schedule(config)
-  eval_env = envs.make_env(config.env, config.episode_length, auto_reset=False)
+  eval_env = envs.make_env(config.env, config.episode_length, auto_reset=False,
+                           fast_solver=config.fast_solver)
   obs_size, action_size = env.observation_size, env.action_size
-  agent = make_agent(agent_config, obs_size, action_size)
-  evaluate_one = make_evaluate(eval_env, agent.act, config.eval_episodes)
-  n, n_updates = config.num_envs, config.num_envs * config.utd
+  agents = [make_agent(c, obs_size, action_size) for c in configs]
+  seeds, n, n_updates = config.seeds, config.num_envs, config.num_envs * config.utd
+  groups = [slice(g * seeds, (g + 1) * seeds) for g in range(len(agents))]
+  runs = lambda tree, g: jax.tree.map(lambda x: x[groups[g]], tree)  # config g's runs
 
-  def init_one(key):
-    key_agent, key_env, key_train, key_eval = jax.random.split(key, 4)
+  def init(keys):
+    split = jax.vmap(lambda k: jax.random.split(k, 4))(keys)
+    key_agent, key_env, key_train, key_eval = (split[:, i] for i in range(4))
+    env_state = jax.vmap(lambda k: jax.vmap(env.reset)(jax.random.split(k, n)))(key_env)
+    tile = lambda tree: jax.tree.map(lambda x: jnp.concatenate([x] * len(agents)), tree)
     return TrainState(
-        agent=agent.init(key_agent),
-        replay=replay.init(config.buffer_size, obs_size, action_size),
-        env=jax.vmap(env.reset)(jax.random.split(key_env, n)),
-        key=key_train, eval_key=key_eval)
+        agents=tuple(jax.vmap(agent.init)(key_agent) for agent in agents),
+        replay=jax.vmap(lambda _: replay.init(config.buffer_size, obs_size, action_size))(
+            jnp.arange(seeds * len(agents))),
+        env=tile(env_state), key=tile(key_train), eval_key=tile(key_eval))
+
+  def act(agent_states, obs, keys, deterministic=False):
+    """Actions of every run, each from its own config's actor."""
+    return jnp.concatenate([
+        jax.vmap(lambda s, o, k: agent.act(s, o, k, deterministic=deterministic))(
+            state, obs[group], None if keys is None else keys[group])
+        for agent, state, group in zip(agents, agent_states, groups)])
+
+  evaluate_runs = make_evaluate(
+      eval_env, lambda agent_states, obs: act(agent_states, obs, None, True),
+      config.eval_episodes)
 
   def iteration(carry, step):
     state, last = carry
-    key, key_act, key_random, key_sample = jax.random.split(state.key, 4)
-    policy = agent.act(state.agent, state.env.obs, key_act)
-    uniform = jax.random.uniform(key_random, policy.shape, minval=-1.0, maxval=1.0)
+    split = jax.vmap(lambda k: jax.random.split(k, 4))(state.key)
+    key, key_act, key_random, key_sample = (split[:, i] for i in range(4))
+    policy = act(state.agents, state.env.obs, key_act)
+    uniform = jax.vmap(lambda k: jax.random.uniform(k, policy.shape[1:], minval=-1.0,
+                                                    maxval=1.0))(key_random)
     action = jnp.where(step < config.warmup, uniform, policy)
-    env_state, transition = jax.vmap(env.step)(state.env, action)
-    buffer = replay.add(state.replay, transition)
+    env_state, transition = env.step_batch(state.env, action)
+    buffer = jax.vmap(replay.add)(state.replay, transition)
 
-    def learn(agent_state):
-      batches = replay.sample_many(buffer, key_sample, n_updates, config.batch_size)
-      agent_state, metrics = jax.lax.scan(agent.update, agent_state, batches)
-      return agent_state, jax.tree.map(lambda m: m[-1], metrics)
+    def learn(agent_states):
+      batches = jax.vmap(lambda b, k: replay.sample_many(b, k, n_updates, config.batch_size))(
+          buffer, key_sample)
+      learned = []
+      for g, (agent, agent_state) in enumerate(zip(agents, agent_states)):
+        agent_state, metrics = jax.vmap(lambda s, b: jax.lax.scan(agent.update, s, b))(
+            agent_state, runs(batches, g))
+        learned.append((agent_state, jax.tree.map(lambda m: m[:, -1], metrics)))
+      return tuple(zip(*learned))
 
-    # `step` is shared by all seeds (not vmapped), so this stays a real branch.
-    agent_state, last = jax.lax.cond(step >= config.warmup, learn,
-                                     lambda a: (a, last), state.agent)
-    ended = env_state.episode_done
-    episodes = (jnp.sum(env_state.completed_return), jnp.sum(ended))
-    state = state.replace(agent=agent_state, replay=buffer, env=env_state, key=key)
+    # `step` is shared by all runs (not vmapped), so this stays a real branch.
+    agent_states, last = jax.lax.cond(step >= config.warmup, learn,
+                                      lambda a: (a, last), state.agents)
+    episodes = (jnp.sum(env_state.completed_return, -1), jnp.sum(env_state.episode_done, -1))
+    state = state.replace(agents=agent_states, replay=buffer, env=env_state, key=key)
     return (state, last), episodes
 
-  def chunk_one(state, last, first_step):
+  def finite(tree):
+    """Per run: every entry of every leaf is finite."""
+    flags = [jnp.all(jnp.isfinite(x).reshape(x.shape[0], -1), -1) for x in jax.tree.leaves(tree)]
+    return jnp.all(jnp.stack(flags), 0)
+
+  def chunk(state, last, first_step):
     steps = first_step + n * jnp.arange(sched.chunk_iterations, dtype=jnp.int32)
     (state, last), (returns, counts) = jax.lax.scan(iteration, (state, last), steps)
-    finite = lambda tree: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x))
-                                             for x in jax.tree.leaves(tree)]))
-    health = {f"params/{name}": finite(getattr(state.agent, name).params)
+    per_run = lambda f: jnp.concatenate([f(agent_state) for agent_state in state.agents])
+    health = {f"params/{name}": per_run(lambda s: finite(getattr(s, name).params))
               for name in ("actor", "critic", "target_critic")}
-    health |= {"env/obs": finite(state.env.obs), "train/episode_return": finite(returns),
-               "log_alpha": jnp.isfinite(state.agent.log_alpha)}
-    health |= {name: jnp.isfinite(value) for name, value in last.items()}
-    return state, last, {"return_sum": jnp.sum(returns), "count": jnp.sum(counts),
+    health["log_alpha"] = per_run(lambda s: jnp.isfinite(s.log_alpha))
+    health |= {"env/obs": finite(state.env.obs), "train/episode_return": finite(returns.T)}
+    for name in sorted(set().union(*last)):
+      health[name] = jnp.concatenate([
+          jnp.isfinite(m[name]) if name in m else jnp.ones((seeds,), bool) for m in last])
+    return state, last, {"return_sum": jnp.sum(returns, 0), "count": jnp.sum(counts, 0),
                          "finite": health}
 
   def evaluate(state, step):
-    return jax.vmap(lambda s: evaluate_one(s.agent, jax.random.fold_in(s.eval_key, step)))(
-        state)
+    return evaluate_runs(state.agents, jax.vmap(lambda k: jax.random.fold_in(k, step))(
+        state.eval_key))
 
   def metrics_like():
-    def first_update(key):
-      state = init_one(key)
-      return agent.update(state.agent, replay.sample(state.replay, key, config.batch_size))[1]
-    shapes = jax.eval_shape(first_update, jax.random.PRNGKey(0))
-    return jax.tree.map(lambda s: jnp.zeros((config.seeds,) + s.shape, s.dtype), shapes)
+    def first_update(agent):
+      agent_state = agent.init(jax.random.PRNGKey(0))
+      batch = replay.sample(replay.init(1, obs_size, action_size), jax.random.PRNGKey(0),
+                            config.batch_size)
+      return agent.update(agent_state, batch)[1]
+    return tuple(jax.tree.map(lambda s: jnp.zeros((seeds,) + s.shape, s.dtype),
+                              jax.eval_shape(lambda: first_update(agent))) for agent in agents)
 
-  return Train(init=jax.vmap(init_one),
-               chunk=jax.vmap(chunk_one, in_axes=(0, 0, None)),
-               evaluate=evaluate, metrics_like=metrics_like)
+  return Train(init=init, chunk=chunk, evaluate=evaluate, metrics_like=metrics_like)
 
 
 def seed_keys(config: TrainConfig) -> jax.Array:
@@ -232,19 +281,22 @@ def device_memory_bytes() -> int:
   return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
 
 
-def preflight(config: TrainConfig, env: envs.EpisodeEnv | None = None) -> None:
+def preflight(config: TrainConfig, env: envs.EpisodeEnv | None = None,
+              agent_configs: int = 1) -> None:
   """Validates the run and checks that its replay buffers fit the device; compiles nothing.
 
-  Raises a one-line ValueError otherwise. `env` saves building the task again.
+  Raises a one-line ValueError otherwise. `env` saves building the task again;
+  `agent_configs` is how many agent configs train `config.seeds` seeds each.
   """
   validate(config)
   env = env or envs.make_env(config.env, config.episode_length)
   per_seed = replay.nbytes(config.buffer_size, env.observation_size, env.action_size)
-  need, have = per_seed * config.seeds, device_memory_bytes()
+  runs = config.seeds * agent_configs
+  need, have = per_seed * runs, device_memory_bytes()
   if need > 0.8 * have:  # the rest of the run (networks, MJX, XLA workspace) needs room too
-    fits = int(0.8 * have / config.seeds / (per_seed / config.buffer_size))
+    fits = int(0.8 * have / runs / (per_seed / config.buffer_size))
     raise ValueError(
-        f"replay buffers need {need / 2**30:.1f} GiB ({config.seeds} seeds x "
+        f"replay buffers need {need / 2**30:.1f} GiB ({runs} runs x "
         f"{per_seed / 2**30:.2f} GiB) but {jax.devices()[0].device_kind} has "
         f"{have / 2**30:.1f} GiB; use --buffer-size {fits:,} or less, or fewer --seeds")
 
@@ -262,28 +314,36 @@ class Interrupted(Exception):
 
 
 class Run:
-  """A run in progress: compiled programs, seed-batched state and the host's counters.
+  """A run in progress: compiled programs, the state of all runs and the host's counters.
 
   Args:
-    agent_config: the agent, e.g. `preset("snac")`.
+    agent_config: the agent, e.g. `preset("snac")`, or several (e.g. sac and snac), each
+      trained on `config.seeds` seeds in the same program.
     config: the run.
     logger: receives `start(schedule, first_step)`, `log(step, metrics, active_seeds)` at
       every logging point, `note(message)` and `finish(summary)`; e.g.
-      `snac_jax.logging.RunLogger`.
-    checkpointer: a `checkpoint.Checkpointer`; with `resume`, the run continues from
-      its latest checkpoint.
+      `snac_jax.logging.RunLogger`. With several agent configs, one logger per config
+      (or None).
+    checkpointer: a `checkpoint.Checkpointer` of the whole program's state; with `resume`,
+      the run continues from its latest checkpoint.
   """
 
-  def __init__(self, agent_config: AgentConfig, config: TrainConfig, logger=None,
-               checkpointer=None, resume: bool = False):
+  def __init__(self, agent_config: AgentConfig | Sequence[AgentConfig], config: TrainConfig,
+               logger=None, checkpointer=None, resume: bool = False):
     self.start_time = time.perf_counter()
-    self.fns = make_train(agent_config, config)  # validates first, then checks memory
+    self.agent_configs = _as_tuple(agent_config)
+    self.fns = make_train(self.agent_configs, config)  # validates first, then checks memory
     self.config, self.sched = config, schedule(config)
-    self.logger, self.checkpointer = logger, checkpointer
+    groups = len(self.agent_configs)
+    loggers = logger if isinstance(logger, (list, tuple)) else [logger] * groups
+    if len(loggers) != groups:
+      raise ValueError(f"{len(loggers)} loggers for {groups} agent configs")
+    self.loggers, self.checkpointer = [lg for lg in loggers], checkpointer
+    self.runs = groups * config.seeds
 
     self.last = self.fns.metrics_like()
-    self.host = {"step": 0, "episode_sum": [0.0] * config.seeds,
-                 "episode_count": [0] * config.seeds, "train_s": 0.0, "eval_s": 0.0,
+    self.host = {"step": 0, "episode_sum": [0.0] * self.runs,
+                 "episode_count": [0] * self.runs, "train_s": 0.0, "eval_s": 0.0,
                  "dropped": [], "final_return": None}
     if resume:
       if checkpointer is None or checkpointer.latest_step() is None:
@@ -302,13 +362,20 @@ class Run:
         self.state, self.last, step0).compile()
     self.evaluate = jax.jit(self.fns.evaluate).lower(self.state, step0).compile()
     self.compile_s = time.perf_counter() - t
-    if logger is not None:
-      logger.start(self.sched, self.host["step"])
+    for lg in self._loggers():
+      lg.start(self.sched, self.host["step"])
+
+  def _loggers(self):
+    return [lg for lg in dict.fromkeys(self.loggers) if lg is not None]
+
+  def _seeds(self, g: int) -> range:
+    """Indices, among all runs, of agent config g's seeds."""
+    return range(g * self.config.seeds, (g + 1) * self.config.seeds)
 
   @property
   def active(self) -> list[int]:
-    """Indices of the seeds still reported (all but those dropped for NaN)."""
-    return [i for i in range(self.config.seeds) if i not in self.host["dropped"]]
+    """Indices of the runs still reported (all but those dropped for NaN)."""
+    return [i for i in range(self.runs) if i not in self.host["dropped"]]
 
   def save(self) -> None:
     """Checkpoints the current step (once: an interrupt right after a save adds none)."""
@@ -356,87 +423,110 @@ class Run:
     host["episode_sum"] = (np.asarray(host["episode_sum"]) + out["return_sum"]).tolist()
     host["episode_count"] = (np.asarray(host["episode_count"]) + out["count"]).tolist()
 
-    metrics = {}
+    per_run = {}  # metrics with one entry per run
+    updates = [{} for _ in self.agent_configs]
     if step % sched.log_every == 0 or step == sched.steps:
       if step - self.config.num_envs >= self.config.warmup:  # the last iteration learned
-        metrics |= jax.device_get(last)
+        updates = jax.device_get(last)
       count = np.asarray(host["episode_count"], np.float64)
       if count[self.active].min() > 0:
-        metrics["train/episode_return"] = np.asarray(host["episode_sum"]) / np.maximum(count, 1)
-        host["episode_sum"] = [0.0] * self.config.seeds
-        host["episode_count"] = [0] * self.config.seeds
+        per_run["train/episode_return"] = (np.asarray(host["episode_sum"])
+                                           / np.maximum(count, 1))
+        host["episode_sum"] = [0.0] * self.runs
+        host["episode_count"] = [0] * self.runs
     if step % sched.eval_every == 0 or step == sched.steps:
       t = time.perf_counter()
       evaluation = jax.device_get(self.evaluate(self.state, jnp.asarray(step, jnp.int32)))
       host["eval_s"] += time.perf_counter() - t
       host["final_return"] = np.asarray(evaluation["eval/return"]).tolist()
-      metrics |= evaluation
-    if self.logger is not None and metrics:
-      self.logger.log(step, metrics, self.active)
+      per_run |= evaluation
+    for g, logger in enumerate(self.loggers):
+      seeds = self._seeds(g)
+      metrics = dict(updates[g]) | {k: np.asarray(v)[seeds.start:seeds.stop]
+                                    for k, v in per_run.items()}
+      if logger is not None and metrics:
+        logger.log(step, metrics, [i - seeds.start for i in self.active if i in seeds])
     if (sched.checkpoint_every and step % sched.checkpoint_every == 0) or step == sched.steps:
       self.save()
 
   def _check_finite(self, finite: dict, step: int) -> None:
-    """Stops (or drops the seed) when any quantity of an active seed is not finite."""
+    """Stops (or drops the seed) when any quantity of an active run is not finite."""
     for i in self.active:
       rank = lambda name: (not name.startswith("params/"), not name.startswith("loss/"), name)
       bad = sorted((name for name, ok in finite.items() if not np.asarray(ok)[i]), key=rank)
       if not bad:
         continue
-      seed = self.config.seed + i
-      message = (f"seed {seed} (index {i}) became non-finite by step {step}: "
-                 f"{', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
+      g, index = divmod(i, self.config.seeds)
+      who = "" if len(self.agent_configs) == 1 else f"{self.agent_configs[g].algo} "
+      message = (f"{who}seed {self.config.seed + index} (index {index}) became non-finite "
+                 f"by step {step}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
       if self.config.nan_policy == "stop":
         kept = None if self.checkpointer is None else self.checkpointer.latest_step()
         raise NonFiniteError(f"{message}; last good checkpoint: step {kept}")
       self.host["dropped"].append(i)
-      if self.logger is not None:
-        self.logger.note(f"{message}; seed dropped")
+      if self.loggers[g] is not None:
+        self.loggers[g].note(f"{message}; seed dropped")
     if not self.active:
       raise NonFiniteError(f"every seed was dropped for non-finite values by step {step}")
 
+  def summaries(self) -> list[dict]:
+    """Per agent config: final evaluation return per seed (None if dropped), timings and
+    throughput (`env_steps_per_s_total` counts every run of the program)."""
+    steps, run_s = self.host["step"], self.host["train_s"] + self.host["eval_s"]
+    out = []
+    for g in range(len(self.agent_configs)):
+      active = [i for i in self._seeds(g) if i in self.active]
+      returns = np.asarray(self.host["final_return"], np.float64)[active]
+      out.append({
+          "final_return": [self.host["final_return"][i] if i in active else None
+                           for i in self._seeds(g)],
+          "seeds": [self.config.seed + i for i in range(self.config.seeds)],
+          "return_mean": float(returns.mean()) if active else None,
+          "return_std": float(returns.std()) if active else None,
+          "steps": steps,
+          "wall_clock_s": time.perf_counter() - self.start_time,
+          "compile_s": self.compile_s,
+          "train_s": self.host["train_s"],
+          "eval_s": self.host["eval_s"],
+          "env_steps_per_s_per_seed": steps / run_s,
+          "env_steps_per_s_total": steps * self.runs / run_s,
+          "train_env_steps_per_s_per_seed": steps / self.host["train_s"],
+          "device": jax.devices()[0].device_kind,
+      })
+    return out
+
   def summary(self) -> dict:
-    """Final evaluation return per seed (None if dropped), timings and throughput."""
-    active = self.active
-    returns = np.asarray(self.host["final_return"], np.float64)[active]
-    run_s = self.host["train_s"] + self.host["eval_s"]
-    steps = self.host["step"]
-    final = [self.host["final_return"][i] if i in active else None
-             for i in range(self.config.seeds)]
-    return {
-        "final_return": final,
-        "seeds": [self.config.seed + i for i in range(self.config.seeds)],
-        "return_mean": float(returns.mean()),
-        "return_std": float(returns.std()),
-        "steps": steps,
-        "wall_clock_s": time.perf_counter() - self.start_time,
-        "compile_s": self.compile_s,
-        "train_s": self.host["train_s"],
-        "eval_s": self.host["eval_s"],
-        "env_steps_per_s_per_seed": steps / run_s,
-        "env_steps_per_s_total": steps * self.config.seeds / run_s,
-        "train_env_steps_per_s_per_seed": steps / self.host["train_s"],
-        "device": jax.devices()[0].device_kind,
-    }
+    """The summary of a run of one agent config (see `summaries`)."""
+    if len(self.agent_configs) != 1:
+      raise ValueError("this run trains several agent configs: use summaries()")
+    return self.summaries()[0]
+
+  def finish(self) -> list[dict]:
+    """Hands each logger its config's summary; returns `summaries()`."""
+    summaries = self.summaries()
+    for logger, summary in zip(self.loggers, summaries):
+      if logger is not None:
+        logger.finish(summary)
+    return summaries
 
 
-def train(agent_config: AgentConfig, config: TrainConfig, logger=None,
-          checkpointer=None, resume: bool = False) -> dict:
-  """Runs `config.seeds` seeds of one agent to `config.steps`; returns the summary.
+def train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainConfig,
+          logger=None, checkpointer=None, resume: bool = False) -> dict | list[dict]:
+  """Runs `config.seeds` seeds of each agent config to `config.steps`, in one program.
 
   Args:
-    agent_config: the agent, e.g. `preset("snac")`.
+    agent_config: the agent, e.g. `preset("snac")`, or a sequence of them.
     config: the run.
-    logger: optional sink for metrics (see `Run`), e.g. `snac_jax.logging.RunLogger`.
+    logger: optional sink for metrics (see `Run`), e.g. `snac_jax.logging.RunLogger`;
+      one per agent config when there are several.
     checkpointer: optional `checkpoint.Checkpointer`.
     resume: continue from the checkpointer's latest checkpoint.
 
   Returns:
-    Summary dict: final evaluation return per seed, mean, std, timings, throughput.
+    Summary dict (a list of them, one per agent config, for a sequence): final
+    evaluation return per seed, mean, std, timings, throughput.
   """
   run = Run(agent_config, config, logger, checkpointer, resume)
   run.advance()
-  summary = run.summary()
-  if logger is not None:
-    logger.finish(summary)
-  return summary
+  summaries = run.finish()
+  return summaries[0] if isinstance(agent_config, AgentConfig) else summaries

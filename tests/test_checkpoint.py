@@ -35,7 +35,7 @@ def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
   resumed = Run(AGENT, TrainConfig(**TINY), second, Checkpointer(tmp_path), resume=True)
   assert resumed.host["step"] == 200
   resumed.advance()
-  assert int(resumed.state.agent.steps[0]) == int(run.state.agent.steps[0]) + 200 * 1
+  assert int(resumed.state.agents[0].steps[0]) == int(run.state.agents[0].steps[0]) + 200 * 1
   lines = first.lines + second.lines
   assert [s for s, _, _ in lines] == [s for s, _, _ in whole.lines] == [200, 400]
   for (_, a, _), (_, b, _) in zip(lines, whole.lines):
@@ -48,11 +48,11 @@ def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
 def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
   run = Run(AGENT, TrainConfig(**TINY), Recorder(), Checkpointer(tmp_path))
   run.advance(until=200)
-  poisoned = run.state.agent.actor.params["layer0"]["kernel"].at[1, 0, 0].set(jnp.nan)
-  run.state = run.state.replace(agent=run.state.agent.replace(
-      actor=run.state.agent.actor.replace(params={**run.state.agent.actor.params,
-                                                  "layer0": {**run.state.agent.actor.params[
-                                                      "layer0"], "kernel": poisoned}})))
+  poisoned = run.state.agents[0].actor.params["layer0"]["kernel"].at[1, 0, 0].set(jnp.nan)
+  run.state = run.state.replace(agents=(run.state.agents[0].replace(
+      actor=run.state.agents[0].actor.replace(params={**run.state.agents[0].actor.params,
+                                                  "layer0": {**run.state.agents[0].actor.params[
+                                                      "layer0"], "kernel": poisoned}})),))
   like = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), (run.state, run.last))
   with pytest.raises(NonFiniteError, match=r"seed 4 \(index 1\) became non-finite by step "
                      r"400: .*params/actor.*last good checkpoint: step 200"):
@@ -62,18 +62,18 @@ def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
   assert run.state is None  # donated to the step that went wrong
   (state, _), host = checkpointer.restore(like)
   assert host["step"] == 200
-  assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.agent.actor.params))
+  assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.agents[0].actor.params))
 
 
 def test_nan_policy_drop_goes_on_without_the_seed():
   log = Recorder()
   run = Run(AGENT, TrainConfig(**TINY | dict(nan_policy="drop")), log)
   run.advance(until=200)
-  params = run.state.agent.critic.params
+  params = run.state.agents[0].critic.params
   params = {**params, "layer1": {**params["layer1"],
                                  "bias": params["layer1"]["bias"].at[0].set(jnp.inf)}}
-  run.state = run.state.replace(agent=run.state.agent.replace(
-      critic=run.state.agent.critic.replace(params=params)))
+  run.state = run.state.replace(agents=(run.state.agents[0].replace(
+      critic=run.state.agents[0].critic.replace(params=params)),))
   run.advance()
   summary = run.summary()
   assert summary["final_return"][0] is None and summary["final_return"][1] is not None

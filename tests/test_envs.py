@@ -240,3 +240,29 @@ def test_step_leaves_its_input_intact():
   next_state, _ = env.step(state, jnp.ones(1))
   jax.tree.map(np.testing.assert_array_equal, state, before)
   assert next_state.inner.metrics["bonus"].dtype == jnp.float32
+
+
+def test_step_batch_equals_nested_vmap_and_skips_the_reset_when_nothing_ended():
+  env = envs.EpisodeEnv(_CounterEnv(), episode_length=3)
+  keys = jax.random.split(jax.random.PRNGKey(6), 6).reshape(2, 3, 2)
+  state = jax.vmap(jax.vmap(env.reset))(keys)
+  vmapped = jax.jit(jax.vmap(jax.vmap(env.step)))
+  batched = jax.jit(env.step_batch)
+  one, two = state, state
+  for t in range(7):  # episodes end at t = 2 and 5 (time limit): both branches are taken
+    action = jnp.full((2, 3, 1), 0.5 * t)
+    one, tr_one = vmapped(one, action)
+    two, tr_two = batched(two, action)
+    jax.tree.map(np.testing.assert_array_equal, (one, tr_one), (two, tr_two))
+  # The reset is a branch (cond) in step_batch; vmap(step) computes it every step.
+  branches = lambda f: str(jax.make_jaxpr(f)(state, action)).count("cond[")
+  assert branches(env.step_batch) == 1 and branches(jax.vmap(jax.vmap(env.step))) == 0
+
+
+def test_fast_solver_only_for_halfcheetah():
+  fast = envs.make_env("halfcheetah").env.sys.opt
+  brax_own = envs.make_env("halfcheetah", fast_solver=False).env.sys.opt
+  assert (fast.iterations, fast.ls_iterations) == (1, 4)
+  assert (brax_own.iterations, brax_own.ls_iterations) == (4, 50)
+  hopper = envs.make_env("hopper").env.sys.opt
+  assert (hopper.iterations, hopper.ls_iterations) == (4, 50)  # Brax's own, untouched

@@ -87,3 +87,13 @@ def test_learns_inverted_pendulum(name):
   summary = train(agent, config, log)
   print(name, summary)
   assert min(summary["final_return"]) >= 900, summary["final_return"]
+
+
+def test_two_agent_configs_in_one_program_equal_each_alone():
+  config = TrainConfig(**TINY | dict(seeds=1))  # the snac program is the test above's
+  sac = sj.preset("sac", width=16)
+  both = train([sac, TINY_AGENT], config)
+  for g, agent in enumerate((sac, TINY_AGENT)):
+    alone = train(agent, config)
+    assert alone["final_return"] == pytest.approx(both[g]["final_return"], rel=1e-5)
+  assert both[0]["final_return"] != both[1]["final_return"]
