@@ -1,0 +1,453 @@
+"""Speed of snac_jax against Brax's own SAC on MJX humanoid: one process, one device.
+
+  python benchmarks/throughput.py --out DIR                # every part (GPU: ~20 min)
+  python benchmarks/throughput.py --part ours --out DIR    # parts: update stages ours brax
+  python benchmarks/throughput.py --part brax --merge DIR/ours.json --out DIR
+  python benchmarks/throughput.py --quick --out DIR        # tiny CPU configuration (CI)
+
+Parts:
+  update   µs per `update` for 1, 5, 10 and 32 vmapped runs, sac and snac.
+  stages   where an iteration's time goes: environment step (three ways), replay buffer,
+           acting, and the physics step of each task (halfcheetah with either solver).
+  ours     the trainer's program at the paper protocol (num_envs=1, utd=1) and with
+           num_envs=16, for 1, 5, 10 (5 seeds x sac/snac) and 32 (16 x sac/snac) runs.
+  brax     Brax's SAC on the same task and settings, one seed. Brax trains seeds one after
+           another, so its time for N runs is N times one run's: every "Brax, N runs" figure
+           is derived from the one run, and the output says so.
+  halfcheetah  returns of SAC trained with Brax's halfcheetah solver and with the fast one.
+
+Each part writes DIR/<part>.json; the ratio table uses every part measured in this call
+or merged from an earlier call on the same card (--merge). `--quick` asserts no speed.
+"""
+
+import argparse
+import dataclasses
+import datetime
+import json
+import pathlib
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import snac_jax as sj
+from snac_jax import envs, replay
+from snac_jax.trainer import Run, TrainConfig, make_train, seed_keys
+
+PARTS = ("update", "stages", "ours", "brax", "halfcheetah")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+  env: str = "humanoid"
+  width: int = 256
+  batch_size: int = 256
+  buffer_size: int = 1_000_000
+  update_runs: tuple = (1, 5, 10, 32)
+  iterations: int = 200  # scan length of each stage and update timing
+  stage_runs: int = 10
+  solver_envs: tuple = ("humanoid", "halfcheetah", "hopper", "walker2d")
+  # (num_envs, runs): runs 1 and 5 are sac seeds; 10 and 32 are half sac, half snac.
+  ours: tuple = ((1, 1), (1, 5), (1, 10), (1, 32), (16, 1), (16, 5), (16, 10))
+  big_buffer_runs: int = 10  # more runs than this get `small_buffer_size` (device memory)
+  small_buffer_size: int = 500_000
+  chunk_steps: int = 1000  # environment steps per run per timed chunk (num_envs=1)
+  warmup: int | None = None  # None: one chunk of random actions before the timed chunks
+  episode_length: int = 1000
+  stage_num_envs: tuple = (1, 16)
+  timed_chunks: int = 2
+  brax_num_envs: tuple = (1, 16)
+  brax_epoch_steps: int = 1000  # environment steps per Brax training epoch (num_envs=1)
+  cheetah_steps: int = 30_000
+  cheetah_seeds: int = 3
+
+
+# The tests' tiny run (tests/helpers.py TINY, sac and snac): its program is in their cache.
+QUICK = Settings(env="inverted_pendulum", width=16, batch_size=32, buffer_size=1000,
+                 update_runs=(1, 2), iterations=10, stage_runs=2, solver_envs=(),
+                 ours=((2, 2),), big_buffer_runs=2, chunk_steps=200, warmup=100,
+                 episode_length=50, stage_num_envs=(1,), timed_chunks=1, brax_num_envs=(2,),
+                 brax_epoch_steps=40, cheetah_steps=0)
+
+
+def median_time(fn, *args, repeat: int = 3) -> float:
+  """Median wall seconds of `fn(*args)` after one warm-up call, waiting for the device."""
+  jax.block_until_ready(fn(*args))
+  times = []
+  for _ in range(repeat):
+    t = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    times.append(time.perf_counter() - t)
+  return statistics.median(times)
+
+
+def sizes(env_name: str) -> tuple[int, int]:
+  env = envs.make_env(env_name)
+  return env.observation_size, env.action_size
+
+
+def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
+  k = jax.random.split(key, 4)
+  return sj.Transition(
+      obs=jax.random.normal(k[0], (runs, batch_size, obs_size)),
+      action=jax.random.uniform(k[1], (runs, batch_size, action_size), minval=-1, maxval=1),
+      reward=jax.random.normal(k[2], (runs, batch_size)),
+      next_obs=jax.random.normal(k[3], (runs, batch_size, obs_size)),
+      done=jnp.zeros((runs, batch_size)))
+
+
+def agent_configs(runs: int, width: int) -> tuple[list, int]:
+  """sac seeds for one config; half sac, half snac (same seeds) for an even count > 1."""
+  if runs > 1 and runs % 2 == 0:
+    return [sj.preset("sac", width=width), sj.preset("snac", width=width)], runs // 2
+  return [sj.preset("sac", width=width)], runs
+
+
+# --- update -------------------------------------------------------------------------------
+
+
+def part_update(s: Settings) -> list[dict]:
+  obs_size, action_size = sizes(s.env)
+  rows = []
+  for algo in ("sac", "snac"):
+    agent = sj.make_agent(sj.preset(algo, width=s.width), obs_size, action_size)
+    for runs in s.update_runs:
+      states = jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(0), runs))
+      batch = random_batch(jax.random.PRNGKey(1), runs, s.batch_size, obs_size, action_size)
+      row = {"algo": algo, "runs": runs, "batch_size": s.batch_size, "width": s.width}
+      for label, keep_metrics in (("us_per_update", True), ("us_per_update_no_metrics", False)):
+        if not keep_metrics and runs != 10 and runs != max(s.update_runs):
+          continue
+
+        def many(states, batch, keep_metrics=keep_metrics):
+          def body(states, _):
+            states, metrics = jax.vmap(agent.update)(states, batch)
+            return states, metrics if keep_metrics else metrics["loss/critic"]
+          return jax.lax.scan(body, states, None, length=s.iterations)
+
+        t = time.perf_counter()
+        compiled = jax.jit(many).lower(states, batch).compile()
+        row[f"compile_s{'' if keep_metrics else '_no_metrics'}"] = time.perf_counter() - t
+        row[label] = median_time(compiled, states, batch) / s.iterations * 1e6
+      rows.append(row)
+      print(f"update {algo:4s} runs {runs:3d}: {row['us_per_update']:8.1f} µs"
+            + (f" ({row['us_per_update_no_metrics']:.1f} without metrics)"
+               if "us_per_update_no_metrics" in row else ""), flush=True)
+  return rows
+
+
+# --- stages -------------------------------------------------------------------------------
+
+
+def _scan_env(env, step_fn, runs, num_envs, iterations):
+  """Compiled scan of `iterations` steps of `runs x num_envs` envs under random actions."""
+  def many(states, key):
+    def body(carry, _):
+      states, key = carry
+      key, key_action = jax.random.split(key)
+      action = jax.random.uniform(key_action, (runs, num_envs, env.action_size), minval=-1,
+                                  maxval=1)
+      states, transition = step_fn(states, action)
+      return (states, key), jnp.sum(states.episode_done)
+    (states, _), ended = jax.lax.scan(body, (states, key), None, length=iterations)
+    return states, jnp.sum(ended)
+
+  keys = jax.random.split(jax.random.PRNGKey(0), runs * num_envs).reshape(runs, num_envs, -1)
+  states = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
+  t = time.perf_counter()
+  compiled = jax.jit(many).lower(states, jax.random.PRNGKey(1)).compile()
+  compile_s = time.perf_counter() - t
+  seconds = median_time(compiled, states, jax.random.PRNGKey(1))
+  episodes_ended = int(compiled(states, jax.random.PRNGKey(1))[1])
+  return {"us_per_step": seconds / iterations * 1e6, "compile_s": compile_s,
+          "episodes_ended": episodes_ended}
+
+
+def part_stages(s: Settings) -> list[dict]:
+  rows = []
+
+  def add(stage, runs, num_envs, result, **extra):
+    rows.append({"stage": stage, "runs": runs, "num_envs": num_envs} | result | extra)
+    print(f"stage {stage:46s} runs {runs:3d} x {num_envs:2d} envs: "
+          f"{result['us_per_step']:9.1f} µs  (compile {result['compile_s']:.0f} s)", flush=True)
+
+  runs = s.stage_runs
+  env = envs.make_env(s.env, s.episode_length)
+  physics = envs.make_env(s.env, s.episode_length, auto_reset=False)
+  add("env step, reset every step (vmap of step)", runs, 1,
+      _scan_env(env, jax.vmap(jax.vmap(env.step)), runs, 1, s.iterations))
+  add("env step, reset when an episode ended (step_batch)", runs, 1,
+      _scan_env(env, env.step_batch, runs, 1, s.iterations))
+  add("env step, physics only (no reset)", runs, 1,
+      _scan_env(physics, physics.step_batch, runs, 1, s.iterations))
+  for num_envs in s.stage_num_envs[1:]:
+    add("env step, reset when an episode ended (step_batch)", runs, num_envs,
+        _scan_env(env, env.step_batch, runs, num_envs, s.iterations))
+  for name in s.solver_envs:
+    for fast in ((True, False) if name in envs.FAST_SOLVER_ENVS else (True,)):
+      one = envs.make_env(name, auto_reset=False, fast_solver=fast)
+      add(f"{name} physics" + ("" if name not in envs.FAST_SOLVER_ENVS else
+                               " (fast solver)" if fast else " (Brax's solver)"), 1, 1,
+          _scan_env(one, one.step_batch, 1, 1, s.iterations), env=name, fast_solver=fast)
+
+  obs_size, action_size = env.observation_size, env.action_size
+  for num_envs in s.stage_num_envs:
+    buffers = jax.jit(jax.vmap(lambda _: replay.init(s.buffer_size, obs_size, action_size)))(
+        jnp.arange(runs))
+    batch = random_batch(jax.random.PRNGKey(2), runs, num_envs, obs_size, action_size)
+
+    def add_sample(buffers, key, num_envs=num_envs, batch=batch):
+      def body(carry, _):
+        buffers, key = carry
+        key, key_sample = jax.random.split(key)
+        buffers = jax.vmap(replay.add)(buffers, batch)
+        sample = jax.vmap(lambda b, k: replay.sample_many(b, k, num_envs, s.batch_size))(
+            buffers, jax.random.split(key_sample, runs))
+        return (buffers, key), jnp.sum(sample.reward)
+      return jax.lax.scan(body, (buffers, key), None, length=s.iterations)
+
+    t = time.perf_counter()
+    compiled = jax.jit(add_sample, donate_argnums=0).lower(buffers, jax.random.PRNGKey(3)
+                                                          ).compile()
+    compile_s = time.perf_counter() - t
+    (buffers, _), _ = compiled(buffers, jax.random.PRNGKey(3))
+    jax.block_until_ready(buffers)
+    t = time.perf_counter()
+    (buffers, _), _ = compiled(buffers, jax.random.PRNGKey(4))
+    jax.block_until_ready(buffers)
+    add(f"replay add {num_envs} + sample {num_envs} batches of {s.batch_size}", runs, num_envs,
+        {"us_per_step": (time.perf_counter() - t) / s.iterations * 1e6, "compile_s": compile_s},
+        buffer_size=s.buffer_size)
+    del buffers
+
+  agent = sj.make_agent(sj.preset("sac", width=s.width), obs_size, action_size)
+  states = jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(0), runs))
+  obs = jax.random.normal(jax.random.PRNGKey(5), (runs, 1, obs_size))
+
+  def act_many(states, key):
+    def body(key, _):
+      key, key_act = jax.random.split(key)
+      return key, jax.vmap(agent.act)(states, obs, jax.random.split(key_act, runs))
+    return jax.lax.scan(body, key, None, length=s.iterations)[1]
+
+  t = time.perf_counter()
+  compiled = jax.jit(act_many).lower(states, jax.random.PRNGKey(6)).compile()
+  compile_s = time.perf_counter() - t
+  add("act (sac actor, one observation per run)", runs, 1,
+      {"us_per_step": median_time(compiled, states, jax.random.PRNGKey(6)) / s.iterations
+       * 1e6, "compile_s": compile_s})
+  return rows
+
+
+# --- ours ---------------------------------------------------------------------------------
+
+
+def part_ours(s: Settings) -> list[dict]:
+  rows = []
+  for num_envs, runs in s.ours:
+    configs, seeds = agent_configs(runs, s.width)
+    chunk = -(-s.chunk_steps // num_envs) * num_envs
+    buffer_size = s.buffer_size if runs <= s.big_buffer_runs else s.small_buffer_size
+    warmup = chunk if s.warmup is None else s.warmup
+    cfg = TrainConfig(env=s.env, seeds=seeds, num_envs=num_envs, utd=1,
+                      batch_size=s.batch_size, buffer_size=buffer_size, warmup=warmup,
+                      log_every=chunk, eval_every=chunk, steps=chunk * (1 + s.timed_chunks),
+                      episode_length=s.episode_length)
+    with_eval = runs == 1  # time to first update, comparable with Brax's (which evaluates)
+    t0 = time.perf_counter()
+    fns = make_train(configs, cfg)
+    state = jax.jit(fns.init)(seed_keys(cfg))
+    last = fns.metrics_like()
+    step = jnp.asarray(0, jnp.int32)
+    compiled = jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(state, last, step).compile()
+    if with_eval:
+      jax.jit(fns.evaluate).lower(state, step).compile()
+    jax.block_until_ready(state)
+    first_update_s = time.perf_counter() - t0
+    state, last, out = compiled(state, last, step)  # warm-up chunk: random actions
+    jax.device_get(out)
+    times = []
+    for i in range(s.timed_chunks):
+      t = time.perf_counter()
+      state, last, out = compiled(state, last, jnp.asarray(chunk * (i + 1), jnp.int32))
+      out = jax.device_get(out)
+      times.append(time.perf_counter() - t)
+    per_run = chunk / statistics.median(times)
+    row = {"runs": runs, "num_envs": num_envs, "utd": 1,
+           "agents": [c.algo for c in configs], "seeds_per_agent": seeds,
+           "buffer_size": buffer_size, "chunk_steps": chunk,
+           "steps_per_s_per_run": per_run, "steps_per_s_total": per_run * runs,
+           "us_per_iteration": 1e6 * statistics.median(times) / (chunk // num_envs),
+           ("time_to_first_update_s" if with_eval else "compile_s"): first_update_s,
+           "finite": bool(all(np.all(v) for v in out["finite"].values()))}
+    rows.append(row)
+    print(f"ours runs {runs:3d} num_envs {num_envs:2d}: {per_run:8.1f} steps/s/run, "
+          f"{per_run * runs:9.1f} total, {row['us_per_iteration']:.0f} µs/iteration, "
+          f"{'first update' if with_eval else 'compile'} {first_update_s:.0f} s", flush=True)
+    del state, last, compiled
+  return rows
+
+
+# --- brax ---------------------------------------------------------------------------------
+
+
+def _shim_device_put_replicated():
+  """Brax 0.14's SAC calls `jax.device_put_replicated`, which current JAX removed."""
+  if hasattr(jax, "device_put_replicated"):
+    return
+
+  def device_put_replicated(x, devices):
+    mesh = jax.sharding.Mesh(np.array(devices), ("d",))
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("d"))
+    return jax.tree.map(lambda a: jax.device_put(jnp.stack([a] * len(devices)), sharding), x)
+
+  jax.device_put_replicated = device_put_replicated
+
+
+def part_brax(s: Settings) -> list[dict]:
+  from brax import envs as brax_envs
+  from brax.training.agents.sac import train as brax_sac
+  _shim_device_put_replicated()
+  rows = []
+  for num_envs in s.brax_num_envs:
+    epoch = -(-s.brax_epoch_steps // num_envs)  # actor steps per epoch
+    prefill = s.batch_size
+    calls = []
+    t0 = time.perf_counter()
+    brax_sac.train(
+        environment=brax_envs.get_environment(s.env, backend="mjx"),
+        num_timesteps=-(-prefill // num_envs) * num_envs + 2 * epoch * num_envs,
+        episode_length=1000, num_envs=num_envs, num_eval_envs=10, learning_rate=3e-4,
+        discounting=0.99, tau=0.005, batch_size=s.batch_size, num_evals=3,
+        min_replay_size=prefill, max_replay_size=s.buffer_size,
+        grad_updates_per_step=num_envs, deterministic_eval=True, seed=0,
+        network_factory=lambda *a, **k: brax_sac.sac_networks.make_sac_networks(
+            *a, hidden_layer_sizes=(s.width, s.width), **k),
+        progress_fn=lambda step, metrics: calls.append(
+            (time.perf_counter() - t0, step, jax.device_get(metrics))))
+    (t_init, _, _), (t_first, _, _), (t_second, _, m2) = calls
+    sps = float(m2["training/sps"])
+    epoch_s = epoch * num_envs / sps
+    eval_s = t_second - t_first - epoch_s
+    row = {"runs": 1, "num_envs": num_envs, "grad_updates_per_step": num_envs,
+           "batch_size": s.batch_size, "buffer_size": s.buffer_size,
+           "steps_per_s_per_run": sps, "epoch_env_steps": epoch * num_envs,
+           "eval_s": eval_s,
+           # The call up to the end of the first epoch, less that epoch's steady-state
+           # stepping and the initial evaluation's rollout (its compile stays in).
+           "time_to_first_update_s": t_first - epoch_s - eval_s,
+           "first_progress_s": t_init}
+    rows.append(row)
+    print(f"brax num_envs {num_envs:2d}: {sps:8.1f} steps/s (one run), time to first update "
+          f"{row['time_to_first_update_s']:.0f} s (derived)", flush=True)
+  return rows
+
+
+# --- halfcheetah --------------------------------------------------------------------------
+
+
+def part_halfcheetah(s: Settings) -> list[dict]:
+  rows = []
+  for fast in (False, True):
+    cfg = TrainConfig(env="halfcheetah", seeds=s.cheetah_seeds, num_envs=16,
+                      steps=s.cheetah_steps, warmup=5000, eval_every=s.cheetah_steps,
+                      log_every=s.cheetah_steps, buffer_size=s.buffer_size,
+                      batch_size=s.batch_size, fast_solver=fast)
+    summary = sj.train(sj.preset("sac", width=s.width), cfg)
+    rows.append({"fast_solver": fast, "steps": summary["steps"],
+                 "final_return": summary["final_return"],
+                 "return_mean": summary["return_mean"], "return_std": summary["return_std"],
+                 "train_steps_per_s_per_seed": summary["train_env_steps_per_s_per_seed"],
+                 "compile_s": summary["compile_s"]})
+    print(f"halfcheetah {'fast' if fast else 'brax'} solver: return "
+          f"{summary['return_mean']:.0f} ± {summary['return_std']:.0f} after "
+          f"{summary['steps']} steps, {summary['train_env_steps_per_s_per_seed']:.0f} "
+          f"steps/s/seed", flush=True)
+  return rows
+
+
+# --- report -------------------------------------------------------------------------------
+
+
+def ratios(results: dict) -> list[dict]:
+  """Ours over Brax at the same num_envs; Brax's N runs take N times one run (derived)."""
+  brax = {r["num_envs"]: r for r in results.get("brax", [])}
+  out = []
+  for r in results.get("ours", []):
+    b = brax.get(r["num_envs"])
+    if b is None:
+      continue
+    out.append({"num_envs": r["num_envs"], "runs": r["runs"],
+                "ours_total": r["steps_per_s_total"],
+                "brax_total_derived": b["steps_per_s_per_run"],
+                "speedup": r["steps_per_s_total"] / b["steps_per_s_per_run"],
+                "per_run_ratio": r["steps_per_s_per_run"] / b["steps_per_s_per_run"]})
+  return out
+
+
+def print_tables(results: dict) -> None:
+  if results.get("ours"):
+    print("\nTraining throughput, environment steps per second (train only, no evaluation)")
+    print(f"{'num_envs':>8} {'runs':>5} {'per run':>10} {'total':>10} {'µs/iter':>9}")
+    for r in results["ours"]:
+      print(f"{r['num_envs']:8d} {r['runs']:5d} {r['steps_per_s_per_run']:10.1f} "
+            f"{r['steps_per_s_total']:10.1f} {r['us_per_iteration']:9.0f}")
+  if results.get("brax"):
+    print("\nBrax SAC (one run; N runs take N times as long: derived, not measured)")
+    for r in results["brax"]:
+      print(f"num_envs {r['num_envs']:2d}: {r['steps_per_s_per_run']:8.1f} steps/s, time to "
+            f"first update {r['time_to_first_update_s']:.0f} s")
+  table = ratios(results)
+  if table:
+    print("\nOurs / Brax (same card; Brax's N-run time derived as N x one run)")
+    print(f"{'num_envs':>8} {'runs':>5} {'ours total':>11} {'brax total':>11} {'speedup':>8}")
+    for r in table:
+      print(f"{r['num_envs']:8d} {r['runs']:5d} {r['ours_total']:11.1f} "
+            f"{r['brax_total_derived']:11.1f} {r['speedup']:7.1f}x")
+
+
+def main(argv=None) -> dict:
+  p = argparse.ArgumentParser(description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--part", action="append", choices=PARTS,
+                 help="part to run (repeatable; default: all but halfcheetah)")
+  p.add_argument("--quick", action="store_true", help="tiny CPU configuration (CI)")
+  p.add_argument("--merge", action="append", default=[],
+                 help="JSON of an earlier call on the same card whose parts join the tables")
+  p.add_argument("--ours", help="only these (num_envs x runs) of the ours part, e.g. 1x10,16x10")
+  p.add_argument("--out", required=True, help="directory for the JSON files")
+  args = p.parse_args(argv)
+  settings = QUICK if args.quick else Settings()
+  if args.ours:
+    chosen = tuple(tuple(int(x) for x in item.split("x")) for item in args.ours.split(","))
+    settings = dataclasses.replace(settings, ours=chosen)
+  parts = args.part or [part for part in PARTS if part != "halfcheetah"]
+  if args.quick and "halfcheetah" in parts:
+    p.error("--quick has no halfcheetah part")
+  out = pathlib.Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  device = jax.devices()[0].device_kind
+  results = {}
+  for path in args.merge:
+    earlier = json.loads(pathlib.Path(path).read_text())
+    if earlier["device"] != device:
+      p.error(f"{path} was measured on {earlier['device']}, not {device}")
+    results |= earlier["results"]
+  header = {"device": device, "jax": jax.__version__, "quick": args.quick,
+            "date": datetime.date.today().isoformat(), "command": " ".join(sys.argv),
+            "settings": dataclasses.asdict(settings)}
+  for part in parts:
+    results[part] = globals()[f"part_{part}"](settings)
+    (out / f"{part}.json").write_text(json.dumps(header | {"results": {part: results[part]}},
+                                                 indent=1))
+  summary = header | {"results": results, "ratios": ratios(results)}
+  (out / "throughput.json").write_text(json.dumps(summary, indent=1))
+  print_tables(results)
+  return summary
+
+
+if __name__ == "__main__":
+  main()

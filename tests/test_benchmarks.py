@@ -1,0 +1,33 @@
+"""benchmarks/throughput.py --quick runs every part end to end (it asserts no speed)."""
+
+import importlib.util
+import json
+import math
+import pathlib
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_throughput_quick_runs_every_part(tmp_path):
+  spec = importlib.util.spec_from_file_location("throughput", ROOT / "benchmarks" /
+                                                "throughput.py")
+  throughput = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(throughput)
+  summary = throughput.main(["--quick", "--out", str(tmp_path)])
+  saved = json.loads((tmp_path / "throughput.json").read_text())
+  assert saved["results"].keys() == {"update", "stages", "ours", "brax"}
+  assert {(r["algo"], r["runs"]) for r in saved["results"]["update"]} == {
+      ("sac", 1), ("sac", 2), ("snac", 1), ("snac", 2)}
+  positive = lambda x: isinstance(x, float) and math.isfinite(x) and x > 0
+  assert all(positive(r["us_per_update"]) for r in saved["results"]["update"])
+  assert all(positive(r["us_per_step"]) for r in saved["results"]["stages"])
+  (ours,) = saved["results"]["ours"]
+  assert ours["agents"] == ["sac", "snac"] and ours["finite"]
+  assert positive(ours["steps_per_s_total"])
+  (brax,) = saved["results"]["brax"]
+  assert positive(brax["steps_per_s_per_run"]) and positive(brax["time_to_first_update_s"])
+  (ratio,) = saved["ratios"]
+  assert ratio["speedup"] == ours["steps_per_s_total"] / brax["steps_per_s_per_run"]
+  assert summary["ratios"] == saved["ratios"]
+  for part in ("update", "stages", "ours", "brax"):
+    assert json.loads((tmp_path / f"{part}.json").read_text())["results"].keys() == {part}
