@@ -35,7 +35,7 @@ import numpy as np
 
 import snac_jax as sj
 from snac_jax import envs, replay
-from snac_jax.trainer import Run, TrainConfig, make_train, seed_keys
+from snac_jax.trainer import TrainConfig, compile_programs, make_train, seed_keys
 
 PARTS = ("update", "stages", "ours", "brax", "halfcheetah")
 
@@ -99,11 +99,11 @@ def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
       done=jnp.zeros((runs, batch_size)))
 
 
-def agent_configs(runs: int, width: int) -> tuple[list, int]:
-  """sac seeds for one config; half sac, half snac (same seeds) for an even count > 1."""
+def agent_presets(runs: int) -> tuple[list[str], int]:
+  """Presets and seeds each: sac alone for 1 or 5 runs, else half sac, half snac."""
   if runs > 1 and runs % 2 == 0:
-    return [sj.preset("sac", width=width), sj.preset("snac", width=width)], runs // 2
-  return [sj.preset("sac", width=width)], runs
+    return ["sac", "snac"], runs // 2
+  return ["sac"], runs
 
 
 # --- update -------------------------------------------------------------------------------
@@ -248,7 +248,8 @@ def part_stages(s: Settings) -> list[dict]:
 def part_ours(s: Settings) -> list[dict]:
   rows = []
   for num_envs, runs in s.ours:
-    configs, seeds = agent_configs(runs, s.width)
+    names, seeds = agent_presets(runs)
+    configs = [sj.preset(name, width=s.width) for name in names]
     chunk = -(-s.chunk_steps // num_envs) * num_envs
     buffer_size = s.buffer_size if runs <= s.big_buffer_runs else s.small_buffer_size
     warmup = chunk if s.warmup is None else s.warmup
@@ -262,9 +263,10 @@ def part_ours(s: Settings) -> list[dict]:
     state = jax.jit(fns.init)(seed_keys(cfg))
     last = fns.metrics_like()
     step = jnp.asarray(0, jnp.int32)
-    compiled = jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(state, last, step).compile()
-    if with_eval:
-      jax.jit(fns.evaluate).lower(state, step).compile()
+    if with_eval:  # as `Run` does
+      compiled, _ = compile_programs(fns, state, last)
+    else:
+      compiled = jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(state, last, step).compile()
     jax.block_until_ready(state)
     first_update_s = time.perf_counter() - t0
     state, last, out = compiled(state, last, step)  # warm-up chunk: random actions
@@ -277,7 +279,7 @@ def part_ours(s: Settings) -> list[dict]:
       times.append(time.perf_counter() - t)
     per_run = chunk / statistics.median(times)
     row = {"runs": runs, "num_envs": num_envs, "utd": 1,
-           "agents": [c.algo for c in configs], "seeds_per_agent": seeds,
+           "agents": names, "seeds_per_agent": seeds,
            "buffer_size": buffer_size, "chunk_steps": chunk,
            "steps_per_s_per_run": per_run, "steps_per_s_total": per_run * runs,
            "us_per_iteration": 1e6 * statistics.median(times) / (chunk // num_envs),

@@ -4,6 +4,7 @@
 seed axis; `train` is the host loop around them, which sees only chunk boundaries.
 """
 
+import concurrent.futures
 import dataclasses
 import os
 import signal
@@ -301,6 +302,20 @@ def preflight(config: TrainConfig, env: envs.EpisodeEnv | None = None,
         f"{have / 2**30:.1f} GiB; use --buffer-size {fits:,} or less, or fewer --seeds")
 
 
+def compile_programs(fns: Train, state: TrainState, last) -> tuple[Callable, Callable]:
+  """The compiled chunk (donating state and metrics) and evaluation programs.
+
+  XLA compiles the two at the same time, in two threads (compilation releases the GIL):
+  both hold the MJX step, and the evaluation's compile hides behind the chunk's.
+  """
+  step = jnp.asarray(0, jnp.int32)
+  with concurrent.futures.ThreadPoolExecutor(2) as pool:
+    chunk = pool.submit(lambda: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
+        state, last, step).compile())
+    evaluate = pool.submit(lambda: jax.jit(fns.evaluate).lower(state, step).compile())
+    return chunk.result(), evaluate.result()
+
+
 class NonFiniteError(RuntimeError):
   """A seed's loss or parameters became NaN/Inf; the last good checkpoint is intact."""
 
@@ -356,11 +371,8 @@ class Run:
     else:
       self.state = jax.jit(self.fns.init)(seed_keys(config))
 
-    step0 = jnp.asarray(0, jnp.int32)
     t = time.perf_counter()
-    self.chunk = jax.jit(self.fns.chunk, donate_argnums=(0, 1)).lower(
-        self.state, self.last, step0).compile()
-    self.evaluate = jax.jit(self.fns.evaluate).lower(self.state, step0).compile()
+    self.chunk, self.evaluate = compile_programs(self.fns, self.state, self.last)
     self.compile_s = time.perf_counter() - t
     for lg in self._loggers():
       lg.start(self.sched, self.host["step"])
@@ -457,7 +469,7 @@ class Run:
       if not bad:
         continue
       g, index = divmod(i, self.config.seeds)
-      who = "" if len(self.agent_configs) == 1 else f"{self.agent_configs[g].algo} "
+      who = "" if len(self.agent_configs) == 1 else f"agent config {g}, "
       message = (f"{who}seed {self.config.seed + index} (index {index}) became non-finite "
                  f"by step {step}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
       if self.config.nan_policy == "stop":

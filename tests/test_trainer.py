@@ -91,9 +91,19 @@ def test_learns_inverted_pendulum(name):
 
 def test_two_agent_configs_in_one_program_equal_each_alone():
   config = TrainConfig(**TINY | dict(seeds=1))  # the snac program is the test above's
-  sac = sj.preset("sac", width=16)
-  both = train([sac, TINY_AGENT], config)
-  for g, agent in enumerate((sac, TINY_AGENT)):
-    alone = train(agent, config)
-    assert alone["final_return"] == pytest.approx(both[g]["final_return"], rel=1e-5)
-  assert both[0]["final_return"] != both[1]["final_return"]
+  agents = (sj.preset("sac", width=16), TINY_AGENT)
+  together = [Recorder(), Recorder()]
+  summaries = train(list(agents), config, together)
+  for agent, both, summary in zip(agents, together, summaries):
+    alone = Recorder()
+    train(agent, config, alone)
+    assert [s for s, _, _ in alone.lines] == [s for s, _, _ in both.lines]
+    for (_, m_alone, _), (_, m_both, _) in zip(alone.lines, both.lines):
+      assert set(m_alone) == set(m_both)
+      for k in m_alone:
+        np.testing.assert_allclose(m_alone[k], m_both[k], rtol=2e-4, atol=1e-5, err_msg=k)
+    assert alone.summary["final_return"] == pytest.approx(summary["final_return"], rel=1e-4)
+  sac_loss, snac_loss = (r.lines[-1][1]["loss/critic"] for r in together)
+  assert not np.allclose(sac_loss, snac_loss)
+  assert any(k.startswith("sigma/") for k in together[1].lines[-1][1])
+  assert not any(k.startswith("sigma/") for k in together[0].lines[-1][1])
