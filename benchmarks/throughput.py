@@ -28,6 +28,7 @@ import pathlib
 import statistics
 import sys
 import time
+from typing import Iterator
 
 import jax
 import jax.numpy as jnp
@@ -67,8 +68,8 @@ class Settings:
 
 # The tests' tiny run (tests/helpers.py TINY, sac and snac): its program is in their cache.
 QUICK = Settings(env="inverted_pendulum", width=16, batch_size=32, buffer_size=1000,
-                 update_runs=(1, 2), iterations=10, stage_runs=2, solver_envs=(),
-                 ours=((2, 2),), big_buffer_runs=2, chunk_steps=200, warmup=100,
+                 update_runs=(2,), iterations=10, stage_runs=2, solver_envs=(),
+                 ours=((2, 4),), big_buffer_runs=4, chunk_steps=200, warmup=100,
                  episode_length=50, stage_num_envs=(1,), timed_chunks=1, brax_num_envs=(2,),
                  brax_epoch_steps=40, cheetah_steps=0)
 
@@ -109,9 +110,8 @@ def agent_presets(runs: int) -> tuple[list[str], int]:
 # --- update -------------------------------------------------------------------------------
 
 
-def part_update(s: Settings) -> list[dict]:
+def part_update(s: Settings) -> Iterator[dict]:
   obs_size, action_size = sizes(s.env)
-  rows = []
   for algo in ("sac", "snac"):
     agent = sj.make_agent(sj.preset(algo, width=s.width), obs_size, action_size)
     for runs in s.update_runs:
@@ -132,11 +132,10 @@ def part_update(s: Settings) -> list[dict]:
         compiled = jax.jit(many).lower(states, batch).compile()
         row[f"compile_s{'' if keep_metrics else '_no_metrics'}"] = time.perf_counter() - t
         row[label] = median_time(compiled, states, batch) / s.iterations * 1e6
-      rows.append(row)
+      yield row
       print(f"update {algo:4s} runs {runs:3d}: {row['us_per_update']:8.1f} µs"
             + (f" ({row['us_per_update_no_metrics']:.1f} without metrics)"
                if "us_per_update_no_metrics" in row else ""), flush=True)
-  return rows
 
 
 # --- stages -------------------------------------------------------------------------------
@@ -166,32 +165,33 @@ def _scan_env(env, step_fn, runs, num_envs, iterations):
           "episodes_ended": episodes_ended}
 
 
-def part_stages(s: Settings) -> list[dict]:
-  rows = []
+def part_stages(s: Settings) -> Iterator[dict]:
 
   def add(stage, runs, num_envs, result, **extra):
-    rows.append({"stage": stage, "runs": runs, "num_envs": num_envs} | result | extra)
+    row = {"stage": stage, "runs": runs, "num_envs": num_envs} | result | extra
     print(f"stage {stage:46s} runs {runs:3d} x {num_envs:2d} envs: "
           f"{result['us_per_step']:9.1f} µs  (compile {result['compile_s']:.0f} s)", flush=True)
+    return row
 
   runs = s.stage_runs
   env = envs.make_env(s.env, s.episode_length)
   physics = envs.make_env(s.env, s.episode_length, auto_reset=False)
-  add("env step, reset every step (vmap of step)", runs, 1,
-      _scan_env(env, jax.vmap(jax.vmap(env.step)), runs, 1, s.iterations))
-  add("env step, reset when an episode ended (step_batch)", runs, 1,
-      _scan_env(env, env.step_batch, runs, 1, s.iterations))
-  add("env step, physics only (no reset)", runs, 1,
-      _scan_env(physics, physics.step_batch, runs, 1, s.iterations))
+  yield add("env step, reset every step (vmap of step)", runs, 1,
+            _scan_env(env, jax.vmap(jax.vmap(env.step)), runs, 1, s.iterations))
+  yield add("env step, reset when an episode ended (step_batch)", runs, 1,
+            _scan_env(env, env.step_batch, runs, 1, s.iterations))
+  yield add("env step, physics only (no reset)", runs, 1,
+            _scan_env(physics, physics.step_batch, runs, 1, s.iterations))
   for num_envs in s.stage_num_envs[1:]:
-    add("env step, reset when an episode ended (step_batch)", runs, num_envs,
-        _scan_env(env, env.step_batch, runs, num_envs, s.iterations))
+    yield add("env step, reset when an episode ended (step_batch)", runs, num_envs,
+              _scan_env(env, env.step_batch, runs, num_envs, s.iterations))
   for name in s.solver_envs:
     for fast in ((True, False) if name in envs.FAST_SOLVER_ENVS else (True,)):
       one = envs.make_env(name, auto_reset=False, fast_solver=fast)
-      add(f"{name} physics" + ("" if name not in envs.FAST_SOLVER_ENVS else
-                               " (fast solver)" if fast else " (Brax's solver)"), 1, 1,
-          _scan_env(one, one.step_batch, 1, 1, s.iterations), env=name, fast_solver=fast)
+      label = ("" if name not in envs.FAST_SOLVER_ENVS else
+               " (fast solver)" if fast else " (Brax's solver)")
+      yield add(f"{name} physics{label}", 1, 1,
+                _scan_env(one, one.step_batch, 1, 1, s.iterations), env=name, fast_solver=fast)
 
   obs_size, action_size = env.observation_size, env.action_size
   for num_envs in s.stage_num_envs:
@@ -218,9 +218,10 @@ def part_stages(s: Settings) -> list[dict]:
     t = time.perf_counter()
     (buffers, _), _ = compiled(buffers, jax.random.PRNGKey(4))
     jax.block_until_ready(buffers)
-    add(f"replay add {num_envs} + sample {num_envs} batches of {s.batch_size}", runs, num_envs,
-        {"us_per_step": (time.perf_counter() - t) / s.iterations * 1e6, "compile_s": compile_s},
-        buffer_size=s.buffer_size)
+    seconds = time.perf_counter() - t
+    yield add(f"replay add {num_envs} + sample {num_envs} batches of {s.batch_size}", runs,
+              num_envs, {"us_per_step": seconds / s.iterations * 1e6, "compile_s": compile_s},
+              buffer_size=s.buffer_size)
     del buffers
 
   agent = sj.make_agent(sj.preset("sac", width=s.width), obs_size, action_size)
@@ -236,17 +237,15 @@ def part_stages(s: Settings) -> list[dict]:
   t = time.perf_counter()
   compiled = jax.jit(act_many).lower(states, jax.random.PRNGKey(6)).compile()
   compile_s = time.perf_counter() - t
-  add("act (sac actor, one observation per run)", runs, 1,
-      {"us_per_step": median_time(compiled, states, jax.random.PRNGKey(6)) / s.iterations
-       * 1e6, "compile_s": compile_s})
-  return rows
+  seconds = median_time(compiled, states, jax.random.PRNGKey(6))
+  yield add("act (sac actor, one observation per run)", runs, 1,
+            {"us_per_step": seconds / s.iterations * 1e6, "compile_s": compile_s})
 
 
 # --- ours ---------------------------------------------------------------------------------
 
 
-def part_ours(s: Settings) -> list[dict]:
-  rows = []
+def part_ours(s: Settings) -> Iterator[dict]:
   for num_envs, runs in s.ours:
     names, seeds = agent_presets(runs)
     configs = [sj.preset(name, width=s.width) for name in names]
@@ -285,12 +284,11 @@ def part_ours(s: Settings) -> list[dict]:
            "us_per_iteration": 1e6 * statistics.median(times) / (chunk // num_envs),
            ("time_to_first_update_s" if with_eval else "compile_s"): first_update_s,
            "finite": bool(all(np.all(v) for v in out["finite"].values()))}
-    rows.append(row)
+    yield row
     print(f"ours runs {runs:3d} num_envs {num_envs:2d}: {per_run:8.1f} steps/s/run, "
           f"{per_run * runs:9.1f} total, {row['us_per_iteration']:.0f} µs/iteration, "
           f"{'first update' if with_eval else 'compile'} {first_update_s:.0f} s", flush=True)
     del state, last, compiled
-  return rows
 
 
 # --- brax ---------------------------------------------------------------------------------
@@ -309,11 +307,10 @@ def _shim_device_put_replicated():
   jax.device_put_replicated = device_put_replicated
 
 
-def part_brax(s: Settings) -> list[dict]:
+def part_brax(s: Settings) -> Iterator[dict]:
   from brax import envs as brax_envs
   from brax.training.agents.sac import train as brax_sac
   _shim_device_put_replicated()
-  rows = []
   for num_envs in s.brax_num_envs:
     epoch = -(-s.brax_epoch_steps // num_envs)  # actor steps per epoch
     prefill = s.batch_size
@@ -342,24 +339,22 @@ def part_brax(s: Settings) -> list[dict]:
            # stepping and the initial evaluation's rollout (its compile stays in).
            "time_to_first_update_s": t_first - epoch_s - eval_s,
            "first_progress_s": t_init}
-    rows.append(row)
+    yield row
     print(f"brax num_envs {num_envs:2d}: {sps:8.1f} steps/s (one run), time to first update "
           f"{row['time_to_first_update_s']:.0f} s (derived)", flush=True)
-  return rows
 
 
 # --- halfcheetah --------------------------------------------------------------------------
 
 
-def part_halfcheetah(s: Settings) -> list[dict]:
-  rows = []
+def part_halfcheetah(s: Settings) -> Iterator[dict]:
   for fast in (False, True):
     cfg = TrainConfig(env="halfcheetah", seeds=s.cheetah_seeds, num_envs=16,
                       steps=s.cheetah_steps, warmup=5000, eval_every=s.cheetah_steps,
                       log_every=s.cheetah_steps, buffer_size=s.buffer_size,
                       batch_size=s.batch_size, fast_solver=fast)
     summary = sj.train(sj.preset("sac", width=s.width), cfg)
-    rows.append({"fast_solver": fast, "steps": summary["steps"],
+    yield ({"fast_solver": fast, "steps": summary["steps"],
                  "final_return": summary["final_return"],
                  "return_mean": summary["return_mean"], "return_std": summary["return_std"],
                  "train_steps_per_s_per_seed": summary["train_env_steps_per_s_per_seed"],
@@ -368,13 +363,12 @@ def part_halfcheetah(s: Settings) -> list[dict]:
           f"{summary['return_mean']:.0f} ± {summary['return_std']:.0f} after "
           f"{summary['steps']} steps, {summary['train_env_steps_per_s_per_seed']:.0f} "
           f"steps/s/seed", flush=True)
-  return rows
 
 
 # --- report -------------------------------------------------------------------------------
 
 
-def ratios(results: dict) -> list[dict]:
+def ratios(results: dict) -> Iterator[dict]:
   """Ours over Brax at the same num_envs; Brax's N runs take N times one run (derived)."""
   brax = {r["num_envs"]: r for r in results.get("brax", [])}
   out = []
@@ -442,9 +436,11 @@ def main(argv=None) -> dict:
             "date": datetime.date.today().isoformat(), "command": " ".join(sys.argv),
             "settings": dataclasses.asdict(settings)}
   for part in parts:
-    results[part] = globals()[f"part_{part}"](settings)
-    (out / f"{part}.json").write_text(json.dumps(header | {"results": {part: results[part]}},
-                                                 indent=1))
+    results[part] = []
+    for row in globals()[f"part_{part}"](settings):  # written row by row: a cut run keeps some
+      results[part].append(row)
+      (out / f"{part}.json").write_text(json.dumps(header | {"results": {part: results[part]}},
+                                                   indent=1))
   summary = header | {"results": results, "ratios": ratios(results)}
   (out / "throughput.json").write_text(json.dumps(summary, indent=1))
   print_tables(results)

@@ -66,6 +66,9 @@ def parse(argv):
   p.add_argument("--out", help=f"parent directory of the run directories {d('out')}")
   p.add_argument("--resume", metavar="RUN_DIR", help="continue this run directory to "
                  "--steps (its own, or a larger one given here)")
+  p.add_argument("--brax-solver", action="store_true", help="keep Brax's own MJX solver "
+                 "settings for halfcheetah (default: the cheaper ones Brax uses for ant and "
+                 "humanoid)")
   p.add_argument("--no-progress", action="store_true", help="no progress bar")
   return p.parse_args(argv)
 
@@ -84,7 +87,8 @@ def new_runs(args):
   flags = DEFAULTS | given
   if flags["eval_every"] is None:
     flags["eval_every"] = PAPER_EVAL_EVERY if flags["num_envs"] == 1 else FAST_EVAL_EVERY
-  train_config = TrainConfig(**{k: flags[k] for k in TRAIN_FLAGS})
+  train_config = TrainConfig(**{k: flags[k] for k in TRAIN_FLAGS},
+                             fast_solver=not args.brax_solver)
   names = split_algos(flags["algo"])
   if not names or len(set(names)) != len(names):
     raise ValueError(f"--algo must name distinct presets, got {flags['algo']!r}")
@@ -129,6 +133,9 @@ def resumed_run(args):
                      f"{config['agent']['width']}")
   if args.out is not None:
     raise ValueError("--out cannot be combined with --resume (the run stays where it is)")
+  saved.setdefault("fast_solver", False)  # runs from before the option had Brax's solver
+  if args.brax_solver and saved["fast_solver"]:
+    raise ValueError("--brax-solver conflicts with the run's solver settings (the fast ones)")
   changes = {k: getattr(args, k) for k in RESUMABLE if getattr(args, k) is not None}
   train_config = TrainConfig(**(saved | changes))
   preflight(train_config)

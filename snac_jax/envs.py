@@ -213,7 +213,8 @@ def _keep_reset_where_ended(state: EnvState, fresh: brax_envs.State) -> EnvState
 # Brax's own MJX settings for ant and humanoid (Newton, one solver iteration,
 # four line-search steps, no implicit Euler damping), which Brax leaves out for
 # halfcheetah: there the XML's 4 iterations and MuJoCo's 50 line-search steps
-# make an MJX step about six times a humanoid step.
+# apply: issue 5 measured ~10 ms per step at batch 1 on an H100 against
+# humanoid's ~1.7 ms; on a CPU with 4 envs they cost twice the fast settings.
 FAST_SOLVER = {
     "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
     "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP,

@@ -1,4 +1,8 @@
-"""benchmarks/throughput.py --quick runs every part end to end (it asserts no speed)."""
+"""benchmarks/throughput.py --quick runs every part end to end (it asserts no speed).
+
+Its trainer program is the tests' tiny sac+snac run (tests/helpers.py), so the compilation
+cache serves one of the two.
+"""
 
 import importlib.util
 import json
@@ -17,12 +21,12 @@ def test_throughput_quick_runs_every_part(tmp_path):
   saved = json.loads((tmp_path / "throughput.json").read_text())
   assert saved["results"].keys() == {"update", "stages", "ours", "brax"}
   assert {(r["algo"], r["runs"]) for r in saved["results"]["update"]} == {
-      ("sac", 1), ("sac", 2), ("snac", 1), ("snac", 2)}
+      ("sac", 2), ("snac", 2)}
   positive = lambda x: isinstance(x, float) and math.isfinite(x) and x > 0
   assert all(positive(r["us_per_update"]) for r in saved["results"]["update"])
   assert all(positive(r["us_per_step"]) for r in saved["results"]["stages"])
   (ours,) = saved["results"]["ours"]
-  assert ours["agents"] == ["sac", "snac"] and ours["finite"]
+  assert ours["agents"] == ["sac", "snac"] and ours["seeds_per_agent"] == 2 and ours["finite"]
   assert positive(ours["steps_per_s_total"])
   (brax,) = saved["results"]["brax"]
   assert positive(brax["steps_per_s_per_run"]) and positive(brax["time_to_first_update_s"])

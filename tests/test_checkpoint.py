@@ -161,6 +161,7 @@ def test_resume_with_conflicting_flags_is_refused(tmp_path):
   before = (run_dir / "config.json").read_text()
   for flags, message in ((["--seeds", "5"], "--seeds 5 conflicts with the run's 2"),
                          (["--algo", "sac"], "--algo sac conflicts"),
+                         (["--brax-solver"], "--brax-solver conflicts"),
                          (["--steps", "300"], "nothing to resume")):
     code, err = cli("--resume", str(run_dir), *flags)
     assert code == 2 and message in err, err

@@ -37,21 +37,28 @@ def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
   assert not np.any(done[:-1][continues])
 
 
-def test_two_vmapped_seeds_equal_two_single_seed_runs():
-  both = Recorder()
-  train(TINY_AGENT, TrainConfig(**TINY), both)
-  for i, seed in enumerate((3, 4)):
-    one = Recorder()
-    train(TINY_AGENT, TrainConfig(**TINY | dict(seeds=1, seed=seed)), one)
-    assert [s for s, _, _ in one.lines] == [s for s, _, _ in both.lines]
-    for (_, m_one, _), (_, m_both, _) in zip(one.lines, both.lines):
-      assert set(m_one) == set(m_both)
-      for k in m_one:
-        np.testing.assert_allclose(np.asarray(m_one[k])[0], np.asarray(m_both[k])[i],
-                                   rtol=2e-4, atol=1e-5, err_msg=k)
-    assert one.summary["final_return"][0] == pytest.approx(both.summary["final_return"][i],
-                                                           rel=1e-4)
-  assert both.summary["final_return"][0] != both.summary["final_return"][1]
+def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
+  """sac and snac, two seeds each, in one program: each seed of each equals it trained alone."""
+  agents = (sj.preset("sac", width=16), TINY_AGENT)
+  together = [Recorder(), Recorder()]
+  summaries = train(list(agents), TrainConfig(**TINY), together)
+  for agent, both, summary in zip(agents, together, summaries):
+    for i, seed in enumerate((3, 4)):
+      alone = Recorder()
+      train(agent, TrainConfig(**TINY | dict(seeds=1, seed=seed)), alone)
+      assert [s for s, _, _ in alone.lines] == [s for s, _, _ in both.lines]
+      for (_, m_alone, _), (_, m_both, _) in zip(alone.lines, both.lines):
+        assert set(m_alone) == set(m_both)
+        for k in m_alone:
+          np.testing.assert_allclose(np.asarray(m_alone[k])[0], np.asarray(m_both[k])[i],
+                                     rtol=2e-4, atol=1e-5, err_msg=k)
+      assert alone.summary["final_return"][0] == pytest.approx(summary["final_return"][i],
+                                                               rel=1e-4)
+  last = [r.lines[-1][1] for r in together]
+  assert not np.allclose(last[0]["loss/critic"], last[1]["loss/critic"])  # sac is not snac
+  assert not np.allclose(*last[1]["loss/critic"])  # nor one seed the other
+  assert any(k.startswith("sigma/") for k in last[1])
+  assert not any(k.startswith("sigma/") for k in last[0])
 
 
 def test_schedule_rounds_to_whole_iterations_and_says_so():
@@ -76,34 +83,14 @@ def test_bad_train_config(field, value, message):
     make_train(sj.preset("sac"), TrainConfig(**{field: value}))
 
 
-@pytest.mark.parametrize("name", ["sac", "snac"])
-def test_learns_inverted_pendulum(name):
-  """Every seed's final deterministic return reaches 900 (of 1000) within 20k steps."""
+def test_learns_inverted_pendulum():
+  """sac and snac, two seeds each in one program: every seed's final deterministic return
+  reaches 900 (of 1000) within 20k steps."""
   config = TrainConfig(env="inverted_pendulum", steps=20_000, seeds=2, num_envs=4, utd=1,
                        warmup=1000, eval_every=5000, log_every=5000, buffer_size=20_000)
-  log = Recorder()
+  names = ("sac", "snac")
   # Adam at 1e-3 (not 3e-4) lets a 64-wide net on a CPU solve the task in this budget.
-  agent = sj.preset(name, width=64, actor_lr=1e-3, critic_lr=1e-3)
-  summary = train(agent, config, log)
-  print(name, summary)
-  assert min(summary["final_return"]) >= 900, summary["final_return"]
-
-
-def test_two_agent_configs_in_one_program_equal_each_alone():
-  config = TrainConfig(**TINY | dict(seeds=1))  # the snac program is the test above's
-  agents = (sj.preset("sac", width=16), TINY_AGENT)
-  together = [Recorder(), Recorder()]
-  summaries = train(list(agents), config, together)
-  for agent, both, summary in zip(agents, together, summaries):
-    alone = Recorder()
-    train(agent, config, alone)
-    assert [s for s, _, _ in alone.lines] == [s for s, _, _ in both.lines]
-    for (_, m_alone, _), (_, m_both, _) in zip(alone.lines, both.lines):
-      assert set(m_alone) == set(m_both)
-      for k in m_alone:
-        np.testing.assert_allclose(m_alone[k], m_both[k], rtol=2e-4, atol=1e-5, err_msg=k)
-    assert alone.summary["final_return"] == pytest.approx(summary["final_return"], rel=1e-4)
-  sac_loss, snac_loss = (r.lines[-1][1]["loss/critic"] for r in together)
-  assert not np.allclose(sac_loss, snac_loss)
-  assert any(k.startswith("sigma/") for k in together[1].lines[-1][1])
-  assert not any(k.startswith("sigma/") for k in together[0].lines[-1][1])
+  agents = [sj.preset(name, width=64, actor_lr=1e-3, critic_lr=1e-3) for name in names]
+  for name, summary in zip(names, train(agents, config)):
+    print(name, summary)
+    assert min(summary["final_return"]) >= 900, (name, summary["final_return"])
