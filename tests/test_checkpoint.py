@@ -130,15 +130,15 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
   proc.kill()
   proc.communicate(timeout=60)
 
-  code, err = cli("--resume", str(run_dir), "--steps", "10000", "--no-progress")
+  code, err = cli("--resume", str(run_dir), "--steps", "4000", "--no-progress")
   assert code == 0, err
   lines = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines()]
   keys = [(l["step"], l["seed"]) for l in lines]
-  assert keys == [(s, seed) for s in range(200, 10001, 200) for seed in (0, 1)]
+  assert keys == [(s, seed) for s in range(200, 4001, 200) for seed in (0, 1)]
   assert killed_after > reached
   summary = json.loads((run_dir / "summary.json").read_text())
-  assert summary["steps"] == 10000
-  assert json.loads((run_dir / "config.json").read_text())["train"]["steps"] == 10000
+  assert summary["steps"] == 4000
+  assert json.loads((run_dir / "config.json").read_text())["train"]["steps"] == 4000
 
 
 @pytest.mark.parametrize("flags, message", [

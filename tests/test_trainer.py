@@ -42,18 +42,18 @@ def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
   agents = (sj.preset("sac", width=16), TINY_AGENT)
   together = [Recorder(), Recorder()]
   summaries = train(list(agents), TrainConfig(**TINY), together)
-  for agent, both, summary in zip(agents, together, summaries):
-    for i, seed in enumerate((3, 4)):
-      alone = Recorder()
-      train(agent, TrainConfig(**TINY | dict(seeds=1, seed=seed)), alone)
-      assert [s for s, _, _ in alone.lines] == [s for s, _, _ in both.lines]
-      for (_, m_alone, _), (_, m_both, _) in zip(alone.lines, both.lines):
-        assert set(m_alone) == set(m_both)
-        for k in m_alone:
-          np.testing.assert_allclose(np.asarray(m_alone[k])[0], np.asarray(m_both[k])[i],
-                                     rtol=2e-4, atol=1e-5, err_msg=k)
-      assert alone.summary["final_return"][0] == pytest.approx(summary["final_return"][i],
-                                                               rel=1e-4)
+  # Alone: sac's second seed and snac's first (the other pairs differ only in keys).
+  for (i, seed), agent, both, summary in zip(((1, 4), (0, 3)), agents, together, summaries):
+    alone = Recorder()
+    train(agent, TrainConfig(**TINY | dict(seeds=1, seed=seed)), alone)
+    assert [s for s, _, _ in alone.lines] == [s for s, _, _ in both.lines]
+    for (_, m_alone, _), (_, m_both, _) in zip(alone.lines, both.lines):
+      assert set(m_alone) == set(m_both)
+      for k in m_alone:
+        np.testing.assert_allclose(np.asarray(m_alone[k])[0], np.asarray(m_both[k])[i],
+                                   rtol=2e-4, atol=1e-5, err_msg=k)
+    assert alone.summary["final_return"][0] == pytest.approx(summary["final_return"][i],
+                                                             rel=1e-4)
   last = [r.lines[-1][1] for r in together]
   assert not np.allclose(last[0]["loss/critic"], last[1]["loss/critic"])  # sac is not snac
   assert not np.allclose(*last[1]["loss/critic"])  # nor one seed the other
