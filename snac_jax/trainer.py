@@ -1,7 +1,8 @@
-"""Training on the accelerator: every seed of a run in one `jit(vmap(scan))` program.
+"""Training on the accelerator: every seed of every agent config in one compiled program.
 
-`make_train` builds pure functions over a `TrainState` whose leaves all carry a leading
-seed axis; `train` is the host loop around them, which sees only chunk boundaries.
+`make_train` builds pure functions over a `TrainState` whose leaves carry a leading run
+axis (one `lax.scan` over iterations, each stage vmapped over runs); `train` is the host
+loop around them, which sees only chunk boundaries.
 """
 
 import concurrent.futures
@@ -478,8 +479,9 @@ class Run:
       self.host["dropped"].append(i)
       if self.loggers[g] is not None:
         self.loggers[g].note(f"{message}; seed dropped")
-    if not self.active:
-      raise NonFiniteError(f"every seed was dropped for non-finite values by step {step}")
+    if any(not set(self._seeds(g)) & set(self.active) for g in range(len(self.agent_configs))):
+      raise NonFiniteError(f"every seed of an agent config was dropped for non-finite "
+                           f"values by step {step}")
 
   def summaries(self) -> list[dict]:
     """Per agent config: final evaluation return per seed (None if dropped), timings and
@@ -493,8 +495,8 @@ class Run:
           "final_return": [self.host["final_return"][i] if i in active else None
                            for i in self._seeds(g)],
           "seeds": [self.config.seed + i for i in range(self.config.seeds)],
-          "return_mean": float(returns.mean()) if active else None,
-          "return_std": float(returns.std()) if active else None,
+          "return_mean": float(returns.mean()),
+          "return_std": float(returns.std()),
           "steps": steps,
           "wall_clock_s": time.perf_counter() - self.start_time,
           "compile_s": self.compile_s,
