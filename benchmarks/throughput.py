@@ -21,14 +21,17 @@ or merged from an earlier call on the same card (--merge). `--quick` asserts no 
 """
 
 import argparse
+import concurrent.futures
 import dataclasses
 import datetime
+import functools
 import json
+import os
 import pathlib
 import statistics
 import sys
 import time
-from typing import Iterator
+from typing import Callable, Iterator, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -64,6 +67,7 @@ class Settings:
   brax_epoch_steps: int = 1000  # environment steps per Brax training epoch (num_envs=1)
   cheetah_steps: int = 30_000
   cheetah_seeds: int = 3
+  compile_threads: int = 8  # programs compiled at once (each part's; the host has 16 cores)
 
 
 # The tests' tiny run (tests/helpers.py TINY, sac and snac): its program is in their cache.
@@ -83,6 +87,22 @@ def median_time(fn, *args, repeat: int = 3) -> float:
     jax.block_until_ready(fn(*args))
     times.append(time.perf_counter() - t)
   return statistics.median(times)
+
+
+def compile_parallel(jobs: dict, threads: int) -> dict:
+  """Runs `{name: () -> compiled program}` at once in threads (XLA compiles without the GIL).
+
+  Returns `{name: (compiled, seconds)}`; the seconds of programs compiled together overlap,
+  so they bound each program's compile time from above.
+  """
+  def timed(thunk):
+    t = time.perf_counter()
+    compiled = thunk()
+    return compiled, time.perf_counter() - t
+
+  with concurrent.futures.ThreadPoolExecutor(max(1, min(threads, len(jobs)))) as pool:
+    futures = {name: pool.submit(timed, thunk) for name, thunk in jobs.items()}
+    return {name: future.result() for name, future in futures.items()}
 
 
 def sizes(env_name: str) -> tuple[int, int]:
@@ -107,99 +127,121 @@ def agent_presets(runs: int) -> tuple[list[str], int]:
   return ["sac"], runs
 
 
+class Stage(NamedTuple):
+  """A scan of `Settings.iterations` steps of one stage, timed on its own."""
+
+  row: dict  # what it measures: stage, runs, num_envs, ...
+  fn: Callable  # (carry, key) -> (carry, scalar)
+  args: Callable[[], tuple]  # built only just before timing (replay buffers are large)
+  donate: bool = False  # the carry is donated: each call is fed the last one's
+
+
+def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
+  """Compiles every stage at once, then times them one after another: µs per step."""
+  compiled = compile_parallel(
+      {i: functools.partial(
+          lambda st: jax.jit(st.fn, donate_argnums=(0,) if st.donate else ()).lower(
+              *jax.eval_shape(st.args)).compile(), st) for i, st in enumerate(stages)},
+      s.compile_threads)
+  for i, stage in enumerate(stages):
+    program, compile_s = compiled[i]
+    args = stage.args()
+    if stage.donate:
+      out = jax.block_until_ready(program(*args))
+      t = time.perf_counter()
+      out = jax.block_until_ready(program(out[0], *args[1:]))
+      seconds = time.perf_counter() - t
+    else:
+      seconds = median_time(program, *args)
+      out = program(*args)
+    row = stage.row | {"us_per_step": seconds / s.iterations * 1e6, "compile_s": compile_s,
+                       "compiled_with": len(stages), "checksum": float(out[1])}
+    del args, out
+    print(f"{row['label']:62s} runs {row['runs']:3d} x {row['num_envs']:2d}: "
+          f"{row['us_per_step']:9.1f} µs", flush=True)
+    yield row
+
+
 # --- update -------------------------------------------------------------------------------
 
 
 def part_update(s: Settings) -> Iterator[dict]:
   obs_size, action_size = sizes(s.env)
+  stages = []
   for algo in ("sac", "snac"):
     agent = sj.make_agent(sj.preset(algo, width=s.width), obs_size, action_size)
     for runs in s.update_runs:
-      states = jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(0), runs))
-      batch = random_batch(jax.random.PRNGKey(1), runs, s.batch_size, obs_size, action_size)
-      row = {"algo": algo, "runs": runs, "batch_size": s.batch_size, "width": s.width}
-      for label, keep_metrics in (("us_per_update", True), ("us_per_update_no_metrics", False)):
+      for keep_metrics in (True, False):
         if not keep_metrics and runs != 10 and runs != max(s.update_runs):
           continue
 
-        def many(states, batch, keep_metrics=keep_metrics):
+        def many(states, batch, agent=agent, keep_metrics=keep_metrics):
           def body(states, _):
             states, metrics = jax.vmap(agent.update)(states, batch)
             return states, metrics if keep_metrics else metrics["loss/critic"]
-          return jax.lax.scan(body, states, None, length=s.iterations)
+          states, metrics = jax.lax.scan(body, states, None, length=s.iterations)
+          return states, jnp.sum(metrics["loss/critic"] if keep_metrics else metrics)
 
-        t = time.perf_counter()
-        compiled = jax.jit(many).lower(states, batch).compile()
-        row[f"compile_s{'' if keep_metrics else '_no_metrics'}"] = time.perf_counter() - t
-        row[label] = median_time(compiled, states, batch) / s.iterations * 1e6
-      yield row
-      print(f"update {algo:4s} runs {runs:3d}: {row['us_per_update']:8.1f} µs"
-            + (f" ({row['us_per_update_no_metrics']:.1f} without metrics)"
-               if "us_per_update_no_metrics" in row else ""), flush=True)
+        def args(agent=agent, runs=runs):
+          keys = jax.random.split(jax.random.PRNGKey(0), runs)
+          return (jax.jit(jax.vmap(agent.init))(keys),
+                  random_batch(jax.random.PRNGKey(1), runs, s.batch_size, obs_size, action_size))
+
+        label = f"update {algo}" + ("" if keep_metrics else " without logged metrics")
+        stages.append(Stage({"label": label, "algo": algo, "runs": runs, "num_envs": 1,
+                             "metrics": keep_metrics, "batch_size": s.batch_size,
+                             "width": s.width}, many, args))
+  yield from measure(stages, s)
 
 
 # --- stages -------------------------------------------------------------------------------
 
 
-def _scan_env(env, step_fn, runs, num_envs, iterations):
-  """Compiled scan of `iterations` steps of `runs x num_envs` envs under random actions."""
+def _env_stage(label, env, step_fn, runs, num_envs, s, **extra) -> Stage:
+  """Steps of `runs x num_envs` envs under random actions; the scalar counts ended episodes."""
   def many(states, key):
     def body(carry, _):
       states, key = carry
       key, key_action = jax.random.split(key)
       action = jax.random.uniform(key_action, (runs, num_envs, env.action_size), minval=-1,
                                   maxval=1)
-      states, transition = step_fn(states, action)
+      states, _ = step_fn(states, action)
       return (states, key), jnp.sum(states.episode_done)
-    (states, _), ended = jax.lax.scan(body, (states, key), None, length=iterations)
+    (states, _), ended = jax.lax.scan(body, (states, key), None, length=s.iterations)
     return states, jnp.sum(ended)
 
-  keys = jax.random.split(jax.random.PRNGKey(0), runs * num_envs).reshape(runs, num_envs, -1)
-  states = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
-  t = time.perf_counter()
-  compiled = jax.jit(many).lower(states, jax.random.PRNGKey(1)).compile()
-  compile_s = time.perf_counter() - t
-  seconds = median_time(compiled, states, jax.random.PRNGKey(1))
-  episodes_ended = int(compiled(states, jax.random.PRNGKey(1))[1])
-  return {"us_per_step": seconds / iterations * 1e6, "compile_s": compile_s,
-          "episodes_ended": episodes_ended}
+  def args():
+    keys = jax.random.split(jax.random.PRNGKey(0), runs * num_envs).reshape(runs, num_envs, -1)
+    return jax.jit(jax.vmap(jax.vmap(env.reset)))(keys), jax.random.PRNGKey(1)
+
+  return Stage({"label": label, "runs": runs, "num_envs": num_envs} | extra, many, args)
 
 
 def part_stages(s: Settings) -> Iterator[dict]:
-
-  def add(stage, runs, num_envs, result, **extra):
-    row = {"stage": stage, "runs": runs, "num_envs": num_envs} | result | extra
-    print(f"stage {stage:46s} runs {runs:3d} x {num_envs:2d} envs: "
-          f"{result['us_per_step']:9.1f} µs  (compile {result['compile_s']:.0f} s)", flush=True)
-    return row
-
   runs = s.stage_runs
   env = envs.make_env(s.env, s.episode_length)
   physics = envs.make_env(s.env, s.episode_length, auto_reset=False)
-  yield add("env step, reset every step (vmap of step)", runs, 1,
-            _scan_env(env, jax.vmap(jax.vmap(env.step)), runs, 1, s.iterations))
-  yield add("env step, reset when an episode ended (step_batch)", runs, 1,
-            _scan_env(env, env.step_batch, runs, 1, s.iterations))
-  yield add("env step, physics only (no reset)", runs, 1,
-            _scan_env(physics, physics.step_batch, runs, 1, s.iterations))
-  for num_envs in s.stage_num_envs[1:]:
-    yield add("env step, reset when an episode ended (step_batch)", runs, num_envs,
-              _scan_env(env, env.step_batch, runs, num_envs, s.iterations))
+  stages = [
+      _env_stage("env step, reset every step (vmap of step)", env,
+                 jax.vmap(jax.vmap(env.step)), runs, 1, s),
+      _env_stage("env step, reset when an episode ended (step_batch)", env, env.step_batch,
+                 runs, 1, s),
+      _env_stage("env step, physics only (no reset)", physics, physics.step_batch, runs, 1, s)]
+  stages += [_env_stage("env step, reset when an episode ended (step_batch)", env,
+                        env.step_batch, runs, num_envs, s)
+             for num_envs in s.stage_num_envs[1:]]
   for name in s.solver_envs:
     for fast in ((True, False) if name in envs.FAST_SOLVER_ENVS else (True,)):
       one = envs.make_env(name, auto_reset=False, fast_solver=fast)
       label = ("" if name not in envs.FAST_SOLVER_ENVS else
                " (fast solver)" if fast else " (Brax's solver)")
-      yield add(f"{name} physics{label}", 1, 1,
-                _scan_env(one, one.step_batch, 1, 1, s.iterations), env=name, fast_solver=fast)
+      stages.append(_env_stage(f"{name} physics{label}", one, one.step_batch, 1, 1, s,
+                               env=name, fast_solver=fast))
 
   obs_size, action_size = env.observation_size, env.action_size
   for num_envs in s.stage_num_envs:
-    buffers = jax.jit(jax.vmap(lambda _: replay.init(s.buffer_size, obs_size, action_size)))(
-        jnp.arange(runs))
-    batch = random_batch(jax.random.PRNGKey(2), runs, num_envs, obs_size, action_size)
-
-    def add_sample(buffers, key, num_envs=num_envs, batch=batch):
+    def add_sample(buffers, key, num_envs=num_envs):
+      batch = random_batch(jax.random.PRNGKey(2), runs, num_envs, obs_size, action_size)
       def body(carry, _):
         buffers, key = carry
         key, key_sample = jax.random.split(key)
@@ -207,88 +249,107 @@ def part_stages(s: Settings) -> Iterator[dict]:
         sample = jax.vmap(lambda b, k: replay.sample_many(b, k, num_envs, s.batch_size))(
             buffers, jax.random.split(key_sample, runs))
         return (buffers, key), jnp.sum(sample.reward)
-      return jax.lax.scan(body, (buffers, key), None, length=s.iterations)
+      (buffers, _), total = jax.lax.scan(body, (buffers, key), None, length=s.iterations)
+      return buffers, jnp.sum(total)
 
-    t = time.perf_counter()
-    compiled = jax.jit(add_sample, donate_argnums=0).lower(buffers, jax.random.PRNGKey(3)
-                                                          ).compile()
-    compile_s = time.perf_counter() - t
-    (buffers, _), _ = compiled(buffers, jax.random.PRNGKey(3))
-    jax.block_until_ready(buffers)
-    t = time.perf_counter()
-    (buffers, _), _ = compiled(buffers, jax.random.PRNGKey(4))
-    jax.block_until_ready(buffers)
-    seconds = time.perf_counter() - t
-    yield add(f"replay add {num_envs} + sample {num_envs} batches of {s.batch_size}", runs,
-              num_envs, {"us_per_step": seconds / s.iterations * 1e6, "compile_s": compile_s},
-              buffer_size=s.buffer_size)
-    del buffers
+    buffers = lambda: (jax.jit(jax.vmap(lambda _: replay.init(
+        s.buffer_size, obs_size, action_size)))(jnp.arange(runs)), jax.random.PRNGKey(3))
+    stages.append(Stage({"label": f"replay add {num_envs} + sample {num_envs} batches of "
+                                  f"{s.batch_size}", "runs": runs, "num_envs": num_envs,
+                         "buffer_size": s.buffer_size}, add_sample, buffers, donate=True))
 
   agent = sj.make_agent(sj.preset("sac", width=s.width), obs_size, action_size)
-  states = jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(0), runs))
-  obs = jax.random.normal(jax.random.PRNGKey(5), (runs, 1, obs_size))
 
   def act_many(states, key):
+    obs = jax.random.normal(jax.random.PRNGKey(5), (runs, 1, obs_size))
     def body(key, _):
       key, key_act = jax.random.split(key)
-      return key, jax.vmap(agent.act)(states, obs, jax.random.split(key_act, runs))
-    return jax.lax.scan(body, key, None, length=s.iterations)[1]
+      return key, jnp.sum(jax.vmap(agent.act)(states, obs, jax.random.split(key_act, runs)))
+    key, total = jax.lax.scan(body, key, None, length=s.iterations)
+    return key, jnp.sum(total)
 
-  t = time.perf_counter()
-  compiled = jax.jit(act_many).lower(states, jax.random.PRNGKey(6)).compile()
-  compile_s = time.perf_counter() - t
-  seconds = median_time(compiled, states, jax.random.PRNGKey(6))
-  yield add("act (sac actor, one observation per run)", runs, 1,
-            {"us_per_step": seconds / s.iterations * 1e6, "compile_s": compile_s})
+  agents = lambda: (jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(0), runs)),
+                    jax.random.PRNGKey(6))
+  stages.append(Stage({"label": "act (sac actor, one observation per run)", "runs": runs,
+                       "num_envs": 1}, act_many, agents))
+  yield from measure(stages, s)
 
 
 # --- ours ---------------------------------------------------------------------------------
 
 
+def _train_config(s: Settings, num_envs: int, runs: int) -> tuple[list, TrainConfig]:
+  names, seeds = agent_presets(runs)
+  chunk = -(-s.chunk_steps // num_envs) * num_envs
+  buffer_size = s.buffer_size if runs <= s.big_buffer_runs else s.small_buffer_size
+  cfg = TrainConfig(env=s.env, seeds=seeds, num_envs=num_envs, utd=1, batch_size=s.batch_size,
+                    buffer_size=buffer_size, warmup=chunk if s.warmup is None else s.warmup,
+                    log_every=chunk, eval_every=chunk, steps=chunk * (1 + s.timed_chunks),
+                    episode_length=s.episode_length)
+  return names, cfg
+
+
+def _run_chunks(s: Settings, names: list, cfg: TrainConfig, program, state, last,
+                extra: dict) -> dict:
+  """One chunk of random actions, then `s.timed_chunks` timed chunks of training."""
+  chunk = cfg.log_every
+  state, last, out = program(state, last, jnp.asarray(0, jnp.int32))
+  jax.device_get(out)
+  times = []
+  for k in range(s.timed_chunks):
+    t = time.perf_counter()
+    state, last, out = program(state, last, jnp.asarray(chunk * (k + 1), jnp.int32))
+    out = jax.device_get(out)
+    times.append(time.perf_counter() - t)
+  per_run = chunk / statistics.median(times)
+  runs = cfg.seeds * len(names)
+  row = {"runs": runs, "num_envs": cfg.num_envs, "utd": 1, "agents": names,
+         "seeds_per_agent": cfg.seeds, "buffer_size": cfg.buffer_size, "chunk_steps": chunk,
+         "steps_per_s_per_run": per_run, "steps_per_s_total": per_run * runs,
+         "us_per_iteration": 1e6 * statistics.median(times) / (chunk // cfg.num_envs),
+         "finite": bool(all(np.all(v) for v in out["finite"].values()))} | extra
+  when = (f"first update {row['time_to_first_update_s']:.0f} s"
+          if "time_to_first_update_s" in row else
+          f"compile {row['compile_s']:.0f} s ({row['compiled_with']} at once)")
+  print(f"ours runs {runs:3d} num_envs {cfg.num_envs:2d}: {per_run:8.1f} steps/s/run, "
+        f"{per_run * runs:9.1f} total, {row['us_per_iteration']:.0f} µs/iteration, {when}",
+        flush=True)
+  return row
+
+
 def part_ours(s: Settings) -> Iterator[dict]:
-  for num_envs, runs in s.ours:
-    names, seeds = agent_presets(runs)
-    configs = [sj.preset(name, width=s.width) for name in names]
-    chunk = -(-s.chunk_steps // num_envs) * num_envs
-    buffer_size = s.buffer_size if runs <= s.big_buffer_runs else s.small_buffer_size
-    warmup = chunk if s.warmup is None else s.warmup
-    cfg = TrainConfig(env=s.env, seeds=seeds, num_envs=num_envs, utd=1,
-                      batch_size=s.batch_size, buffer_size=buffer_size, warmup=warmup,
-                      log_every=chunk, eval_every=chunk, steps=chunk * (1 + s.timed_chunks),
-                      episode_length=s.episode_length)
-    with_eval = runs == 1  # time to first update, comparable with Brax's (which evaluates)
-    t0 = time.perf_counter()
-    fns = make_train(configs, cfg)
-    state = jax.jit(fns.init)(seed_keys(cfg))
-    last = fns.metrics_like()
-    step = jnp.asarray(0, jnp.int32)
-    if with_eval:  # as `Run` does
-      compiled, _ = compile_programs(fns, state, last)
-    else:
-      compiled = jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(state, last, step).compile()
-    jax.block_until_ready(state)
-    first_update_s = time.perf_counter() - t0
-    state, last, out = compiled(state, last, step)  # warm-up chunk: random actions
-    jax.device_get(out)
-    times = []
-    for i in range(s.timed_chunks):
-      t = time.perf_counter()
-      state, last, out = compiled(state, last, jnp.asarray(chunk * (i + 1), jnp.int32))
-      out = jax.device_get(out)
-      times.append(time.perf_counter() - t)
-    per_run = chunk / statistics.median(times)
-    row = {"runs": runs, "num_envs": num_envs, "utd": 1,
-           "agents": names, "seeds_per_agent": seeds,
-           "buffer_size": buffer_size, "chunk_steps": chunk,
-           "steps_per_s_per_run": per_run, "steps_per_s_total": per_run * runs,
-           "us_per_iteration": 1e6 * statistics.median(times) / (chunk // num_envs),
-           ("time_to_first_update_s" if with_eval else "compile_s"): first_update_s,
-           "finite": bool(all(np.all(v) for v in out["finite"].values()))}
-    yield row
-    print(f"ours runs {runs:3d} num_envs {num_envs:2d}: {per_run:8.1f} steps/s/run, "
-          f"{per_run * runs:9.1f} total, {row['us_per_iteration']:.0f} µs/iteration, "
-          f"{'first update' if with_eval else 'compile'} {first_update_s:.0f} s", flush=True)
-    del state, last, compiled
+  """The first row is built and compiled alone, as `Run` does it (time to first update);
+  the other rows' programs then compile together, and each runs on its own."""
+  plans = [_train_config(s, num_envs, runs) for num_envs, runs in s.ours]
+  agents = lambda names: [sj.preset(name, width=s.width) for name in names]
+  (names, cfg), rest = plans[0], plans[1:]
+  t0 = time.perf_counter()
+  fns = make_train(agents(names), cfg)
+  state, last = jax.jit(fns.init)(seed_keys(cfg)), fns.metrics_like()
+  program, _ = compile_programs(fns, state, last)
+  jax.block_until_ready(state)
+  first_update_s = time.perf_counter() - t0
+  yield _run_chunks(s, names, cfg, program, state, last,
+                    {"time_to_first_update_s": first_update_s})
+  del state, last, program
+
+  jobs = {}
+  for i, (names, cfg) in enumerate(rest):
+    fns = make_train(agents(names), cfg)
+    jobs[i, "init"] = functools.partial(
+        lambda fns, keys: jax.jit(fns.init).lower(keys).compile(), fns, seed_keys(cfg))
+    jobs[i, "chunk"] = functools.partial(
+        lambda fns, keys: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
+            jax.eval_shape(fns.init, keys), fns.metrics_like(), jnp.asarray(0, jnp.int32)
+        ).compile(), fns, seed_keys(cfg))
+    jobs[i, "metrics"] = fns.metrics_like
+  compiled = compile_parallel(jobs, s.compile_threads)
+  for i, (names, cfg) in enumerate(rest):
+    (init, _), (program, compile_s) = compiled[i, "init"], compiled[i, "chunk"]
+    yield _run_chunks(s, names, cfg, program, init(seed_keys(cfg)), compiled[i, "metrics"][0],
+                      {"compile_s": compile_s, "compiled_with": len(rest)})
+    del program
+    compiled.pop((i, "chunk"))
 
 
 # --- brax ---------------------------------------------------------------------------------
@@ -385,6 +446,10 @@ def ratios(results: dict) -> Iterator[dict]:
 
 
 def print_tables(results: dict) -> None:
+  if results.get("update"):
+    print("\nUpdate latency, µs per update of every run (vmapped), batch 256, width 256")
+    for r in results["update"]:
+      print(f"{r['label']:40s} runs {r['runs']:3d}: {r['us_per_step']:8.1f}")
   if results.get("ours"):
     print("\nTraining throughput, environment steps per second (train only, no evaluation)")
     print(f"{'num_envs':>8} {'runs':>5} {'per run':>10} {'total':>10} {'µs/iter':>9}")
@@ -414,12 +479,16 @@ def main(argv=None) -> dict:
   p.add_argument("--merge", action="append", default=[],
                  help="JSON of an earlier call on the same card whose parts join the tables")
   p.add_argument("--ours", help="only these (num_envs x runs) of the ours part, e.g. 1x10,16x10")
+  p.add_argument("--update-runs", help="only these vmapped runs of the update part, e.g. 10,32")
   p.add_argument("--out", required=True, help="directory for the JSON files")
   args = p.parse_args(argv)
   settings = QUICK if args.quick else Settings()
   if args.ours:
     chosen = tuple(tuple(int(x) for x in item.split("x")) for item in args.ours.split(","))
     settings = dataclasses.replace(settings, ours=chosen)
+  if args.update_runs:
+    settings = dataclasses.replace(
+        settings, update_runs=tuple(int(x) for x in args.update_runs.split(",")))
   parts = args.part or [part for part in PARTS if part != "halfcheetah"]
   if args.quick and "halfcheetah" in parts:
     p.error("--quick has no halfcheetah part")
@@ -434,6 +503,7 @@ def main(argv=None) -> dict:
     results |= earlier["results"]
   header = {"device": device, "jax": jax.__version__, "quick": args.quick,
             "date": datetime.date.today().isoformat(), "command": " ".join(sys.argv),
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
             "settings": dataclasses.asdict(settings)}
   for part in parts:
     results[part] = []

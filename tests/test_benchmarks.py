@@ -23,7 +23,7 @@ def test_throughput_quick_runs_every_part(tmp_path):
   assert {(r["algo"], r["runs"]) for r in saved["results"]["update"]} == {
       ("sac", 2), ("snac", 2)}
   positive = lambda x: isinstance(x, float) and math.isfinite(x) and x > 0
-  assert all(positive(r["us_per_update"]) for r in saved["results"]["update"])
+  assert all(positive(r["us_per_step"]) and r["compile_s"] > 0 for r in saved["results"]["update"])
   assert all(positive(r["us_per_step"]) for r in saved["results"]["stages"])
   (ours,) = saved["results"]["ours"]
   assert ours["agents"] == ["sac", "snac"] and ours["seeds_per_agent"] == 2 and ours["finite"]
