@@ -72,7 +72,8 @@ class Settings:
 
 # The tests' tiny run (tests/helpers.py TINY, sac and snac): its program is in their cache.
 QUICK = Settings(env="inverted_pendulum", width=16, batch_size=32, buffer_size=1000,
-                 update_runs=(2,), iterations=10, stage_runs=2, solver_envs=(),
+                 update_runs=(2,), iterations=10, stage_runs=2,
+                 solver_envs=("inverted_pendulum",),
                  ours=((2, 4),), big_buffer_runs=4, chunk_steps=200, warmup=100,
                  episode_length=50, stage_num_envs=(1,), timed_chunks=1, brax_num_envs=(2,),
                  brax_epoch_steps=40, cheetah_steps=0)
@@ -180,7 +181,8 @@ def part_update(s: Settings) -> Iterator[dict]:
             states, metrics = jax.vmap(agent.update)(states, batch)
             return states, metrics if keep_metrics else metrics["loss/critic"]
           states, metrics = jax.lax.scan(body, states, None, length=s.iterations)
-          return states, jnp.sum(metrics["loss/critic"] if keep_metrics else metrics)
+          # Every metric reaches the output, or XLA would drop the diagnostics' work.
+          return states, sum(jnp.sum(m) for m in jax.tree.leaves(metrics))
 
         def args(agent=agent, runs=runs):
           keys = jax.random.split(jax.random.PRNGKey(0), runs)
@@ -236,7 +238,7 @@ def part_stages(s: Settings) -> Iterator[dict]:
       label = ("" if name not in envs.FAST_SOLVER_ENVS else
                " (fast solver)" if fast else " (Brax's solver)")
       stages.append(_env_stage(f"{name} physics{label}", one, one.step_batch, 1, 1, s,
-                               env=name, fast_solver=fast))
+                               task=name, fast_solver=fast))
 
   obs_size, action_size = env.observation_size, env.action_size
   for num_envs in s.stage_num_envs:

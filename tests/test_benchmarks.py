@@ -20,11 +20,13 @@ def test_throughput_quick_runs_every_part(tmp_path):
   summary = throughput.main(["--quick", "--out", str(tmp_path)])
   saved = json.loads((tmp_path / "throughput.json").read_text())
   assert saved["results"].keys() == {"update", "stages", "ours", "brax"}
-  assert {(r["algo"], r["runs"]) for r in saved["results"]["update"]} == {
-      ("sac", 2), ("snac", 2)}
+  assert {(r["algo"], r["runs"], r["metrics"]) for r in saved["results"]["update"]} == {
+      (algo, 2, metrics) for algo in ("sac", "snac") for metrics in (True, False)}
   positive = lambda x: isinstance(x, float) and math.isfinite(x) and x > 0
   assert all(positive(r["us_per_step"]) and r["compile_s"] > 0 for r in saved["results"]["update"])
   assert all(positive(r["us_per_step"]) for r in saved["results"]["stages"])
+  assert [r["fast_solver"] for r in saved["results"]["stages"]
+          if r.get("task") == "inverted_pendulum"] == [True]
   (ours,) = saved["results"]["ours"]
   assert ours["agents"] == ["sac", "snac"] and ours["seeds_per_agent"] == 2 and ours["finite"]
   assert positive(ours["steps_per_s_total"])
