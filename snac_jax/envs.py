@@ -85,11 +85,15 @@ class EpisodeEnv:
     self.env = env
     self.episode_length = episode_length
     self.auto_reset = auto_reset
+    # Jitted once per brax env: JAX traces the physics once per (function,
+    # single-env shapes) and reuses it under any vmap, so the programs that
+    # hold it (training chunk, evaluation, init) share one trace of MJX.
+    self._physics_reset, self._physics_step = _jitted_physics(env)
 
   @functools.cached_property
   def observation_size(self) -> int:
     """Length of the observation vector (from a trace, nothing is run)."""
-    state = jax.eval_shape(self.env.reset, jax.random.PRNGKey(0))
+    state = jax.eval_shape(self._physics_reset, jax.random.PRNGKey(0))
     return state.obs.shape[-1]
 
   @property
@@ -102,7 +106,7 @@ class EpisodeEnv:
     key_reset, key_next = jax.random.split(key)
     # Distinct arrays per field: an eager state may be donated to a jit.
     return EnvState(
-        inner=self.env.reset(key_reset),
+        inner=self._physics_reset(key_reset),
         key=key_next,
         episode_return=jnp.zeros((), jnp.float32),
         episode_length=jnp.zeros((), jnp.int32),
@@ -132,7 +136,8 @@ class EpisodeEnv:
       # Under vmap this reset runs for every environment on every step and
       # `where` keeps it only where an episode ended; `step_batch` skips it
       # on steps where no episode ended.
-      next_state = _keep_reset_where_ended(next_state, self.env.reset(key_reset))
+      next_state = _keep_reset_where_ended(
+          next_state, self._physics_reset(key_reset))
     return next_state, transition
 
   def step_batch(
@@ -151,7 +156,7 @@ class EpisodeEnv:
     if self.auto_reset:
 
       def reset(next_state):
-        fresh = batched(self.env.reset)(key_reset)
+        fresh = batched(self._physics_reset)(key_reset)
         return batched(_keep_reset_where_ended)(next_state, fresh)
 
       next_state = jax.lax.cond(jnp.any(next_state.episode_done > 0), reset,
@@ -167,7 +172,7 @@ class EpisodeEnv:
     """
     # Some brax envs (hopper, walker2d, ant, humanoid) update the input's
     # `metrics` dict in place: step a structural copy to keep `state` intact.
-    inner = self.env.step(jax.tree.map(lambda x: x, state.inner), action)
+    inner = self._physics_step(jax.tree.map(lambda x: x, state.inner), action)
     # Brax steps return weak-typed or Python scalars (inverted_pendulum's
     # reward is 1.0) where reset gave float32 arrays: match the input dtypes
     # so that Python loops and scans see one signature.
@@ -201,6 +206,12 @@ class EpisodeEnv:
         completed_length=jnp.where(ended, episode_length, 0),
     )
     return next_state, transition, key_reset
+
+
+@functools.lru_cache(maxsize=None)
+def _jitted_physics(env: brax_envs.Env):
+  """`(jit(env.reset), jit(env.step))`, the same pair for every wrapper of `env`."""
+  return jax.jit(env.reset), jax.jit(env.step)
 
 
 def _keep_reset_where_ended(state: EnvState, fresh: brax_envs.State) -> EnvState:
@@ -255,7 +266,15 @@ def make_env(
     )
   if episode_length < 1:
     raise ValueError(f"episode_length must be positive, got {episode_length}.")
+  return EpisodeEnv(_brax_env(name, fast_solver and name in FAST_SOLVER_ENVS),
+                    episode_length, auto_reset)
+
+
+@functools.lru_cache(maxsize=None)
+def _brax_env(name: str, fast_solver: bool) -> brax_envs.Env:
+  """One brax env per task and solver setting, shared by every `make_env` (so
+  are its jitted physics); nothing may change it after this."""
   env = brax_envs.get_environment(name, backend="mjx")
-  if fast_solver and name in FAST_SOLVER_ENVS:
+  if fast_solver:
     env.sys = env.sys.tree_replace(FAST_SOLVER)
-  return EpisodeEnv(env, episode_length, auto_reset)
+  return env

@@ -266,3 +266,27 @@ def test_fast_solver_only_for_halfcheetah():
   assert (brax_own.iterations, brax_own.ls_iterations) == (4, 50)
   hopper = envs.make_env("hopper").env.sys.opt
   assert (hopper.iterations, hopper.ls_iterations) == (4, 50)  # Brax's own, untouched
+
+
+def test_physics_is_traced_once_for_every_wrapper_and_batch_shape():
+  traced = []
+
+  class Counting(_CounterEnv):
+
+    def step(self, state, action):
+      traced.append(None)
+      return super().step(state, action)
+
+  physics = Counting()
+  train = envs.EpisodeEnv(physics, episode_length=3)
+  evaluate = envs.EpisodeEnv(physics, episode_length=3, auto_reset=False)
+  for env, shape in ((train, (2, 3)), (evaluate, (2, 5)), (train, (4,))):
+    keys = jax.random.split(jax.random.PRNGKey(0), int(np.prod(shape)))
+    state = jax.vmap(env.reset)(keys)
+    state = jax.tree.map(lambda x: x.reshape(shape + x.shape[1:]), state)
+    jax.jit(env.step_batch).lower(state, jnp.zeros(shape + (1,)))
+  assert len(traced) == 1
+  # make_env builds one brax env per task, so the trainer's and the evaluation's
+  # environments share that trace too.
+  assert envs.make_env("inverted_pendulum").env is envs.make_env(
+      "inverted_pendulum", episode_length=7, auto_reset=False).env
