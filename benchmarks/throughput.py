@@ -327,13 +327,14 @@ def part_ours(s: Settings) -> Iterator[dict]:
   (names, cfg), rest = plans[0], plans[1:]
   t0 = time.perf_counter()
   fns = make_train(agents(names), cfg)
-  state, last = jax.jit(fns.init)(seed_keys(cfg)), fns.metrics_like()
-  program, _ = compile_programs(fns, state, last)
-  jax.block_until_ready(state)
+  keys, last = seed_keys(cfg), fns.metrics_like()
+  programs = compile_programs(fns, jax.eval_shape(fns.init, keys), last, keys)
+  state = jax.block_until_ready(programs.init(keys))
+  program = programs.chunk
   first_update_s = time.perf_counter() - t0
   yield _run_chunks(s, names, cfg, program, state, last,
                     {"time_to_first_update_s": first_update_s})
-  del state, last, program
+  del state, last, program, programs
 
   jobs = {}
   for i, (names, cfg) in enumerate(rest):

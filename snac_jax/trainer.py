@@ -303,18 +303,29 @@ def preflight(config: TrainConfig, env: envs.EpisodeEnv | None = None,
         f"{have / 2**30:.1f} GiB; use --buffer-size {fits:,} or less, or fewer --seeds")
 
 
-def compile_programs(fns: Train, state: TrainState, last) -> tuple[Callable, Callable]:
-  """The compiled chunk (donating state and metrics) and evaluation programs.
+class Programs(NamedTuple):
+  """The compiled programs of a run."""
 
-  XLA compiles the two at the same time, in two threads (compilation releases the GIL):
-  both hold the MJX step, and the evaluation's compile hides behind the chunk's.
+  chunk: Callable  # donates the state and metrics
+  evaluate: Callable
+  init: Callable | None  # None when compiled for a restored state
+
+
+def compile_programs(fns: Train, state, last, keys: jax.Array | None = None) -> Programs:
+  """Compiles the chunk, the evaluation and, given the seeds' keys, the init program.
+
+  `state` may be abstract (`jax.eval_shape(fns.init, keys)`), so that nothing waits for
+  the init. XLA compiles the programs at the same time, in threads (compilation releases
+  the GIL): all hold the MJX physics, and the smaller compiles hide behind the chunk's.
   """
   step = jnp.asarray(0, jnp.int32)
-  with concurrent.futures.ThreadPoolExecutor(2) as pool:
+  with concurrent.futures.ThreadPoolExecutor(3) as pool:
     chunk = pool.submit(lambda: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
         state, last, step).compile())
     evaluate = pool.submit(lambda: jax.jit(fns.evaluate).lower(state, step).compile())
-    return chunk.result(), evaluate.result()
+    init = None if keys is None else pool.submit(
+        lambda: jax.jit(fns.init).lower(keys).compile())
+    return Programs(chunk.result(), evaluate.result(), None if init is None else init.result())
 
 
 class NonFiniteError(RuntimeError):
@@ -361,19 +372,21 @@ class Run:
     self.host = {"step": 0, "episode_sum": [0.0] * self.runs,
                  "episode_count": [0] * self.runs, "train_s": 0.0, "eval_s": 0.0,
                  "dropped": [], "final_return": None}
+    keys = seed_keys(config)
+    like = jax.eval_shape(self.fns.init, keys)
     if resume:
       if checkpointer is None or checkpointer.latest_step() is None:
         raise ValueError("nothing to resume: the run directory has no checkpoint")
-      like = jax.eval_shape(self.fns.init, seed_keys(config))
       (self.state, self.last), self.host = checkpointer.restore((like, self.last))
       if self.host["step"] > self.sched.steps:
         raise ValueError(f"the run is at step {self.host['step']}, past --steps "
                          f"{self.sched.steps}")
-    else:
-      self.state = jax.jit(self.fns.init)(seed_keys(config))
 
     t = time.perf_counter()
-    self.chunk, self.evaluate = compile_programs(self.fns, self.state, self.last)
+    programs = compile_programs(self.fns, like, self.last, None if resume else keys)
+    if not resume:
+      self.state = programs.init(keys)
+    self.chunk, self.evaluate = programs.chunk, programs.evaluate
     self.compile_s = time.perf_counter() - t
     for lg in self._loggers():
       lg.start(self.sched, self.host["step"])
