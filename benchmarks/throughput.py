@@ -39,7 +39,7 @@ import numpy as np
 
 import snac_jax as sj
 from snac_jax import envs, replay
-from snac_jax.trainer import TrainConfig, compile_programs, make_train, seed_keys
+from snac_jax.trainer import Run, TrainConfig, make_train, seed_keys
 
 PARTS = ("update", "stages", "ours", "brax", "halfcheetah")
 
@@ -320,39 +320,35 @@ def _run_chunks(s: Settings, names: list, cfg: TrainConfig, program, state, last
 
 
 def part_ours(s: Settings) -> Iterator[dict]:
-  """The first row is built and compiled alone, as `Run` does it (time to first update);
-  the other rows' programs then compile together, and each runs on its own."""
+  """The first row is a trainer `Run` (building it is the time to first update); the other
+  rows' programs then compile together, and each runs on its own."""
   plans = [_train_config(s, num_envs, runs) for num_envs, runs in s.ours]
   agents = lambda names: [sj.preset(name, width=s.width) for name in names]
   (names, cfg), rest = plans[0], plans[1:]
   t0 = time.perf_counter()
-  fns = make_train(agents(names), cfg)
-  keys, last = seed_keys(cfg), fns.metrics_like()
-  programs = compile_programs(fns, jax.eval_shape(fns.init, keys), last, keys)
-  state = jax.block_until_ready(programs.init(keys))
-  program = programs.chunk
+  run = Run(agents(names), cfg)
+  state = jax.block_until_ready(run.state)
   first_update_s = time.perf_counter() - t0
-  yield _run_chunks(s, names, cfg, program, state, last,
+  yield _run_chunks(s, names, cfg, run.chunk, state, run.last,
                     {"time_to_first_update_s": first_update_s})
-  del state, last, program, programs
+  del run, state
 
-  jobs = {}
+  jobs, lasts = {}, {}
   for i, (names, cfg) in enumerate(rest):
     fns = make_train(agents(names), cfg)
+    keys, lasts[i] = seed_keys(cfg), fns.metrics_like()
     jobs[i, "init"] = functools.partial(
-        lambda fns, keys: jax.jit(fns.init).lower(keys).compile(), fns, seed_keys(cfg))
+        lambda fns, keys: jax.jit(fns.init).lower(keys).compile(), fns, keys)
     jobs[i, "chunk"] = functools.partial(
-        lambda fns, keys: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
-            jax.eval_shape(fns.init, keys), fns.metrics_like(), jnp.asarray(0, jnp.int32)
-        ).compile(), fns, seed_keys(cfg))
-    jobs[i, "metrics"] = fns.metrics_like
+        lambda fns, keys, last: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
+            jax.eval_shape(fns.init, keys), last, jnp.asarray(0, jnp.int32)).compile(),
+        fns, keys, lasts[i])
   compiled = compile_parallel(jobs, s.compile_threads)
   for i, (names, cfg) in enumerate(rest):
-    (init, _), (program, compile_s) = compiled[i, "init"], compiled[i, "chunk"]
-    yield _run_chunks(s, names, cfg, program, init(seed_keys(cfg)), compiled[i, "metrics"][0],
+    (init, _), (program, compile_s) = compiled.pop((i, "init")), compiled.pop((i, "chunk"))
+    yield _run_chunks(s, names, cfg, program, init(seed_keys(cfg)), lasts.pop(i),
                       {"compile_s": compile_s, "compiled_with": len(rest)})
     del program
-    compiled.pop((i, "chunk"))
 
 
 # --- brax ---------------------------------------------------------------------------------
@@ -432,7 +428,7 @@ def part_halfcheetah(s: Settings) -> Iterator[dict]:
 # --- report -------------------------------------------------------------------------------
 
 
-def ratios(results: dict) -> Iterator[dict]:
+def ratios(results: dict) -> list[dict]:
   """Ours over Brax at the same num_envs; Brax's N runs take N times one run (derived)."""
   brax = {r["num_envs"]: r for r in results.get("brax", [])}
   out = []
@@ -450,7 +446,9 @@ def ratios(results: dict) -> Iterator[dict]:
 
 def print_tables(results: dict) -> None:
   if results.get("update"):
-    print("\nUpdate latency, µs per update of every run (vmapped), batch 256, width 256")
+    first = results["update"][0]
+    print(f"\nUpdate latency, µs per update of every run (vmapped), batch "
+          f"{first['batch_size']}, width {first['width']}")
     for r in results["update"]:
       print(f"{r['label']:40s} runs {r['runs']:3d}: {r['us_per_step']:8.1f}")
   if results.get("ours"):

@@ -23,7 +23,8 @@ def test_throughput_quick_runs_every_part(tmp_path):
   assert {(r["algo"], r["runs"], r["metrics"]) for r in saved["results"]["update"]} == {
       (algo, 2, metrics) for algo in ("sac", "snac") for metrics in (True, False)}
   positive = lambda x: isinstance(x, float) and math.isfinite(x) and x > 0
-  assert all(positive(r["us_per_step"]) and r["compile_s"] > 0 for r in saved["results"]["update"])
+  assert all(positive(r["us_per_step"]) and r["compile_s"] > 0
+             for r in saved["results"]["update"])
   assert all(positive(r["us_per_step"]) for r in saved["results"]["stages"])
   assert [r["fast_solver"] for r in saved["results"]["stages"]
           if r.get("task") == "inverted_pendulum"] == [True]
