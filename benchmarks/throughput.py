@@ -3,6 +3,7 @@
   python benchmarks/throughput.py --out DIR                # every part (GPU: ~20 min)
   python benchmarks/throughput.py --part ours --out DIR    # parts: update stages ours brax
   python benchmarks/throughput.py --part brax --merge DIR/ours.json --out DIR
+  python benchmarks/throughput.py --part stages --stage replay --out DIR  # some stage rows
   python benchmarks/throughput.py --quick --out DIR        # tiny CPU configuration (CI)
 
 Parts:
@@ -68,6 +69,7 @@ class Settings:
   cheetah_steps: int = 30_000
   cheetah_seeds: int = 3
   compile_threads: int = 8  # programs compiled at once (each part's; the host has 16 cores)
+  stage_filter: tuple = ()  # only the stage rows whose label contains one of these
 
 
 # The tests' tiny run (tests/helpers.py TINY, sac and snac): its program is in their cache.
@@ -274,7 +276,8 @@ def part_stages(s: Settings) -> Iterator[dict]:
                     jax.random.PRNGKey(6))
   stages.append(Stage({"label": "act (sac actor, one observation per run)", "runs": runs,
                        "num_envs": 1}, act_many, agents))
-  yield from measure(stages, s)
+  yield from measure([st for st in stages if not s.stage_filter
+                      or any(text in st.row["label"] for text in s.stage_filter)], s)
 
 
 # --- ours ---------------------------------------------------------------------------------
@@ -481,6 +484,8 @@ def main(argv=None) -> dict:
                  help="JSON of an earlier call on the same card whose parts join the tables")
   p.add_argument("--ours", help="only these (num_envs x runs) of the ours part, e.g. 1x10,16x10")
   p.add_argument("--update-runs", help="only these vmapped runs of the update part, e.g. 10,32")
+  p.add_argument("--stage", action="append", default=[],
+                 help="only the stage rows whose label contains this, e.g. replay (repeatable)")
   p.add_argument("--out", required=True, help="directory for the JSON files")
   args = p.parse_args(argv)
   settings = QUICK if args.quick else Settings()
@@ -490,6 +495,8 @@ def main(argv=None) -> dict:
   if args.update_runs:
     settings = dataclasses.replace(
         settings, update_runs=tuple(int(x) for x in args.update_runs.split(",")))
+  if args.stage:
+    settings = dataclasses.replace(settings, stage_filter=tuple(args.stage))
   parts = args.part or [part for part in PARTS if part != "halfcheetah"]
   if args.quick and "halfcheetah" in parts:
     p.error("--quick has no halfcheetah part")

@@ -12,11 +12,16 @@ import pathlib
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def test_throughput_quick_runs_every_part(tmp_path):
+def _throughput():
   spec = importlib.util.spec_from_file_location("throughput", ROOT / "benchmarks" /
                                                 "throughput.py")
   throughput = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(throughput)
+  return throughput
+
+
+def test_throughput_quick_runs_every_part(tmp_path):
+  throughput = _throughput()
   summary = throughput.main(["--quick", "--out", str(tmp_path)])
   saved = json.loads((tmp_path / "throughput.json").read_text())
   assert saved["results"].keys() == {"update", "stages", "ours", "brax"}
@@ -38,3 +43,10 @@ def test_throughput_quick_runs_every_part(tmp_path):
   assert summary["ratios"] == saved["ratios"]
   for part in ("update", "stages", "ours", "brax"):
     assert json.loads((tmp_path / f"{part}.json").read_text())["results"].keys() == {part}
+
+
+def test_stage_filter_keeps_only_the_named_rows(tmp_path):
+  _throughput().main(["--quick", "--part", "stages", "--stage", "replay", "--stage", "act",
+                      "--out", str(tmp_path)])
+  rows = json.loads((tmp_path / "stages.json").read_text())["results"]["stages"]
+  assert [r["label"].split()[0] for r in rows] == ["replay", "act"]
