@@ -252,7 +252,8 @@ def part_stages(s: Settings) -> Iterator[dict]:
         buffers = jax.vmap(replay.add)(buffers, batch)
         sample = jax.vmap(lambda b, k: replay.sample_many(b, k, num_envs, s.batch_size))(
             buffers, jax.random.split(key_sample, runs))
-        return (buffers, key), jnp.sum(sample.reward)
+        # Every field enters the checksum, so that XLA gathers all of them.
+        return (buffers, key), sum(jnp.sum(x) for x in jax.tree.leaves(sample))
       (buffers, _), total = jax.lax.scan(body, (buffers, key), None, length=s.iterations)
       return buffers, jnp.sum(total)
 

@@ -315,20 +315,17 @@ def compile_programs(fns: Train, state, last, keys: jax.Array | None = None) -> 
   """Compiles the chunk, the evaluation and, given the seeds' keys, the init program.
 
   `state` may be abstract (`jax.eval_shape(fns.init, keys)`), so that nothing waits for
-  the init. Tracing holds the GIL, so the programs are lowered one after another here,
-  the chunk first; each is compiled in a thread as soon as it is lowered (compilation
-  releases the GIL), so the chunk's compile, the longest, starts after its own trace alone
-  and the others compile behind it.
+  the init. XLA compiles the programs at the same time, in threads (compilation releases
+  the GIL): all hold the MJX physics, and the smaller compiles hide behind the chunk's.
   """
   step = jnp.asarray(0, jnp.int32)
-  lowerings = {"chunk": lambda: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
-                   state, last, step),
-               "init": None if keys is None else lambda: jax.jit(fns.init).lower(keys),
-               "evaluate": lambda: jax.jit(fns.evaluate).lower(state, step)}
   with concurrent.futures.ThreadPoolExecutor(3) as pool:
-    compiled = {name: None if lower is None else pool.submit(lower().compile)
-                for name, lower in lowerings.items()}
-    return Programs(**{name: None if c is None else c.result() for name, c in compiled.items()})
+    chunk = pool.submit(lambda: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
+        state, last, step).compile())
+    evaluate = pool.submit(lambda: jax.jit(fns.evaluate).lower(state, step).compile())
+    init = None if keys is None else pool.submit(
+        lambda: jax.jit(fns.init).lower(keys).compile())
+    return Programs(chunk.result(), evaluate.result(), None if init is None else init.result())
 
 
 class NonFiniteError(RuntimeError):
