@@ -113,6 +113,12 @@ def sizes(env_name: str) -> tuple[int, int]:
   return env.observation_size, env.action_size
 
 
+def checksum(tree) -> jax.Array:
+  """The sum of every entry of every leaf: using all of `tree` keeps XLA from dropping any
+  of the work that made it."""
+  return sum(jnp.sum(x) for x in jax.tree.leaves(tree))
+
+
 def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
   k = jax.random.split(key, 4)
   return sj.Transition(
@@ -183,8 +189,7 @@ def part_update(s: Settings) -> Iterator[dict]:
             states, metrics = jax.vmap(agent.update)(states, batch)
             return states, metrics if keep_metrics else metrics["loss/critic"]
           states, metrics = jax.lax.scan(body, states, None, length=s.iterations)
-          # Every metric reaches the output, or XLA would drop the diagnostics' work.
-          return states, sum(jnp.sum(m) for m in jax.tree.leaves(metrics))
+          return states, checksum(metrics)  # else XLA drops the diagnostics' work
 
         def args(agent=agent, runs=runs):
           keys = jax.random.split(jax.random.PRNGKey(0), runs)
@@ -252,8 +257,7 @@ def part_stages(s: Settings) -> Iterator[dict]:
         buffers = jax.vmap(replay.add)(buffers, batch)
         sample = jax.vmap(lambda b, k: replay.sample_many(b, k, num_envs, s.batch_size))(
             buffers, jax.random.split(key_sample, runs))
-        # Every field enters the checksum, so that XLA gathers all of them.
-        return (buffers, key), sum(jnp.sum(x) for x in jax.tree.leaves(sample))
+        return (buffers, key), checksum(sample)  # else XLA gathers only what is summed
       (buffers, _), total = jax.lax.scan(body, (buffers, key), None, length=s.iterations)
       return buffers, jnp.sum(total)
 
@@ -277,8 +281,11 @@ def part_stages(s: Settings) -> Iterator[dict]:
                     jax.random.PRNGKey(6))
   stages.append(Stage({"label": "act (sac actor, one observation per run)", "runs": runs,
                        "num_envs": 1}, act_many, agents))
-  yield from measure([st for st in stages if not s.stage_filter
-                      or any(text in st.row["label"] for text in s.stage_filter)], s)
+  if s.stage_filter:
+    stages = [st for st in stages if any(text in st.row["label"] for text in s.stage_filter)]
+    if not stages:
+      raise ValueError(f"--stage {' '.join(s.stage_filter)} matches no stage row")
+  yield from measure(stages, s)
 
 
 # --- ours ---------------------------------------------------------------------------------
@@ -499,6 +506,8 @@ def main(argv=None) -> dict:
   if args.stage:
     settings = dataclasses.replace(settings, stage_filter=tuple(args.stage))
   parts = args.part or [part for part in PARTS if part != "halfcheetah"]
+  if args.stage and "stages" not in parts:
+    p.error("--stage selects rows of the stages part: add --part stages")
   if args.quick and "halfcheetah" in parts:
     p.error("--quick has no halfcheetah part")
   out = pathlib.Path(args.out)

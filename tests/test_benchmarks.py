@@ -9,6 +9,8 @@ import json
 import math
 import pathlib
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
@@ -50,3 +52,6 @@ def test_stage_filter_keeps_only_the_named_rows(tmp_path):
                       "--out", str(tmp_path)])
   rows = json.loads((tmp_path / "stages.json").read_text())["results"]["stages"]
   assert [r["label"].split()[0] for r in rows] == ["replay", "act"]
+  with pytest.raises(ValueError, match="matches no stage row"):
+    _throughput().main(["--quick", "--part", "stages", "--stage", "no such stage",
+                        "--out", str(tmp_path)])
