@@ -67,10 +67,18 @@ class Critic(_Trunk):
     return self.layer(x, out, 1, f"layer{out}", update_stats)[..., 0]
 
 
-def init(module: nn.Module, key: jax.Array, *inputs) -> NetState:
-  """Initial parameters and power-iteration vectors (u ~ N(0, I), σ = 1)."""
+def init(module: _Trunk, key: jax.Array, *inputs) -> NetState:
+  """Initial parameters (the initialisers' raw draws) and power-iteration vectors
+  (u ~ N(0, I), σ = 1).
+
+  At init `flax.linen.SpectralNorm` stores its normalised kernel W/σ̂ in `params`; the
+  same module without spectral norm draws the same raw kernels from the same key, and
+  those are kept. The network computes the same function either way (W/σ̂ from the
+  stored u), but the parameters the optimiser moves are W, not W/σ̂.
+  """
   variables = module.init(key, *inputs, update_stats=False)
-  return NetState(params=variables["params"], spectral=variables.get("batch_stats", {}))
+  raw = module.clone(sn_positions=frozenset()).init(key, *inputs, update_stats=False)
+  return NetState(params=raw["params"], spectral=variables.get("batch_stats", {}))
 
 
 def apply(module: nn.Module, net: NetState, *inputs, update_stats: bool):

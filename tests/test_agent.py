@@ -137,6 +137,35 @@ def test_each_network_takes_one_power_step_per_update():
   assert agent.act(new, jnp.zeros(OBS), jax.random.key(2)).shape == (ACT,)
 
 
+def test_init_keeps_raw_draws_and_first_sigma_is_their_estimate():
+  """flax's SpectralNorm would store W/σ̂ at init; the state keeps the raw draw W."""
+  snac, sac = (sj.make_agent(sj.preset(name, width=16), OBS, ACT) for name in ("snac", "sac"))
+  state = snac.init(jax.random.key(0))
+  # Same key, same draws: sac's parameters are snac's, layer for layer.
+  jax.tree.map(np.testing.assert_array_equal, state.actor.params,
+               sac.init(jax.random.key(0)).actor.params)
+  jax.tree.map(np.testing.assert_array_equal, state.critic.params,
+               sac.init(jax.random.key(0)).critic.params)
+  kernel = _np(state.actor.params["layer1"]["kernel"])
+  assert np.abs(kernel).max() <= math.sqrt(6 / 32)  # Xavier-uniform bound for 16 x 16
+  assert np.linalg.svd(kernel, compute_uv=False)[0] > 1.2  # not normalised
+  # The policy at step 0 is W/σ̂ with σ̂ from the stored u (the same function as before).
+  obs = np.linspace(-1, 1, 2 * OBS).reshape(2, OBS)
+  mean, _ = ref_actor(state.actor, obs, 1)
+  np.testing.assert_allclose(snac.act(state, jnp.asarray(obs), jax.random.key(1),
+                                      deterministic=True), np.tanh(mean), rtol=1e-5, atol=1e-6)
+  # The first logged σ is one power step from the stored u on the raw kernel.
+  _, metrics = jax.jit(snac.update)(state, random_batch(jax.random.key(1), 8))
+  u = _np(state.actor.spectral["sn_layer1"]["layer1/kernel/u"])
+  v = u @ kernel.T
+  v /= np.linalg.norm(v)
+  u_new = v @ kernel
+  u_new /= np.linalg.norm(u_new)
+  sigma = float((v @ kernel @ u_new.T)[0, 0])
+  assert sigma > 1.2
+  np.testing.assert_allclose(metrics["sigma/actor/layer1"], sigma, rtol=1e-5)
+
+
 def test_sigma_converges_to_largest_singular_value_and_grads_reach_raw_weights():
   cfg = sj.preset("snac_2[-3,-2]", width=32)
   agent = sj.make_agent(cfg, OBS, ACT)
