@@ -13,6 +13,14 @@ def _nonempty(tree: Any) -> dict[str, Any]:
   return {str(i): x for i, x in enumerate(jax.tree.leaves(tree)) if x.size}
 
 
+def latest_step(run_dir) -> int | None:
+  """The step of the newest complete checkpoint under `run_dir`, without creating anything."""
+  directory = pathlib.Path(run_dir) / "checkpoints"
+  steps = [int(p.name) for p in directory.iterdir() if p.name.isdigit()] \
+      if directory.is_dir() else []
+  return max(steps, default=None)
+
+
 class Checkpointer:
   """Saves and restores (device state pytree, host JSON) pairs under `run_dir/checkpoints`.
 

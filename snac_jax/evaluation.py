@@ -15,7 +15,8 @@ def make_evaluate(env: EpisodeEnv, policy: Callable[[Any, jax.Array], jax.Array]
 
   Every run (one per key) plays `episodes` episodes side by side, each of at most
   `env.episode_length` steps; rewards after an episode's first end (termination or time
-  limit) are not counted. The environment steps of all runs are batched together.
+  limit) are not counted, and the rollout stops once every episode of every run has
+  ended. The environment steps of all runs are batched together.
 
   Args:
     env: built with `auto_reset=False`.
@@ -32,18 +33,23 @@ def make_evaluate(env: EpisodeEnv, policy: Callable[[Any, jax.Array], jax.Array]
   def evaluate(params, keys) -> Metrics:
     states = jax.vmap(lambda k: jax.vmap(env.reset)(jax.random.split(k, episodes)))(keys)
 
-    def step(carry, _):
-      states, returns, lengths, running = carry
+    def step(carry):
+      t, states, returns, lengths, running = carry
       states, transition = env.step_batch(states, policy(params, states.obs))
       # where, not a product: physics left running after an end may diverge to NaN.
       returns = returns + jnp.where(running > 0, transition.reward, 0.0)
       lengths = lengths + running
       running = running * (1.0 - states.episode_done)
-      return (states, returns, lengths, running), None
+      return t + 1, states, returns, lengths, running
+
+    def any_running(carry):  # stop once every episode has ended (or at the time limit)
+      t, *_, running = carry
+      return (t < env.episode_length) & jnp.any(running > 0)
 
     zeros = jnp.zeros(keys.shape[:1] + (episodes,))
-    (_, returns, lengths, _), _ = jax.lax.scan(
-        step, (states, zeros, zeros, jnp.ones_like(zeros)), None, length=env.episode_length)
+    _, _, returns, lengths, _ = jax.lax.while_loop(
+        any_running, step, (jnp.zeros((), jnp.int32), states, zeros, zeros,
+                            jnp.ones_like(zeros)))
     return {"eval/return": jnp.mean(returns, -1), "eval/return_std": jnp.std(returns, -1),
             "eval/length": jnp.mean(lengths, -1)}
 

@@ -8,8 +8,7 @@ import time
 import jax
 import numpy as np
 from rich.console import Console
-from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                           TimeElapsedColumn, TimeRemainingColumn)
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from tensorboardX import SummaryWriter
 
 _CPU_WARN_S = 600  # a CPU run expected to last longer than this says so
@@ -22,6 +21,57 @@ def write_json(path: pathlib.Path, data: dict) -> None:
   tmp.replace(path)
 
 
+class ProgressDisplay:
+  """One progress line per algorithm of a program, shared by its loggers.
+
+  On a terminal a rich bar per algorithm: steps done, environment steps/s per seed (since
+  learning began), elapsed time and the last evaluation return (mean over seeds); on
+  anything else (a file, nohup) a plain line at each logging point.
+  """
+
+  def __init__(self, console: Console | None = None, enabled: bool = True):
+    self.console = console or Console(stderr=True)
+    self.enabled = enabled
+    self.bar = None
+    self.tasks = {}
+    if enabled and self.console.is_terminal:
+      self.bar = Progress(
+          TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+          TextColumn("{task.fields[rate]} steps/s per seed"), TimeElapsedColumn(),
+          TextColumn("eval (mean over seeds) {task.fields[ret]}"), console=self.console)
+
+  def add(self, name: str, total: int, first_step: int) -> None:
+    """A line for algorithm `name`, at `first_step` of `total`."""
+    if self.bar is not None:
+      if not self.tasks:
+        self.bar.start()
+      self.tasks[name] = self.bar.add_task(name, total=total, completed=first_step,
+                                           rate="-", ret="-")
+    else:
+      self.tasks[name] = total
+
+  def update(self, name: str, step: int, rate: float | None, eval_return: float | None):
+    if not self.enabled:
+      return
+    fields = {} if rate is None else {"rate": f"{rate:,.0f}"}
+    if eval_return is not None:
+      fields["ret"] = f"{eval_return:.1f}"
+    if self.bar is not None:
+      self.bar.update(self.tasks[name], completed=step, **fields)
+      return
+    parts = [f"{name}: step {step:,}/{self.tasks[name]:,}"]
+    if rate is not None:
+      parts.append(f"{rate:,.0f} steps/s per seed")
+    if eval_return is not None:
+      parts.append(f"eval {eval_return:.1f} (mean over seeds)")
+    self.console.print(", ".join(parts), highlight=False)
+
+  def stop(self) -> None:
+    if self.bar is not None and self.tasks:
+      self.bar.stop()
+    self.tasks = {}
+
+
 class RunLogger:
   """Writes one algorithm's run: a line per seed per logging point, TensorBoard, summary.
 
@@ -29,14 +79,14 @@ class RunLogger:
     run_dir: the run's directory; created, and must not hold a run already.
     config: everything that defines the run (saved as `config.json`).
     seeds: the seed number of each vmapped run, in order.
-    progress: show a rich progress bar (steps, steps/s, ETA, last evaluation return).
-    console: where the bar and messages go.
+    progress: a `ProgressDisplay` (shared by the algorithms of a program), True for one of
+      this logger's own, or False for none.
     resume: continue the run in `run_dir`: config.json is rewritten with `config` once
       the run has restored, and logged lines past the step it restarts from are dropped.
   """
 
-  def __init__(self, run_dir, config: dict, seeds: list[int], progress: bool = True,
-               console: Console | None = None, resume: bool = False):
+  def __init__(self, run_dir, config: dict, seeds: list[int],
+               progress: "ProgressDisplay | bool" = True, resume: bool = False):
     self.dir = pathlib.Path(run_dir)
     self.resume, self.config = resume, config
     self.metrics_file = None
@@ -46,9 +96,11 @@ class RunLogger:
       self.dir.mkdir(parents=True, exist_ok=True)
       write_json(self.dir / "config.json", config)
     self.seeds = seeds
-    self.console = console or Console(stderr=True)
-    self.show_progress = progress
+    self.own_progress = not isinstance(progress, ProgressDisplay)
+    self.progress = ProgressDisplay(enabled=progress) if self.own_progress else progress
+    self.console = self.progress.console
     self.name = config.get("algo", self.dir.name)
+    self.warmup = config.get("train", {}).get("warmup", 0)
 
   def note(self, message: str) -> None:
     self.console.print(f"[yellow]note:[/] {message}")
@@ -68,24 +120,17 @@ class RunLogger:
       tmp.write_text("".join(kept))
       tmp.replace(path)
     self.metrics_file = open(path, "a" if self.resume else "w")
-    purge = first_step + 1 if first_step else None  # TensorBoard drops events past it
+    purge = first_step + 1 if self.resume else None  # TensorBoard drops events past it
     self.writers = [SummaryWriter(str(self.dir / "tb" / f"seed{s}"), purge_step=purge)
                     for s in self.seeds]
-    self.progress = Progress(
-        TextColumn(f"{self.name}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]} steps/s"), TimeElapsedColumn(),
-        TimeRemainingColumn(), TextColumn("eval {task.fields[ret]}"),
-        console=self.console, disable=not self.show_progress)
-    self.progress.start()
-    self.task = self.progress.add_task("train", total=self.total, completed=first_step,
-                                       rate="-", ret="-")
+    self.progress.add(self.name, self.total, first_step)
     self.t0 = None
-    self.warned = False
+    self.warned_remaining = None
 
   def log(self, step: int, metrics: dict, active: list[int] | None = None) -> None:
     """Writes the metrics (arrays with a leading seed axis) of the `active` seeds."""
     now = time.perf_counter()
-    if self.t0 is None:  # the first point includes no compilation; rate from here on
+    if self.t0 is None and step >= self.warmup:  # the rate counts learning iterations only
       self.t0, self.step0 = now, step
     for i, seed in enumerate(self.seeds):
       if active is not None and i not in active:
@@ -99,26 +144,31 @@ class RunLogger:
     self.metrics_file.flush()
     for writer in self.writers:  # what a checkpoint covers must be on disk before it
       writer.flush()
-    fields = {}
-    if step > self.step0:
+    rate = None
+    if self.t0 is not None and step > self.step0:
       rate = (step - self.step0) / (now - self.t0)
-      fields["rate"] = f"{rate:,.0f}"
       self._warn_if_slow_on_cpu(rate, step)
+    eval_return = None
     if "eval/return" in metrics:
-      fields["ret"] = f"{float(np.mean(np.asarray(metrics['eval/return'])[active])):.1f}"
-    self.progress.update(self.task, completed=step, **fields)
+      returns = np.asarray(metrics["eval/return"])
+      eval_return = float(np.mean(returns if active is None else returns[active]))
+    self.progress.update(self.name, step, rate, eval_return)
 
   def _warn_if_slow_on_cpu(self, rate: float, step: int) -> None:
+    """Says how long a long CPU run needs, and again when that estimate doubles or halves."""
     remaining = (self.total - step) / rate
-    if not self.warned and jax.default_backend() == "cpu" and remaining > _CPU_WARN_S:
-      self.console.print(f"[yellow]CPU only:[/] {rate:,.0f} steps/s per seed; this run "
-                         f"needs about {remaining / 3600:.1f} h more")
-    self.warned = True
+    if jax.default_backend() != "cpu" or remaining < _CPU_WARN_S:
+      return
+    if self.warned_remaining is None or not 0.5 < remaining / self.warned_remaining < 2:
+      self.console.print(f"[yellow]CPU only:[/] {self.name} learns at {rate:,.0f} steps/s "
+                         f"per seed; about {remaining / 3600:.1f} h more")
+      self.warned_remaining = remaining
 
   def close(self) -> None:
     if self.metrics_file is None:
       return
-    self.progress.stop()
+    if self.own_progress:
+      self.progress.stop()
     self.metrics_file.close()
     self.metrics_file = None
     for writer in self.writers:

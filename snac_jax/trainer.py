@@ -105,6 +105,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     raise ValueError(f"nan_policy must be 'stop' or 'drop', got {cfg.nan_policy!r}")
   if cfg.num_envs > cfg.buffer_size:
     raise ValueError(f"num_envs ({cfg.num_envs}) exceeds buffer_size ({cfg.buffer_size})")
+  if cfg.buffer_size < cfg.batch_size:
+    raise ValueError(f"buffer_size ({cfg.buffer_size}) is smaller than batch_size "
+                     f"({cfg.batch_size})")
   return cfg
 
 
@@ -207,6 +210,14 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
       eval_env, lambda agent_states, obs: act(agent_states, obs, None, True),
       config.eval_episodes)
 
+  def updates(agent, agent_state, batches):
+    """The updates of one iteration; only the last one's metrics are kept, so XLA drops
+    the diagnostics of the others."""
+    if n_updates > 1:
+      agent_state, _ = jax.lax.scan(lambda s, b: (agent.update(s, b)[0], None), agent_state,
+                                    jax.tree.map(lambda x: x[:-1], batches))
+    return agent.update(agent_state, jax.tree.map(lambda x: x[-1], batches))
+
   def iteration(carry, step):
     state, last = carry
     split = jax.vmap(lambda k: jax.random.split(k, 4))(state.key)
@@ -223,9 +234,8 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
           buffer, key_sample)
       learned = []
       for g, (agent, agent_state) in enumerate(zip(agents, agent_states)):
-        agent_state, metrics = jax.vmap(lambda s, b: jax.lax.scan(agent.update, s, b))(
-            agent_state, runs(batches, g))
-        learned.append((agent_state, jax.tree.map(lambda m: m[:, -1], metrics)))
+        learned.append(jax.vmap(lambda s, b: updates(agent, s, b))(agent_state,
+                                                                     runs(batches, g)))
       return tuple(zip(*learned))
 
     # `step` is shared by all runs (not vmapped), so this stays a real branch.

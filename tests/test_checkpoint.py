@@ -117,7 +117,7 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
   while not out.is_dir() or not any(out.iterdir()):
     assert time.perf_counter() < deadline and proc.poll() is None
     time.sleep(0.2)
-  run_dir = next(out.iterdir())
+  run_dir = next(out.iterdir())  # the program directory: checkpoints, one dir per algorithm
   wait_for_checkpoint(run_dir, 0, proc)
   proc.send_signal(signal.SIGINT)
   _, err = proc.communicate(timeout=120)
@@ -132,17 +132,18 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
 
   code, err = cli("--resume", str(run_dir), "--steps", "4000", "--no-progress")
   assert code == 0, err
-  lines = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines()]
+  lines = [json.loads(l) for l in (run_dir / "snac" / "metrics.jsonl").read_text().splitlines()]
   keys = [(l["step"], l["seed"]) for l in lines]
   assert keys == [(s, seed) for s in range(200, 4001, 200) for seed in (0, 1)]
   assert killed_after > reached
-  summary = json.loads((run_dir / "summary.json").read_text())
+  summary = json.loads((run_dir / "snac" / "summary.json").read_text())
   assert summary["steps"] == 4000
   assert json.loads((run_dir / "config.json").read_text())["train"]["steps"] == 4000
+  assert json.loads((run_dir / "snac" / "config.json").read_text())["train"]["steps"] == 4000
 
 
 @pytest.mark.parametrize("flags, message", [
-    (["--resume", "/nonexistent/run"], "is not a run directory"),
+    (["--resume", "/nonexistent/run"], "is not a program directory"),
     (["--checkpoint-every", "-1"], "checkpoint_every must be a non-negative integer"),
     (["--keep", "0"], "keep must be a positive integer"),
     (["--env", "humanoid", "--buffer-size", "100000000000"], "replay buffers need"),
@@ -155,14 +156,19 @@ def test_bad_checkpoint_flags(flags, message, tmp_path):
 
 def test_resume_with_conflicting_flags_is_refused(tmp_path):
   run_dir = tmp_path / "run"
-  (run_dir / "checkpoints").mkdir(parents=True)
-  config = {"algo": "snac", "agent": AGENT.to_dict(), "train": TrainConfig(**TINY).to_dict()}
+  (run_dir / "snac").mkdir(parents=True)
+  config = {"algos": ["snac"], "agents": [AGENT.to_dict()],
+            "train": TrainConfig(**TINY).to_dict()}
   (run_dir / "config.json").write_text(json.dumps(config))
+  (run_dir / "snac" / "config.json").write_text(json.dumps(
+      {"algo": "snac", "agent": AGENT.to_dict(), "train": config["train"]}))
   before = (run_dir / "config.json").read_text()
   for flags, message in ((["--seeds", "5"], "--seeds 5 conflicts with the run's 2"),
                          (["--algo", "sac"], "--algo sac conflicts"),
                          (["--brax-solver"], "--brax-solver conflicts"),
-                         (["--steps", "300"], "nothing to resume")):
+                         (["--width", "8"], "--width 8 conflicts")):
     code, err = cli("--resume", str(run_dir), *flags)
     assert code == 2 and message in err, err
   assert (run_dir / "config.json").read_text() == before
+  code, err = cli("--resume", str(run_dir / "snac"))
+  assert code == 2 and "is the run directory of one algorithm" in err, err

@@ -11,6 +11,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import run  # noqa: E402
+from snac_jax import cli  # noqa: E402
 
 from helpers import TINY_FLAGS  # noqa: E402
 
@@ -21,8 +22,15 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
   code = run.main([*TINY_FLAGS, "--algo", "snac,sac", "--steps", "400",
                    "--checkpoint-every", "200", "--out", str(tmp_path), "--no-progress"])
   assert code == 0
-  dirs = sorted(tmp_path.iterdir())
-  assert {d.name.split("_")[2] for d in dirs} == {"sac", "snac"}  # inverted_pendulum_<algo>_
+  (program,) = tmp_path.iterdir()  # one program: inverted_pendulum_<date-time>
+  assert program.name.startswith("inverted_pendulum_")
+  assert sorted(p.name for p in program.iterdir()) == ["checkpoints", "config.json", "sac",
+                                                        "snac"]
+  assert sorted(p.name for p in (program / "checkpoints").iterdir()) == ["200", "400"]
+  saved = json.loads((program / "config.json").read_text())
+  assert saved["algos"] == ["snac", "sac"] and saved["train"]["steps"] == 400
+  assert [a["sn_layers"] for a in saved["agents"]] == [[-2], []]
+  dirs = [program / "snac", program / "sac"]
   for d in dirs:
     config = json.loads((d / "config.json").read_text())
     assert config["train"]["steps"] == 400 and config["train"]["seeds"] == 2
@@ -47,7 +55,24 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
       assert summary[key] >= 0, key
     assert summary["final_return"] == [l["eval/return"] for l in lines[-2:]]
     assert len(list((d / "tb").glob("seed*/events.out.tfevents.*"))) == 2
-    assert sorted(p.name for p in (d / "checkpoints").iterdir()) == ["200", "400"]
+  # Side by side in one program: the two algorithms' metrics differ, their seeds' keys not.
+  last = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
+  assert last[0]["loss/critic"] != last[1]["loss/critic"]
+
+  code = run.main(["--resume", str(program), "--no-progress"])  # finished: nothing to do
+  assert code == 0
+  assert sorted(p.name for p in (program / "checkpoints").iterdir()) == ["200", "400"]
+
+
+def test_default_intervals_need_no_rounding():
+  from snac_jax.trainer import TrainConfig, schedule
+
+  for num_envs, log_every, eval_every in ((1, 1000, 1000), (16, 2000, 10_000),
+                                          (4, 1000, 10_000)):
+    flags = cli.derived(cli.DEFAULTS | {"num_envs": num_envs})
+    assert (flags["log_every"], flags["eval_every"]) == (log_every, eval_every)
+    config = TrainConfig(**{k: flags[k] for k in cli.TRAIN_FLAGS})
+    assert not schedule(config).notes, num_envs
 
 
 @pytest.mark.parametrize("flags, message", [
@@ -56,6 +81,8 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
     (["--steps", "-1"], "steps must be a positive integer"),
     (["--algo", "snac_9[-12]"], "outside the network"),
     (["--algo", "td9"], "unknown preset 'td9'"),
+    (["--algo", "sac,sac"], "--algo must name distinct presets"),
+    (["--buffer-size", "16", "--batch-size", "32"], "buffer_size (16) is smaller than batch_size"),
 ])
 def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):
   start = time.perf_counter()
@@ -66,3 +93,11 @@ def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):
   assert len(errors) == 1 and message in errors[0], proc.stderr
   assert time.perf_counter() - start < 30
   assert not any(tmp_path.iterdir())
+
+
+def test_out_naming_a_file_is_one_line(tmp_path):
+  (tmp_path / "file").write_text("")
+  proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "run.py"), "--out",
+                         str(tmp_path / "file")], capture_output=True, text=True, timeout=60)
+  assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1] == (
+      f"error: --out: {tmp_path / 'file'} is a file, not a directory"), proc.stderr
