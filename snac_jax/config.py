@@ -11,8 +11,11 @@ ALGOS = ("sac",)
 class AgentConfig:
   """Everything that defines an agent; saved with each run.
 
-  Sizes and switches are static (`pytree_node=False`); learning rates, γ, τ and
-  α are leaves, so a later sweep can vmap over them.
+  Sizes and switches are static (`pytree_node=False`). Which layers are normalised
+  (`sn_layers`) is per-run data in the agent state: configs that differ only there share
+  one agent and one compiled update (`shape_key`). Learning rates, γ, τ and α are pytree
+  leaves, but the agent still closes over them: configs trained as one agent must agree
+  on them.
   """
 
   # Loss family. "sac" today; TD3 and DDPG will be other losses over the same networks.
@@ -57,6 +60,12 @@ class AgentConfig:
     d = dict(d)
     d["sn_layers"] = tuple(d.get("sn_layers", ()))
     return validate(cls(**d))
+
+
+def shape_key(cfg: AgentConfig) -> tuple:
+  """What configs trained as one agent must share: every field but `sn_layers`."""
+  return tuple((f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg)
+               if f.name != "sn_layers")
 
 
 def num_linear_layers(cfg: AgentConfig) -> int:

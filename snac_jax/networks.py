@@ -13,28 +13,34 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from snac_jax.spectral import linear
+from snac_jax.spectral import Linear
 
 
 @struct.dataclass
 class NetState:
-  """One network's (or a stack of networks') parameters and power-iteration vectors."""
+  """One network's (or a stack of networks') parameters and spectral-norm state."""
 
   params: Any
-  spectral: Any  # the `batch_stats` collection: u and σ per normalised layer; {} if none
+  spectral: Any  # the `batch_stats` collection: u and σ per layer that keeps them; {} if none
+  normalised: jax.Array  # bool per linear-layer position: which layers divide by σ(W)
 
 
 class _Trunk(nn.Module):
-  """Input layer and hidden layers, ReLU after each; shared by actor and critic."""
+  """Input layer and hidden layers, ReLU after each; shared by actor and critic.
+
+  `sn_positions` are the linear-layer positions that may be normalised (they keep power
+  iteration state); the `normalised` argument says, per position, which are.
+  """
 
   hidden_layers: int
   width: int
   sn_positions: frozenset[int]
-  power_steps: int
+  power_steps: int = 1
 
-  def layer(self, x, position, features, name, update_stats):
-    return linear(x, features, name, normalised=position in self.sn_positions,
-                  update_stats=update_stats, power_steps=self.power_steps)
+  def layer(self, x, position, features, name, normalised, update_stats):
+    return Linear(features, may_normalise=position in self.sn_positions,
+                  power_steps=self.power_steps, name=name)(
+                      x, normalised[position], update_stats=update_stats)
 
 
 class Actor(_Trunk):
@@ -45,13 +51,13 @@ class Actor(_Trunk):
   log_std_max: float = 2.0
 
   @nn.compact
-  def __call__(self, obs, *, update_stats: bool):
+  def __call__(self, obs, normalised, *, update_stats: bool):
     x = obs
     for i in range(self.hidden_layers + 1):
-      x = nn.relu(self.layer(x, i, self.width, f"layer{i}", update_stats))
+      x = nn.relu(self.layer(x, i, self.width, f"layer{i}", normalised, update_stats))
     out = self.hidden_layers + 1
-    mean = self.layer(x, out, self.action_size, "mean", update_stats)
-    log_std = self.layer(x, out, self.action_size, "log_std", update_stats)
+    mean = self.layer(x, out, self.action_size, "mean", normalised, update_stats)
+    log_std = self.layer(x, out, self.action_size, "log_std", normalised, update_stats)
     return mean, jnp.clip(log_std, self.log_std_min, self.log_std_max)
 
 
@@ -59,26 +65,20 @@ class Critic(_Trunk):
   """Q(s, a) of one critic: returns shape `obs.shape[:-1]`."""
 
   @nn.compact
-  def __call__(self, obs, action, *, update_stats: bool):
+  def __call__(self, obs, action, normalised, *, update_stats: bool):
     x = jnp.concatenate([obs, action], axis=-1)
     for i in range(self.hidden_layers + 1):
-      x = nn.relu(self.layer(x, i, self.width, f"layer{i}", update_stats))
+      x = nn.relu(self.layer(x, i, self.width, f"layer{i}", normalised, update_stats))
     out = self.hidden_layers + 1
-    return self.layer(x, out, 1, f"layer{out}", update_stats)[..., 0]
+    return self.layer(x, out, 1, f"layer{out}", normalised, update_stats)[..., 0]
 
 
-def init(module: _Trunk, key: jax.Array, *inputs) -> NetState:
-  """Initial parameters (the initialisers' raw draws) and power-iteration vectors
-  (u ~ N(0, I), σ = 1).
-
-  At init `flax.linen.SpectralNorm` stores its normalised kernel W/σ̂ in `params`; the
-  same module without spectral norm draws the same raw kernels from the same key, and
-  those are kept. The network computes the same function either way (W/σ̂ from the
-  stored u), but the parameters the optimiser moves are W, not W/σ̂.
-  """
-  variables = module.init(key, *inputs, update_stats=False)
-  raw = module.clone(sn_positions=frozenset()).init(key, *inputs, update_stats=False)
-  return NetState(params=raw["params"], spectral=variables.get("batch_stats", {}))
+def init(module: _Trunk, key: jax.Array, normalised: jax.Array, *inputs) -> NetState:
+  """Initial parameters (the initialisers' raw draws, never W/σ) and power-iteration state
+  (u ~ N(0, I), σ = 1); `normalised` (bool per linear-layer position) is kept with them."""
+  variables = module.init(key, *inputs, normalised, update_stats=False)
+  return NetState(params=variables["params"], spectral=variables.get("batch_stats", {}),
+                  normalised=jnp.asarray(normalised, bool))
 
 
 def apply(module: nn.Module, net: NetState, *inputs, update_stats: bool):
@@ -89,8 +89,9 @@ def apply(module: nn.Module, net: NetState, *inputs, update_stats: bool):
   """
   variables = {"params": net.params, "batch_stats": net.spectral}
   if not update_stats:
-    return module.apply(variables, *inputs, update_stats=False), net
-  out, new = module.apply(variables, *inputs, update_stats=True, mutable=["batch_stats"])
+    return module.apply(variables, *inputs, net.normalised, update_stats=False), net
+  out, new = module.apply(variables, *inputs, net.normalised, update_stats=True,
+                          mutable=["batch_stats"])
   return out, net.replace(spectral=new.get("batch_stats", net.spectral))
 
 

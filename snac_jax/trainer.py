@@ -20,7 +20,7 @@ from flax import struct
 
 from snac_jax import envs, replay
 from snac_jax.agents.sac import AgentState, make_agent
-from snac_jax.config import AgentConfig
+from snac_jax.config import AgentConfig, shape_key, sn_positions
 from snac_jax.evaluation import make_evaluate
 from snac_jax.types import Metrics
 
@@ -136,12 +136,49 @@ def schedule(cfg: TrainConfig) -> Schedule:
                   checkpoint_every, steps, tuple(notes))
 
 
+class Layout(NamedTuple):
+  """Where each agent config's runs are among all runs of a program.
+
+  Configs that differ only in which layers they normalise (sac, snac, snac_2[-1], ... of
+  one depth) are one agent, a group, whose update is vmapped over all their runs; configs
+  of other shapes (depth, width, critic count, hyperparameters) form groups of their own.
+  Runs are ordered group by group, and each config's seeds are contiguous in given order.
+  """
+
+  groups: tuple[tuple[int, ...], ...]  # config indices of each group
+  runs: tuple[range, ...]  # per config: its run indices (seed s is runs[c][s])
+  group_runs: tuple[range, ...]  # per group: its run indices
+
+
+def layout(configs: Sequence[AgentConfig], seeds: int) -> Layout:
+  """Groups `configs` by shape (in order of first appearance) and places their runs."""
+  keys = list(dict.fromkeys(shape_key(c) for c in configs))
+  groups = tuple(tuple(i for i, c in enumerate(configs) if shape_key(c) == key) for key in keys)
+  order = [i for group in groups for i in group]
+  runs = tuple(range(order.index(i) * seeds, (order.index(i) + 1) * seeds)
+               for i in range(len(configs)))
+  group_runs = tuple(range(runs[g[0]].start, runs[g[-1]].stop) for g in groups)
+  return Layout(groups, runs, group_runs)
+
+
+def own_metrics(metrics: Metrics, config: AgentConfig) -> Metrics:
+  """`metrics` without the σ of layers that `config` does not normalise (its group's
+  agent keeps σ for every layer some config of the group normalises)."""
+  positions, out = sn_positions(config), config.hidden_layers + 1
+
+  def position(layer):
+    return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
+
+  return {k: v for k, v in metrics.items()
+          if not k.startswith("sigma/") or position(k.rsplit("/", 1)[1]) in positions}
+
+
 @struct.dataclass
 class TrainState:
-  """Every run of a program: `runs = len(agent configs) * seeds`, ordered config-major.
+  """Every run of a program: `runs = len(agent configs) * seeds`, placed by `Layout`.
 
-  Run `g * seeds + s` is seed `s` of agent config `g`. `agents[g]` holds config g's
-  seeds (leading axis `seeds`); every other field has a leading axis of all runs.
+  `agents[k]` holds the runs of group k (leading axis: its runs); every other field has a
+  leading axis of all runs.
   """
 
   agents: tuple[AgentState, ...]
@@ -160,6 +197,7 @@ class Train(NamedTuple):
   chunk: Callable
   evaluate: Callable[[TrainState, jax.Array], Metrics]  # (state, step) -> per-run metrics
   metrics_like: Callable[[], tuple[Metrics, ...]]  # zeros shaped as `chunk`'s metrics
+  layout: Layout
 
 
 def _as_tuple(agent_config: AgentConfig | Sequence[AgentConfig]) -> tuple[AgentConfig, ...]:
@@ -171,7 +209,8 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
 
   With several agent configs (e.g. sac and snac) every one trains `config.seeds` seeds in
   the same program, from the same seed keys as when trained alone; the environments of all
-  runs step as one batch, and each config's updates are vmapped over its seeds.
+  runs step as one batch, and the updates of each group of configs (`Layout`) are one
+  vmapped update over all its runs.
   """
   validate(config)
   configs = _as_tuple(agent_config)
@@ -183,24 +222,27 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
   eval_env = envs.make_env(config.env, config.episode_length, auto_reset=False,
                            fast_solver=config.fast_solver)
   obs_size, action_size = env.observation_size, env.action_size
-  agents = [make_agent(c, obs_size, action_size) for c in configs]
   seeds, n, n_updates = config.seeds, config.num_envs, config.num_envs * config.utd
-  groups = [slice(g * seeds, (g + 1) * seeds) for g in range(len(agents))]
-  runs = lambda tree, g: jax.tree.map(lambda x: x[groups[g]], tree)  # config g's runs
+  places = layout(configs, seeds)
+  agents = [make_agent([configs[i] for i in g], obs_size, action_size) for g in places.groups]
+  groups = [slice(r.start, r.stop) for r in places.group_runs]
+  runs = lambda tree, g: jax.tree.map(lambda x: x[groups[g]], tree)  # group g's runs
 
   def init(keys):
     split = jax.vmap(lambda k: jax.random.split(k, 4))(keys)
     key_agent, key_env, key_train, key_eval = (split[:, i] for i in range(4))
     env_state = jax.vmap(lambda k: jax.vmap(env.reset)(jax.random.split(k, n)))(key_env)
-    tile = lambda tree: jax.tree.map(lambda x: jnp.concatenate([x] * len(agents)), tree)
+    tile = lambda tree, m=len(configs): jax.tree.map(lambda x: jnp.concatenate([x] * m), tree)
+    members = [jnp.repeat(jnp.arange(len(g)), seeds) for g in places.groups]
     return TrainState(
-        agents=tuple(jax.vmap(agent.init)(key_agent) for agent in agents),
+        agents=tuple(jax.vmap(agent.init)(tile(key_agent, len(g)), member)
+                     for agent, g, member in zip(agents, places.groups, members)),
         replay=jax.vmap(lambda _: replay.init(config.buffer_size, obs_size, action_size))(
-            jnp.arange(seeds * len(agents))),
+            jnp.arange(seeds * len(configs))),
         env=tile(env_state), key=tile(key_train), eval_key=tile(key_eval))
 
   def act(agent_states, obs, keys, deterministic=False):
-    """Actions of every run, each from its own config's actor."""
+    """Actions of every run, each from its own group's actor."""
     return jnp.concatenate([
         jax.vmap(lambda s, o, k: agent.act(s, o, k, deterministic=deterministic))(
             state, obs[group], None if keys is None else keys[group])
@@ -260,7 +302,8 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
     health |= {"env/obs": finite(state.env.obs), "train/episode_return": finite(returns.T)}
     for name in sorted(set().union(*last)):
       health[name] = jnp.concatenate([
-          jnp.isfinite(m[name]) if name in m else jnp.ones((seeds,), bool) for m in last])
+          jnp.isfinite(m[name]) if name in m else jnp.ones((len(r),), bool)
+          for m, r in zip(last, places.group_runs)])
     return state, last, {"return_sum": jnp.sum(returns, 0), "count": jnp.sum(counts, 0),
                          "finite": health}
 
@@ -274,10 +317,12 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
       batch = replay.sample(replay.init(1, obs_size, action_size), jax.random.PRNGKey(0),
                             config.batch_size)
       return agent.update(agent_state, batch)[1]
-    return tuple(jax.tree.map(lambda s: jnp.zeros((seeds,) + s.shape, s.dtype),
-                              jax.eval_shape(lambda: first_update(agent))) for agent in agents)
+    return tuple(jax.tree.map(lambda s: jnp.zeros((len(r),) + s.shape, s.dtype),
+                              jax.eval_shape(lambda: first_update(agent)))
+                 for agent, r in zip(agents, places.group_runs))
 
-  return Train(init=init, chunk=chunk, evaluate=evaluate, metrics_like=metrics_like)
+  return Train(init=init, chunk=chunk, evaluate=evaluate, metrics_like=metrics_like,
+               layout=places)
 
 
 def seed_keys(config: TrainConfig) -> jax.Array:
@@ -406,7 +451,17 @@ class Run:
 
   def _seeds(self, g: int) -> range:
     """Indices, among all runs, of agent config g's seeds."""
-    return range(g * self.config.seeds, (g + 1) * self.config.seeds)
+    return self.fns.layout.runs[g]
+
+  def _updates(self, last) -> list[Metrics]:
+    """Per agent config: its runs' rows of its group's update metrics, its own names only."""
+    places, out = self.fns.layout, []
+    for g, config in enumerate(self.agent_configs):
+      k = next(k for k, group in enumerate(places.groups) if g in group)
+      rows = slice(places.runs[g].start - places.group_runs[k].start,
+                   places.runs[g].stop - places.group_runs[k].start)
+      out.append(own_metrics({name: v[rows] for name, v in last[k].items()}, config))
+    return out
 
   @property
   def active(self) -> list[int]:
@@ -463,7 +518,7 @@ class Run:
     updates = [{} for _ in self.agent_configs]
     if step % sched.log_every == 0 or step == sched.steps:
       if step - self.config.num_envs >= self.config.warmup:  # the last iteration learned
-        updates = jax.device_get(last)
+        updates = self._updates(jax.device_get(last))
       count = np.asarray(host["episode_count"], np.float64)
       if count[self.active].min() > 0:
         per_run["train/episode_return"] = (np.asarray(host["episode_sum"])
@@ -492,7 +547,8 @@ class Run:
       bad = sorted((name for name, ok in finite.items() if not np.asarray(ok)[i]), key=rank)
       if not bad:
         continue
-      g, index = divmod(i, self.config.seeds)
+      g = next(g for g in range(len(self.agent_configs)) if i in self._seeds(g))
+      index = i - self._seeds(g).start
       who = "" if len(self.agent_configs) == 1 else f"agent config {g}, "
       message = (f"{who}seed {self.config.seed + index} (index {index}) became non-finite "
                  f"by step {step}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")

@@ -30,9 +30,9 @@ def _np(x):
 
 def ref_layer(x, params, spectral, name):
   w, b = _np(params[name]["kernel"]), _np(params[name]["bias"])
-  sn = spectral.get(f"sn_{name}")
+  sn = spectral.get(name)
   if sn is not None:
-    u = _np(sn[f"{name}/kernel/u"])
+    u = _np(sn["u"])
     v = u @ w.T
     v /= np.linalg.norm(v)
     u = v @ w
@@ -122,16 +122,16 @@ def test_each_network_takes_one_power_step_per_update():
     u = v @ w
     return u / np.linalg.norm(u)
 
-  u_actor = state.actor.spectral["sn_layer1"]["layer1/kernel/u"]
-  np.testing.assert_allclose(new.actor.spectral["sn_layer1"]["layer1/kernel/u"],
+  u_actor = state.actor.spectral["layer1"]["u"]
+  np.testing.assert_allclose(new.actor.spectral["layer1"]["u"],
                              stepped(_np(u_actor), _np(state.actor.params["layer1"]["kernel"])),
                              rtol=1e-4, atol=1e-6)
   for c in range(2):
     for net_old, net_new in ((state.critic, new.critic),
                              (state.target_critic, new.target_critic)):
-      u_old = _np(net_old.spectral["sn_layer1"]["layer1/kernel/u"][c])
+      u_old = _np(net_old.spectral["layer1"]["u"][c])
       w_old = _np(net_old.params["layer1"]["kernel"][c])
-      np.testing.assert_allclose(net_new.spectral["sn_layer1"]["layer1/kernel/u"][c],
+      np.testing.assert_allclose(net_new.spectral["layer1"]["u"][c],
                                  stepped(u_old, w_old), rtol=1e-4, atol=1e-6)
   # act and evaluation leave the vectors alone.
   assert agent.act(new, jnp.zeros(OBS), jax.random.key(2)).shape == (ACT,)
@@ -156,7 +156,7 @@ def test_init_keeps_raw_draws_and_first_sigma_is_their_estimate():
                                       deterministic=True), np.tanh(mean), rtol=1e-5, atol=1e-6)
   # The first logged σ is one power step from the stored u on the raw kernel.
   _, metrics = jax.jit(snac.update)(state, random_batch(jax.random.key(1), 8))
-  u = _np(state.actor.spectral["sn_layer1"]["layer1/kernel/u"])
+  u = _np(state.actor.spectral["layer1"]["u"])
   v = u @ kernel.T
   v /= np.linalg.norm(v)
   u_new = v @ kernel

@@ -61,6 +61,21 @@ def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
   assert not any(k.startswith("sigma/") for k in last[0])
 
 
+def test_layout_groups_configs_that_differ_only_in_sn_layers():
+  from snac_jax.trainer import layout, own_metrics
+
+  configs = [sj.preset(n) for n in ("snac", "snac_one", "sac", "snac_2[-1]", "snac_2[-3,-2]")]
+  places = layout(configs, seeds=3)
+  assert places.groups == ((0, 2), (1,), (3, 4))
+  assert places.runs == (range(0, 3), range(6, 9), range(3, 6), range(9, 12), range(12, 15))
+  assert places.group_runs == (range(0, 6), range(6, 9), range(9, 15))
+  metrics = {"sigma/actor/layer1": 1, "sigma/actor/mean": 2, "sigma/critic0/layer3": 3,
+             "loss/critic": 4}
+  assert own_metrics(metrics, configs[2]) == {"loss/critic": 4}
+  assert own_metrics(metrics, configs[3]) == {"sigma/actor/mean": 2, "sigma/critic0/layer3": 3,
+                                              "loss/critic": 4}
+
+
 def test_schedule_rounds_to_whole_iterations_and_says_so():
   sched = schedule(TrainConfig(env="hopper", steps=1009, num_envs=16, eval_every=1000,
                                log_every=1000))

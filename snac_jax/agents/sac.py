@@ -1,15 +1,16 @@
 """SAC, and SNAC as SAC with spectral norm on configured layers: `init`, `update`, `act`."""
 
 import math
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
 from snac_jax import diagnostics, networks
-from snac_jax.config import AgentConfig, sn_positions, validate
+from snac_jax.config import AgentConfig, num_linear_layers, shape_key, sn_positions, validate
 from snac_jax.losses import sac as losses
 from snac_jax.networks import NetState
 from snac_jax.types import Metrics, Transition
@@ -31,24 +32,32 @@ class AgentState:
 
 
 class Agent(NamedTuple):
-  """Pure functions over `AgentState`, in the manner of an optax transformation."""
+  """Pure functions over `AgentState`, in the manner of an optax transformation.
 
-  init: Callable[[jax.Array], AgentState]
+  `init(key, member=0)` builds the state of config `member` of the configs the agent was
+  made for; `update` and `act` serve all of them (vmap them over a batch of states).
+  """
+
+  init: Callable[..., AgentState]
   update: Callable[[AgentState, Transition], tuple[AgentState, Metrics]]
   act: Callable[..., jax.Array]
 
 
-def make_agent(config: AgentConfig, obs_size: int, action_size: int) -> Agent:
+def make_agent(config: AgentConfig | Sequence[AgentConfig], obs_size: int,
+               action_size: int) -> Agent:
   """Builds the SAC/SNAC agent of `config` for the given observation and action sizes.
 
   Args:
     config: an AgentConfig, e.g. `preset("snac")`; validated here, before any tracing.
+      Or several that differ only in `sn_layers` (e.g. sac and snac): one agent whose
+      states say which layers they normalise, so one update serves a batch of states of
+      all of them.
     obs_size: length of an observation vector.
     action_size: length of an action vector; actions lie in [-1, 1].
 
   Returns:
     Agent(init, update, act):
-      `init(key) -> AgentState`;
+      `init(key, member=0) -> AgentState` of config `member` (an int, traced or not);
       `update(state, batch) -> (state, metrics)`, one gradient step on critics, actor
       (and α if auto-tuned) and a Polyak step of the targets; metrics is a flat dict of
       scalars named as in DESIGN.md;
@@ -65,12 +74,25 @@ def make_agent(config: AgentConfig, obs_size: int, action_size: int) -> Agent:
     Haarnoja et al., Soft Actor-Critic Algorithms and Applications, 2018.
     Bjorck et al. / this repo's paper: spectral normalisation of hidden layers (SNAC).
   """
-  validate(config)
+  configs = (config,) if isinstance(config, AgentConfig) else tuple(config)
+  if not configs:
+    raise ValueError("make_agent needs at least one config")
+  for c in configs:
+    validate(c)
+    if shape_key(c) != shape_key(configs[0]):
+      differ = [a for (a, x), (_, y) in zip(shape_key(c), shape_key(configs[0])) if x != y]
+      raise ValueError(f"configs of one agent may differ only in sn_layers; these differ "
+                       f"in {', '.join(differ)}")
+  config = configs[0]
   for name, size in (("obs_size", obs_size), ("action_size", action_size)):
     if not isinstance(size, int) or isinstance(size, bool) or size <= 0:
       raise ValueError(f"{name} must be a positive integer, got {size!r}")
+  layers = num_linear_layers(config)
+  # Which layers each config normalises (member x position); any of them keeps u and σ.
+  normalised = np.asarray([[i in sn_positions(c) for i in range(layers)] for c in configs])
   trunk = dict(hidden_layers=config.hidden_layers, width=config.width,
-               sn_positions=sn_positions(config), power_steps=config.sn_power_steps)
+               sn_positions=frozenset(np.flatnonzero(normalised.any(0)).tolist()),
+               power_steps=config.sn_power_steps)
   actor = networks.Actor(action_size=action_size, log_std_min=config.log_std_min,
                          log_std_max=config.log_std_max, **trunk)
   critic = networks.Critic(**trunk)
@@ -86,11 +108,12 @@ def make_agent(config: AgentConfig, obs_size: int, action_size: int) -> Agent:
     return jax.vmap(lambda n: networks.apply(critic, n, obs, action,
                                              update_stats=update_stats))(net)
 
-  def init(key):
+  def init(key, member=0):
     key_actor, key_critic, key_state = jax.random.split(key, 3)
     obs, action = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
-    actor_net = networks.init(actor, key_actor, obs)
-    critic_net = jax.vmap(lambda k: networks.init(critic, k, obs, action))(
+    mask = jnp.asarray(normalised)[member]
+    actor_net = networks.init(actor, key_actor, mask, obs)
+    critic_net = jax.vmap(lambda k: networks.init(critic, k, mask, obs, action))(
         jax.random.split(key_critic, n_critics))
     log_alpha = jnp.asarray(math.log(config.init_alpha), jnp.float32)
     return AgentState(
@@ -124,16 +147,16 @@ def make_agent(config: AgentConfig, obs_size: int, action_size: int) -> Agent:
     (critic_loss, (q, critic_spectral)), critic_grads = jax.value_and_grad(
         critic_loss_fn, has_aux=True)(state.critic.params, state, batch, target)
     critic_updates, critic_opt = critic_tx.update(critic_grads, state.critic_opt)
-    critic_net = NetState(optax.apply_updates(state.critic.params, critic_updates),
-                          critic_spectral)
+    critic_net = state.critic.replace(
+        params=optax.apply_updates(state.critic.params, critic_updates), spectral=critic_spectral)
 
     # The actor improves against the critics just updated (as in the reference PyTorch SAC).
     (actor_loss, (log_prob, actor_spectral)), actor_grads = jax.value_and_grad(
         actor_loss_fn, has_aux=True)(state.actor.params, state, critic_net, batch.obs, alpha,
                                      key_actor)
     actor_updates, actor_opt = actor_tx.update(actor_grads, state.actor_opt)
-    actor_net = NetState(optax.apply_updates(state.actor.params, actor_updates),
-                         actor_spectral)
+    actor_net = state.actor.replace(
+        params=optax.apply_updates(state.actor.params, actor_updates), spectral=actor_spectral)
 
     metrics = {"loss/critic": critic_loss, "loss/actor": actor_loss, "alpha": alpha,
                "q/mean": jnp.mean(q), "q/target": jnp.mean(target),
