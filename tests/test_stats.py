@@ -1,0 +1,266 @@
+"""results.py and stats.py on hand-built runs: loading, sample selection, and every statistic
+against SciPy called directly on the same arrays."""
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from snac_jax import results, stats
+
+
+def make_run(returns, steps=None, seeds=None, algo="sac", env="hopper") -> results.RunData:
+  """A RunData of evaluation returns (S, E) only."""
+  returns = np.asarray(returns, dtype=float)
+  steps = np.arange(1, returns.shape[1] + 1) * 1000 if steps is None else np.asarray(steps)
+  seeds = np.arange(returns.shape[0]) if seeds is None else np.asarray(seeds)
+  return results.RunData(path=pathlib.Path(f"/runs/{env}/{algo}"), algo=algo, env=env,
+                         config={"algo": algo, "train": {"env": env}}, seeds=seeds,
+                         eval_steps=steps, eval_return=returns, log_steps=steps, metrics={})
+
+
+def write_run(path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="") -> None:
+  """A run directory: config.json and metrics.jsonl of `lines` (then `tail`, unterminated)."""
+  path.mkdir(parents=True)
+  (path / "config.json").write_text(json.dumps({"algo": algo, "agent": {},
+                                                "train": {"env": env}}))
+  (path / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines) + tail)
+
+
+# Seeds 0 and 1 reach the end; seed 2 was dropped after step 200. Seed 1 has no evaluation
+# at step 200, so that step is not an evaluation step of the run; step 100 precedes learning.
+LINES = [
+    {"step": 100, "seed": 0, "train/episode_return": 1.0, "eval/return": 10.0},
+    {"step": 100, "seed": 1, "train/episode_return": 2.0, "eval/return": 20.0},
+    {"step": 100, "seed": 2, "train/episode_return": 3.0, "eval/return": 30.0},
+    {"step": 200, "seed": 0, "loss/critic": 0.5, "grad/actor/layer0/norm": 1.5,
+     "eval/return": 11.0},
+    {"step": 200, "seed": 1, "loss/critic": 0.7, "grad/actor/layer0/norm": 1.7},
+    {"step": 200, "seed": 2, "loss/critic": 0.9, "grad/actor/layer0/norm": 1.9,
+     "eval/return": 31.0},
+    {"step": 300, "seed": 1, "loss/critic": 0.6, "eval/return": 22.0, "eval/return_std": 1.0},
+    {"step": 300, "seed": 0, "loss/critic": 0.4, "eval/return": 12.0, "eval/return_std": 2.0},
+]
+
+
+def test_load_run_arrays(tmp_path):
+  write_run(tmp_path / "sac", LINES, tail='{"step": 400, "seed": 0, "eval/ret')
+  run = results.load_run(tmp_path / "sac")
+  assert (run.algo, run.env, run.path) == ("sac", "hopper", tmp_path / "sac")
+  assert run.seeds.tolist() == [0, 1] and run.dropped == (2,)
+  assert run.eval_steps.tolist() == [100, 300]
+  np.testing.assert_array_equal(run.eval_return, [[10, 12], [20, 22]])
+  assert run.log_steps.tolist() == [100, 200, 300]
+  assert sorted(run.metrics) == ["grad/actor/layer0/norm", "loss/critic",
+                                 "train/episode_return"]
+  np.testing.assert_array_equal(run.metrics["loss/critic"], [[np.nan, 0.5, 0.4],
+                                                             [np.nan, 0.7, 0.6]])
+  np.testing.assert_array_equal(run.metrics["grad/actor/layer0/norm"],
+                                [[np.nan, 1.5, np.nan], [np.nan, 1.7, np.nan]])
+
+
+def test_load_runs_expands_program_directories_in_config_order(tmp_path):
+  program = tmp_path / "hopper_20260101-000000"
+  write_run(program / "snac", LINES, algo="snac")
+  write_run(program / "sac", LINES, algo="sac")
+  (program / "config.json").write_text(json.dumps({"algos": ["snac", "sac"], "agents": [{}, {}],
+                                                   "train": {"env": "hopper"}}))
+  write_run(tmp_path / "other", LINES, algo="snac_4")
+  runs = results.load_runs([program, tmp_path / "other"])
+  assert [r.algo for r in runs] == ["snac", "sac", "snac_4"]
+  assert [r.path for r in runs] == [program / "snac", program / "sac", tmp_path / "other"]
+
+
+@pytest.mark.parametrize("case, message", [
+    ("empty", "is not a run directory (no config.json"),
+    ("program", "is not a run directory (no config.json"),
+    ("no_metrics", "is not a run directory (no metrics.jsonl)"),
+    ("no_eval", "has no evaluation"),
+])
+def test_load_run_rejects_what_is_not_a_run(tmp_path, case, message):
+  path = tmp_path / case
+  if case == "empty":
+    path.mkdir()
+  elif case == "program":
+    path.mkdir()
+    (path / "config.json").write_text(json.dumps({"algos": ["sac"], "train": {"env": "x"}}))
+  elif case == "no_metrics":
+    write_run(path, [])
+    (path / "metrics.jsonl").unlink()
+  else:
+    write_run(path, [l for l in LINES if "eval/return" not in l])
+  with pytest.raises(ValueError, match="no config|no metrics|no evaluation") as e:
+    results.load_runs([path])
+  assert message in str(e.value) and str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+RETURNS_A = [[1.0, 2.0, 4.0, 8.0], [3.0, 1.0, 5.0, 9.0], [2.0, 6.0, 3.0, 13.0]]
+RETURNS_B = [[0.0, 1.0, 2.0, 3.0], [5.0, 7.0, 1.0, 1.0], [4.0, 2.0, 2.0, 5.0]]
+
+
+@pytest.mark.parametrize("window, samples, expected", [
+    (1, "per_seed", [8.0, 9.0, 13.0]),
+    (2, "per_seed", [6.0, 7.0, 8.0]),
+    (2, "pooled", [[4.0, 8.0], [5.0, 9.0], [3.0, 13.0]]),
+])
+def test_final_performance_sample_selection(window, samples, expected):
+  run = make_run(RETURNS_A)
+  out = stats.final_performance(run, window, samples)
+  assert out["returns"] == expected and out["seeds"] == [0, 1, 2]
+  flat = np.ravel(expected)
+  assert out["mean"] == pytest.approx(flat.mean()) and out["n"] == flat.size
+  assert out["std"] == pytest.approx(np.sqrt(np.mean((flat - flat.mean()) ** 2)))  # ddof 0
+  s = out["samples"]
+  assert (s["selection"], s["window"], s["n"], s["seeds"]) == (samples, window, flat.size,
+                                                              [0, 1, 2])
+  assert s["steps"] == ([4000] if window == 1 else [3000, 4000])
+  assert f"{flat.size} values" in s["description"]
+  assert ("pooled" in s["description"]) == (samples == "pooled")
+
+
+def test_bad_selection_is_a_value_error():
+  run = make_run(RETURNS_A)
+  with pytest.raises(ValueError, match="window 5 needs 1 to 4 evaluations"):
+    stats.final_performance(run, window=5)
+  with pytest.raises(ValueError, match="samples must be one of per_seed, pooled"):
+    stats.welch(run, run, samples="all")
+
+
+@pytest.mark.parametrize("window, samples", [(1, "per_seed"), (3, "per_seed"), (2, "pooled")])
+def test_welch_is_scipy_on_the_selected_samples(window, samples):
+  a, b = make_run(RETURNS_A), make_run(RETURNS_B, algo="snac")
+  x, y = np.array(RETURNS_A)[:, -window:], np.array(RETURNS_B)[:, -window:]
+  x, y = (x.ravel(), y.ravel()) if samples == "pooled" else (x.mean(1), y.mean(1))
+  expected = sps.ttest_ind(x, y, equal_var=False)
+  out = stats.welch(a, b, window, samples)
+  assert out["statistic"] == pytest.approx(expected.statistic) and out["statistic"] > 0
+  assert out["pvalue"] == pytest.approx(expected.pvalue)
+  assert out["df"] == pytest.approx(expected.df)
+  assert stats.welch(b, a, window, samples)["statistic"] == pytest.approx(-out["statistic"])
+  assert not out["samples"]["paired"] and "unpaired" in out["samples"]["description"]
+  assert [r["n"] for r in out["samples"]["runs"]] == [x.size, y.size]
+
+
+def test_wilcoxon_spread_pairs_by_common_step():
+  # a evaluates at 1000..6000, b at 2000, 4000, 6000, 8000: common steps 2000, 4000, 6000.
+  a = make_run([[0, 1, 0, 5, 0, 2], [0, 3, 0, 1, 0, 8]], steps=[1000, 2000, 3000, 4000, 5000, 6000])
+  b = make_run([[1, 1, 1, 7], [2, 5, 4, 0]], steps=[2000, 4000, 6000, 8000], algo="snac")
+  spread_a = np.std([[1, 5, 2], [3, 1, 8]], axis=0)  # [1, 2, 3]
+  spread_b = np.std([[1, 1, 1], [2, 5, 4]], axis=0)  # [0.5, 2, 1.5]
+  expected = sps.wilcoxon(spread_a, spread_b)
+  out = stats.wilcoxon_spread(a, b)
+  assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic,
+                                                             expected.pvalue))
+  assert out["mean_std"] == pytest.approx([2.0, 4 / 3])
+  s = out["samples"]
+  assert s["paired"] and s["paired_by"] == "step" and s["n"] == 3
+  assert s["steps"] == [2000, 4000, 6000] and "3 common evaluation steps" in s["description"]
+
+
+def test_wilcoxon_spread_uses_ddof_0():
+  # With two seeds, the ddof-0 std is half their distance (ddof 1 would give 0.71 of it).
+  a = make_run([[0, 0, 0, 0, 0], [2, 4, 6, 8, 10]])
+  b = make_run([[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]], algo="snac")
+  out = stats.wilcoxon_spread(a, b)
+  assert out["mean_std"] == pytest.approx([3.0, 0.5])  # np.std(ddof=0): half the range
+  expected = sps.wilcoxon([1, 2, 3, 4, 5], [0.5] * 5)
+  assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic,
+                                                             expected.pvalue))
+
+
+def test_runs_sharing_no_evaluation_step_are_a_value_error():
+  a = make_run(RETURNS_A, steps=[1000, 2000, 3000, 4000])
+  b = make_run(RETURNS_B, steps=[1500, 2500, 3500, 4500], algo="snac")
+  with pytest.raises(ValueError, match="share no evaluation step") as e:
+    stats.wilcoxon_spread(a, b)
+  assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("test", [stats.welch, stats.wilcoxon_spread, stats.paired,
+                                  stats.probability_of_improvement])
+def test_runs_of_different_tasks_are_a_value_error(test):
+  a, b = make_run(RETURNS_A, env="hopper"), make_run(RETURNS_B, env="ant", algo="snac")
+  with pytest.raises(ValueError, match=r"\(hopper\) and .* \(ant\) are runs of different "
+                                       r"tasks") as e:
+    test(a, b)
+  assert "\n" not in str(e.value)
+
+
+def test_paired_tests_are_scipy_paired_by_seed():
+  rng = np.random.default_rng(1)
+  ra, rb = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+  a = make_run(ra, seeds=[3, 4, 5, 6, 7])
+  b = make_run(rb, seeds=[3, 4, 5, 6, 7], algo="snac")
+  out = stats.paired(a, b, window=2)
+  x, y = ra[:, -2:].mean(1), rb[:, -2:].mean(1)
+  t, w = sps.ttest_rel(x, y), sps.wilcoxon(x, y)
+  assert (out["ttest_rel"]["statistic"], out["ttest_rel"]["pvalue"]) == pytest.approx(
+      (t.statistic, t.pvalue))
+  assert (out["wilcoxon"]["statistic"], out["wilcoxon"]["pvalue"]) == pytest.approx(
+      (w.statistic, w.pvalue))
+  assert out["min_pvalue"] == 0.0625 and "0.0625" in out["note"] and "5 seeds" in out["note"]
+  assert out["samples"]["paired"] and "paired by seed" in out["samples"]["description"]
+  assert [r["n"] for r in out["samples"]["runs"]] == [5, 5]
+
+
+def test_paired_min_pvalue_is_reached_with_all_pairs_one_way():
+  # Ten distinct positive differences: the exact two-sided test gives its minimum, 2 / 2**10.
+  a = make_run([[2.0 * i + 10] for i in range(10)])
+  b = make_run([[float(i)] for i in range(10)], algo="snac")
+  out = stats.paired(a, b)
+  assert out["min_pvalue"] == 2 / 2**10
+  assert out["wilcoxon"]["pvalue"] == pytest.approx(out["min_pvalue"])
+  assert out["ttest_rel"]["statistic"] > 0
+
+
+def test_paired_needs_the_same_seeds():
+  a = make_run(RETURNS_A, seeds=[0, 1, 2])
+  b = make_run(RETURNS_B, seeds=[0, 1, 3], algo="snac")
+  with pytest.raises(ValueError, match=r"paired tests need the same seeds: .* has \[0, 1, 2\]"):
+    stats.paired(a, b)
+
+
+def test_iqm_and_its_ci_are_scipy_on_the_seeds():
+  values = [[1.0], [2.0], [3.0], [4.0], [100.0], [5.0], [6.0], [7.0]]
+  out = stats.iqm(make_run(values), seed=7, n_resamples=999)
+  x = np.ravel(values)
+  assert out["iqm"] == pytest.approx(sps.trim_mean(x, 0.25)) and out["iqm"] == 4.5
+  expected = sps.bootstrap((x,), lambda v, axis: sps.trim_mean(v, 0.25, axis=axis),
+                           n_resamples=999, method="percentile",
+                           rng=np.random.default_rng(7)).confidence_interval
+  assert out["ci"] == pytest.approx([expected.low, expected.high])
+  assert out["confidence"] == 0.95 and "percentile" in out["bootstrap"]
+  assert out["samples"]["n"] == 8
+
+
+def test_pooled_bootstrap_resamples_whole_seeds():
+  # Two seeds, each with three equal evaluations: resampling seeds gives IQMs of 1, 3 or 5
+  # (a quarter each at the ends), so the 95% interval is [1, 5] exactly.
+  out = stats.iqm(make_run([[1.0, 1.0, 1.0], [5.0, 5.0, 5.0]]), window=3, samples="pooled")
+  assert out["iqm"] == 3.0 and out["ci"] == [1.0, 5.0] and out["samples"]["n"] == 6
+
+
+def test_one_seed_has_no_bootstrap_ci():
+  out = stats.iqm(make_run([[1.0, 2.0]]))
+  assert out["ci"] is None and "2 or more seeds" in out["bootstrap"]
+
+
+def test_probability_of_improvement_is_mann_whitney_over_nm():
+  x, y = [3.0, 4.0, 5.0], [1.0, 2.0, 4.0, 6.0]
+  a, b = make_run([[v] for v in x]), make_run([[v] for v in y], algo="snac")
+  out = stats.probability_of_improvement(a, b, n_resamples=999, seed=3)
+  # Pairs x > y: 3 > 1, 2; 4 > 1, 2 (and a tie with 4: one half); 5 > 1, 2, 4.
+  assert out["probability"] == pytest.approx(7.5 / 12)
+  u = sps.mannwhitneyu(x, y).statistic
+  assert out["probability"] == pytest.approx(u / 12)
+
+  def poi(u, v, axis):
+    return sps.mannwhitneyu(u, v, axis=axis).statistic / (len(x) * len(y))
+
+  expected = sps.bootstrap((np.array(x), np.array(y)), poi, n_resamples=999,
+                           method="percentile", rng=np.random.default_rng(3))
+  assert out["ci"] == pytest.approx([expected.confidence_interval.low,
+                                     expected.confidence_interval.high])
+  assert not out["samples"]["paired"]
