@@ -1,0 +1,232 @@
+"""Figures from saved metrics only (matplotlib, Agg): learning curves, gradients, σ.
+
+Each function takes loaded runs (`snac_jax.results.RunData`) and returns a
+`matplotlib.figure.Figure` drawn by the Agg canvas, not registered with pyplot (so
+nothing global changes and nothing waits on a display); `save` writes it as a PNG. A
+figure has exactly one axes per panel. An algorithm keeps its colour across panels.
+"""
+
+import pathlib
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from snac_jax.results import RunData
+
+DPI = 100
+_PANEL_SIZE = (3.0, 2.2)  # inches per panel of a layer figure
+_CURVE_SIZE = (4.5, 3.2)  # inches per panel of the learning curves
+_MIN_WIDTH = 6.5  # inches: room for the title and legend above and below one column
+_HEADS = ("mean", "log_std")  # the actor's output heads, after its trunk layers
+
+
+def _colours(runs: Sequence[RunData]) -> dict[str, str]:
+  """One matplotlib cycle colour per algorithm, in order of first appearance."""
+  algos = list(dict.fromkeys(r.algo for r in runs))
+  return {a: f"C{i % 10}" for i, a in enumerate(algos)}
+
+
+def _tasks(runs: Sequence[RunData]) -> list[str]:
+  """The tasks of `runs`, in order of first appearance."""
+  return list(dict.fromkeys(r.env for r in runs))
+
+
+def _one_task(runs: Sequence[RunData]) -> str:
+  """The task of `runs`; a one-line ValueError if there are none or several."""
+  tasks = _tasks(runs)
+  if len(tasks) != 1:
+    raise ValueError(f"a figure of layers shows runs of one task, got {tasks or 'no runs'}")
+  return tasks[0]
+
+
+def _layer_order(layer: str) -> tuple:
+  """layer0, layer1, ... by index, then the mean and log_std heads."""
+  if layer in _HEADS:
+    return (1, _HEADS.index(layer))
+  return (0, int(layer.removeprefix("layer")))
+
+
+def _network_order(network: str) -> tuple:
+  """Critics first (the paper's Figures 1 and 2 put them left), then the actor."""
+  return (network == "actor", network)
+
+
+def layer_metrics(runs: Sequence[RunData], family: str, stat: str | None = None) -> list[str]:
+  """The per-layer metrics of `runs`, in panel order.
+
+  Args:
+    runs: loaded runs.
+    family: "grad" (`grad/<network>/<layer>/<stat>`) or "sigma" (`sigma/<network>/<layer>`).
+    stat: for "grad", "mean" or "norm".
+
+  Returns:
+    The metric names that any run logged, grouped by network (critics, then the actor)
+    and ordered by layer (input first; the actor's mean and log_std heads last).
+  """
+  names = {k for r in runs for k in r.metrics if k.startswith(f"{family}/")
+           and (stat is None or k.endswith(f"/{stat}"))}
+  return sorted(names, key=lambda k: (_network_order(k.split("/")[1]),
+                                      _layer_order(k.split("/")[2])))
+
+
+def _role(run: RunData, network: str, layer: str) -> str:
+  """input, hidden, output or a head: the layer's place among the run's logged layers."""
+  layers = {k.split("/")[2] for k in run.metrics if k.startswith(f"grad/{network}/")}
+  if layer in _HEADS:
+    return f"{layer} head"
+  if layer == "layer0":
+    return "input"
+  if not layers & set(_HEADS) and layer == max(layers, key=_layer_order, default=None):
+    return "output"
+  return "hidden"
+
+
+def _title(name: str, runs: Sequence[RunData]) -> str:
+  """'critic0 layer2 (output)': network, layer and its role in the runs that log it."""
+  network, layer = name.split("/")[1:3]
+  roles = dict.fromkeys(_role(r, network, layer) for r in runs if name in r.metrics)
+  return f"{network} {layer} ({'/'.join(roles)})"
+
+
+def _figure(rows: int, cols: int, size: tuple[float, float] = _PANEL_SIZE) -> Figure:
+  """A figure of rows x cols panels of `size` inches (and the legend) on the Agg canvas."""
+  fig = Figure(figsize=(max(size[0] * cols, _MIN_WIDTH), size[1] * rows + 0.6), dpi=DPI,
+               layout="constrained")
+  FigureCanvasAgg(fig)
+  return fig
+
+
+def _layer_grid(names: list[str]) -> tuple[Figure, list]:
+  """One row per network, one panel per layer; the axes in the order of `names`."""
+  networks = list(dict.fromkeys(k.split("/")[1] for k in names))
+  per_row = [[k for k in names if k.split("/")[1] == n] for n in networks]
+  cols = max(len(r) for r in per_row)
+  fig = _figure(len(networks), cols)
+  grid = fig.add_gridspec(len(networks), cols)
+  axes = [fig.add_subplot(grid[i, j]) for i, row in enumerate(per_row) for j in range(len(row))]
+  return fig, axes
+
+
+def _mean_std_band(ax, steps: np.ndarray, values: np.ndarray, colour: str, label: str):
+  """Mean ± one std (ddof 0) over seeds, at the steps where some seed has a value."""
+  logged = np.isfinite(values).any(axis=0)
+  steps, values = steps[logged], values[:, logged]
+  mean, std = np.nanmean(values, axis=0), np.nanstd(values, axis=0)
+  ax.plot(steps, mean, color=colour, label=label, lw=1.2)
+  ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.25, lw=0)
+
+
+def _finish(fig: Figure, axes: list, suptitle: str) -> Figure:
+  """Axis labels, one legend for the figure, and the title."""
+  for ax in axes:
+    ax.set_xlabel("environment steps", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.xaxis.get_offset_text().set_fontsize(7)
+    ax.yaxis.get_offset_text().set_fontsize(7)
+  handles, labels = axes[0].get_legend_handles_labels()
+  for ax in axes[1:]:  # an algorithm missing from the first panel still gets an entry
+    for h, l in zip(*ax.get_legend_handles_labels()):
+      if l not in labels:
+        handles.append(h)
+        labels.append(l)
+  fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=8)
+  fig.suptitle(suptitle, fontsize=10)
+  return fig
+
+
+def learning_curves(runs: Sequence[RunData]) -> Figure:
+  """Evaluation return over training (the paper's Figures 3-5): one panel per task.
+
+  Args:
+    runs: loaded runs, of one or several tasks.
+
+  Returns:
+    A figure with one axes per task; per algorithm the mean over seeds (line) and the
+    minimum and maximum over seeds (band) at each evaluation step.
+
+  Raises:
+    ValueError: for no runs.
+  """
+  tasks, colours = _tasks(runs), _colours(runs)
+  if not tasks:
+    raise ValueError("learning curves need at least one run")
+  cols = min(3, len(tasks))
+  rows = -(-len(tasks) // cols)
+  fig = _figure(rows, cols, _CURVE_SIZE)
+  grid = fig.add_gridspec(rows, cols)
+  axes = [fig.add_subplot(grid[i // cols, i % cols]) for i in range(len(tasks))]
+  for ax, task in zip(axes, tasks):
+    for r in (r for r in runs if r.env == task):
+      ax.plot(r.eval_steps, r.eval_return.mean(axis=0), color=colours[r.algo], lw=1.2,
+              label=r.algo)
+      ax.fill_between(r.eval_steps, r.eval_return.min(axis=0), r.eval_return.max(axis=0),
+                      color=colours[r.algo], alpha=0.25, lw=0)
+    ax.set_title(task, fontsize=9)
+    ax.set_ylabel("evaluation return", fontsize=8)
+  return _finish(fig, axes, "Evaluation return, mean and min-max over seeds")
+
+
+def _layer_figure(runs: Sequence[RunData], names: list[str], suptitle: str) -> Figure:
+  """One panel per metric of `names`; per algorithm mean ± std over seeds."""
+  colours = _colours(runs)
+  fig, axes = _layer_grid(names)
+  for ax, name in zip(axes, names):
+    for r in (r for r in runs if name in r.metrics):
+      _mean_std_band(ax, r.log_steps, r.metrics[name], colours[r.algo], r.algo)
+    ax.set_title(_title(name, runs), fontsize=9)
+  return _finish(fig, axes, suptitle)
+
+
+def gradient_dynamics(runs: Sequence[RunData], stat: str = "norm") -> Figure:
+  """Gradient mean (the paper's Figure 1) or norm (Figure 2) per layer over training.
+
+  Args:
+    runs: loaded runs of one task.
+    stat: "mean" (`grad/<network>/<layer>/mean`) or "norm" (`.../norm`).
+
+  Returns:
+    A figure with one axes per layer that the metrics hold (a row per network: critic0,
+    critic1, actor; the actor's mean and log_std heads last), per algorithm the mean and
+    ± one standard deviation (ddof 0) over seeds at each logging step.
+
+  Raises:
+    ValueError: for runs of several tasks, or no such gradient metrics.
+  """
+  if stat not in ("mean", "norm"):
+    raise ValueError(f"stat must be 'mean' or 'norm', got {stat!r}")
+  task = _one_task(runs)
+  names = layer_metrics(runs, "grad", stat)
+  if not names:
+    raise ValueError(f"the runs of {task} hold no grad/.../{stat} metrics")
+  what = "mean of the gradient" if stat == "mean" else "gradient norm"
+  return _layer_figure(runs, names, f"{task}: {what} per layer, mean ± std over seeds")
+
+
+def sigma_curves(runs: Sequence[RunData]) -> Figure:
+  """σ (spectral norm estimate) of each normalised layer over training.
+
+  Args:
+    runs: loaded runs of one task; those without normalised layers draw nothing.
+
+  Returns:
+    A figure with one axes per `sigma/<network>/<layer>` metric, per algorithm the mean
+    and ± one standard deviation (ddof 0) over seeds at each logging step.
+
+  Raises:
+    ValueError: for runs of several tasks, or none with a normalised layer.
+  """
+  task = _one_task(runs)
+  names = layer_metrics(runs, "sigma")
+  if not names:
+    raise ValueError(f"no run of {task} has a spectrally normalised layer")
+  return _layer_figure(runs, names, f"{task}: σ of each normalised layer, mean ± std "
+                                    f"over seeds")
+
+
+def save(fig: Figure, path) -> pathlib.Path:
+  """Writes `fig` as a PNG at `DPI` dots per inch and returns the path."""
+  path = pathlib.Path(path)
+  fig.savefig(path, dpi=DPI)
+  return path

@@ -1,0 +1,202 @@
+"""experiments/compare.py on a tiny real program (sac and snac), plots.py's panels, and bad
+inputs failing before anything is written."""
+
+import json
+import math
+import pathlib
+import shutil
+import sys
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "experiments"))
+import compare  # noqa: E402
+import run  # noqa: E402
+from snac_jax import plots, results  # noqa: E402
+
+TASK = "inverted_pendulum"
+FIGURES = ["returns.png", f"gradients_mean_{TASK}.png", f"gradients_norm_{TASK}.png",
+           f"sigma_{TASK}.png"]
+
+
+@pytest.fixture(scope="module")
+def program(tmp_path_factory):
+  """A tiny program of sac and snac, 2 seeds, evaluations at steps 200 and 400."""
+  out = tmp_path_factory.mktemp("runs")
+  code = run.main(["--env", TASK, "--algo", "sac,snac", "--seeds", "2", "--num-envs", "2",
+                   "--batch-size", "32", "--buffer-size", "1000", "--warmup", "100",
+                   "--eval-every", "200", "--log-every", "200", "--eval-episodes", "2",
+                   "--episode-length", "50", "--width", "16", "--steps", "400",
+                   "--no-progress", "--out", str(out)])
+  assert code == 0
+  (path,) = out.iterdir()
+  return path
+
+
+def metric_lines(run_dir: pathlib.Path) -> list[dict]:
+  return [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def finite_or_none(x: float):
+  return x if math.isfinite(x) else None
+
+
+def copy_run(src: pathlib.Path, dst: pathlib.Path, env: str | None = None,
+             shift: int = 0) -> pathlib.Path:
+  """A copy of run directory `src`, of another task and/or with its steps shifted."""
+  shutil.copytree(src, dst, ignore=shutil.ignore_patterns("tb"))
+  config = json.loads((dst / "config.json").read_text())
+  config["train"]["env"] = env or config["train"]["env"]
+  (dst / "config.json").write_text(json.dumps(config))
+  lines = [l | {"step": l["step"] + shift} for l in metric_lines(src)]
+  (dst / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines))
+  return dst
+
+
+def test_compare_writes_every_output(program, tmp_path):
+  out = tmp_path / "cmp"
+  assert compare.main([str(program), "--out", str(out)]) == 0
+  assert sorted(p.name for p in out.iterdir()) == sorted(
+      ["comparison.json", "table.md", "curves.json", *FIGURES])
+  for name in FIGURES:
+    data = (out / name).read_bytes()
+    assert data.startswith(b"\x89PNG") and len(data) < 400_000, name
+
+  lines = {a: metric_lines(program / a) for a in ("sac", "snac")}
+  evals = {a: np.array([[l["eval/return"] for l in lines[a] if l["seed"] == s and
+                         "eval/return" in l] for s in (0, 1)]) for a in lines}  # (seed, step)
+  c = json.loads((out / "comparison.json").read_text())
+  assert c["samples"]["selection"] == "per_seed" and c["samples"]["final_window"] == 1
+  t = c["tasks"][TASK]
+  assert t["reference"] == "sac" and list(t["algorithms"]) == ["sac", "snac"]
+  for algo, a in t["algorithms"].items():
+    final = evals[algo][:, -1]
+    assert a["returns"] == final.tolist() and a["seeds"] == [0, 1]
+    assert a["mean"] == pytest.approx(final.mean()) and a["std"] == pytest.approx(final.std())
+    assert a["iqm"]["iqm"] == pytest.approx(sps.trim_mean(final, 0.25))
+    assert a["samples"]["steps"] == [400] and a["samples"]["n"] == 2
+  pair = t["comparisons"]["snac vs sac"]
+  assert (pair["first"], pair["second"]) == ("snac", "sac")
+  welch = sps.ttest_ind(evals["snac"][:, -1], evals["sac"][:, -1], equal_var=False)
+  assert pair["welch"]["statistic"] == pytest.approx(finite_or_none(welch.statistic))
+  assert pair["welch"]["pvalue"] == pytest.approx(finite_or_none(welch.pvalue))
+  spread = sps.wilcoxon(evals["snac"].std(axis=0), evals["sac"].std(axis=0))
+  assert pair["wilcoxon"]["statistic"] == pytest.approx(finite_or_none(spread.statistic))
+  assert pair["wilcoxon"]["pvalue"] == pytest.approx(finite_or_none(spread.pvalue))
+  assert pair["wilcoxon"]["samples"]["steps"] == [200, 400]
+  for test in ("welch", "wilcoxon"):
+    assert pair[test]["samples"]["description"]
+  assert pair["paired"]["min_pvalue"] == 0.5 and "2 seeds" in pair["paired"]["note"]
+  assert 0 <= pair["probability_of_improvement"]["probability"] <= 1
+
+  # One panel per layer that the metrics hold, in the figure and in comparison.json.
+  last = lines["snac"][-1]
+  for stat in ("mean", "norm"):
+    layers = {tuple(k.split("/")[1:3]) for k in last if k.startswith("grad/")
+              and k.endswith(f"/{stat}")}
+    panels = c["figures"][f"gradients_{stat}_{TASK}.png"]
+    assert len(panels) == len(layers) == 10
+    assert {tuple(p.split()[:2]) for p in panels} == layers
+  sigmas = {tuple(k.split("/")[1:3]) for k in last if k.startswith("sigma/")}
+  assert {tuple(p.split()[:2]) for p in c["figures"][f"sigma_{TASK}.png"]} == sigmas
+  assert len(c["figures"][f"sigma_{TASK}.png"]) == 3 and c["figures"]["returns.png"] == [TASK]
+
+  table = (out / "table.md").read_text().splitlines()
+  assert table[0] == ("| task | sac | snac | Welch t (snac vs sac) | p-value | "
+                      "Wilcoxon (snac vs sac) | p-value |")
+  row = table[2].split(" | ")
+  assert row[0] == f"| {TASK}" and row[1] == f"{evals['sac'][:, -1].mean():.1f} ± " \
+                                             f"{evals['sac'][:, -1].std():.1f}"
+  text = "\n".join(table)
+  assert "Welch: " in text and "Wilcoxon: " in text and "paired by step" in text
+
+  curves = json.loads((out / "curves.json").read_text())
+  for algo in ("sac", "snac"):
+    assert curves[TASK][algo]["steps"] == [200, 400] and curves[TASK][algo]["seeds"] == [0, 1]
+    assert curves[TASK][algo]["eval_return"] == evals[algo].tolist()
+
+
+def test_compare_pooled_window_and_reference(program, tmp_path):
+  out = tmp_path / "cmp"
+  code = compare.main([str(program / "sac"), str(program / "snac"), "--out", str(out),
+                       "--final-window", "2", "--samples", "pooled", "--reference", "snac"])
+  assert code == 0
+  c = json.loads((out / "comparison.json").read_text())
+  assert c["samples"]["selection"] == "pooled" and c["samples"]["final_window"] == 2
+  t = c["tasks"][TASK]
+  assert t["reference"] == "snac" and list(t["comparisons"]) == ["sac vs snac"]
+  sac = [[l["eval/return"] for l in metric_lines(program / "sac") if l["seed"] == s]
+         for s in (0, 1)]
+  assert t["algorithms"]["sac"]["returns"] == sac and t["algorithms"]["sac"]["n"] == 4
+  assert t["algorithms"]["sac"]["std"] == pytest.approx(np.std(sac))
+  pair = t["comparisons"]["sac vs snac"]
+  assert [r["n"] for r in pair["welch"]["samples"]["runs"]] == [4, 4]
+  assert "pooled" in pair["welch"]["samples"]["description"]
+  # The paired tests pair one value per seed (the mean of its last 2 evaluations).
+  assert [r["n"] for r in pair["paired"]["samples"]["runs"]] == [2, 2]
+  assert "| Welch t (sac vs snac) |" in (out / "table.md").read_text()
+
+
+def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
+  hopper = copy_run(program / "snac", tmp_path / "hopper_snac", env="hopper")
+  out = tmp_path / "cmp"
+  assert compare.main([str(program), str(hopper), "--out", str(out)]) == 0
+  c = json.loads((out / "comparison.json").read_text())
+  assert list(c["tasks"]) == [TASK, "hopper"]
+  assert c["tasks"]["hopper"]["comparisons"] == {}
+  assert c["figures"]["returns.png"] == [TASK, "hopper"]
+  assert (out / "gradients_norm_hopper.png").is_file()
+  table = (out / "table.md").read_text().splitlines()
+  assert table[3].startswith("| hopper | – |") and table[3].endswith("| – | – | – | – |")
+
+
+def test_layer_figures_have_one_panel_per_logged_layer():
+  # One critic with two hidden layers (critic0 layer0..layer3) and an actor whose heads are
+  # normalised: 4 + 5 gradient panels, 2 sigma panels.
+  names = [f"grad/critic0/layer{i}/norm" for i in range(4)] + \
+      [f"grad/actor/{l}/norm" for l in ("layer0", "layer1", "layer2", "mean", "log_std")]
+  steps = np.array([1000, 2000, 3000])
+  metrics = {n: np.arange(6.0).reshape(2, 3) for n in names}
+  metrics |= {"sigma/actor/mean": np.ones((2, 3)), "sigma/actor/log_std": np.ones((2, 3))}
+  metrics["grad/critic0/layer0/norm"][:, 0] = np.nan  # before learning: drawn from step 2000
+  r = results.RunData(path=pathlib.Path("/r"), algo="snac_one", env="ant", config={},
+                      seeds=np.array([0, 1]), eval_steps=steps, eval_return=np.ones((2, 3)),
+                      log_steps=steps, metrics=metrics)
+  fig = plots.gradient_dynamics([r], "norm")
+  assert [ax.get_title() for ax in fig.axes] == [
+      "critic0 layer0 (input)", "critic0 layer1 (hidden)", "critic0 layer2 (hidden)",
+      "critic0 layer3 (output)", "actor layer0 (input)", "actor layer1 (hidden)",
+      "actor layer2 (hidden)", "actor mean (mean head)", "actor log_std (log_std head)"]
+  assert fig.axes[0].lines[0].get_xdata().tolist() == [2000, 3000]
+  assert [ax.get_title() for ax in plots.sigma_curves([r]).axes] == [
+      "actor mean (mean head)", "actor log_std (log_std head)"]
+  with pytest.raises(ValueError, match="no grad/.../mean metrics"):
+    plots.gradient_dynamics([r], "mean")
+
+
+def run_compare_expecting_error(capsys, out: pathlib.Path, *argv) -> str:
+  """compare.main's one-line error; it exits 2 and writes nothing."""
+  assert compare.main([*map(str, argv), "--out", str(out)]) == 2
+  err = capsys.readouterr().err
+  assert err.startswith("error: ") and err.count("\n") == 1, err
+  assert not out.exists()
+  return err
+
+
+def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
+  out = tmp_path / "cmp"
+  (tmp_path / "empty").mkdir()
+  err = run_compare_expecting_error(capsys, out, program, tmp_path / "empty")
+  assert f"{tmp_path / 'empty'} is not a run directory" in err
+  shifted = copy_run(program / "snac", tmp_path / "shifted", shift=100)
+  err = run_compare_expecting_error(capsys, out, program / "sac", shifted)
+  assert "share no evaluation step" in err
+  err = run_compare_expecting_error(capsys, out, program, program / "sac")
+  assert "are both sac on inverted_pendulum" in err
+  err = run_compare_expecting_error(capsys, out, program, "--reference", "td3")
+  assert "--reference td3: inverted_pendulum has no td3 run" in err
+  err = run_compare_expecting_error(capsys, out, program, "--final-window", "3")
+  assert "window 3 needs 1 to 2 evaluations" in err
