@@ -44,14 +44,16 @@ def finite_or_none(x: float):
   return x if math.isfinite(x) else None
 
 
-def copy_run(src: pathlib.Path, dst: pathlib.Path, env: str | None = None,
-             shift: int = 0) -> pathlib.Path:
-  """A copy of run directory `src`, of another task and/or with its steps shifted."""
+def copy_run(src: pathlib.Path, dst: pathlib.Path, env: str | None = None, shift: int = 0,
+             drop: tuple[int, int] | None = None) -> pathlib.Path:
+  """A copy of run directory `src`: of another task, with its steps shifted, or with seed
+  drop[0] dropped (no lines) from step drop[1] on."""
   shutil.copytree(src, dst, ignore=shutil.ignore_patterns("tb"))
   config = json.loads((dst / "config.json").read_text())
   config["train"]["env"] = env or config["train"]["env"]
   (dst / "config.json").write_text(json.dumps(config))
-  lines = [l | {"step": l["step"] + shift} for l in metric_lines(src)]
+  lines = [l | {"step": l["step"] + shift} for l in metric_lines(src)
+           if drop is None or (l["seed"], l["step"] >= drop[1]) != (drop[0], True)]
   (dst / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines))
   return dst
 
@@ -151,6 +153,21 @@ def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
   assert (out / "gradients_norm_hopper.png").is_file()
   table = (out / "table.md").read_text().splitlines()
   assert table[3].startswith("| hopper | – |") and table[3].endswith("| – | – | – | – |")
+
+
+def test_a_dropped_seed_leaves_the_paired_tests_out(program, tmp_path):
+  snac = copy_run(program / "snac", tmp_path / "snac", drop=(1, 400))
+  out = tmp_path / "cmp"
+  assert compare.main([str(program / "sac"), str(snac), "--out", str(out)]) == 0
+  c = json.loads((out / "comparison.json").read_text())
+  t = c["tasks"][TASK]
+  assert t["algorithms"]["snac"]["seeds"] == [0] and t["algorithms"]["snac"]["dropped_seeds"] == [1]
+  assert t["algorithms"]["snac"]["iqm"]["ci"] is None
+  pair = t["comparisons"]["snac vs sac"]
+  assert pair["paired"] == {"skipped": "paired tests need the same seeds: snac has [0], sac has "
+                                       "[0, 1]"}
+  assert pair["welch"]["samples"]["runs"][0]["n"] == 1
+  assert "paired tests not run" in (out / "table.md").read_text()
 
 
 def test_layer_figures_have_one_panel_per_logged_layer():
