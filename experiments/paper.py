@@ -1,0 +1,69 @@
+"""The paper's studies, one command each: `python experiments/paper.py STUDY`.
+
+A study (`snac_jax.studies.STUDIES`, listed in --help) trains its algorithms side by side
+in one program per task, one task after another; then compare.py compares them all.
+The defaults are the paper's protocol: 3,000,000 steps, --num-envs 1 (logging and 10
+evaluation episodes every 1000 steps) and 5 seeds. The statistics need --seeds 10: with
+5, a signed-rank test across seeds cannot reach p < 0.05.
+
+Writes studies/<study>_<date-time>/: study.json, one program directory per task (see
+experiments/run.py) and comparison/.
+"""
+
+import argparse
+import sys
+
+import compare
+from snac_jax import cli, studies
+
+OUT = "studies"
+EXAMPLES = """
+  python experiments/paper.py table1 --seeds 10
+  python experiments/paper.py depth --tasks walker2d --steps 1000000
+  python experiments/paper.py --resume studies/table1_20261213-101500 --steps 4000000"""
+
+
+def parse(argv):
+  table = "".join(f"\n  {name:7} {s.about}:\n          {', '.join(s.algos)} on "
+                  f"{', '.join(s.tasks)}" for name, s in studies.STUDIES.items())
+  p = argparse.ArgumentParser(description=__doc__ + table + "\n" + EXAMPLES,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("study", nargs="?", help=f"one of {', '.join(studies.STUDIES)}")
+  p.add_argument("--tasks", help="comma-separated tasks, any of snac_jax.envs.ENV_NAMES "
+                 "(default the study's)")
+  p.add_argument("--steps", type=int, help=f"environment steps per seed "
+                 f"(default {studies.PAPER['steps']:,}, as in the paper)")
+  p.add_argument("--seeds", type=int, help=f"seeds per algorithm (default "
+                 f"{studies.PAPER['seeds']}, as in the paper; the statistics need 10)")
+  p.add_argument("--num-envs", type=int, help=f"environments per seed (default "
+                 f"{studies.PAPER['num_envs']}, the paper's protocol)")
+  cli.add_run_flags(p, skip=("env", "algo", "steps", "seeds", "num_envs"))
+  p.add_argument("--out", help=f"parent directory of the study directories (default {OUT})")
+  p.add_argument("--resume", metavar="STUDY_DIR", help="continue this study: finished tasks "
+                 "are skipped, the others continue or start, then the comparison runs again; "
+                 "it may change only --steps, --checkpoint-every, --keep and --nan-policy")
+  return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+  """Trains a study's tasks one after another, or --resume STUDY_DIR, then compares them."""
+  args = parse(argv)
+  flags = {k: getattr(args, k) for k in (*cli.TRAIN_FLAGS, "width") if k != "env"}
+  flags["brax_solver"] = args.brax_solver or None  # a switch: None when not given
+  try:
+    if args.resume:
+      if args.out is not None:
+        raise ValueError("--out cannot be combined with --resume (the study stays where it is)")
+      plan = studies.resumed_plan(args.resume, args.study, args.tasks, flags)
+    elif args.study is None:
+      raise ValueError(f"name a study ({', '.join(studies.STUDIES)}) or --resume STUDY_DIR")
+    else:
+      plan = studies.new_plan(args.study, args.tasks, flags, args.out or OUT)
+  except ValueError as e:
+    print(f"error: {e}", file=sys.stderr)
+    return cli.EXIT_ERROR
+  return studies.run(plan, compare.main, progress=not args.no_progress)
+
+
+if __name__ == "__main__":
+  sys.exit(main())

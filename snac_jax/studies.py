@@ -1,0 +1,166 @@
+"""The paper's studies as data, and the directory a study writes.
+
+A study trains its algorithms side by side in one program per task (`snac_jax.cli`),
+one task after another, then compares them. Its directory `<out>/<study>_<date-time>/`
+holds `study.json` (the study, its algorithms and tasks, and the flags given), one
+program directory per task (`<task>/`, see `snac_jax.cli`) and `comparison/`.
+"""
+
+import dataclasses
+import datetime
+import json
+import pathlib
+import sys
+from typing import Callable, NamedTuple
+
+from snac_jax import cli
+from snac_jax.config import AgentConfig
+
+
+class Study(NamedTuple):
+  """One of the paper's experiments: which algorithms, on which tasks."""
+
+  algos: tuple[str, ...]  # presets, trained side by side on each task
+  tasks: tuple[str, ...]  # the paper's tasks (Brax's, on MJX)
+  about: str  # what the study reproduces, in one line
+
+
+# Algorithms in the order of the paper's tables (Table 1 has SNAC first).
+STUDIES = {
+    "table1": Study(("snac", "sac"), ("hopper", "walker2d", "halfcheetah", "ant", "humanoid"),
+                    "Table 1: SNAC and SAC on five MuJoCo tasks"),
+    "table2": Study(("sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]"),
+                    ("humanoid", "walker2d"),
+                    "Table 2: spectral norm on different layers of two hidden layers"),
+    "table3": Study(("sac", "snac", "snac_one"), ("walker2d", "humanoid"),
+                    "Table 3: SNAC with one critic (over-estimation bias)"),
+    "depth": Study(("sac", "snac", "snac_2[-3,-2]", "snac_4"), ("humanoid",),
+                   "Figures 5-6: spectral norm on every hidden layer of deeper networks"),
+}
+# The paper's protocol where it differs from `cli.DEFAULTS`: 3M steps, one environment per
+# seed (logging and 10 evaluation episodes every 1000 steps), 5 seeds. The statistics need
+# 10: with 5, a signed-rank test across seeds cannot reach p < 0.05.
+PAPER = dict(steps=3_000_000, num_envs=1, seeds=5)
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+  """A study ready to train: its directory, its record and one checked program per task."""
+
+  dir: pathlib.Path
+  record: dict  # study.json: study, algos, tasks, flags (those given)
+  programs: tuple[cli.Program, ...]
+
+
+def settings(flags: dict) -> dict:
+  """Every setting of a study from the flags given: else the paper's, else `cli.DEFAULTS`."""
+  given = {k: v for k, v in flags.items() if v is not None}
+  return cli.derived(cli.DEFAULTS | PAPER | given) | {
+      "width": given.get("width", AgentConfig().width),
+      "brax_solver": given.get("brax_solver", False)}
+
+
+def parse_tasks(text: str | None, study: str) -> tuple[str, ...]:
+  """--tasks (comma-separated task names), or the study's own tasks when None."""
+  from snac_jax.envs import ENV_NAMES
+
+  if text is None:
+    return STUDIES[study].tasks
+  tasks = tuple(t.strip() for t in text.split(",") if t.strip())
+  if not tasks or len(set(tasks)) != len(tasks):
+    raise ValueError(f"--tasks must name distinct tasks, got {text!r}")
+  for task in tasks:
+    if task not in ENV_NAMES:
+      raise ValueError(f"unknown task {task!r}; valid: {', '.join(ENV_NAMES)}")
+  return tasks
+
+
+def _program(directory: pathlib.Path, record: dict, task: str) -> cli.Program:
+  """The program of `task` in the study `record`: continued if started, else new; checked
+  (one-line ValueError naming the task), nothing is created."""
+  program_dir, s = directory / task, settings(record["flags"])
+  try:
+    if (program_dir / "config.json").exists():
+      return cli.resumed_program(program_dir, {k: s[k] for k in cli.RESUMABLE},
+                                 record["algos"])
+    return cli.make_program(program_dir, record["algos"], s | {"env": task},
+                            fast_solver=not s["brax_solver"], width=s["width"])
+  except ValueError as e:
+    raise ValueError(f"{task}: {e}") from None
+
+
+def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
+  """A new study `out/<name>_<date-time>/`; `flags` (`cli.TRAIN_FLAGS` less env, width and
+  brax_solver) are None where not given. Every task's program is checked, nothing is
+  created."""
+  if name not in STUDIES:
+    raise ValueError(f"unknown study {name!r}; valid: {', '.join(STUDIES)}")
+  tasks = parse_tasks(tasks, name)
+  stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+  directory = pathlib.Path(out) / f"{name}_{stamp}"
+  if (directory / "study.json").exists():
+    raise ValueError(f"{directory} holds a study already")
+  given = {k: v for k, v in flags.items() if v is not None}
+  record = {"study": name, "algos": list(STUDIES[name].algos), "tasks": list(tasks),
+            "flags": given}
+  return Plan(directory, record, tuple(_program(directory, record, t) for t in tasks))
+
+
+def load_record(directory) -> dict:
+  """The study.json of a study directory; a one-line ValueError if it holds none."""
+  path = pathlib.Path(directory) / "study.json"
+  if not path.is_file():
+    raise ValueError(f"{directory} is not a study directory (no study.json)")
+  try:
+    record = json.loads(path.read_text())
+    if not (record["study"] and record["algos"] and record["tasks"]
+            and isinstance(record["flags"], dict)):
+      raise KeyError
+  except (json.JSONDecodeError, KeyError, TypeError):
+    raise ValueError(f"{path} is not a snac_jax study record") from None
+  return record
+
+
+def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) -> Plan:
+  """The study of `directory` with the flags a resume may change (`cli.RESUMABLE`) applied;
+  a study name, tasks or other flags given must equal the study's (one-line ValueError).
+  Started programs continue, unstarted ones start; each is checked, nothing is created."""
+  directory = pathlib.Path(directory)
+  record = load_record(directory)
+  if name is not None and name != record["study"]:
+    raise ValueError(f"study {name} conflicts with {directory}'s, {record['study']}")
+  if tasks is not None and list(parse_tasks(tasks, record["study"])) != record["tasks"]:
+    raise ValueError(f"--tasks {tasks} conflicts with the study's {','.join(record['tasks'])}")
+  saved = settings(record["flags"])
+  for key, value in flags.items():
+    if value is not None and key not in cli.RESUMABLE and value != saved[key]:
+      flag = "--" + key.replace("_", "-")
+      raise ValueError(f"{flag} {value} conflicts with the study's {saved[key]!r}; a resumed "
+                       f"study may change only "
+                       f"{', '.join('--' + r.replace('_', '-') for r in cli.RESUMABLE)}")
+  changes = {k: flags[k] for k in cli.RESUMABLE if flags.get(k) is not None}
+  record = record | {"flags": record["flags"] | changes}
+  return Plan(directory, record,
+              tuple(_program(directory, record, t) for t in record["tasks"]))
+
+
+def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) -> int:
+  """Writes study.json, trains each task's program in turn (skipping finished ones), then
+  calls `compare` (`experiments/compare.py`'s main) on them all; returns the exit status."""
+  from snac_jax.logging import write_json
+
+  plan.dir.mkdir(parents=True, exist_ok=True)
+  write_json(plan.dir / "study.json", plan.record)
+  name, n = plan.record["study"], len(plan.programs)
+  for i, program in enumerate(plan.programs):
+    task = program.train.env
+    if (step := cli.finished(program)) is not None:
+      print(f"{name} {i + 1}/{n} {task}: finished at step {step:,}; skipped", file=sys.stderr)
+      continue
+    print(f"{name} {i + 1}/{n} {task}: {', '.join(program.algos)} -> {program.dir}",
+          file=sys.stderr)
+    if code := cli.train_program(program, progress=progress):
+      print(f"{name} stopped at {task} (exit status {code}); continue the study with "
+            f"python experiments/paper.py --resume {plan.dir}", file=sys.stderr)
+      return code
+  return compare([*(str(p.dir) for p in plan.programs), "--out", str(plan.dir / "comparison")])
