@@ -5,15 +5,40 @@ caller: `jax.vmap(env.reset)(keys)` and `jax.vmap(env.step)(states, actions)`
 for `num_envs` environments, and one more `jax.vmap` over seeds.
 """
 
+import contextlib
 import functools
+import io
+import re
+import warnings
 
-from brax import envs as brax_envs
 from flax import struct
 import jax
 import jax.numpy as jnp
 import mujoco
 
-from snac_jax.types import Transition
+
+def _import_mjx_quietly() -> None:
+  """Imports MJX without the two lines it prints when the optional Warp backend is not
+  installed ("Failed to import warp: ..."): we use MJX's JAX backend, so they are not
+  errors. Anything else MJX prints still shows."""
+  printed = io.StringIO()
+  with contextlib.redirect_stdout(printed):
+    import mujoco.mjx  # noqa: F401
+  for line in printed.getvalue().splitlines():
+    if not re.fullmatch(r"Failed to import (mujoco_)?warp: No module named '(mujoco_)?warp'",
+                        line):
+      print(line)
+
+
+_import_mjx_quietly()
+# Brax warns on every task built that its own physics pipelines are unmaintained; we use
+# only its MJX tasks. Other warnings stay visible.
+warnings.filterwarnings("ignore", message="Brax System, piplines and environments are not",
+                        category=UserWarning, module="brax.io.mjcf")
+
+from brax import envs as brax_envs  # noqa: E402
+
+from snac_jax.types import Transition  # noqa: E402
 
 ENV_NAMES = (
     "hopper",
