@@ -13,6 +13,7 @@ import dataclasses
 import datetime
 import json
 import math
+import os
 import pathlib
 import re
 import sys
@@ -36,6 +37,7 @@ PAPER_INTERVAL, FAST_EVAL_EVERY = 1000, 10_000
 RESUMABLE = ("steps", "checkpoint_every", "keep", "nan_policy")
 
 EXIT_ERROR, EXIT_NONFINITE = 2, 3
+INTERRUPTED_EARLY = 130  # Ctrl-C while compiling
 
 USAGE = """Train one or more agents (presets) side by side, all their seeds in one program.
 
@@ -266,6 +268,13 @@ def train_program(program: Program, progress: bool = True) -> int:
     print(f"interrupted: {e}; checkpoint written; continue with --resume {program.dir}",
           file=sys.stderr)
     return 128 + e.signum
+  except KeyboardInterrupt:  # before training began (compiling), so no new checkpoint
+    kept = latest_step(program.dir)
+    kept = "it holds no checkpoint, so it starts again" if kept is None else \
+        f"it continues from the checkpoint of step {kept:,}"
+    print(f"interrupted before training began; --resume {program.dir}: {kept}",
+          file=sys.stderr)
+    return INTERRUPTED_EARLY
   finally:
     for sink in (*loggers, checkpointer):
       if sink is not None:
@@ -293,4 +302,9 @@ def main(argv=None) -> int:
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR
-  return train_program(program, progress=not args.no_progress)
+  code = train_program(program, progress=not args.no_progress)
+  if code == INTERRUPTED_EARLY:  # everything is closed; XLA's compile threads cannot be
+    sys.stdout.flush()           # stopped, so exit without waiting for them
+    sys.stderr.flush()
+    os._exit(code)
+  return code

@@ -374,13 +374,16 @@ def compile_programs(fns: Train, state, last, keys: jax.Array | None = None) -> 
   the GIL): all hold the MJX physics, and the smaller compiles hide behind the chunk's.
   """
   step = jnp.asarray(0, jnp.int32)
-  with concurrent.futures.ThreadPoolExecutor(3) as pool:
+  pool = concurrent.futures.ThreadPoolExecutor(3)
+  try:
     chunk = pool.submit(lambda: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
         state, last, step).compile())
     evaluate = pool.submit(lambda: jax.jit(fns.evaluate).lower(state, step).compile())
     init = None if keys is None else pool.submit(
         lambda: jax.jit(fns.init).lower(keys).compile())
     return Programs(chunk.result(), evaluate.result(), None if init is None else init.result())
+  finally:  # an interrupt (Ctrl-C) returns at once; the compiles it abandons run out
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 class NonFiniteError(RuntimeError):

@@ -172,3 +172,26 @@ def test_resume_with_conflicting_flags_is_refused(tmp_path):
   assert (run_dir / "config.json").read_text() == before
   code, err = cli("--resume", str(run_dir / "snac"))
   assert code == 2 and "is the run directory of one algorithm" in err, err
+
+
+def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
+  out = tmp_path / "runs"
+  proc = cli(*TINY_FLAGS, "--steps", "400", "--out", str(out), "--no-progress", wait=False)
+  deadline = time.perf_counter() + 120
+  while not out.is_dir() or not any(out.iterdir()):  # the program directory exists: compiling
+    assert time.perf_counter() < deadline and proc.poll() is None
+    time.sleep(0.05)
+  time.sleep(0.5)
+  sent = time.perf_counter()
+  proc.send_signal(signal.SIGINT)
+  _, err = proc.communicate(timeout=60)
+  assert time.perf_counter() - sent < 10
+  assert proc.returncode == 130, err
+  program = next(out.iterdir())
+  assert err.strip().splitlines()[-1] == (f"interrupted before training began; --resume "
+                                          f"{program}: it holds no checkpoint, so it starts "
+                                          f"again"), err
+  assert "Traceback" not in err
+  code, err = cli("--resume", str(program), "--no-progress")
+  assert code == 0, err
+  assert (program / "snac" / "summary.json").is_file()
