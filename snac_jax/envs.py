@@ -1,8 +1,9 @@
 """Brax MJX tasks with a time limit, auto-reset and episode statistics.
 
-`make_env` returns an `EpisodeEnv` for one environment. It is batched by the
-caller: `jax.vmap(env.reset)(keys)` and `jax.vmap(env.step)(states, actions)`
-for `num_envs` environments, and one more `jax.vmap` over seeds.
+`make_env` returns an `EpisodeEnv` for one environment. The caller batches it:
+`jax.vmap(env.reset)(keys)` for `num_envs` environments (and one more `jax.vmap` over
+runs), then `env.step_batch(states, actions)` to step every environment at once (or
+`jax.vmap(env.step)`, which computes the auto-reset for every environment on every step).
 """
 
 import contextlib
@@ -91,8 +92,8 @@ class EnvState:
 class EpisodeEnv:
   """Time limit, auto-reset and episode statistics around one brax env.
 
-  The wrapper acts on a single environment; batch it with `jax.vmap`. On the
-  step that ends an episode, `step` returns a state whose `obs` is a fresh
+  The wrapper acts on a single environment: batch its `reset` and `step` with
+  `jax.vmap`, or step a batch with `step_batch`. On the step that ends an episode, `step` returns a state whose `obs` is a fresh
   reset observation (new rng each time), while the returned `Transition`
   keeps the true final observation in `next_obs`. `Transition.done` is
   termination only; a time-limit end shows as `state.truncated`.

@@ -55,8 +55,12 @@ def init(capacity: int, obs_size: int, action_size: int) -> ReplayState:
 
   Example:
     >>> buffer = init(capacity=1000, obs_size=4, action_size=1)
-    >>> buffer = add(buffer, batch)  # batch: Transition, leading axis n
-    >>> minibatch = sample(buffer, key, batch_size=256)
+    >>> batch = Transition(obs=jnp.ones((8, 4)), action=jnp.zeros((8, 1)),
+    ...                    reward=jnp.arange(8.0), next_obs=jnp.ones((8, 4)),
+    ...                    done=jnp.zeros(8))
+    >>> buffer = add(buffer, batch)
+    >>> int(buffer.size), sample(buffer, jax.random.key(0), batch_size=256).obs.shape
+    (8, (256, 4))
   """
   _check_positive(capacity=capacity, obs_size=obs_size, action_size=action_size)
   # One array per field, so that donating the state never donates a buffer

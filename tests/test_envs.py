@@ -290,3 +290,19 @@ def test_physics_is_traced_once_for_every_wrapper_and_batch_shape():
   # environments share that trace too.
   assert envs.make_env("inverted_pendulum").env is envs.make_env(
       "inverted_pendulum", episode_length=7, auto_reset=False).env
+
+
+def test_import_and_make_env_print_nothing_but_other_warnings_stay_visible():
+  """MJX's 'Failed to import warp' lines and Brax's pipeline warning are silenced, no more."""
+  import subprocess
+  import sys
+
+  code = ("import warnings; import snac_jax.envs as e; e.make_env('inverted_pendulum'); "
+          "warnings.warn_explicit('another warning', UserWarning, 'mjcf.py', 1, "
+          "module='brax.io.mjcf')")
+  proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                        timeout=120)
+  assert proc.returncode == 0, proc.stderr
+  assert proc.stdout == ""
+  assert "warp" not in proc.stderr and "not actively being maintained" not in proc.stderr
+  assert "another warning" in proc.stderr

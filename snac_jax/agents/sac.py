@@ -71,8 +71,13 @@ def make_agent(config: AgentConfig | Sequence[AgentConfig], obs_size: int,
     (2,)
 
   References:
-    Haarnoja et al., Soft Actor-Critic Algorithms and Applications, 2018.
-    Bjorck et al. / this repo's paper: spectral normalisation of hidden layers (SNAC).
+    Haarnoja et al., "Soft Actor-Critic: Off-Policy Maximum Entropy Deep Reinforcement
+    Learning with a Stochastic Actor", ICML 2018.
+    Haarnoja et al., "Soft Actor-Critic Algorithms and Applications", arXiv:1812.05905.
+    "Variance Reduction in Off-Policy Deep Reinforcement Learning using Spectral
+    Normalization" (SNAC): spectral norm on the hidden layers of actor and critics.
+    Miyato et al., "Spectral Normalization for Generative Adversarial Networks", ICLR
+    2018: the power iteration.
   """
   configs = (config,) if isinstance(config, AgentConfig) else tuple(config)
   if not configs:
