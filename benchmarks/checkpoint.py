@@ -1,6 +1,6 @@
 """Time and size of one checkpoint of a whole run (all seeds, replay buffers included).
 
-  python benchmarks/checkpoint.py --env humanoid --seeds 5 --buffer-size 1000000 --out DIR
+python benchmarks/checkpoint.py --env humanoid --seeds 5 --buffer-size 1000000 --out DIR
 """
 
 import argparse
@@ -22,21 +22,35 @@ def main():
   p.add_argument("--seeds", type=int, default=5)
   p.add_argument("--buffer-size", type=int, default=1_000_000)
   p.add_argument("--out", required=True, help="directory for the checkpoints and JSON")
-  p.add_argument("--fill", action="store_true", help="fill the replay buffers with random "
-                 "numbers first, as a full buffer is (zeros compress to nothing)")
+  p.add_argument(
+    "--fill",
+    action="store_true",
+    help="fill the replay buffers with random "
+    "numbers first, as a full buffer is (zeros compress to nothing)",
+  )
   args = p.parse_args()
   out = pathlib.Path(args.out)
-  config = TrainConfig(env=args.env, seeds=args.seeds, buffer_size=args.buffer_size,
-                       steps=2000, num_envs=16, warmup=1000, eval_every=2000)
+  config = TrainConfig(
+    env=args.env,
+    seeds=args.seeds,
+    buffer_size=args.buffer_size,
+    steps=2000,
+    num_envs=16,
+    warmup=1000,
+    eval_every=2000,
+  )
   checkpointer = Checkpointer(out / "run", keep=2)
   run = Run(sj.preset(args.algo), config, checkpointer=checkpointer)
   run.advance(until=config.log_every * 1)
   if args.fill:
     data = run.state.replay.data
     noise = lambda x: jax.random.normal(jax.random.PRNGKey(x.size % 997), x.shape, x.dtype)
-    run.state = run.state.replace(replay=run.state.replay.replace(
+    run.state = run.state.replace(
+      replay=run.state.replay.replace(
         data=jax.tree.map(noise, data),
-        size=jax.numpy.full_like(run.state.replay.size, args.buffer_size)))
+        size=jax.numpy.full_like(run.state.replay.size, args.buffer_size),
+      )
+    )
   jax.block_until_ready(run.state)
   t = time.perf_counter()
   run.save()
@@ -47,11 +61,19 @@ def main():
   (state, _), host = checkpointer.restore((run.state, run.last))
   jax.block_until_ready(state)
   restore_s = time.perf_counter() - t
-  result = {"env": args.env, "algo": args.algo, "seeds": args.seeds, "filled": args.fill,
-            "buffer_size": args.buffer_size, "step": host["step"], "save_s": save_s,
-            "restore_s": restore_s, "bytes": size,
-            "state_bytes": sum(x.nbytes for x in jax.tree.leaves(run.state)),
-            "device": jax.devices()[0].device_kind}
+  result = {
+    "env": args.env,
+    "algo": args.algo,
+    "seeds": args.seeds,
+    "filled": args.fill,
+    "buffer_size": args.buffer_size,
+    "step": host["step"],
+    "save_s": save_s,
+    "restore_s": restore_s,
+    "bytes": size,
+    "state_bytes": sum(x.nbytes for x in jax.tree.leaves(run.state)),
+    "device": jax.devices()[0].device_kind,
+  }
   print(json.dumps(result, indent=2))
   (out / "checkpoint.json").write_text(json.dumps(result, indent=2))
 

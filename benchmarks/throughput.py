@@ -32,7 +32,8 @@ import pathlib
 import statistics
 import sys
 import time
-from typing import Callable, Iterator, NamedTuple
+from collections.abc import Callable, Iterator
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -73,12 +74,26 @@ class Settings:
 
 
 # The tests' tiny run (tests/helpers.py TINY, sac and snac): its program is in their cache.
-QUICK = Settings(env="inverted_pendulum", width=16, batch_size=32, buffer_size=1000,
-                 update_runs=(2,), iterations=10, stage_runs=2,
-                 solver_envs=("inverted_pendulum",),
-                 ours=((2, 4),), big_buffer_runs=4, chunk_steps=200, warmup=100,
-                 episode_length=50, stage_num_envs=(1,), timed_chunks=1, brax_num_envs=(2,),
-                 brax_epoch_steps=40, cheetah_steps=0)
+QUICK = Settings(
+  env="inverted_pendulum",
+  width=16,
+  batch_size=32,
+  buffer_size=1000,
+  update_runs=(2,),
+  iterations=10,
+  stage_runs=2,
+  solver_envs=("inverted_pendulum",),
+  ours=((2, 4),),
+  big_buffer_runs=4,
+  chunk_steps=200,
+  warmup=100,
+  episode_length=50,
+  stage_num_envs=(1,),
+  timed_chunks=1,
+  brax_num_envs=(2,),
+  brax_epoch_steps=40,
+  cheetah_steps=0,
+)
 
 
 def median_time(fn, *args, repeat: int = 3) -> float:
@@ -98,6 +113,7 @@ def compile_parallel(jobs: dict, threads: int) -> dict:
   Returns `{name: (compiled, seconds)}`; the seconds of programs compiled together overlap,
   so they bound each program's compile time from above.
   """
+
   def timed(thunk):
     t = time.perf_counter()
     compiled = thunk()
@@ -122,11 +138,12 @@ def checksum(tree) -> jax.Array:
 def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
   k = jax.random.split(key, 4)
   return sj.Transition(
-      obs=jax.random.normal(k[0], (runs, batch_size, obs_size)),
-      action=jax.random.uniform(k[1], (runs, batch_size, action_size), minval=-1, maxval=1),
-      reward=jax.random.normal(k[2], (runs, batch_size)),
-      next_obs=jax.random.normal(k[3], (runs, batch_size, obs_size)),
-      done=jnp.zeros((runs, batch_size)))
+    obs=jax.random.normal(k[0], (runs, batch_size, obs_size)),
+    action=jax.random.uniform(k[1], (runs, batch_size, action_size), minval=-1, maxval=1),
+    reward=jax.random.normal(k[2], (runs, batch_size)),
+    next_obs=jax.random.normal(k[3], (runs, batch_size, obs_size)),
+    done=jnp.zeros((runs, batch_size)),
+  )
 
 
 def agent_presets(runs: int) -> tuple[list[str], int]:
@@ -148,10 +165,19 @@ class Stage(NamedTuple):
 def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
   """Compiles every stage at once, then times them one after another: µs per step."""
   compiled = compile_parallel(
-      {i: functools.partial(
-          lambda st: jax.jit(st.fn, donate_argnums=(0,) if st.donate else ()).lower(
-              *jax.eval_shape(st.args)).compile(), st) for i, st in enumerate(stages)},
-      s.compile_threads)
+    {
+      i: functools.partial(
+        lambda st: (
+          jax.jit(st.fn, donate_argnums=(0,) if st.donate else ())
+          .lower(*jax.eval_shape(st.args))
+          .compile()
+        ),
+        st,
+      )
+      for i, st in enumerate(stages)
+    },
+    s.compile_threads,
+  )
   for i, stage in enumerate(stages):
     program, compile_s = compiled[i]
     args = stage.args()
@@ -163,11 +189,18 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
     else:
       seconds = median_time(program, *args)
       out = program(*args)
-    row = stage.row | {"us_per_step": seconds / s.iterations * 1e6, "compile_s": compile_s,
-                       "compiled_with": len(stages), "checksum": float(out[1])}
+    row = stage.row | {
+      "us_per_step": seconds / s.iterations * 1e6,
+      "compile_s": compile_s,
+      "compiled_with": len(stages),
+      "checksum": float(out[1]),
+    }
     del args, out
-    print(f"{row['label']:62s} runs {row['runs']:3d} x {row['num_envs']:2d}: "
-          f"{row['us_per_step']:9.1f} µs", flush=True)
+    print(
+      f"{row['label']:62s} runs {row['runs']:3d} x {row['num_envs']:2d}: "
+      f"{row['us_per_step']:9.1f} µs",
+      flush=True,
+    )
     yield row
 
 
@@ -188,18 +221,33 @@ def part_update(s: Settings) -> Iterator[dict]:
           def body(states, _):
             states, metrics = jax.vmap(agent.update)(states, batch)
             return states, metrics if keep_metrics else metrics["loss/critic"]
+
           states, metrics = jax.lax.scan(body, states, None, length=s.iterations)
           return states, checksum(metrics)  # else XLA drops the diagnostics' work
 
         def args(agent=agent, runs=runs):
           keys = jax.random.split(jax.random.PRNGKey(0), runs)
-          return (jax.jit(jax.vmap(agent.init))(keys),
-                  random_batch(jax.random.PRNGKey(1), runs, s.batch_size, obs_size, action_size))
+          return (
+            jax.jit(jax.vmap(agent.init))(keys),
+            random_batch(jax.random.PRNGKey(1), runs, s.batch_size, obs_size, action_size),
+          )
 
         label = f"update {algo}" + ("" if keep_metrics else " without logged metrics")
-        stages.append(Stage({"label": label, "algo": algo, "runs": runs, "num_envs": 1,
-                             "metrics": keep_metrics, "batch_size": s.batch_size,
-                             "width": s.width}, many, args))
+        stages.append(
+          Stage(
+            {
+              "label": label,
+              "algo": algo,
+              "runs": runs,
+              "num_envs": 1,
+              "metrics": keep_metrics,
+              "batch_size": s.batch_size,
+              "width": s.width,
+            },
+            many,
+            args,
+          )
+        )
   yield from measure(stages, s)
 
 
@@ -208,14 +256,17 @@ def part_update(s: Settings) -> Iterator[dict]:
 
 def _env_stage(label, env, step_fn, runs, num_envs, s, **extra) -> Stage:
   """Steps of `runs x num_envs` envs under random actions; the scalar counts ended episodes."""
+
   def many(states, key):
     def body(carry, _):
       states, key = carry
       key, key_action = jax.random.split(key)
-      action = jax.random.uniform(key_action, (runs, num_envs, env.action_size), minval=-1,
-                                  maxval=1)
+      action = jax.random.uniform(
+        key_action, (runs, num_envs, env.action_size), minval=-1, maxval=1
+      )
       states, _ = step_fn(states, action)
       return (states, key), jnp.sum(states.episode_done)
+
     (states, _), ended = jax.lax.scan(body, (states, key), None, length=s.iterations)
     return states, jnp.sum(ended)
 
@@ -231,56 +282,97 @@ def part_stages(s: Settings) -> Iterator[dict]:
   env = envs.make_env(s.env, s.episode_length)
   physics = envs.make_env(s.env, s.episode_length, auto_reset=False)
   stages = [
-      _env_stage("env step, reset every step (vmap of step)", env,
-                 jax.vmap(jax.vmap(env.step)), runs, 1, s),
-      _env_stage("env step, reset when an episode ended (step_batch)", env, env.step_batch,
-                 runs, 1, s),
-      _env_stage("env step, physics only (no reset)", physics, physics.step_batch, runs, 1, s)]
-  stages += [_env_stage("env step, reset when an episode ended (step_batch)", env,
-                        env.step_batch, runs, num_envs, s)
-             for num_envs in s.stage_num_envs[1:]]
+    _env_stage(
+      "env step, reset every step (vmap of step)", env, jax.vmap(jax.vmap(env.step)), runs, 1, s
+    ),
+    _env_stage(
+      "env step, reset when an episode ended (step_batch)", env, env.step_batch, runs, 1, s
+    ),
+    _env_stage("env step, physics only (no reset)", physics, physics.step_batch, runs, 1, s),
+  ]
+  stages += [
+    _env_stage(
+      "env step, reset when an episode ended (step_batch)", env, env.step_batch, runs, num_envs, s
+    )
+    for num_envs in s.stage_num_envs[1:]
+  ]
   for name in s.solver_envs:
-    for fast in ((True, False) if name in envs.FAST_SOLVER_ENVS else (True,)):
+    for fast in (True, False) if name in envs.FAST_SOLVER_ENVS else (True,):
       one = envs.make_env(name, auto_reset=False, fast_solver=fast)
-      label = ("" if name not in envs.FAST_SOLVER_ENVS else
-               " (fast solver)" if fast else " (Brax's solver)")
-      stages.append(_env_stage(f"{name} physics{label}", one, one.step_batch, 1, 1, s,
-                               task=name, fast_solver=fast))
+      label = (
+        ""
+        if name not in envs.FAST_SOLVER_ENVS
+        else " (fast solver)"
+        if fast
+        else " (Brax's solver)"
+      )
+      stages.append(
+        _env_stage(
+          f"{name} physics{label}", one, one.step_batch, 1, 1, s, task=name, fast_solver=fast
+        )
+      )
 
   obs_size, action_size = env.observation_size, env.action_size
   for num_envs in s.stage_num_envs:
+
     def add_sample(buffers, key, num_envs=num_envs):
       batch = random_batch(jax.random.PRNGKey(2), runs, num_envs, obs_size, action_size)
+
       def body(carry, _):
         buffers, key = carry
         key, key_sample = jax.random.split(key)
         buffers = jax.vmap(replay.add)(buffers, batch)
         sample = jax.vmap(lambda b, k: replay.sample_many(b, k, num_envs, s.batch_size))(
-            buffers, jax.random.split(key_sample, runs))
+          buffers, jax.random.split(key_sample, runs)
+        )
         return (buffers, key), checksum(sample)  # else XLA gathers only what is summed
+
       (buffers, _), total = jax.lax.scan(body, (buffers, key), None, length=s.iterations)
       return buffers, jnp.sum(total)
 
-    buffers = lambda: (jax.jit(jax.vmap(lambda _: replay.init(
-        s.buffer_size, obs_size, action_size)))(jnp.arange(runs)), jax.random.PRNGKey(3))
-    stages.append(Stage({"label": f"replay add {num_envs} + sample {num_envs} batches of "
-                                  f"{s.batch_size}", "runs": runs, "num_envs": num_envs,
-                         "buffer_size": s.buffer_size}, add_sample, buffers, donate=True))
+    buffers = lambda: (
+      jax.jit(jax.vmap(lambda _: replay.init(s.buffer_size, obs_size, action_size)))(
+        jnp.arange(runs)
+      ),
+      jax.random.PRNGKey(3),
+    )
+    stages.append(
+      Stage(
+        {
+          "label": f"replay add {num_envs} + sample {num_envs} batches of {s.batch_size}",
+          "runs": runs,
+          "num_envs": num_envs,
+          "buffer_size": s.buffer_size,
+        },
+        add_sample,
+        buffers,
+        donate=True,
+      )
+    )
 
   agent = sj.make_agent(sj.preset("sac", width=s.width), obs_size, action_size)
 
   def act_many(states, key):
     obs = jax.random.normal(jax.random.PRNGKey(5), (runs, 1, obs_size))
+
     def body(key, _):
       key, key_act = jax.random.split(key)
       return key, jnp.sum(jax.vmap(agent.act)(states, obs, jax.random.split(key_act, runs)))
+
     key, total = jax.lax.scan(body, key, None, length=s.iterations)
     return key, jnp.sum(total)
 
-  agents = lambda: (jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(0), runs)),
-                    jax.random.PRNGKey(6))
-  stages.append(Stage({"label": "act (sac actor, one observation per run)", "runs": runs,
-                       "num_envs": 1}, act_many, agents))
+  agents = lambda: (
+    jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(0), runs)),
+    jax.random.PRNGKey(6),
+  )
+  stages.append(
+    Stage(
+      {"label": "act (sac actor, one observation per run)", "runs": runs, "num_envs": 1},
+      act_many,
+      agents,
+    )
+  )
   if s.stage_filter:
     stages = [st for st in stages if any(text in st.row["label"] for text in s.stage_filter)]
     if not stages:
@@ -295,15 +387,25 @@ def _train_config(s: Settings, num_envs: int, runs: int) -> tuple[list, TrainCon
   names, seeds = agent_presets(runs)
   chunk = -(-s.chunk_steps // num_envs) * num_envs
   buffer_size = s.buffer_size if runs <= s.big_buffer_runs else s.small_buffer_size
-  cfg = TrainConfig(env=s.env, seeds=seeds, num_envs=num_envs, utd=1, batch_size=s.batch_size,
-                    buffer_size=buffer_size, warmup=chunk if s.warmup is None else s.warmup,
-                    log_every=chunk, eval_every=chunk, steps=chunk * (1 + s.timed_chunks),
-                    episode_length=s.episode_length)
+  cfg = TrainConfig(
+    env=s.env,
+    seeds=seeds,
+    num_envs=num_envs,
+    utd=1,
+    batch_size=s.batch_size,
+    buffer_size=buffer_size,
+    warmup=chunk if s.warmup is None else s.warmup,
+    log_every=chunk,
+    eval_every=chunk,
+    steps=chunk * (1 + s.timed_chunks),
+    episode_length=s.episode_length,
+  )
   return names, cfg
 
 
-def _run_chunks(s: Settings, names: list, cfg: TrainConfig, program, state, last,
-                extra: dict) -> dict:
+def _run_chunks(
+  s: Settings, names: list, cfg: TrainConfig, program, state, last, extra: dict
+) -> dict:
   """One chunk of random actions, then `s.timed_chunks` timed chunks of training."""
   chunk = cfg.log_every
   state, last, out = program(state, last, jnp.asarray(0, jnp.int32))
@@ -316,17 +418,29 @@ def _run_chunks(s: Settings, names: list, cfg: TrainConfig, program, state, last
     times.append(time.perf_counter() - t)
   per_run = chunk / statistics.median(times)
   runs = cfg.seeds * len(names)
-  row = {"runs": runs, "num_envs": cfg.num_envs, "utd": 1, "agents": names,
-         "seeds_per_agent": cfg.seeds, "buffer_size": cfg.buffer_size, "chunk_steps": chunk,
-         "steps_per_s_per_run": per_run, "steps_per_s_total": per_run * runs,
-         "us_per_iteration": 1e6 * statistics.median(times) / (chunk // cfg.num_envs),
-         "finite": bool(all(np.all(v) for v in out["finite"].values()))} | extra
-  when = (f"first update {row['time_to_first_update_s']:.0f} s"
-          if "time_to_first_update_s" in row else
-          f"compile {row['compile_s']:.0f} s ({row['compiled_with']} at once)")
-  print(f"ours runs {runs:3d} num_envs {cfg.num_envs:2d}: {per_run:8.1f} steps/s/run, "
-        f"{per_run * runs:9.1f} total, {row['us_per_iteration']:.0f} µs/iteration, {when}",
-        flush=True)
+  row = {
+    "runs": runs,
+    "num_envs": cfg.num_envs,
+    "utd": 1,
+    "agents": names,
+    "seeds_per_agent": cfg.seeds,
+    "buffer_size": cfg.buffer_size,
+    "chunk_steps": chunk,
+    "steps_per_s_per_run": per_run,
+    "steps_per_s_total": per_run * runs,
+    "us_per_iteration": 1e6 * statistics.median(times) / (chunk // cfg.num_envs),
+    "finite": bool(all(np.all(v) for v in out["finite"].values())),
+  } | extra
+  when = (
+    f"first update {row['time_to_first_update_s']:.0f} s"
+    if "time_to_first_update_s" in row
+    else f"compile {row['compile_s']:.0f} s ({row['compiled_with']} at once)"
+  )
+  print(
+    f"ours runs {runs:3d} num_envs {cfg.num_envs:2d}: {per_run:8.1f} steps/s/run, "
+    f"{per_run * runs:9.1f} total, {row['us_per_iteration']:.0f} µs/iteration, {when}",
+    flush=True,
+  )
   return row
 
 
@@ -340,8 +454,9 @@ def part_ours(s: Settings) -> Iterator[dict]:
   run = Run(agents(names), cfg)
   state = jax.block_until_ready(run.state)
   first_update_s = time.perf_counter() - t0
-  yield _run_chunks(s, names, cfg, run.chunk, state, run.last,
-                    {"time_to_first_update_s": first_update_s})
+  yield _run_chunks(
+    s, names, cfg, run.chunk, state, run.last, {"time_to_first_update_s": first_update_s}
+  )
   del run, state
 
   jobs, lasts = {}, {}
@@ -349,16 +464,30 @@ def part_ours(s: Settings) -> Iterator[dict]:
     fns = make_train(agents(names), cfg)
     keys, lasts[i] = seed_keys(cfg), fns.metrics_like()
     jobs[i, "init"] = functools.partial(
-        lambda fns, keys: jax.jit(fns.init).lower(keys).compile(), fns, keys)
+      lambda fns, keys: jax.jit(fns.init).lower(keys).compile(), fns, keys
+    )
     jobs[i, "chunk"] = functools.partial(
-        lambda fns, keys, last: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
-            jax.eval_shape(fns.init, keys), last, jnp.asarray(0, jnp.int32)).compile(),
-        fns, keys, lasts[i])
+      lambda fns, keys, last: (
+        jax.jit(fns.chunk, donate_argnums=(0, 1))
+        .lower(jax.eval_shape(fns.init, keys), last, jnp.asarray(0, jnp.int32))
+        .compile()
+      ),
+      fns,
+      keys,
+      lasts[i],
+    )
   compiled = compile_parallel(jobs, s.compile_threads)
   for i, (names, cfg) in enumerate(rest):
     (init, _), (program, compile_s) = compiled.pop((i, "init")), compiled.pop((i, "chunk"))
-    yield _run_chunks(s, names, cfg, program, init(seed_keys(cfg)), lasts.pop(i),
-                      {"compile_s": compile_s, "compiled_with": len(rest)})
+    yield _run_chunks(
+      s,
+      names,
+      cfg,
+      program,
+      init(seed_keys(cfg)),
+      lasts.pop(i),
+      {"compile_s": compile_s, "compiled_with": len(rest)},
+    )
     del program
 
 
@@ -381,6 +510,7 @@ def _shim_device_put_replicated():
 def part_brax(s: Settings) -> Iterator[dict]:
   from brax import envs as brax_envs
   from brax.training.agents.sac import train as brax_sac
+
   _shim_device_put_replicated()
   for num_envs in s.brax_num_envs:
     epoch = -(-s.brax_epoch_steps // num_envs)  # actor steps per epoch
@@ -388,31 +518,52 @@ def part_brax(s: Settings) -> Iterator[dict]:
     calls = []
     t0 = time.perf_counter()
     brax_sac.train(
-        environment=brax_envs.get_environment(s.env, backend="mjx"),
-        num_timesteps=-(-prefill // num_envs) * num_envs + 2 * epoch * num_envs,
-        episode_length=1000, num_envs=num_envs, num_eval_envs=10, learning_rate=3e-4,
-        discounting=0.99, tau=0.005, batch_size=s.batch_size, num_evals=3,
-        min_replay_size=prefill, max_replay_size=s.buffer_size,
-        grad_updates_per_step=num_envs, deterministic_eval=True, seed=0,
-        network_factory=lambda *a, **k: brax_sac.sac_networks.make_sac_networks(
-            *a, hidden_layer_sizes=(s.width, s.width), **k),
-        progress_fn=lambda step, metrics: calls.append(
-            (time.perf_counter() - t0, step, jax.device_get(metrics))))
+      environment=brax_envs.get_environment(s.env, backend="mjx"),
+      num_timesteps=-(-prefill // num_envs) * num_envs + 2 * epoch * num_envs,
+      episode_length=1000,
+      num_envs=num_envs,
+      num_eval_envs=10,
+      learning_rate=3e-4,
+      discounting=0.99,
+      tau=0.005,
+      batch_size=s.batch_size,
+      num_evals=3,
+      min_replay_size=prefill,
+      max_replay_size=s.buffer_size,
+      grad_updates_per_step=num_envs,
+      deterministic_eval=True,
+      seed=0,
+      network_factory=lambda *a, **k: brax_sac.sac_networks.make_sac_networks(
+        *a, hidden_layer_sizes=(s.width, s.width), **k
+      ),
+      progress_fn=lambda step, metrics: calls.append(
+        (time.perf_counter() - t0, step, jax.device_get(metrics))
+      ),
+    )
     (t_init, _, _), (t_first, _, _), (t_second, _, m2) = calls
     sps = float(m2["training/sps"])
     epoch_s = epoch * num_envs / sps
     eval_s = t_second - t_first - epoch_s
-    row = {"runs": 1, "num_envs": num_envs, "grad_updates_per_step": num_envs,
-           "batch_size": s.batch_size, "buffer_size": s.buffer_size,
-           "steps_per_s_per_run": sps, "epoch_env_steps": epoch * num_envs,
-           "eval_s": eval_s,
-           # The call up to the end of the first epoch, less that epoch's steady-state
-           # stepping and the initial evaluation's rollout (its compile stays in).
-           "time_to_first_update_s": t_first - epoch_s - eval_s,
-           "first_progress_s": t_init}
+    row = {
+      "runs": 1,
+      "num_envs": num_envs,
+      "grad_updates_per_step": num_envs,
+      "batch_size": s.batch_size,
+      "buffer_size": s.buffer_size,
+      "steps_per_s_per_run": sps,
+      "epoch_env_steps": epoch * num_envs,
+      "eval_s": eval_s,
+      # The call up to the end of the first epoch, less that epoch's steady-state
+      # stepping and the initial evaluation's rollout (its compile stays in).
+      "time_to_first_update_s": t_first - epoch_s - eval_s,
+      "first_progress_s": t_init,
+    }
     yield row
-    print(f"brax num_envs {num_envs:2d}: {sps:8.1f} steps/s (one run), time to first update "
-          f"{row['time_to_first_update_s']:.0f} s (derived)", flush=True)
+    print(
+      f"brax num_envs {num_envs:2d}: {sps:8.1f} steps/s (one run), time to first update "
+      f"{row['time_to_first_update_s']:.0f} s (derived)",
+      flush=True,
+    )
 
 
 # --- halfcheetah --------------------------------------------------------------------------
@@ -420,20 +571,37 @@ def part_brax(s: Settings) -> Iterator[dict]:
 
 def part_halfcheetah(s: Settings) -> Iterator[dict]:
   for fast in (False, True):
-    cfg = TrainConfig(env="halfcheetah", seeds=s.cheetah_seeds, num_envs=16,
-                      steps=s.cheetah_steps, warmup=5000, eval_every=s.cheetah_steps,
-                      log_every=s.cheetah_steps, buffer_size=s.buffer_size,
-                      batch_size=s.batch_size, fast_solver=fast)
+    cfg = TrainConfig(
+      env="halfcheetah",
+      seeds=s.cheetah_seeds,
+      num_envs=16,
+      steps=s.cheetah_steps,
+      warmup=5000,
+      eval_every=s.cheetah_steps,
+      log_every=s.cheetah_steps,
+      buffer_size=s.buffer_size,
+      batch_size=s.batch_size,
+      fast_solver=fast,
+    )
     summary = sj.train(sj.preset("sac", width=s.width), cfg)
-    yield ({"fast_solver": fast, "steps": summary["steps"],
-                 "final_return": summary["final_return"],
-                 "return_mean": summary["return_mean"], "return_std": summary["return_std"],
-                 "train_steps_per_s_per_seed": summary["train_env_steps_per_s_per_seed"],
-                 "compile_s": summary["compile_s"]})
-    print(f"halfcheetah {'fast' if fast else 'brax'} solver: return "
-          f"{summary['return_mean']:.0f} ± {summary['return_std']:.0f} after "
-          f"{summary['steps']} steps, {summary['train_env_steps_per_s_per_seed']:.0f} "
-          f"steps/s/seed", flush=True)
+    yield (
+      {
+        "fast_solver": fast,
+        "steps": summary["steps"],
+        "final_return": summary["final_return"],
+        "return_mean": summary["return_mean"],
+        "return_std": summary["return_std"],
+        "train_steps_per_s_per_seed": summary["train_env_steps_per_s_per_seed"],
+        "compile_s": summary["compile_s"],
+      }
+    )
+    print(
+      f"halfcheetah {'fast' if fast else 'brax'} solver: return "
+      f"{summary['return_mean']:.0f} ± {summary['return_std']:.0f} after "
+      f"{summary['steps']} steps, {summary['train_env_steps_per_s_per_seed']:.0f} "
+      f"steps/s/seed",
+      flush=True,
+    )
 
 
 # --- report -------------------------------------------------------------------------------
@@ -447,53 +615,79 @@ def ratios(results: dict) -> list[dict]:
     b = brax.get(r["num_envs"])
     if b is None:
       continue
-    out.append({"num_envs": r["num_envs"], "runs": r["runs"],
-                "ours_total": r["steps_per_s_total"],
-                "brax_total_derived": b["steps_per_s_per_run"],
-                "speedup": r["steps_per_s_total"] / b["steps_per_s_per_run"],
-                "per_run_ratio": r["steps_per_s_per_run"] / b["steps_per_s_per_run"]})
+    out.append(
+      {
+        "num_envs": r["num_envs"],
+        "runs": r["runs"],
+        "ours_total": r["steps_per_s_total"],
+        "brax_total_derived": b["steps_per_s_per_run"],
+        "speedup": r["steps_per_s_total"] / b["steps_per_s_per_run"],
+        "per_run_ratio": r["steps_per_s_per_run"] / b["steps_per_s_per_run"],
+      }
+    )
   return out
 
 
 def print_tables(results: dict) -> None:
   if results.get("update"):
     first = results["update"][0]
-    print(f"\nUpdate latency, µs per update of every run (vmapped), batch "
-          f"{first['batch_size']}, width {first['width']}")
+    print(
+      f"\nUpdate latency, µs per update of every run (vmapped), batch "
+      f"{first['batch_size']}, width {first['width']}"
+    )
     for r in results["update"]:
       print(f"{r['label']:40s} runs {r['runs']:3d}: {r['us_per_step']:8.1f}")
   if results.get("ours"):
     print("\nTraining throughput, environment steps per second (train only, no evaluation)")
     print(f"{'num_envs':>8} {'runs':>5} {'per run':>10} {'total':>10} {'µs/iter':>9}")
     for r in results["ours"]:
-      print(f"{r['num_envs']:8d} {r['runs']:5d} {r['steps_per_s_per_run']:10.1f} "
-            f"{r['steps_per_s_total']:10.1f} {r['us_per_iteration']:9.0f}")
+      print(
+        f"{r['num_envs']:8d} {r['runs']:5d} {r['steps_per_s_per_run']:10.1f} "
+        f"{r['steps_per_s_total']:10.1f} {r['us_per_iteration']:9.0f}"
+      )
   if results.get("brax"):
     print("\nBrax SAC (one run; N runs take N times as long: derived, not measured)")
     for r in results["brax"]:
-      print(f"num_envs {r['num_envs']:2d}: {r['steps_per_s_per_run']:8.1f} steps/s, time to "
-            f"first update {r['time_to_first_update_s']:.0f} s")
+      print(
+        f"num_envs {r['num_envs']:2d}: {r['steps_per_s_per_run']:8.1f} steps/s, time to "
+        f"first update {r['time_to_first_update_s']:.0f} s"
+      )
   table = ratios(results)
   if table:
     print("\nOurs / Brax (same card; Brax's N-run time derived as N x one run)")
     print(f"{'num_envs':>8} {'runs':>5} {'ours total':>11} {'brax total':>11} {'speedup':>8}")
     for r in table:
-      print(f"{r['num_envs']:8d} {r['runs']:5d} {r['ours_total']:11.1f} "
-            f"{r['brax_total_derived']:11.1f} {r['speedup']:7.1f}x")
+      print(
+        f"{r['num_envs']:8d} {r['runs']:5d} {r['ours_total']:11.1f} "
+        f"{r['brax_total_derived']:11.1f} {r['speedup']:7.1f}x"
+      )
 
 
 def main(argv=None) -> dict:
-  p = argparse.ArgumentParser(description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--part", action="append", choices=PARTS,
-                 help="part to run (repeatable; default: all but halfcheetah)")
+  p = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+  )
+  p.add_argument(
+    "--part",
+    action="append",
+    choices=PARTS,
+    help="part to run (repeatable; default: all but halfcheetah)",
+  )
   p.add_argument("--quick", action="store_true", help="tiny CPU configuration (CI)")
-  p.add_argument("--merge", action="append", default=[],
-                 help="JSON of an earlier call on the same card whose parts join the tables")
+  p.add_argument(
+    "--merge",
+    action="append",
+    default=[],
+    help="JSON of an earlier call on the same card whose parts join the tables",
+  )
   p.add_argument("--ours", help="only these (num_envs x runs) of the ours part, e.g. 1x10,16x10")
   p.add_argument("--update-runs", help="only these vmapped runs of the update part, e.g. 10,32")
-  p.add_argument("--stage", action="append", default=[],
-                 help="only the stage rows whose label contains this, e.g. replay (repeatable)")
+  p.add_argument(
+    "--stage",
+    action="append",
+    default=[],
+    help="only the stage rows whose label contains this, e.g. replay (repeatable)",
+  )
   p.add_argument("--out", required=True, help="directory for the JSON files")
   args = p.parse_args(argv)
   settings = QUICK if args.quick else Settings()
@@ -502,7 +696,8 @@ def main(argv=None) -> dict:
     settings = dataclasses.replace(settings, ours=chosen)
   if args.update_runs:
     settings = dataclasses.replace(
-        settings, update_runs=tuple(int(x) for x in args.update_runs.split(",")))
+      settings, update_runs=tuple(int(x) for x in args.update_runs.split(","))
+    )
   if args.stage:
     settings = dataclasses.replace(settings, stage_filter=tuple(args.stage))
   parts = args.part or [part for part in PARTS if part != "halfcheetah"]
@@ -519,16 +714,22 @@ def main(argv=None) -> dict:
     if earlier["device"] != device:
       p.error(f"{path} was measured on {earlier['device']}, not {device}")
     results |= earlier["results"]
-  header = {"device": device, "jax": jax.__version__, "quick": args.quick,
-            "date": datetime.date.today().isoformat(), "command": " ".join(sys.argv),
-            "xla_flags": os.environ.get("XLA_FLAGS", ""),
-            "settings": dataclasses.asdict(settings)}
+  header = {
+    "device": device,
+    "jax": jax.__version__,
+    "quick": args.quick,
+    "date": datetime.date.today().isoformat(),
+    "command": " ".join(sys.argv),
+    "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    "settings": dataclasses.asdict(settings),
+  }
   for part in parts:
     results[part] = []
     for row in globals()[f"part_{part}"](settings):  # written row by row: a cut run keeps some
       results[part].append(row)
-      (out / f"{part}.json").write_text(json.dumps(header | {"results": {part: results[part]}},
-                                                   indent=1))
+      (out / f"{part}.json").write_text(
+        json.dumps(header | {"results": {part: results[part]}}, indent=1)
+      )
   summary = header | {"results": results, "ratios": ratios(results)}
   (out / "throughput.json").write_text(json.dumps(summary, indent=1))
   print_tables(results)

@@ -25,20 +25,37 @@ EXIT_ERROR = 2
 
 
 def parse(argv):
-  p = argparse.ArgumentParser(description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("runs", nargs="+", metavar="RUN_DIR",
-                 help="run directories, or program directories (all their algorithms)")
+  p = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+  )
+  p.add_argument(
+    "runs",
+    nargs="+",
+    metavar="RUN_DIR",
+    help="run directories, or program directories (all their algorithms)",
+  )
   p.add_argument("--out", required=True, metavar="DIR", help="directory for the outputs")
-  p.add_argument("--final-window", type=int, default=1, metavar="K",
-                 help="final performance from each seed's last K evaluations (default 1)")
-  p.add_argument("--samples", choices=stats.SELECTIONS, default="per_seed",
-                 help="per_seed: one value per seed, the mean of its last K evaluations; "
-                      "pooled: each of those evaluations a value, S*K per algorithm "
-                      "(default per_seed)")
-  p.add_argument("--reference", metavar="ALGO",
-                 help="the algorithm every other one is tested against (default sac if a "
-                      "task has it, else the task's first run)")
+  p.add_argument(
+    "--final-window",
+    type=int,
+    default=1,
+    metavar="K",
+    help="final performance from each seed's last K evaluations (default 1)",
+  )
+  p.add_argument(
+    "--samples",
+    choices=stats.SELECTIONS,
+    default="per_seed",
+    help="per_seed: one value per seed, the mean of its last K evaluations; "
+    "pooled: each of those evaluations a value, S*K per algorithm "
+    "(default per_seed)",
+  )
+  p.add_argument(
+    "--reference",
+    metavar="ALGO",
+    help="the algorithm every other one is tested against (default sac if a "
+    "task has it, else the task's first run)",
+  )
   return p.parse_args(argv)
 
 
@@ -48,8 +65,10 @@ def by_task(runs: list[results.RunData]) -> dict[str, list[results.RunData]]:
   for run in runs:
     for other in tasks.setdefault(run.env, []):
       if other.algo == run.algo:
-        raise ValueError(f"{other.path} and {run.path} are both {run.algo} on {run.env}; "
-                         f"give one run per algorithm and task")
+        raise ValueError(
+          f"{other.path} and {run.path} are both {run.algo} on {run.env}; "
+          f"give one run per algorithm and task"
+        )
     tasks[run.env].append(run)
   return tasks
 
@@ -58,8 +77,7 @@ def reference_run(task: str, runs: list[results.RunData], name: str | None) -> r
   """The run the others of `task` are tested against: `name`, else sac, else the first."""
   algos = [r.algo for r in runs]
   if name is not None and name not in algos:
-    raise ValueError(f"--reference {name}: {task} has no {name} run (it has "
-                     f"{', '.join(algos)})")
+    raise ValueError(f"--reference {name}: {task} has no {name} run (it has {', '.join(algos)})")
   name = name or ("sac" if "sac" in algos else algos[0])
   return runs[algos.index(name)]
 
@@ -72,55 +90,71 @@ def selection_text(window: int, samples: str) -> dict:
     final = f"the mean of each seed's last {window} evaluations, one value per seed"
   else:
     final = f"each of every seed's last {window} evaluations, pooled: seeds x {window} values"
-  per_seed = "each seed's last evaluation" if window == 1 else \
-      f"the mean of each seed's last {window} evaluations"
+  per_seed = (
+    "each seed's last evaluation"
+    if window == 1
+    else f"the mean of each seed's last {window} evaluations"
+  )
   return {
-      "selection": samples, "final_window": window,
-      "final": f"final performance (returns, mean, std ddof 0, IQM): {final}",
-      "welch": f"Welch's t-test, two-sided, unpaired, on final performance ({final}); "
-               f"statistic > 0 when the first algorithm of the pair has the higher mean",
-      "wilcoxon": "Wilcoxon signed-rank test, two-sided, on the standard deviation (ddof 0) "
-                  "across seeds of each algorithm at each evaluation step both have, "
-                  "paired by step; statistic min(W+, W-), unsigned (mean_std says which "
-                  "spreads more)",
-      "paired": f"paired t-test and Wilcoxon signed-rank test, two-sided, on {per_seed} "
-                f"(one value per seed whatever --samples), paired by seed number",
-      "probability_of_improvement": f"P(first > second) over final performance ({final}), "
-                                    f"Mann-Whitney U / (n m)",
-      "bootstrap": "95% percentile confidence intervals from scipy.stats.bootstrap "
-                   "resampling seeds (all of a seed's values together), fixed rng seed",
+    "selection": samples,
+    "final_window": window,
+    "final": f"final performance (returns, mean, std ddof 0, IQM): {final}",
+    "welch": f"Welch's t-test, two-sided, unpaired, on final performance ({final}); "
+    f"statistic > 0 when the first algorithm of the pair has the higher mean",
+    "wilcoxon": "Wilcoxon signed-rank test, two-sided, on the standard deviation (ddof 0) "
+    "across seeds of each algorithm at each evaluation step both have, "
+    "paired by step; statistic min(W+, W-), unsigned (mean_std says which "
+    "spreads more)",
+    "paired": f"paired t-test and Wilcoxon signed-rank test, two-sided, on {per_seed} "
+    f"(one value per seed whatever --samples), paired by seed number",
+    "probability_of_improvement": f"P(first > second) over final performance ({final}), "
+    f"Mann-Whitney U / (n m)",
+    "bootstrap": "95% percentile confidence intervals from scipy.stats.bootstrap "
+    "resampling seeds (all of a seed's values together), fixed rng seed",
   }
 
 
 def paired_or_note(a: results.RunData, b: results.RunData, window: int) -> dict:
   """The paired tests, or why they were not run (different seed numbers)."""
   if a.seeds.tolist() != b.seeds.tolist():
-    return {"skipped": f"paired tests need the same seeds: {a.algo} has {a.seeds.tolist()}, "
-                       f"{b.algo} has {b.seeds.tolist()}"}
+    return {
+      "skipped": f"paired tests need the same seeds: {a.algo} has {a.seeds.tolist()}, "
+      f"{b.algo} has {b.seeds.tolist()}"
+    }
   return stats.paired(a, b, window)
 
 
-def compare(runs: list[results.RunData], window: int = 1, samples: str = "per_seed",
-            reference: str | None = None) -> dict:
+def compare(
+  runs: list[results.RunData],
+  window: int = 1,
+  samples: str = "per_seed",
+  reference: str | None = None,
+) -> dict:
   """Everything comparison.json holds but the figures; one-line ValueError on bad input."""
   out = {"samples": selection_text(window, samples), "tasks": {}}
   for task, task_runs in by_task(runs).items():
     base = reference_run(task, task_runs, reference)
-    algorithms = {r.algo: {"path": str(r.path), "dropped_seeds": list(r.dropped),
-                           **stats.final_performance(r, window, samples),
-                           "iqm": stats.iqm(r, window, samples)} for r in task_runs}
+    algorithms = {
+      r.algo: {
+        "path": str(r.path),
+        "dropped_seeds": list(r.dropped),
+        **stats.final_performance(r, window, samples),
+        "iqm": stats.iqm(r, window, samples),
+      }
+      for r in task_runs
+    }
     pairs = {}
     for r in task_runs:
       if r is not base:
         pairs[f"{r.algo} vs {base.algo}"] = {
-            "first": r.algo, "second": base.algo,
-            "welch": stats.welch(r, base, window, samples),
-            "wilcoxon": stats.wilcoxon_spread(r, base),
-            "paired": paired_or_note(r, base, window),
-            "probability_of_improvement": stats.probability_of_improvement(
-                r, base, window, samples)}
-    out["tasks"][task] = {"reference": base.algo, "algorithms": algorithms,
-                          "comparisons": pairs}
+          "first": r.algo,
+          "second": base.algo,
+          "welch": stats.welch(r, base, window, samples),
+          "wilcoxon": stats.wilcoxon_spread(r, base),
+          "paired": paired_or_note(r, base, window),
+          "probability_of_improvement": stats.probability_of_improvement(r, base, window, samples),
+        }
+    out["tasks"][task] = {"reference": base.algo, "algorithms": algorithms, "comparisons": pairs}
   return out
 
 
@@ -129,8 +163,11 @@ def curves(runs: list[results.RunData]) -> dict:
   out = {}
   for run in runs:
     out.setdefault(run.env, {})[run.algo] = {
-        "path": str(run.path), "steps": run.eval_steps.tolist(), "seeds": run.seeds.tolist(),
-        "eval_return": run.eval_return.tolist()}
+      "path": str(run.path),
+      "steps": run.eval_steps.tolist(),
+      "seeds": run.seeds.tolist(),
+      "eval_return": run.eval_return.tolist(),
+    }
   return out
 
 
@@ -175,18 +212,28 @@ def table(comparison: dict) -> str:
       if c is None:
         row += ["–"] * 4
       else:
-        row += [_num(c["welch"]["statistic"]), _num(c["welch"]["pvalue"], p=True),
-                _num(c["wilcoxon"]["statistic"]), _num(c["wilcoxon"]["pvalue"], p=True)]
+        row += [
+          _num(c["welch"]["statistic"]),
+          _num(c["welch"]["pvalue"], p=True),
+          _num(c["wilcoxon"]["statistic"]),
+          _num(c["wilcoxon"]["pvalue"], p=True),
+        ]
     rows.append(row)
   lines = ["| " + " | ".join(r) + " |" for r in rows]
   s = comparison["samples"]
-  lines += ["", f"mean ± std: {s['final']}.", f"Welch: {s['welch']}.",
-            f"Wilcoxon: {s['wilcoxon']}."]
+  lines += [
+    "",
+    f"mean ± std: {s['final']}.",
+    f"Welch: {s['welch']}.",
+    f"Wilcoxon: {s['wilcoxon']}.",
+  ]
   for task, t in tasks.items():
     for pair, c in t["comparisons"].items():
-      lines += [f"- {task}, {pair}: Welch on {c['welch']['samples']['description']}; "
-                f"Wilcoxon on {c['wilcoxon']['samples']['description']}; "
-                f"{paired_text(c['paired'])}."]
+      lines += [
+        f"- {task}, {pair}: Welch on {c['welch']['samples']['description']}; "
+        f"Wilcoxon on {c['wilcoxon']['samples']['description']}; "
+        f"{paired_text(c['paired'])}."
+      ]
   return "\n".join(lines) + "\n"
 
 
@@ -195,8 +242,10 @@ def paired_text(paired: dict) -> str:
   if "skipped" in paired:
     return f"paired tests not run ({paired['skipped']})"
   t, w = paired["ttest_rel"]["pvalue"], paired["wilcoxon"]["pvalue"]
-  return (f"paired by seed: t-test p = {_num(t, p=True)}, signed-rank p = {_num(w, p=True)} "
-          f"({paired['note']})")
+  return (
+    f"paired by seed: t-test p = {_num(t, p=True)}, signed-rank p = {_num(w, p=True)} "
+    f"({paired['note']})"
+  )
 
 
 def _finite(obj):
@@ -227,8 +276,7 @@ def main(argv=None) -> int:
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR
-  comparison["figures"] = {name: [ax.get_title() for ax in fig.axes]
-                           for name, fig in figs.items()}
+  comparison["figures"] = {name: [ax.get_title() for ax in fig.axes] for name, fig in figs.items()}
   out.mkdir(parents=True, exist_ok=True)
   write_json(out / "comparison.json", comparison)
   write_json(out / "curves.json", curves(runs))

@@ -14,6 +14,7 @@ import argparse
 import sys
 
 import compare
+
 from snac_jax import cli, studies
 
 OUT = "studies"
@@ -24,24 +25,43 @@ EXAMPLES = """
 
 
 def parse(argv):
-  table = "".join(f"\n  {name:7} {s.about}:\n          {', '.join(s.algos)} on "
-                  f"{', '.join(s.tasks)}" for name, s in studies.STUDIES.items())
-  p = argparse.ArgumentParser(description=__doc__ + table + "\n" + EXAMPLES,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+  table = "".join(
+    f"\n  {name:7} {s.about}:\n          {', '.join(s.algos)} on {', '.join(s.tasks)}"
+    for name, s in studies.STUDIES.items()
+  )
+  p = argparse.ArgumentParser(
+    description=__doc__ + table + "\n" + EXAMPLES,
+    formatter_class=argparse.RawDescriptionHelpFormatter,
+  )
   p.add_argument("study", nargs="?", help=f"one of {', '.join(studies.STUDIES)}")
-  p.add_argument("--tasks", help="comma-separated tasks, any of snac_jax.envs.ENV_NAMES "
-                 "(default the study's)")
-  p.add_argument("--steps", type=int, help=f"environment steps per seed "
-                 f"(default {studies.PAPER['steps']:,}, as in the paper)")
-  p.add_argument("--seeds", type=int, help=f"seeds per algorithm (default "
-                 f"{studies.PAPER['seeds']}, as in the paper; the statistics need 10)")
-  p.add_argument("--num-envs", type=int, help=f"environments per seed (default "
-                 f"{studies.PAPER['num_envs']}, the paper's protocol)")
+  p.add_argument(
+    "--tasks", help="comma-separated tasks, any of snac_jax.envs.ENV_NAMES (default the study's)"
+  )
+  p.add_argument(
+    "--steps",
+    type=int,
+    help=f"environment steps per seed (default {studies.PAPER['steps']:,}, as in the paper)",
+  )
+  p.add_argument(
+    "--seeds",
+    type=int,
+    help=f"seeds per algorithm (default "
+    f"{studies.PAPER['seeds']}, as in the paper; the statistics need 10)",
+  )
+  p.add_argument(
+    "--num-envs",
+    type=int,
+    help=f"environments per seed (default {studies.PAPER['num_envs']}, the paper's protocol)",
+  )
   cli.add_run_flags(p, skip=("env", "algo", "steps", "seeds", "num_envs"))
   p.add_argument("--out", help=f"parent directory of the study directories (default {OUT})")
-  p.add_argument("--resume", metavar="STUDY_DIR", help="continue this study: finished tasks "
-                 "are skipped, the others continue or start, then the comparison runs again; "
-                 "it may change only --steps, --checkpoint-every, --keep and --nan-policy")
+  p.add_argument(
+    "--resume",
+    metavar="STUDY_DIR",
+    help="continue this study: finished tasks "
+    "are skipped, the others continue or start, then the comparison runs again; "
+    "it may change only --steps, --checkpoint-every, --keep and --nan-policy",
+  )
   return p.parse_args(argv)
 
 

@@ -5,18 +5,36 @@ from snac_jax.config import AgentConfig
 from snac_jax.presets import PRESETS, preset
 from snac_jax.types import Metrics, Transition
 
-__all__ = ["Agent", "AgentConfig", "AgentState", "ENV_NAMES", "Metrics", "PRESETS",
-           "TrainConfig", "Transition", "make_agent", "make_env", "make_train", "param_count",
-           "preset", "train"]
+__all__ = [
+  "Agent",
+  "AgentConfig",
+  "AgentState",
+  "ENV_NAMES",
+  "Metrics",
+  "PRESETS",
+  "TrainConfig",
+  "Transition",
+  "make_agent",
+  "make_env",
+  "make_train",
+  "param_count",
+  "preset",
+  "train",
+]
 
-_LAZY = {"train": "snac_jax.trainer", "TrainConfig": "snac_jax.trainer",
-         "make_train": "snac_jax.trainer", "make_env": "snac_jax.envs",
-         "ENV_NAMES": "snac_jax.envs"}
+_LAZY = {
+  "train": "snac_jax.trainer",
+  "TrainConfig": "snac_jax.trainer",
+  "make_train": "snac_jax.trainer",
+  "make_env": "snac_jax.envs",
+  "ENV_NAMES": "snac_jax.envs",
+}
 
 
 def __getattr__(name):
   """The trainer and environments import Brax and MJX: load them on first use."""
   if name in _LAZY:
     import importlib
+
     return getattr(importlib.import_module(_LAZY[name]), name)
   raise AttributeError(f"module 'snac_jax' has no attribute {name!r}")

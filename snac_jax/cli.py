@@ -21,14 +21,45 @@ import sys
 from snac_jax.config import AgentConfig
 
 # Flags of the training command; None means "derived from --num-envs" (see `derived`).
-DEFAULTS = dict(env="humanoid", algo="snac,sac", steps=1_000_000, seeds=5, num_envs=16,
-                utd=1, eval_every=None, eval_episodes=10, buffer_size=1_000_000,
-                warmup=10_000, seed=0, out="runs", batch_size=256, log_every=None,
-                episode_length=1000, checkpoint_every=50_000, keep=2, nan_policy="stop")
+DEFAULTS = dict(
+  env="humanoid",
+  algo="snac,sac",
+  steps=1_000_000,
+  seeds=5,
+  num_envs=16,
+  utd=1,
+  eval_every=None,
+  eval_episodes=10,
+  buffer_size=1_000_000,
+  warmup=10_000,
+  seed=0,
+  out="runs",
+  batch_size=256,
+  log_every=None,
+  episode_length=1000,
+  checkpoint_every=50_000,
+  keep=2,
+  nan_policy="stop",
+)
 # TrainConfig fields that the flags set (the rest keep TrainConfig's defaults).
-TRAIN_FLAGS = ("env", "steps", "seeds", "seed", "num_envs", "utd", "batch_size",
-               "buffer_size", "warmup", "eval_every", "eval_episodes", "log_every",
-               "episode_length", "checkpoint_every", "keep", "nan_policy")
+TRAIN_FLAGS = (
+  "env",
+  "steps",
+  "seeds",
+  "seed",
+  "num_envs",
+  "utd",
+  "batch_size",
+  "buffer_size",
+  "warmup",
+  "eval_every",
+  "eval_episodes",
+  "log_every",
+  "episode_length",
+  "checkpoint_every",
+  "keep",
+  "nan_policy",
+)
 # The paper logs and evaluates every 1000 steps; with several environments per seed the
 # intervals are the least multiples of 1000 (logging) and 10,000 (evaluation: 10
 # episodes of 1000 steps cost 1000 sequential environment steps) in whole iterations.
@@ -54,44 +85,82 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
   from snac_jax.envs import ENV_NAMES
   from snac_jax.presets import PRESETS
 
-  d = lambda name: f"(default {DEFAULTS[name]:,})" if isinstance(DEFAULTS[name], int) \
-      else f"(default {DEFAULTS[name]})"
+  d = lambda name: (
+    f"(default {DEFAULTS[name]:,})"
+    if isinstance(DEFAULTS[name], int)
+    else f"(default {DEFAULTS[name]})"
+  )
   flags = [
-      ("--env", dict(help=f"Brax task on MJX: {', '.join(ENV_NAMES)} {d('env')}")),
-      ("--algo", dict(help=f"comma-separated presets trained side by side in one program: "
-                      f"{', '.join(PRESETS)}, or sac_N, snac_N, snac_N[i,j] {d('algo')}")),
-      ("--seeds", dict(type=int, help=f"seeds per algorithm {d('seeds')}")),
-      ("--steps", dict(type=int, help=f"environment steps per seed {d('steps')}")),
-      ("--num-envs", dict(type=int, help=f"environments per seed; 1 is the paper's "
-                          f"protocol {d('num_envs')}")),
-      ("--utd", dict(type=int, help=f"updates per environment step {d('utd')}")),
-      ("--eval-every", dict(type=int, help=f"environment steps between evaluations "
-                            f"(default {PAPER_INTERVAL} with --num-envs 1, as in the paper; "
-                            f"else the least multiple of {FAST_EVAL_EVERY:,} and --num-envs)")),
-      ("--eval-episodes", dict(type=int, help=f"episodes per evaluation "
-                               f"{d('eval_episodes')}")),
-      ("--log-every", dict(type=int, help=f"environment steps between logged update metrics "
-                           f"and gradient diagnostics (default the least multiple of "
-                           f"{PAPER_INTERVAL} and --num-envs: 1000 with 1, 2000 with 16)")),
-      ("--episode-length", dict(type=int, help=f"time limit of an episode "
-                                f"{d('episode_length')}")),
-      ("--buffer-size", dict(type=int, help=f"replay capacity per seed {d('buffer_size')}")),
-      ("--warmup", dict(type=int, help=f"uniform-random steps per seed before learning "
-                        f"{d('warmup')}")),
-      ("--seed", dict(type=int, help=f"first seed; seed i is --seed + i {d('seed')}")),
-      ("--width", dict(type=int, help="hidden width of every preset (default 256)")),
-      ("--batch-size", dict(type=int, help=f"transitions per gradient update "
-                            f"{d('batch_size')}")),
-      ("--checkpoint-every", dict(type=int, help=f"environment steps between checkpoints; "
-                                  f"0 for only the end and interrupts "
-                                  f"{d('checkpoint_every')}")),
-      ("--keep", dict(type=int, help=f"checkpoints kept {d('keep')}")),
-      ("--nan-policy", dict(choices=("stop", "drop"), help=f"on a NaN/Inf: stop the run, "
-                            f"or drop that seed and go on {d('nan_policy')}")),
-      ("--brax-solver", dict(action="store_true", help="keep Brax's own MJX solver "
-                             "settings for halfcheetah (default: the cheaper ones Brax uses "
-                             "for ant and humanoid)")),
-      ("--no-progress", dict(action="store_true", help="no progress bar")),
+    ("--env", dict(help=f"Brax task on MJX: {', '.join(ENV_NAMES)} {d('env')}")),
+    (
+      "--algo",
+      dict(
+        help=f"comma-separated presets trained side by side in one program: "
+        f"{', '.join(PRESETS)}, or sac_N, snac_N, snac_N[i,j] {d('algo')}"
+      ),
+    ),
+    ("--seeds", dict(type=int, help=f"seeds per algorithm {d('seeds')}")),
+    ("--steps", dict(type=int, help=f"environment steps per seed {d('steps')}")),
+    (
+      "--num-envs",
+      dict(type=int, help=f"environments per seed; 1 is the paper's protocol {d('num_envs')}"),
+    ),
+    ("--utd", dict(type=int, help=f"updates per environment step {d('utd')}")),
+    (
+      "--eval-every",
+      dict(
+        type=int,
+        help=f"environment steps between evaluations "
+        f"(default {PAPER_INTERVAL} with --num-envs 1, as in the paper; "
+        f"else the least multiple of {FAST_EVAL_EVERY:,} and --num-envs)",
+      ),
+    ),
+    ("--eval-episodes", dict(type=int, help=f"episodes per evaluation {d('eval_episodes')}")),
+    (
+      "--log-every",
+      dict(
+        type=int,
+        help=f"environment steps between logged update metrics "
+        f"and gradient diagnostics (default the least multiple of "
+        f"{PAPER_INTERVAL} and --num-envs: 1000 with 1, 2000 with 16)",
+      ),
+    ),
+    ("--episode-length", dict(type=int, help=f"time limit of an episode {d('episode_length')}")),
+    ("--buffer-size", dict(type=int, help=f"replay capacity per seed {d('buffer_size')}")),
+    (
+      "--warmup",
+      dict(type=int, help=f"uniform-random steps per seed before learning {d('warmup')}"),
+    ),
+    ("--seed", dict(type=int, help=f"first seed; seed i is --seed + i {d('seed')}")),
+    ("--width", dict(type=int, help="hidden width of every preset (default 256)")),
+    ("--batch-size", dict(type=int, help=f"transitions per gradient update {d('batch_size')}")),
+    (
+      "--checkpoint-every",
+      dict(
+        type=int,
+        help=f"environment steps between checkpoints; "
+        f"0 for only the end and interrupts "
+        f"{d('checkpoint_every')}",
+      ),
+    ),
+    ("--keep", dict(type=int, help=f"checkpoints kept {d('keep')}")),
+    (
+      "--nan-policy",
+      dict(
+        choices=("stop", "drop"),
+        help=f"on a NaN/Inf: stop the run, or drop that seed and go on {d('nan_policy')}",
+      ),
+    ),
+    (
+      "--brax-solver",
+      dict(
+        action="store_true",
+        help="keep Brax's own MJX solver "
+        "settings for halfcheetah (default: the cheaper ones Brax uses "
+        "for ant and humanoid)",
+      ),
+    ),
+    ("--no-progress", dict(action="store_true", help="no progress bar")),
   ]
   for flag, kwargs in flags:
     if flag[2:].replace("-", "_") not in skip:
@@ -99,13 +168,18 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
 
 
 def parse(argv):
-  p = argparse.ArgumentParser(description=USAGE,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+  p = argparse.ArgumentParser(
+    description=USAGE, formatter_class=argparse.RawDescriptionHelpFormatter
+  )
   add_run_flags(p)
-  p.add_argument("--out", help=f"parent directory of the program directories "
-                 f"(default {DEFAULTS['out']})")
-  p.add_argument("--resume", metavar="DIR", help="continue this program directory to "
-                 "--steps (its own, or a larger one given here)")
+  p.add_argument(
+    "--out", help=f"parent directory of the program directories (default {DEFAULTS['out']})"
+  )
+  p.add_argument(
+    "--resume",
+    metavar="DIR",
+    help="continue this program directory to --steps (its own, or a larger one given here)",
+  )
   return p.parse_args(argv)
 
 
@@ -119,11 +193,15 @@ def derived(flags: dict) -> dict:
   flags = dict(flags)
   n = flags["num_envs"]
   if flags["log_every"] is None:
-    flags["log_every"] = math.lcm(PAPER_INTERVAL, n) if isinstance(n, int) and n > 0 \
-        else PAPER_INTERVAL
+    flags["log_every"] = (
+      math.lcm(PAPER_INTERVAL, n) if isinstance(n, int) and n > 0 else PAPER_INTERVAL
+    )
   if flags["eval_every"] is None:
-    flags["eval_every"] = PAPER_INTERVAL if n == 1 else (
-        math.lcm(FAST_EVAL_EVERY, n) if isinstance(n, int) and n > 0 else FAST_EVAL_EVERY)
+    flags["eval_every"] = (
+      PAPER_INTERVAL
+      if n == 1
+      else (math.lcm(FAST_EVAL_EVERY, n) if isinstance(n, int) and n > 0 else FAST_EVAL_EVERY)
+    )
   return flags
 
 
@@ -141,16 +219,19 @@ class Program:
     return self.dir / self.algos[i]
 
   def config(self) -> dict:
-    return {"algos": list(self.algos), "agents": [a.to_dict() for a in self.agents],
-            "train": self.train.to_dict()}
+    return {
+      "algos": list(self.algos),
+      "agents": [a.to_dict() for a in self.agents],
+      "train": self.train.to_dict(),
+    }
 
   def run_config(self, i: int) -> dict:
-    return {"algo": self.algos[i], "agent": self.agents[i].to_dict(),
-            "train": self.train.to_dict()}
+    return {"algo": self.algos[i], "agent": self.agents[i].to_dict(), "train": self.train.to_dict()}
 
 
-def make_program(directory, algos: list[str], flags: dict, fast_solver: bool = True,
-                 width: int | None = None) -> Program:
+def make_program(
+  directory, algos: list[str], flags: dict, fast_solver: bool = True, width: int | None = None
+) -> Program:
   """A new program of `algos` (preset names) with the training `flags`; checks them all
   (presets, settings, replay memory) and raises a one-line ValueError, creating nothing."""
   from snac_jax.presets import preset
@@ -187,18 +268,28 @@ def load_program(directory) -> Program:
   except json.JSONDecodeError:
     raise ValueError(f"{path} is not a snac_jax program config") from None
   if isinstance(config, dict) and "algo" in config:
-    raise ValueError(f"{directory} is the run directory of one algorithm; resume its "
-                     f"program directory, {directory.parent}")
+    raise ValueError(
+      f"{directory} is the run directory of one algorithm; resume its "
+      f"program directory, {directory.parent}"
+    )
   try:
-    return Program(directory, tuple(config["algos"]),
-                   tuple(AgentConfig.from_dict(a) for a in config["agents"]),
-                   TrainConfig(**config["train"]))
+    return Program(
+      directory,
+      tuple(config["algos"]),
+      tuple(AgentConfig.from_dict(a) for a in config["agents"]),
+      TrainConfig(**config["train"]),
+    )
   except (KeyError, TypeError):
     raise ValueError(f"{path} is not a snac_jax program config") from None
 
 
-def resumed_program(directory, flags: dict, algos: list[str] | None = None,
-                    width: int | None = None, brax_solver: bool = False) -> Program:
+def resumed_program(
+  directory,
+  flags: dict,
+  algos: list[str] | None = None,
+  width: int | None = None,
+  brax_solver: bool = False,
+) -> Program:
   """The program of `directory` with the flags a resume may change applied; other flags
   must equal the program's (one-line ValueError otherwise)."""
   from snac_jax.trainer import preflight
@@ -207,15 +298,17 @@ def resumed_program(directory, flags: dict, algos: list[str] | None = None,
   saved = program.train.to_dict()
   for name, value in flags.items():
     if value is not None and name not in RESUMABLE and value != saved.get(name):
-      raise ValueError(f"--{name.replace('_', '-')} {value} conflicts with the run's "
-                       f"{saved.get(name)!r}; a resumed run may change only "
-                       f"{', '.join('--' + r.replace('_', '-') for r in RESUMABLE)}")
+      raise ValueError(
+        f"--{name.replace('_', '-')} {value} conflicts with the run's "
+        f"{saved.get(name)!r}; a resumed run may change only "
+        f"{', '.join('--' + r.replace('_', '-') for r in RESUMABLE)}"
+      )
   if algos is not None and list(algos) != list(program.algos):
-    raise ValueError(f"--algo {','.join(algos)} conflicts with the program's "
-                     f"{','.join(program.algos)}")
+    raise ValueError(
+      f"--algo {','.join(algos)} conflicts with the program's {','.join(program.algos)}"
+    )
   if width is not None and any(a.width != width for a in program.agents):
-    raise ValueError(f"--width {width} conflicts with the program's "
-                     f"{program.agents[0].width}")
+    raise ValueError(f"--width {width} conflicts with the program's {program.agents[0].width}")
   if brax_solver and program.train.fast_solver:
     raise ValueError("--brax-solver conflicts with the run's solver settings (the fast ones)")
   changes = {k: v for k, v in flags.items() if k in RESUMABLE and v is not None}
@@ -230,8 +323,7 @@ def finished(program: Program) -> int | None:
   from snac_jax.trainer import schedule
 
   step = latest_step(program.dir)
-  done = all((program.run_dir(i) / "summary.json").is_file()
-             for i in range(len(program.algos)))
+  done = all((program.run_dir(i) / "summary.json").is_file() for i in range(len(program.algos)))
   return step if done and step is not None and step >= schedule(program.train).steps else None
 
 
@@ -243,8 +335,10 @@ def train_program(program: Program, progress: bool = True) -> int:
   from snac_jax.trainer import Interrupted, NonFiniteError, train
 
   if (step := finished(program)) is not None:
-    print(f"{program.dir} finished at step {step:,}; --steps with a larger value continues "
-          f"it", file=sys.stderr)
+    print(
+      f"{program.dir} finished at step {step:,}; --steps with a larger value continues it",
+      file=sys.stderr,
+    )
     return 0
   # A directory without a checkpoint (stopped before its first one) starts again.
   resume = latest_step(program.dir) is not None
@@ -253,8 +347,11 @@ def train_program(program: Program, progress: bool = True) -> int:
   loggers, checkpointer, display = [], None, ProgressDisplay(enabled=progress)
   try:
     for i in range(len(program.algos)):
-      loggers.append(RunLogger(program.run_dir(i), program.run_config(i), seeds,
-                               progress=display, resume=started))
+      loggers.append(
+        RunLogger(
+          program.run_dir(i), program.run_config(i), seeds, progress=display, resume=started
+        )
+      )
     write_json(program.dir / "config.json", program.config())
     checkpointer = Checkpointer(program.dir, keep=program.train.keep)
     train(list(program.agents), program.train, loggers, checkpointer, resume=resume)
@@ -265,15 +362,18 @@ def train_program(program: Program, progress: bool = True) -> int:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_NONFINITE
   except Interrupted as e:
-    print(f"interrupted: {e}; checkpoint written; continue with --resume {program.dir}",
-          file=sys.stderr)
+    print(
+      f"interrupted: {e}; checkpoint written; continue with --resume {program.dir}", file=sys.stderr
+    )
     return 128 + e.signum
   except KeyboardInterrupt:  # before training began (compiling), so no new checkpoint
     kept = latest_step(program.dir)
-    kept = "it holds no checkpoint, so it starts again" if kept is None else \
-        f"it continues from the checkpoint of step {kept:,}"
-    print(f"interrupted before training began; --resume {program.dir}: {kept}",
-          file=sys.stderr)
+    kept = (
+      "it holds no checkpoint, so it starts again"
+      if kept is None
+      else f"it continues from the checkpoint of step {kept:,}"
+    )
+    print(f"interrupted before training began; --resume {program.dir}: {kept}", file=sys.stderr)
     return INTERRUPTED_EARLY
   finally:
     for sink in (*loggers, checkpointer):
@@ -296,15 +396,19 @@ def main(argv=None) -> int:
     else:
       stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
       env = args.env or DEFAULTS["env"]
-      program = make_program(pathlib.Path(args.out or DEFAULTS["out"]) / f"{env}_{stamp}",
-                             algos or split_algos(DEFAULTS["algo"]), flags,
-                             fast_solver=not args.brax_solver, width=args.width)
+      program = make_program(
+        pathlib.Path(args.out or DEFAULTS["out"]) / f"{env}_{stamp}",
+        algos or split_algos(DEFAULTS["algo"]),
+        flags,
+        fast_solver=not args.brax_solver,
+        width=args.width,
+      )
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR
   code = train_program(program, progress=not args.no_progress)
   if code == INTERRUPTED_EARLY:  # everything is closed; XLA's compile threads cannot be
-    sys.stdout.flush()           # stopped, so exit without waiting for them
+    sys.stdout.flush()  # stopped, so exit without waiting for them
     sys.stderr.flush()
     os._exit(code)
   return code

@@ -64,8 +64,9 @@ class AgentConfig:
 
 def shape_key(cfg: AgentConfig) -> tuple:
   """What configs trained as one agent must share: every field but `sn_layers`."""
-  return tuple((f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg)
-               if f.name != "sn_layers")
+  return tuple(
+    (f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name != "sn_layers"
+  )
 
 
 def num_linear_layers(cfg: AgentConfig) -> int:
@@ -93,8 +94,9 @@ def validate(cfg: AgentConfig) -> AgentConfig:
   for i in cfg.sn_layers:
     if not isinstance(i, int) or isinstance(i, bool) or not -n <= i < n:
       raise ValueError(
-          f"sn_layers index {i!r} is outside the network: with hidden_layers="
-          f"{cfg.hidden_layers} there are {n} linear layers, valid indices {-n}..{n - 1}")
+        f"sn_layers index {i!r} is outside the network: with hidden_layers="
+        f"{cfg.hidden_layers} there are {n} linear layers, valid indices {-n}..{n - 1}"
+      )
   if len(sn_positions(cfg)) != len(cfg.sn_layers):
     raise ValueError(f"sn_layers {cfg.sn_layers} names the same layer twice")
   for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha"):

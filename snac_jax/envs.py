@@ -12,10 +12,10 @@ import io
 import re
 import warnings
 
-from flax import struct
 import jax
 import jax.numpy as jnp
 import mujoco
+from flax import struct
 
 
 def _import_mjx_quietly() -> None:
@@ -26,29 +26,32 @@ def _import_mjx_quietly() -> None:
   with contextlib.redirect_stdout(printed):
     import mujoco.mjx  # noqa: F401
   for line in printed.getvalue().splitlines():
-    if not re.fullmatch(r"Failed to import (mujoco_)?warp: No module named '(mujoco_)?warp'",
-                        line):
+    if not re.fullmatch(r"Failed to import (mujoco_)?warp: No module named '(mujoco_)?warp'", line):
       print(line)
 
 
 _import_mjx_quietly()
 # Brax warns on every task built that its own physics pipelines are unmaintained; we use
 # only its MJX tasks. Other warnings stay visible.
-warnings.filterwarnings("ignore", message="Brax System, piplines and environments are not",
-                        category=UserWarning, module="brax.io.mjcf")
+warnings.filterwarnings(
+  "ignore",
+  message="Brax System, piplines and environments are not",
+  category=UserWarning,
+  module="brax.io.mjcf",
+)
 
 from brax import envs as brax_envs  # noqa: E402
 
 from snac_jax.types import Transition  # noqa: E402
 
 ENV_NAMES = (
-    "hopper",
-    "walker2d",
-    "halfcheetah",
-    "ant",
-    "humanoid",
-    "inverted_pendulum",
-    "inverted_double_pendulum",
+  "hopper",
+  "walker2d",
+  "halfcheetah",
+  "ant",
+  "humanoid",
+  "inverted_pendulum",
+  "inverted_double_pendulum",
 )
 
 
@@ -93,9 +96,10 @@ class EpisodeEnv:
   """Time limit, auto-reset and episode statistics around one brax env.
 
   The wrapper acts on a single environment: batch its `reset` and `step` with
-  `jax.vmap`, or step a batch with `step_batch`. On the step that ends an episode, `step` returns a state whose `obs` is a fresh
-  reset observation (new rng each time), while the returned `Transition`
-  keeps the true final observation in `next_obs`. `Transition.done` is
+  `jax.vmap`, or step a batch with `step_batch`. On the step that ends an
+  episode, `step` returns a state whose `obs` is a fresh reset observation
+  (new rng each time), while the returned `Transition` keeps the true final
+  observation in `next_obs`. `Transition.done` is
   termination only; a time-limit end shows as `state.truncated`.
 
   With `auto_reset=False` the physics is never reset: episode counters still
@@ -105,9 +109,7 @@ class EpisodeEnv:
   also skips the reset computed on every step.
   """
 
-  def __init__(
-      self, env: brax_envs.Env, episode_length: int, auto_reset: bool = True
-  ):
+  def __init__(self, env: brax_envs.Env, episode_length: int, auto_reset: bool = True):
     self.env = env
     self.episode_length = episode_length
     self.auto_reset = auto_reset
@@ -132,19 +134,17 @@ class EpisodeEnv:
     key_reset, key_next = jax.random.split(key)
     # Distinct arrays per field: an eager state may be donated to a jit.
     return EnvState(
-        inner=self._physics_reset(key_reset),
-        key=key_next,
-        episode_return=jnp.zeros((), jnp.float32),
-        episode_length=jnp.zeros((), jnp.int32),
-        terminated=jnp.zeros((), jnp.float32),
-        truncated=jnp.zeros((), jnp.float32),
-        completed_return=jnp.zeros((), jnp.float32),
-        completed_length=jnp.zeros((), jnp.int32),
+      inner=self._physics_reset(key_reset),
+      key=key_next,
+      episode_return=jnp.zeros((), jnp.float32),
+      episode_length=jnp.zeros((), jnp.int32),
+      terminated=jnp.zeros((), jnp.float32),
+      truncated=jnp.zeros((), jnp.float32),
+      completed_return=jnp.zeros((), jnp.float32),
+      completed_length=jnp.zeros((), jnp.int32),
     )
 
-  def step(
-      self, state: EnvState, action: jax.Array
-  ) -> tuple[EnvState, Transition]:
+  def step(self, state: EnvState, action: jax.Array) -> tuple[EnvState, Transition]:
     """Steps one environment, resetting it where the episode ended.
 
     Args:
@@ -162,13 +162,10 @@ class EpisodeEnv:
       # Under vmap this reset runs for every environment on every step and
       # `where` keeps it only where an episode ended; `step_batch` skips it
       # on steps where no episode ended.
-      next_state = _keep_reset_where_ended(
-          next_state, self._physics_reset(key_reset))
+      next_state = _keep_reset_where_ended(next_state, self._physics_reset(key_reset))
     return next_state, transition
 
-  def step_batch(
-      self, state: EnvState, action: jax.Array
-  ) -> tuple[EnvState, Transition]:
+  def step_batch(self, state: EnvState, action: jax.Array) -> tuple[EnvState, Transition]:
     """`step` over all leading axes of `action` (e.g. runs x environments).
 
     Gives what the same number of nested `jax.vmap(step)` give, but the
@@ -176,8 +173,7 @@ class EpisodeEnv:
     batch ended, instead of a reset computed for every environment on every
     step. Call it outside any `vmap` (under one it becomes a select again).
     """
-    batched = lambda f: functools.reduce(
-        lambda g, _: jax.vmap(g), range(action.ndim - 1), f)
+    batched = lambda f: functools.reduce(lambda g, _: jax.vmap(g), range(action.ndim - 1), f)
     next_state, transition, key_reset = batched(self._advance)(state, action)
     if self.auto_reset:
 
@@ -185,8 +181,9 @@ class EpisodeEnv:
         fresh = batched(self._physics_reset)(key_reset)
         return batched(_keep_reset_where_ended)(next_state, fresh)
 
-      next_state = jax.lax.cond(jnp.any(next_state.episode_done > 0), reset,
-                                lambda s: s, next_state)
+      next_state = jax.lax.cond(
+        jnp.any(next_state.episode_done > 0), reset, lambda s: s, next_state
+      )
     return next_state, transition
 
   def _advance(self, state, action):
@@ -202,9 +199,7 @@ class EpisodeEnv:
     # Brax steps return weak-typed or Python scalars (inverted_pendulum's
     # reward is 1.0) where reset gave float32 arrays: match the input dtypes
     # so that Python loops and scans see one signature.
-    inner = jax.tree.map(
-        lambda x, ref: jnp.asarray(x, ref.dtype), inner, state.inner
-    )
+    inner = jax.tree.map(lambda x, ref: jnp.asarray(x, ref.dtype), inner, state.inner)
     terminated = inner.done
     episode_return = state.episode_return + inner.reward
     episode_length = state.episode_length + 1
@@ -212,29 +207,29 @@ class EpisodeEnv:
     truncated = jnp.where(time_up, 1.0 - terminated, 0.0)
     ended = time_up | (terminated > 0)
     transition = Transition(
-        obs=state.obs,
-        action=action,
-        reward=inner.reward,
-        next_obs=inner.obs,
-        done=terminated,
+      obs=state.obs,
+      action=action,
+      reward=inner.reward,
+      next_obs=inner.obs,
+      done=terminated,
     )
     key, key_reset = state.key, None
     if self.auto_reset:
       key, key_reset = jax.random.split(key)
     next_state = EnvState(
-        inner=inner,
-        key=key,
-        episode_return=jnp.where(ended, 0.0, episode_return),
-        episode_length=jnp.where(ended, 0, episode_length),
-        terminated=terminated,
-        truncated=truncated,
-        completed_return=jnp.where(ended, episode_return, 0.0),
-        completed_length=jnp.where(ended, episode_length, 0),
+      inner=inner,
+      key=key,
+      episode_return=jnp.where(ended, 0.0, episode_return),
+      episode_length=jnp.where(ended, 0, episode_length),
+      terminated=terminated,
+      truncated=truncated,
+      completed_return=jnp.where(ended, episode_return, 0.0),
+      completed_length=jnp.where(ended, episode_length, 0),
     )
     return next_state, transition, key_reset
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _jitted_physics(env: brax_envs.Env):
   """`(jit(env.reset), jit(env.step))`, the same pair for every wrapper of `env`."""
   return jax.jit(env.reset), jax.jit(env.step)
@@ -253,19 +248,19 @@ def _keep_reset_where_ended(state: EnvState, fresh: brax_envs.State) -> EnvState
 # apply: issue 5 measured ~10 ms per step at batch 1 on an H100 against
 # humanoid's ~1.7 ms; on a CPU with 4 envs they cost twice the fast settings.
 FAST_SOLVER = {
-    "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
-    "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP,
-    "opt.iterations": 1,
-    "opt.ls_iterations": 4,
+  "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
+  "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP,
+  "opt.iterations": 1,
+  "opt.ls_iterations": 4,
 }
 FAST_SOLVER_ENVS = ("halfcheetah",)
 
 
 def make_env(
-    name: str,
-    episode_length: int = 1000,
-    auto_reset: bool = True,
-    fast_solver: bool = True,
+  name: str,
+  episode_length: int = 1000,
+  auto_reset: bool = True,
+  fast_solver: bool = True,
 ) -> EpisodeEnv:
   """Builds a Brax task on the MJX backend, wrapped by `EpisodeEnv`.
 
@@ -287,16 +282,15 @@ def make_env(
     >>> state, transition = env.step(state, jnp.zeros(env.action_size))
   """
   if name not in ENV_NAMES:
-    raise ValueError(
-        f"Unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}."
-    )
+    raise ValueError(f"Unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}.")
   if episode_length < 1:
     raise ValueError(f"episode_length must be positive, got {episode_length}.")
-  return EpisodeEnv(_brax_env(name, fast_solver and name in FAST_SOLVER_ENVS),
-                    episode_length, auto_reset)
+  return EpisodeEnv(
+    _brax_env(name, fast_solver and name in FAST_SOLVER_ENVS), episode_length, auto_reset
+  )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _brax_env(name: str, fast_solver: bool) -> brax_envs.Env:
   """One brax env per task and solver setting, shared by every `make_env` (so
   are its jitted physics); nothing may change it after this."""

@@ -1,6 +1,7 @@
 """Pure deterministic-policy evaluation: fixed-length rollouts from fresh resets."""
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -9,8 +10,9 @@ from snac_jax.envs import EpisodeEnv
 from snac_jax.types import Metrics
 
 
-def make_evaluate(env: EpisodeEnv, policy: Callable[[Any, jax.Array], jax.Array],
-                  episodes: int) -> Callable:
+def make_evaluate(
+  env: EpisodeEnv, policy: Callable[[Any, jax.Array], jax.Array], episodes: int
+) -> Callable:
   """Returns `evaluate(params, keys) -> {"eval/return", "eval/return_std", "eval/length"}`.
 
   Every run (one per key) plays `episodes` episodes side by side, each of at most
@@ -48,9 +50,12 @@ def make_evaluate(env: EpisodeEnv, policy: Callable[[Any, jax.Array], jax.Array]
 
     zeros = jnp.zeros(keys.shape[:1] + (episodes,))
     _, _, returns, lengths, _ = jax.lax.while_loop(
-        any_running, step, (jnp.zeros((), jnp.int32), states, zeros, zeros,
-                            jnp.ones_like(zeros)))
-    return {"eval/return": jnp.mean(returns, -1), "eval/return_std": jnp.std(returns, -1),
-            "eval/length": jnp.mean(lengths, -1)}
+      any_running, step, (jnp.zeros((), jnp.int32), states, zeros, zeros, jnp.ones_like(zeros))
+    )
+    return {
+      "eval/return": jnp.mean(returns, -1),
+      "eval/return_std": jnp.std(returns, -1),
+      "eval/length": jnp.mean(lengths, -1),
+    }
 
   return evaluate

@@ -36,17 +36,23 @@ class ProgressDisplay:
     self.tasks = {}
     if enabled and self.console.is_terminal:
       self.bar = Progress(
-          TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-          TextColumn("{task.fields[rate]} steps/s per seed"), TimeElapsedColumn(),
-          TextColumn("eval (mean over seeds) {task.fields[ret]}"), console=self.console)
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]} steps/s per seed"),
+        TimeElapsedColumn(),
+        TextColumn("eval (mean over seeds) {task.fields[ret]}"),
+        console=self.console,
+      )
 
   def add(self, name: str, total: int, first_step: int) -> None:
     """A line for algorithm `name`, at `first_step` of `total`."""
     if self.bar is not None:
       if not self.tasks:
         self.bar.start()
-      self.tasks[name] = self.bar.add_task(name, total=total, completed=first_step,
-                                           rate="-", ret="-")
+      self.tasks[name] = self.bar.add_task(
+        name, total=total, completed=first_step, rate="-", ret="-"
+      )
     else:
       self.tasks[name] = total
 
@@ -85,8 +91,14 @@ class RunLogger:
       the run has restored, and logged lines past the step it restarts from are dropped.
   """
 
-  def __init__(self, run_dir, config: dict, seeds: list[int],
-               progress: "ProgressDisplay | bool" = True, resume: bool = False):
+  def __init__(
+    self,
+    run_dir,
+    config: dict,
+    seeds: list[int],
+    progress: "ProgressDisplay | bool" = True,
+    resume: bool = False,
+  ):
     self.dir = pathlib.Path(run_dir)
     self.resume, self.config = resume, config
     self.metrics_file = None
@@ -114,15 +126,19 @@ class RunLogger:
     self.total = schedule.steps
     path = self.dir / "metrics.jsonl"
     if self.resume and path.exists():
-      kept = [l for l in path.read_text().splitlines(keepends=True)
-              if l.endswith("\n") and json.loads(l)["step"] <= first_step]
+      kept = [
+        l
+        for l in path.read_text().splitlines(keepends=True)
+        if l.endswith("\n") and json.loads(l)["step"] <= first_step
+      ]
       tmp = path.with_suffix(".jsonl.tmp")
       tmp.write_text("".join(kept))
       tmp.replace(path)
     self.metrics_file = open(path, "a" if self.resume else "w")
     purge = first_step + 1 if self.resume else None  # TensorBoard drops events past it
-    self.writers = [SummaryWriter(str(self.dir / "tb" / f"seed{s}"), purge_step=purge)
-                    for s in self.seeds]
+    self.writers = [
+      SummaryWriter(str(self.dir / "tb" / f"seed{s}"), purge_step=purge) for s in self.seeds
+    ]
     self.progress.add(self.name, self.total, first_step)
     self.t0 = None
     self.warned_remaining = None
@@ -160,8 +176,10 @@ class RunLogger:
     if jax.default_backend() != "cpu" or remaining < _CPU_WARN_S:
       return
     if self.warned_remaining is None or not 0.5 < remaining / self.warned_remaining < 2:
-      self.console.print(f"[yellow]CPU only:[/] {self.name} learns at {rate:,.0f} steps/s "
-                         f"per seed; about {remaining / 3600:.1f} h more")
+      self.console.print(
+        f"[yellow]CPU only:[/] {self.name} learns at {rate:,.0f} steps/s "
+        f"per seed; about {remaining / 3600:.1f} h more"
+      )
       self.warned_remaining = remaining
 
   def close(self) -> None:
@@ -177,5 +195,7 @@ class RunLogger:
   def finish(self, summary: dict) -> None:
     self.close()
     write_json(self.dir / "summary.json", summary)
-    self.console.print(f"{self.name}: final return {summary['return_mean']:.1f} ± "
-                       f"{summary['return_std']:.1f} over {len(self.seeds)} seeds -> {self.dir}")
+    self.console.print(
+      f"{self.name}: final return {summary['return_mean']:.1f} ± "
+      f"{summary['return_std']:.1f} over {len(self.seeds)} seeds -> {self.dir}"
+    )

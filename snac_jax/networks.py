@@ -38,9 +38,9 @@ class _Trunk(nn.Module):
   power_steps: int = 1
 
   def layer(self, x, position, features, name, normalised, update_stats):
-    return Linear(features, may_normalise=position in self.sn_positions,
-                  power_steps=self.power_steps, name=name)(
-                      x, normalised[position], update_stats=update_stats)
+    return Linear(
+      features, may_normalise=position in self.sn_positions, power_steps=self.power_steps, name=name
+    )(x, normalised[position], update_stats=update_stats)
 
 
 class Actor(_Trunk):
@@ -77,8 +77,11 @@ def init(module: _Trunk, key: jax.Array, normalised: jax.Array, *inputs) -> NetS
   """Initial parameters (the initialisers' raw draws, never W/σ) and power-iteration state
   (u ~ N(0, I), σ = 1); `normalised` (bool per linear-layer position) is kept with them."""
   variables = module.init(key, *inputs, normalised, update_stats=False)
-  return NetState(params=variables["params"], spectral=variables.get("batch_stats", {}),
-                  normalised=jnp.asarray(normalised, bool))
+  return NetState(
+    params=variables["params"],
+    spectral=variables.get("batch_stats", {}),
+    normalised=jnp.asarray(normalised, bool),
+  )
 
 
 def apply(module: nn.Module, net: NetState, *inputs, update_stats: bool):
@@ -90,8 +93,9 @@ def apply(module: nn.Module, net: NetState, *inputs, update_stats: bool):
   variables = {"params": net.params, "batch_stats": net.spectral}
   if not update_stats:
     return module.apply(variables, *inputs, net.normalised, update_stats=False), net
-  out, new = module.apply(variables, *inputs, net.normalised, update_stats=True,
-                          mutable=["batch_stats"])
+  out, new = module.apply(
+    variables, *inputs, net.normalised, update_stats=True, mutable=["batch_stats"]
+  )
   return out, net.replace(spectral=new.get("batch_stats", net.spectral))
 
 

@@ -65,10 +65,15 @@ def layer_metrics(runs: Sequence[RunData], family: str, stat: str | None = None)
     The metric names that any run logged, grouped by network (critics, then the actor)
     and ordered by layer (input first; the actor's mean and log_std heads last).
   """
-  names = {k for r in runs for k in r.metrics if k.startswith(f"{family}/")
-           and (stat is None or k.endswith(f"/{stat}"))}
-  return sorted(names, key=lambda k: (_network_order(k.split("/")[1]),
-                                      _layer_order(k.split("/")[2])))
+  names = {
+    k
+    for r in runs
+    for k in r.metrics
+    if k.startswith(f"{family}/") and (stat is None or k.endswith(f"/{stat}"))
+  }
+  return sorted(
+    names, key=lambda k: (_network_order(k.split("/")[1]), _layer_order(k.split("/")[2]))
+  )
 
 
 def _role(run: RunData, network: str, layer: str) -> str:
@@ -92,8 +97,9 @@ def _title(name: str, runs: Sequence[RunData]) -> str:
 
 def _figure(rows: int, cols: int, size: tuple[float, float] = _PANEL_SIZE) -> Figure:
   """A figure of rows x cols panels of `size` inches (and the legend) on the Agg canvas."""
-  fig = Figure(figsize=(max(size[0] * cols, _MIN_WIDTH), size[1] * rows + 0.6), dpi=DPI,
-               layout="constrained")
+  fig = Figure(
+    figsize=(max(size[0] * cols, _MIN_WIDTH), size[1] * rows + 0.6), dpi=DPI, layout="constrained"
+  )
   FigureCanvasAgg(fig)
   return fig
 
@@ -159,10 +165,15 @@ def learning_curves(runs: Sequence[RunData]) -> Figure:
   axes = [fig.add_subplot(grid[i // cols, i % cols]) for i in range(len(tasks))]
   for ax, task in zip(axes, tasks):
     for r in (r for r in runs if r.env == task):
-      ax.plot(r.eval_steps, r.eval_return.mean(axis=0), color=colours[r.algo], lw=1.2,
-              label=r.algo)
-      ax.fill_between(r.eval_steps, r.eval_return.min(axis=0), r.eval_return.max(axis=0),
-                      color=colours[r.algo], alpha=0.25, lw=0)
+      ax.plot(r.eval_steps, r.eval_return.mean(axis=0), color=colours[r.algo], lw=1.2, label=r.algo)
+      ax.fill_between(
+        r.eval_steps,
+        r.eval_return.min(axis=0),
+        r.eval_return.max(axis=0),
+        color=colours[r.algo],
+        alpha=0.25,
+        lw=0,
+      )
     ax.set_title(task, fontsize=9)
     ax.set_ylabel("evaluation return", fontsize=8)
   return _finish(fig, axes, "Evaluation return, mean and min-max over seeds")
@@ -221,8 +232,7 @@ def sigma_curves(runs: Sequence[RunData]) -> Figure:
   names = layer_metrics(runs, "sigma")
   if not names:
     raise ValueError(f"no run of {task} has a spectrally normalised layer")
-  return _layer_figure(runs, names, f"{task}: σ of each normalised layer, mean ± std "
-                                    f"over seeds")
+  return _layer_figure(runs, names, f"{task}: σ of each normalised layer, mean ± std over seeds")
 
 
 def save(fig: Figure, path) -> pathlib.Path:

@@ -6,8 +6,16 @@ import re
 from snac_jax.config import AgentConfig, validate
 
 # The paper's table (DESIGN.md); the grammar below also accepts other depths and lists.
-PRESETS = ("sac", "snac", "snac_one", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]",
-           "snac_2[-3,-2]", "snac_4")
+PRESETS = (
+  "sac",
+  "snac",
+  "snac_one",
+  "snac_2[-1]",
+  "snac_2[-2]",
+  "snac_2[-3]",
+  "snac_2[-3,-2]",
+  "snac_4",
+)
 
 _NAME = re.compile(r"(sac|snac)(?:_(one|[1-9]\d*))?(?:\[(-?\d+(?:,-?\d+)*)\])?")
 _GRAMMAR = "sac[_N], snac[_N][[i,j,...]], snac_one"
@@ -37,8 +45,7 @@ def preset(name: str, **overrides) -> AgentConfig:
   """
   match = _NAME.fullmatch(name.replace(" ", "")) if isinstance(name, str) else None
   if match is None or (match[1] == "sac" and (match[2] == "one" or match[3])):
-    raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)} "
-                     f"(grammar: {_GRAMMAR})")
+    raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)} (grammar: {_GRAMMAR})")
   algo, depth, indices = match.groups()
   n_critics = 1 if depth == "one" else 2
   hidden_layers = 1 if depth in (None, "one") else int(depth)

@@ -7,9 +7,9 @@ Python ints; the fill level and write position are traced int32 scalars.
 
 import numbers
 
-from flax import struct
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from snac_jax.types import Transition
 
@@ -66,16 +66,16 @@ def init(capacity: int, obs_size: int, action_size: int) -> ReplayState:
   # One array per field, so that donating the state never donates a buffer
   # twice.
   data = Transition(
-      obs=jnp.zeros((capacity, obs_size), jnp.float32),
-      action=jnp.zeros((capacity, action_size), jnp.float32),
-      reward=jnp.zeros((capacity,), jnp.float32),
-      next_obs=jnp.zeros((capacity, obs_size), jnp.float32),
-      done=jnp.zeros((capacity,), jnp.float32),
+    obs=jnp.zeros((capacity, obs_size), jnp.float32),
+    action=jnp.zeros((capacity, action_size), jnp.float32),
+    reward=jnp.zeros((capacity,), jnp.float32),
+    next_obs=jnp.zeros((capacity, obs_size), jnp.float32),
+    done=jnp.zeros((capacity,), jnp.float32),
   )
   return ReplayState(
-      data=data,
-      insert_pos=jnp.zeros((), jnp.int32),
-      size=jnp.zeros((), jnp.int32),
+    data=data,
+    insert_pos=jnp.zeros((), jnp.int32),
+    size=jnp.zeros((), jnp.int32),
   )
 
 
@@ -96,14 +96,14 @@ def add(state: ReplayState, batch: Transition) -> ReplayState:
     raise ValueError(f"Cannot add {n} items to a buffer of capacity {capacity}.")
   slots = (state.insert_pos + jnp.arange(n, dtype=jnp.int32)) % capacity
   data = jax.tree.map(
-      lambda buf, x: buf.at[slots].set(x.astype(buf.dtype), unique_indices=True),
-      state.data,
-      batch,
+    lambda buf, x: buf.at[slots].set(x.astype(buf.dtype), unique_indices=True),
+    state.data,
+    batch,
   )
   return state.replace(
-      data=data,
-      insert_pos=(state.insert_pos + n) % capacity,
-      size=jnp.minimum(state.size + n, capacity),
+    data=data,
+    insert_pos=(state.insert_pos + n) % capacity,
+    size=jnp.minimum(state.size + n, capacity),
   )
 
 
@@ -130,7 +130,7 @@ def sample(state: ReplayState, key: jax.Array, batch_size: int) -> Transition:
 
 
 def sample_many(
-    state: ReplayState, key: jax.Array, num_batches: int, batch_size: int
+  state: ReplayState, key: jax.Array, num_batches: int, batch_size: int
 ) -> Transition:
   """Samples `num_batches` minibatches at once, e.g. for a scan of updates.
 

@@ -76,10 +76,8 @@ def load_run(path) -> RunData:
   """
   path = pathlib.Path(path)
   config = _read_config(path)
-  if not isinstance(config, dict) or "algo" not in config or "env" not in config.get(
-      "train", {}):
-    raise ValueError(f"{path} is not a run directory (no config.json with \"algo\" and "
-                     f"train.env)")
+  if not isinstance(config, dict) or "algo" not in config or "env" not in config.get("train", {}):
+    raise ValueError(f'{path} is not a run directory (no config.json with "algo" and train.env)')
   if not (path / "metrics.jsonl").is_file():
     raise ValueError(f"{path} is not a run directory (no metrics.jsonl)")
   lines = _read_lines(path)
@@ -97,21 +95,34 @@ def load_run(path) -> RunData:
     if "eval/return" in l:
       eval_by_step.setdefault(l["step"], {})[l["seed"]] = l["eval/return"]
   eval_steps = np.array(sorted(t for t, v in eval_by_step.items() if len(v) == len(seeds)))
-  eval_return = np.array([[eval_by_step[t][s] for t in eval_steps] for s in seeds.tolist()],
-                         dtype=float)
+  eval_return = np.array(
+    [[eval_by_step[t][s] for t in eval_steps] for s in seeds.tolist()], dtype=float
+  )
 
   log_steps = np.array(sorted({l["step"] for l in lines}))
   column = {t: j for j, t in enumerate(log_steps.tolist())}
   names = sorted({k for l in lines for k in l} - {"step", "seed"})
-  metrics = {k: np.full((len(seeds), len(log_steps)), np.nan) for k in names
-             if not k.startswith(_EVAL_PREFIX)}
+  metrics = {
+    k: np.full((len(seeds), len(log_steps)), np.nan)
+    for k in names
+    if not k.startswith(_EVAL_PREFIX)
+  }
   for l in lines:
     for k, v in l.items():
       if k in metrics:
         metrics[k][row[l["seed"]], column[l["step"]]] = v
-  return RunData(path=path, algo=config["algo"], env=config["train"]["env"],
-                 config=config, seeds=seeds, eval_steps=eval_steps, eval_return=eval_return,
-                 log_steps=log_steps, metrics=metrics, dropped=dropped)
+  return RunData(
+    path=path,
+    algo=config["algo"],
+    env=config["train"]["env"],
+    config=config,
+    seeds=seeds,
+    eval_steps=eval_steps,
+    eval_return=eval_return,
+    log_steps=log_steps,
+    metrics=metrics,
+    dropped=dropped,
+  )
 
 
 def run_paths(path) -> list[pathlib.Path]:

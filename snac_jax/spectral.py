@@ -48,12 +48,16 @@ class Linear(nn.Module):
 
   @nn.compact
   def __call__(self, x: jax.Array, normalise: jax.Array, *, update_stats: bool) -> jax.Array:
-    kernel = self.param("kernel", nn.initializers.xavier_uniform(),
-                        (x.shape[-1], self.features))
+    kernel = self.param("kernel", nn.initializers.xavier_uniform(), (x.shape[-1], self.features))
     bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
     if self.may_normalise:
-      u = self.variable("batch_stats", "u", jax.random.normal, self.make_rng("params")
-                        if self.is_initializing() else None, (1, self.features))
+      u = self.variable(
+        "batch_stats",
+        "u",
+        jax.random.normal,
+        self.make_rng("params") if self.is_initializing() else None,
+        (1, self.features),
+      )
       sigma = self.variable("batch_stats", "sigma", jnp.ones, ())
       new_u, new_sigma = power_step(kernel, u.value, self.power_steps)
       if update_stats and not self.is_initializing():

@@ -28,15 +28,16 @@ def _check_selection(run: RunData, window: int, samples: str) -> None:
   if samples not in SELECTIONS:
     raise ValueError(f"samples must be one of {', '.join(SELECTIONS)}, got {samples!r}")
   if not 1 <= window <= len(run.eval_steps):
-    raise ValueError(f"window {window} needs 1 to {len(run.eval_steps)} evaluations of "
-                     f"{run.path}")
+    raise ValueError(f"window {window} needs 1 to {len(run.eval_steps)} evaluations of {run.path}")
 
 
 def _same_task(a: RunData, b: RunData) -> None:
   """A one-line ValueError for runs of different tasks."""
   if a.env != b.env:
-    raise ValueError(f"{a.path} ({a.env}) and {b.path} ({b.env}) are runs of different "
-                     f"tasks; a pairwise test compares runs of one task")
+    raise ValueError(
+      f"{a.path} ({a.env}) and {b.path} ({b.env}) are runs of different "
+      f"tasks; a pairwise test compares runs of one task"
+    )
 
 
 def final_values(run: RunData, window: int = 1, samples: str = "per_seed") -> np.ndarray:
@@ -61,11 +62,11 @@ def _what(steps: list, seeds: int, samples: str, n: int) -> str:
   if len(steps) == 1:
     what = f"the last evaluation ({_span(steps)}) of each of {seeds} seeds"
   elif samples == "per_seed":
-    what = f"the mean of the last {len(steps)} evaluations ({_span(steps)}) of each of " \
-        f"{seeds} seeds"
+    what = (
+      f"the mean of the last {len(steps)} evaluations ({_span(steps)}) of each of {seeds} seeds"
+    )
   else:
-    what = f"the last {len(steps)} evaluations ({_span(steps)}) of each of {seeds} seeds, " \
-        f"pooled"
+    what = f"the last {len(steps)} evaluations ({_span(steps)}) of each of {seeds} seeds, pooled"
   return f"{what}: {n} values"
 
 
@@ -86,17 +87,27 @@ def describe_samples(run: RunData, window: int = 1, samples: str = "per_seed") -
   steps = run.eval_steps[-window:].tolist()
   seeds = run.seeds.tolist()
   n = len(seeds) * (window if samples == "pooled" else 1)
-  return {"algo": run.algo, "env": run.env, "selection": samples, "window": window,
-          "steps": steps, "seeds": seeds, "n": n,
-          "description": f"{run.algo}: {_what(steps, len(seeds), samples, n)}"}
+  return {
+    "algo": run.algo,
+    "env": run.env,
+    "selection": samples,
+    "window": window,
+    "steps": steps,
+    "seeds": seeds,
+    "n": n,
+    "description": f"{run.algo}: {_what(steps, len(seeds), samples, n)}",
+  }
 
 
 def _pair_samples(a: RunData, b: RunData, window: int, samples: str, paired: bool) -> dict:
   """The samples of a two-run test on final performance."""
   runs = [describe_samples(a, window, samples), describe_samples(b, window, samples)]
   what = [_what(r["steps"], len(r["seeds"]), samples, r["n"]) for r in runs]
-  text = f"{a.algo} and {b.algo} each: {what[0]}" if what[0] == what[1] else \
-      "; ".join(r["description"] for r in runs)
+  text = (
+    f"{a.algo} and {b.algo} each: {what[0]}"
+    if what[0] == what[1]
+    else "; ".join(r["description"] for r in runs)
+  )
   how = "paired by seed" if paired else "unpaired"
   return {"paired": paired, "runs": runs, "description": f"{text}; {how}"}
 
@@ -117,9 +128,14 @@ def final_performance(run: RunData, window: int = 1, samples: str = "per_seed") 
   """
   values = final_values(run, window, samples)
   per_seed = values[:, 0] if samples == "per_seed" else values
-  return {"returns": per_seed.tolist(), "seeds": run.seeds.tolist(),
-          "mean": float(np.mean(values)), "std": float(np.std(values)), "n": values.size,
-          "samples": describe_samples(run, window, samples)}
+  return {
+    "returns": per_seed.tolist(),
+    "seeds": run.seeds.tolist(),
+    "mean": float(np.mean(values)),
+    "std": float(np.std(values)),
+    "n": values.size,
+    "samples": describe_samples(run, window, samples),
+  }
 
 
 def welch(a: RunData, b: RunData, window: int = 1, samples: str = "per_seed") -> dict:
@@ -143,9 +159,13 @@ def welch(a: RunData, b: RunData, window: int = 1, samples: str = "per_seed") ->
   _same_task(a, b)
   x, y = final_values(a, window, samples), final_values(b, window, samples)
   result = stats.ttest_ind(x.ravel(), y.ravel(), equal_var=False)
-  return {"test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided",
-          "statistic": float(result.statistic), "pvalue": float(result.pvalue),
-          "df": float(result.df), "samples": _pair_samples(a, b, window, samples, False)}
+  return {
+    "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided",
+    "statistic": float(result.statistic),
+    "pvalue": float(result.pvalue),
+    "df": float(result.df),
+    "samples": _pair_samples(a, b, window, samples, False),
+  }
 
 
 def common_steps(a: RunData, b: RunData) -> np.ndarray:
@@ -190,16 +210,25 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
   steps = common_steps(a, b)
   spread = [np.std(r.eval_return[:, np.isin(r.eval_steps, steps)], axis=0) for r in (a, b)]
   result = stats.wilcoxon(spread[0], spread[1])
-  samples = {"paired": True, "paired_by": "step", "steps": steps.tolist(), "n": steps.size,
-             "seeds": {"first": a.seeds.tolist(), "second": b.seeds.tolist()},
-             "description": f"the std (ddof 0) across seeds of {a.algo} ({a.seeds.size} "
-                            f"seeds) and of {b.algo} ({b.seeds.size} seeds) at each of "
-                            f"{steps.size} common evaluation steps ({_span(steps)}), "
-                            f"paired by step"}
-  return {"test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) on the spread across "
-                  "seeds, two-sided",
-          "statistic": float(result.statistic), "pvalue": float(result.pvalue),
-          "mean_std": [float(np.mean(s)) for s in spread], "samples": samples}
+  samples = {
+    "paired": True,
+    "paired_by": "step",
+    "steps": steps.tolist(),
+    "n": steps.size,
+    "seeds": {"first": a.seeds.tolist(), "second": b.seeds.tolist()},
+    "description": f"the std (ddof 0) across seeds of {a.algo} ({a.seeds.size} "
+    f"seeds) and of {b.algo} ({b.seeds.size} seeds) at each of "
+    f"{steps.size} common evaluation steps ({_span(steps)}), "
+    f"paired by step",
+  }
+  return {
+    "test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) on the spread across "
+    "seeds, two-sided",
+    "statistic": float(result.statistic),
+    "pvalue": float(result.pvalue),
+    "mean_std": [float(np.mean(s)) for s in spread],
+    "samples": samples,
+  }
 
 
 def paired(a: RunData, b: RunData, window: int = 1) -> dict:
@@ -225,28 +254,40 @@ def paired(a: RunData, b: RunData, window: int = 1) -> dict:
   """
   _same_task(a, b)
   if not np.array_equal(a.seeds, b.seeds):
-    raise ValueError(f"paired tests need the same seeds: {a.path} has {a.seeds.tolist()}, "
-                     f"{b.path} has {b.seeds.tolist()}")
+    raise ValueError(
+      f"paired tests need the same seeds: {a.path} has {a.seeds.tolist()}, "
+      f"{b.path} has {b.seeds.tolist()}"
+    )
   x, y = final_values(a, window)[:, 0], final_values(b, window)[:, 0]
   t, w = stats.ttest_rel(x, y), stats.wilcoxon(x, y)
   n = x.size
   min_p = 2 / 2**n
-  return {"ttest_rel": {"test": "paired t-test (scipy.stats.ttest_rel), two-sided",
-                        "statistic": float(t.statistic), "pvalue": float(t.pvalue)},
-          "wilcoxon": {"test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) paired by "
-                               "seed, two-sided",
-                       "statistic": float(w.statistic), "pvalue": float(w.pvalue)},
-          "min_pvalue": min_p,
-          "note": f"with {n} seeds the exact two-sided signed-rank test cannot give p below "
-                  f"2/2**{n} = {min_p:.4g}",
-          "samples": _pair_samples(a, b, window, "per_seed", True)}
+  return {
+    "ttest_rel": {
+      "test": "paired t-test (scipy.stats.ttest_rel), two-sided",
+      "statistic": float(t.statistic),
+      "pvalue": float(t.pvalue),
+    },
+    "wilcoxon": {
+      "test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) paired by seed, two-sided",
+      "statistic": float(w.statistic),
+      "pvalue": float(w.pvalue),
+    },
+    "min_pvalue": min_p,
+    "note": f"with {n} seeds the exact two-sided signed-rank test cannot give p below "
+    f"2/2**{n} = {min_p:.4g}",
+    "samples": _pair_samples(a, b, window, "per_seed", True),
+  }
 
 
 def _seed_bootstrap(values: list[np.ndarray], statistic, seed: int, n_resamples: int):
   """Bootstrap CI and how it was made: `scipy.stats.bootstrap` resampling the rows (seeds)
   of each (S, k) array; no CI (None) where a run has one seed."""
-  how = f"scipy.stats.bootstrap, percentile, {n_resamples} resamples of the seeds" + (
-      " of each run independently" if len(values) > 1 else "") + f", rng seed {seed}"
+  how = (
+    f"scipy.stats.bootstrap, percentile, {n_resamples} resamples of the seeds"
+    + (" of each run independently" if len(values) > 1 else "")
+    + f", rng seed {seed}"
+  )
   if min(len(v) for v in values) < 2:
     return None, "no confidence interval: a bootstrap over seeds needs 2 or more seeds"
 
@@ -255,14 +296,21 @@ def _seed_bootstrap(values: list[np.ndarray], statistic, seed: int, n_resamples:
     return statistic(*(v[i].reshape(*i.shape[:-1], -1) for v, i in zip(values, rows)))
 
   rows = tuple(np.arange(len(v)) for v in values)
-  ci = stats.bootstrap(rows, on_rows, vectorized=True, n_resamples=n_resamples,
-                       confidence_level=_CONFIDENCE, method="percentile",
-                       rng=np.random.default_rng(seed)).confidence_interval
+  ci = stats.bootstrap(
+    rows,
+    on_rows,
+    vectorized=True,
+    n_resamples=n_resamples,
+    confidence_level=_CONFIDENCE,
+    method="percentile",
+    rng=np.random.default_rng(seed),
+  ).confidence_interval
   return [float(ci.low), float(ci.high)], how
 
 
-def iqm(run: RunData, window: int = 1, samples: str = "per_seed", seed: int = 0,
-        n_resamples: int = 9999) -> dict:
+def iqm(
+  run: RunData, window: int = 1, samples: str = "per_seed", seed: int = 0, n_resamples: int = 9999
+) -> dict:
   """Interquartile mean of final performance with a 95% bootstrap confidence interval.
 
   The IQM is `scipy.stats.trim_mean(x, 0.25)` (rliable's aggregate; Agarwal et al., 2021).
@@ -283,16 +331,26 @@ def iqm(run: RunData, window: int = 1, samples: str = "per_seed", seed: int = 0,
     it resampled) and samples.
   """
   values = final_values(run, window, samples)
-  ci, how = _seed_bootstrap([values], lambda x: stats.trim_mean(x, 0.25, axis=-1), seed,
-                            n_resamples)
-  return {"iqm": float(stats.trim_mean(values.ravel(), 0.25)), "ci": ci,
-          "confidence": _CONFIDENCE, "bootstrap": how,
-          "samples": describe_samples(run, window, samples)}
+  ci, how = _seed_bootstrap(
+    [values], lambda x: stats.trim_mean(x, 0.25, axis=-1), seed, n_resamples
+  )
+  return {
+    "iqm": float(stats.trim_mean(values.ravel(), 0.25)),
+    "ci": ci,
+    "confidence": _CONFIDENCE,
+    "bootstrap": how,
+    "samples": describe_samples(run, window, samples),
+  }
 
 
-def probability_of_improvement(a: RunData, b: RunData, window: int = 1,
-                               samples: str = "per_seed", seed: int = 0,
-                               n_resamples: int = 9999) -> dict:
+def probability_of_improvement(
+  a: RunData,
+  b: RunData,
+  window: int = 1,
+  samples: str = "per_seed",
+  seed: int = 0,
+  n_resamples: int = 9999,
+) -> dict:
   """P(X > Y) for X a final return of `a` and Y one of `b`, with a 95% bootstrap CI.
 
   rliable's definition (Agarwal et al., 2021): the Mann-Whitney U statistic of x against y
@@ -322,6 +380,10 @@ def probability_of_improvement(a: RunData, b: RunData, window: int = 1,
     return stats.mannwhitneyu(u, v, axis=-1).statistic / (u.shape[-1] * v.shape[-1])
 
   ci, how = _seed_bootstrap([x, y], poi, seed, n_resamples)
-  return {"probability": float(poi(x.ravel(), y.ravel())), "ci": ci,
-          "confidence": _CONFIDENCE, "bootstrap": how,
-          "samples": _pair_samples(a, b, window, samples, False)}
+  return {
+    "probability": float(poi(x.ravel(), y.ravel())),
+    "ci": ci,
+    "confidence": _CONFIDENCE,
+    "bootstrap": how,
+    "samples": _pair_samples(a, b, window, samples, False),
+  }

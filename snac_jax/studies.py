@@ -11,7 +11,8 @@ import datetime
 import json
 import pathlib
 import sys
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 from snac_jax import cli
 from snac_jax.config import AgentConfig
@@ -27,15 +28,26 @@ class Study(NamedTuple):
 
 # Algorithms in the order of the paper's tables (Table 1 has SNAC first).
 STUDIES = {
-    "table1": Study(("snac", "sac"), ("hopper", "walker2d", "halfcheetah", "ant", "humanoid"),
-                    "Table 1: SNAC and SAC on five MuJoCo tasks"),
-    "table2": Study(("sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]"),
-                    ("humanoid", "walker2d"),
-                    "Table 2: spectral norm on different layers of two hidden layers"),
-    "table3": Study(("sac", "snac", "snac_one"), ("walker2d", "humanoid"),
-                    "Table 3: SNAC with one critic (over-estimation bias)"),
-    "depth": Study(("sac", "snac", "snac_2[-3,-2]", "snac_4"), ("humanoid",),
-                   "Figures 5-6: spectral norm on every hidden layer of deeper networks"),
+  "table1": Study(
+    ("snac", "sac"),
+    ("hopper", "walker2d", "halfcheetah", "ant", "humanoid"),
+    "Table 1: SNAC and SAC on five MuJoCo tasks",
+  ),
+  "table2": Study(
+    ("sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]"),
+    ("humanoid", "walker2d"),
+    "Table 2: spectral norm on different layers of two hidden layers",
+  ),
+  "table3": Study(
+    ("sac", "snac", "snac_one"),
+    ("walker2d", "humanoid"),
+    "Table 3: SNAC with one critic (over-estimation bias)",
+  ),
+  "depth": Study(
+    ("sac", "snac", "snac_2[-3,-2]", "snac_4"),
+    ("humanoid",),
+    "Figures 5-6: spectral norm on every hidden layer of deeper networks",
+  ),
 }
 # The paper's protocol where it differs from `cli.DEFAULTS`: 3M steps, one environment per
 # seed (logging and 10 evaluation episodes every 1000 steps), 5 seeds. The statistics need
@@ -56,8 +68,9 @@ def settings(flags: dict) -> dict:
   """Every setting of a study from the flags given: else the paper's, else `cli.DEFAULTS`."""
   given = {k: v for k, v in flags.items() if v is not None}
   return cli.derived(cli.DEFAULTS | PAPER | given) | {
-      "width": given.get("width", AgentConfig().width),
-      "brax_solver": given.get("brax_solver", False)}
+    "width": given.get("width", AgentConfig().width),
+    "brax_solver": given.get("brax_solver", False),
+  }
 
 
 def parse_tasks(text: str | None, study: str) -> tuple[str, ...]:
@@ -81,10 +94,14 @@ def _program(directory: pathlib.Path, record: dict, task: str) -> cli.Program:
   program_dir, s = directory / task, settings(record["flags"])
   try:
     if (program_dir / "config.json").exists():
-      return cli.resumed_program(program_dir, {k: s[k] for k in cli.RESUMABLE},
-                                 record["algos"])
-    return cli.make_program(program_dir, record["algos"], s | {"env": task},
-                            fast_solver=not s["brax_solver"], width=s["width"])
+      return cli.resumed_program(program_dir, {k: s[k] for k in cli.RESUMABLE}, record["algos"])
+    return cli.make_program(
+      program_dir,
+      record["algos"],
+      s | {"env": task},
+      fast_solver=not s["brax_solver"],
+      width=s["width"],
+    )
   except ValueError as e:
     raise ValueError(f"{task}: {e}") from None
 
@@ -101,8 +118,7 @@ def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
   if (directory / "study.json").exists():
     raise ValueError(f"{directory} holds a study already")
   given = {k: v for k, v in flags.items() if v is not None}
-  record = {"study": name, "algos": list(STUDIES[name].algos), "tasks": list(tasks),
-            "flags": given}
+  record = {"study": name, "algos": list(STUDIES[name].algos), "tasks": list(tasks), "flags": given}
   return Plan(directory, record, tuple(_program(directory, record, t) for t in tasks))
 
 
@@ -113,8 +129,9 @@ def load_record(directory) -> dict:
     raise ValueError(f"{directory} is not a study directory (no study.json)")
   try:
     record = json.loads(path.read_text())
-    if not (record["study"] and record["algos"] and record["tasks"]
-            and isinstance(record["flags"], dict)):
+    if not (
+      record["study"] and record["algos"] and record["tasks"] and isinstance(record["flags"], dict)
+    ):
       raise KeyError
   except (json.JSONDecodeError, KeyError, TypeError):
     raise ValueError(f"{path} is not a snac_jax study record") from None
@@ -135,13 +152,14 @@ def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) ->
   for key, value in flags.items():
     if value is not None and key not in cli.RESUMABLE and value != saved[key]:
       flag = "--" + key.replace("_", "-")
-      raise ValueError(f"{flag} {value} conflicts with the study's {saved[key]!r}; a resumed "
-                       f"study may change only "
-                       f"{', '.join('--' + r.replace('_', '-') for r in cli.RESUMABLE)}")
+      raise ValueError(
+        f"{flag} {value} conflicts with the study's {saved[key]!r}; a resumed "
+        f"study may change only "
+        f"{', '.join('--' + r.replace('_', '-') for r in cli.RESUMABLE)}"
+      )
   changes = {k: flags[k] for k in cli.RESUMABLE if flags.get(k) is not None}
   record = record | {"flags": record["flags"] | changes}
-  return Plan(directory, record,
-              tuple(_program(directory, record, t) for t in record["tasks"]))
+  return Plan(directory, record, tuple(_program(directory, record, t) for t in record["tasks"]))
 
 
 def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) -> int:
@@ -157,10 +175,14 @@ def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) 
     if (step := cli.finished(program)) is not None:
       print(f"{name} {i + 1}/{n} {task}: finished at step {step:,}; skipped", file=sys.stderr)
       continue
-    print(f"{name} {i + 1}/{n} {task}: {', '.join(program.algos)} -> {program.dir}",
-          file=sys.stderr)
+    print(
+      f"{name} {i + 1}/{n} {task}: {', '.join(program.algos)} -> {program.dir}", file=sys.stderr
+    )
     if code := cli.train_program(program, progress=progress):
-      print(f"{name} stopped at {task} (exit status {code}); continue the study with "
-            f"python experiments/paper.py --resume {plan.dir}", file=sys.stderr)
+      print(
+        f"{name} stopped at {task} (exit status {code}); continue the study with "
+        f"python experiments/paper.py --resume {plan.dir}",
+        file=sys.stderr,
+      )
       return code
   return compare([*(str(p.dir) for p in plan.programs), "--out", str(plan.dir / "comparison")])

@@ -11,7 +11,8 @@ import os
 import signal
 import threading
 import time
-from typing import Callable, NamedTuple, Sequence
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -87,16 +88,27 @@ def validate(cfg: TrainConfig) -> TrainConfig:
   """Raises a one-line ValueError for a run that cannot start; nothing is built."""
   if cfg.env not in envs.ENV_NAMES:
     raise ValueError(f"unknown env {cfg.env!r}; valid: {', '.join(envs.ENV_NAMES)}")
-  for name in ("steps", "seeds", "num_envs", "utd", "batch_size", "buffer_size",
-               "eval_every", "eval_episodes", "log_every", "episode_length"):
+  for name in (
+    "steps",
+    "seeds",
+    "num_envs",
+    "utd",
+    "batch_size",
+    "buffer_size",
+    "eval_every",
+    "eval_episodes",
+    "log_every",
+    "episode_length",
+  ):
     value = getattr(cfg, name)
     if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
       raise ValueError(f"{name} must be a positive integer, got {value!r}")
   if not isinstance(cfg.warmup, int) or cfg.warmup < 0:
     raise ValueError(f"warmup must be a non-negative integer, got {cfg.warmup!r}")
   if not isinstance(cfg.checkpoint_every, int) or cfg.checkpoint_every < 0:
-    raise ValueError(f"checkpoint_every must be a non-negative integer, got "
-                     f"{cfg.checkpoint_every!r}")
+    raise ValueError(
+      f"checkpoint_every must be a non-negative integer, got {cfg.checkpoint_every!r}"
+    )
   if not isinstance(cfg.keep, int) or cfg.keep <= 0:
     raise ValueError(f"keep must be a positive integer, got {cfg.keep!r}")
   if not isinstance(cfg.fast_solver, bool):
@@ -106,8 +118,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
   if cfg.num_envs > cfg.buffer_size:
     raise ValueError(f"num_envs ({cfg.num_envs}) exceeds buffer_size ({cfg.buffer_size})")
   if cfg.buffer_size < cfg.batch_size:
-    raise ValueError(f"buffer_size ({cfg.buffer_size}) is smaller than batch_size "
-                     f"({cfg.batch_size})")
+    raise ValueError(
+      f"buffer_size ({cfg.buffer_size}) is smaller than batch_size ({cfg.batch_size})"
+    )
   return cfg
 
 
@@ -128,12 +141,20 @@ def schedule(cfg: TrainConfig) -> Schedule:
   chunk_steps = rounded(first, getattr(cfg, first), cfg.num_envs, "a multiple of num_envs")
   whole = f"a multiple of {chunk_steps}"
   log_every, eval_every = (
-      chunk_steps if first == name else rounded(name, getattr(cfg, name), chunk_steps, whole)
-      for name in ("log_every", "eval_every"))
+    chunk_steps if first == name else rounded(name, getattr(cfg, name), chunk_steps, whole)
+    for name in ("log_every", "eval_every")
+  )
   steps = rounded("steps", cfg.steps, chunk_steps, whole)
   checkpoint_every = rounded("checkpoint_every", cfg.checkpoint_every, chunk_steps, whole)
-  return Schedule(chunk_steps, chunk_steps // cfg.num_envs, log_every, eval_every,
-                  checkpoint_every, steps, tuple(notes))
+  return Schedule(
+    chunk_steps,
+    chunk_steps // cfg.num_envs,
+    log_every,
+    eval_every,
+    checkpoint_every,
+    steps,
+    tuple(notes),
+  )
 
 
 class Layout(NamedTuple):
@@ -155,8 +176,9 @@ def layout(configs: Sequence[AgentConfig], seeds: int) -> Layout:
   keys = list(dict.fromkeys(shape_key(c) for c in configs))
   groups = tuple(tuple(i for i, c in enumerate(configs) if shape_key(c) == key) for key in keys)
   order = [i for group in groups for i in group]
-  runs = tuple(range(order.index(i) * seeds, (order.index(i) + 1) * seeds)
-               for i in range(len(configs)))
+  runs = tuple(
+    range(order.index(i) * seeds, (order.index(i) + 1) * seeds) for i in range(len(configs))
+  )
   group_runs = tuple(range(runs[g[0]].start, runs[g[-1]].stop) for g in groups)
   return Layout(groups, runs, group_runs)
 
@@ -169,8 +191,11 @@ def own_metrics(metrics: Metrics, config: AgentConfig) -> Metrics:
   def position(layer):
     return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
 
-  return {k: v for k, v in metrics.items()
-          if not k.startswith("sigma/") or position(k.rsplit("/", 1)[1]) in positions}
+  return {
+    k: v
+    for k, v in metrics.items()
+    if not k.startswith("sigma/") or position(k.rsplit("/", 1)[1]) in positions
+  }
 
 
 @struct.dataclass
@@ -219,8 +244,9 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
   env = envs.make_env(config.env, config.episode_length, fast_solver=config.fast_solver)
   preflight(config, env, len(configs))
   sched = schedule(config)
-  eval_env = envs.make_env(config.env, config.episode_length, auto_reset=False,
-                           fast_solver=config.fast_solver)
+  eval_env = envs.make_env(
+    config.env, config.episode_length, auto_reset=False, fast_solver=config.fast_solver
+  )
   obs_size, action_size = env.observation_size, env.action_size
   seeds, n, n_updates = config.seeds, config.num_envs, config.num_envs * config.utd
   places = layout(configs, seeds)
@@ -232,32 +258,45 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
     split = jax.vmap(lambda k: jax.random.split(k, 4))(keys)
     key_agent, key_env, key_train, key_eval = (split[:, i] for i in range(4))
     env_state = jax.vmap(lambda k: jax.vmap(env.reset)(jax.random.split(k, n)))(key_env)
-    tile = lambda tree, m=len(configs): jax.tree.map(lambda x: jnp.concatenate([x] * m), tree)
+    tile = lambda tree, m: jax.tree.map(lambda x: jnp.concatenate([x] * m), tree)
     members = [jnp.repeat(jnp.arange(len(g)), seeds) for g in places.groups]
     return TrainState(
-        agents=tuple(jax.vmap(agent.init)(tile(key_agent, len(g)), member)
-                     for agent, g, member in zip(agents, places.groups, members)),
-        replay=jax.vmap(lambda _: replay.init(config.buffer_size, obs_size, action_size))(
-            jnp.arange(seeds * len(configs))),
-        env=tile(env_state), key=tile(key_train), eval_key=tile(key_eval))
+      agents=tuple(
+        jax.vmap(agent.init)(tile(key_agent, len(g)), member)
+        for agent, g, member in zip(agents, places.groups, members)
+      ),
+      replay=jax.vmap(lambda _: replay.init(config.buffer_size, obs_size, action_size))(
+        jnp.arange(seeds * len(configs))
+      ),
+      env=tile(env_state, len(configs)),
+      key=tile(key_train, len(configs)),
+      eval_key=tile(key_eval, len(configs)),
+    )
 
   def act(agent_states, obs, keys, deterministic=False):
     """Actions of every run, each from its own group's actor."""
-    return jnp.concatenate([
+    return jnp.concatenate(
+      [
         jax.vmap(lambda s, o, k: agent.act(s, o, k, deterministic=deterministic))(
-            state, obs[group], None if keys is None else keys[group])
-        for agent, state, group in zip(agents, agent_states, groups)])
+          state, obs[group], None if keys is None else keys[group]
+        )
+        for agent, state, group in zip(agents, agent_states, groups)
+      ]
+    )
 
   evaluate_runs = make_evaluate(
-      eval_env, lambda agent_states, obs: act(agent_states, obs, None, True),
-      config.eval_episodes)
+    eval_env, lambda agent_states, obs: act(agent_states, obs, None, True), config.eval_episodes
+  )
 
   def updates(agent, agent_state, batches):
     """The updates of one iteration; only the last one's metrics are kept, so XLA drops
     the diagnostics of the others."""
     if n_updates > 1:
-      agent_state, _ = jax.lax.scan(lambda s, b: (agent.update(s, b)[0], None), agent_state,
-                                    jax.tree.map(lambda x: x[:-1], batches))
+      agent_state, _ = jax.lax.scan(
+        lambda s, b: (agent.update(s, b)[0], None),
+        agent_state,
+        jax.tree.map(lambda x: x[:-1], batches),
+      )
     return agent.update(agent_state, jax.tree.map(lambda x: x[-1], batches))
 
   def iteration(carry, step):
@@ -265,24 +304,26 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
     split = jax.vmap(lambda k: jax.random.split(k, 4))(state.key)
     key, key_act, key_random, key_sample = (split[:, i] for i in range(4))
     policy = act(state.agents, state.env.obs, key_act)
-    uniform = jax.vmap(lambda k: jax.random.uniform(k, policy.shape[1:], minval=-1.0,
-                                                    maxval=1.0))(key_random)
+    uniform = jax.vmap(lambda k: jax.random.uniform(k, policy.shape[1:], minval=-1.0, maxval=1.0))(
+      key_random
+    )
     action = jnp.where(step < config.warmup, uniform, policy)
     env_state, transition = env.step_batch(state.env, action)
     buffer = jax.vmap(replay.add)(state.replay, transition)
 
     def learn(agent_states):
       batches = jax.vmap(lambda b, k: replay.sample_many(b, k, n_updates, config.batch_size))(
-          buffer, key_sample)
+        buffer, key_sample
+      )
       learned = []
       for g, (agent, agent_state) in enumerate(zip(agents, agent_states)):
-        learned.append(jax.vmap(lambda s, b: updates(agent, s, b))(agent_state,
-                                                                     runs(batches, g)))
+        learned.append(jax.vmap(lambda s, b: updates(agent, s, b))(agent_state, runs(batches, g)))
       return tuple(zip(*learned))
 
     # `step` is shared by all runs (not vmapped), so this stays a real branch.
-    agent_states, last = jax.lax.cond(step >= config.warmup, learn,
-                                      lambda a: (a, last), state.agents)
+    agent_states, last = jax.lax.cond(
+      step >= config.warmup, learn, lambda a: (a, last), state.agents
+    )
     episodes = (jnp.sum(env_state.completed_return, -1), jnp.sum(env_state.episode_done, -1))
     state = state.replace(agents=agent_states, replay=buffer, env=env_state, key=key)
     return (state, last), episodes
@@ -296,33 +337,47 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
     steps = first_step + n * jnp.arange(sched.chunk_iterations, dtype=jnp.int32)
     (state, last), (returns, counts) = jax.lax.scan(iteration, (state, last), steps)
     per_run = lambda f: jnp.concatenate([f(agent_state) for agent_state in state.agents])
-    health = {f"params/{name}": per_run(lambda s: finite(getattr(s, name).params))
-              for name in ("actor", "critic", "target_critic")}
+    health = {
+      f"params/{name}": per_run(lambda s: finite(getattr(s, name).params))
+      for name in ("actor", "critic", "target_critic")
+    }
     health["log_alpha"] = per_run(lambda s: jnp.isfinite(s.log_alpha))
     health |= {"env/obs": finite(state.env.obs), "train/episode_return": finite(returns.T)}
     for name in sorted(set().union(*last)):
-      health[name] = jnp.concatenate([
+      health[name] = jnp.concatenate(
+        [
           jnp.isfinite(m[name]) if name in m else jnp.ones((len(r),), bool)
-          for m, r in zip(last, places.group_runs)])
-    return state, last, {"return_sum": jnp.sum(returns, 0), "count": jnp.sum(counts, 0),
-                         "finite": health}
+          for m, r in zip(last, places.group_runs)
+        ]
+      )
+    return (
+      state,
+      last,
+      {"return_sum": jnp.sum(returns, 0), "count": jnp.sum(counts, 0), "finite": health},
+    )
 
   def evaluate(state, step):
-    return evaluate_runs(state.agents, jax.vmap(lambda k: jax.random.fold_in(k, step))(
-        state.eval_key))
+    return evaluate_runs(
+      state.agents, jax.vmap(lambda k: jax.random.fold_in(k, step))(state.eval_key)
+    )
 
   def metrics_like():
     def first_update(agent):
       agent_state = agent.init(jax.random.PRNGKey(0))
-      batch = replay.sample(replay.init(1, obs_size, action_size), jax.random.PRNGKey(0),
-                            config.batch_size)
+      batch = replay.sample(
+        replay.init(1, obs_size, action_size), jax.random.PRNGKey(0), config.batch_size
+      )
       return agent.update(agent_state, batch)[1]
-    return tuple(jax.tree.map(lambda s: jnp.zeros((len(r),) + s.shape, s.dtype),
-                              jax.eval_shape(lambda: first_update(agent)))
-                 for agent, r in zip(agents, places.group_runs))
 
-  return Train(init=init, chunk=chunk, evaluate=evaluate, metrics_like=metrics_like,
-               layout=places)
+    return tuple(
+      jax.tree.map(
+        lambda s: jnp.zeros((len(r),) + s.shape, s.dtype),
+        jax.eval_shape(lambda: first_update(agent)),
+      )
+      for agent, r in zip(agents, places.group_runs)
+    )
+
+  return Train(init=init, chunk=chunk, evaluate=evaluate, metrics_like=metrics_like, layout=places)
 
 
 def seed_keys(config: TrainConfig) -> jax.Array:
@@ -338,8 +393,9 @@ def device_memory_bytes() -> int:
   return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
 
 
-def preflight(config: TrainConfig, env: envs.EpisodeEnv | None = None,
-              agent_configs: int = 1) -> None:
+def preflight(
+  config: TrainConfig, env: envs.EpisodeEnv | None = None, agent_configs: int = 1
+) -> None:
   """Validates the run and checks that its replay buffers fit the device; compiles nothing.
 
   Raises a one-line ValueError otherwise. `env` saves building the task again;
@@ -353,9 +409,10 @@ def preflight(config: TrainConfig, env: envs.EpisodeEnv | None = None,
   if need > 0.8 * have:  # the rest of the run (networks, MJX, XLA workspace) needs room too
     fits = int(0.8 * have / runs / (per_seed / config.buffer_size))
     raise ValueError(
-        f"replay buffers need {need / 2**30:.1f} GiB ({runs} runs x "
-        f"{per_seed / 2**30:.2f} GiB) but {jax.devices()[0].device_kind} has "
-        f"{have / 2**30:.1f} GiB; use --buffer-size {fits:,} or less, or fewer --seeds")
+      f"replay buffers need {need / 2**30:.1f} GiB ({runs} runs x "
+      f"{per_seed / 2**30:.2f} GiB) but {jax.devices()[0].device_kind} has "
+      f"{have / 2**30:.1f} GiB; use --buffer-size {fits:,} or less, or fewer --seeds"
+    )
 
 
 class Programs(NamedTuple):
@@ -376,11 +433,11 @@ def compile_programs(fns: Train, state, last, keys: jax.Array | None = None) -> 
   step = jnp.asarray(0, jnp.int32)
   pool = concurrent.futures.ThreadPoolExecutor(3)
   try:
-    chunk = pool.submit(lambda: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(
-        state, last, step).compile())
+    chunk = pool.submit(
+      lambda: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(state, last, step).compile()
+    )
     evaluate = pool.submit(lambda: jax.jit(fns.evaluate).lower(state, step).compile())
-    init = None if keys is None else pool.submit(
-        lambda: jax.jit(fns.init).lower(keys).compile())
+    init = None if keys is None else pool.submit(lambda: jax.jit(fns.init).lower(keys).compile())
     return Programs(chunk.result(), evaluate.result(), None if init is None else init.result())
   finally:  # an interrupt (Ctrl-C) returns at once; the compiles it abandons run out
     pool.shutdown(wait=False, cancel_futures=True)
@@ -413,8 +470,14 @@ class Run:
       the run continues from its latest checkpoint.
   """
 
-  def __init__(self, agent_config: AgentConfig | Sequence[AgentConfig], config: TrainConfig,
-               logger=None, checkpointer=None, resume: bool = False):
+  def __init__(
+    self,
+    agent_config: AgentConfig | Sequence[AgentConfig],
+    config: TrainConfig,
+    logger=None,
+    checkpointer=None,
+    resume: bool = False,
+  ):
     self.start_time = time.perf_counter()
     self.agent_configs = _as_tuple(agent_config)
     self.fns = make_train(self.agent_configs, config)  # validates first, then checks memory
@@ -427,9 +490,15 @@ class Run:
     self.runs = groups * config.seeds
 
     self.last = self.fns.metrics_like()
-    self.host = {"step": 0, "episode_sum": [0.0] * self.runs,
-                 "episode_count": [0] * self.runs, "train_s": 0.0, "eval_s": 0.0,
-                 "dropped": [], "final_return": None}
+    self.host = {
+      "step": 0,
+      "episode_sum": [0.0] * self.runs,
+      "episode_count": [0] * self.runs,
+      "train_s": 0.0,
+      "eval_s": 0.0,
+      "dropped": [],
+      "final_return": None,
+    }
     keys = seed_keys(config)
     like = jax.eval_shape(self.fns.init, keys)
     if resume:
@@ -437,8 +506,7 @@ class Run:
         raise ValueError("nothing to resume: the run directory has no checkpoint")
       (self.state, self.last), self.host = checkpointer.restore((like, self.last))
       if self.host["step"] > self.sched.steps:
-        raise ValueError(f"the run is at step {self.host['step']}, past --steps "
-                         f"{self.sched.steps}")
+        raise ValueError(f"the run is at step {self.host['step']}, past --steps {self.sched.steps}")
 
     t = time.perf_counter()
     programs = compile_programs(self.fns, like, self.last, None if resume else keys)
@@ -461,8 +529,10 @@ class Run:
     places, out = self.fns.layout, []
     for g, config in enumerate(self.agent_configs):
       k = next(k for k, group in enumerate(places.groups) if g in group)
-      rows = slice(places.runs[g].start - places.group_runs[k].start,
-                   places.runs[g].stop - places.group_runs[k].start)
+      rows = slice(
+        places.runs[g].start - places.group_runs[k].start,
+        places.runs[g].stop - places.group_runs[k].start,
+      )
       out.append(own_metrics({name: v[rows] for name, v in last[k].items()}, config))
     return out
 
@@ -524,8 +594,7 @@ class Run:
         updates = self._updates(jax.device_get(last))
       count = np.asarray(host["episode_count"], np.float64)
       if count[self.active].min() > 0:
-        per_run["train/episode_return"] = (np.asarray(host["episode_sum"])
-                                           / np.maximum(count, 1))
+        per_run["train/episode_return"] = np.asarray(host["episode_sum"]) / np.maximum(count, 1)
         host["episode_sum"] = [0.0] * self.runs
         host["episode_count"] = [0] * self.runs
     if step % sched.eval_every == 0 or step == sched.steps:
@@ -536,8 +605,9 @@ class Run:
       per_run |= evaluation
     for g, logger in enumerate(self.loggers):
       seeds = self._seeds(g)
-      metrics = dict(updates[g]) | {k: np.asarray(v)[seeds.start:seeds.stop]
-                                    for k, v in per_run.items()}
+      metrics = dict(updates[g]) | {
+        k: np.asarray(v)[seeds.start : seeds.stop] for k, v in per_run.items()
+      }
       if logger is not None and metrics:
         logger.log(step, metrics, [i - seeds.start for i in self.active if i in seeds])
     if (sched.checkpoint_every and step % sched.checkpoint_every == 0) or step == sched.steps:
@@ -553,8 +623,10 @@ class Run:
       g = next(g for g in range(len(self.agent_configs)) if i in self._seeds(g))
       index = i - self._seeds(g).start
       who = "" if len(self.agent_configs) == 1 else f"agent config {g}, "
-      message = (f"{who}seed {self.config.seed + index} (index {index}) became non-finite "
-                 f"by step {step}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
+      message = (
+        f"{who}seed {self.config.seed + index} (index {index}) became non-finite "
+        f"by step {step}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}"
+      )
       if self.config.nan_policy == "stop":
         kept = None if self.checkpointer is None else self.checkpointer.latest_step()
         raise NonFiniteError(f"{message}; last good checkpoint: step {kept}")
@@ -562,8 +634,9 @@ class Run:
       if self.loggers[g] is not None:
         self.loggers[g].note(f"{message}; seed dropped")
     if any(not set(self._seeds(g)) & set(self.active) for g in range(len(self.agent_configs))):
-      raise NonFiniteError(f"every seed of an agent config was dropped for non-finite "
-                           f"values by step {step}")
+      raise NonFiniteError(
+        f"every seed of an agent config was dropped for non-finite values by step {step}"
+      )
 
   def summaries(self) -> list[dict]:
     """Per agent config: final evaluation return per seed (None if dropped), timings and
@@ -573,9 +646,11 @@ class Run:
     for g in range(len(self.agent_configs)):
       active = [i for i in self._seeds(g) if i in self.active]
       returns = np.asarray(self.host["final_return"], np.float64)[active]
-      out.append({
-          "final_return": [self.host["final_return"][i] if i in active else None
-                           for i in self._seeds(g)],
+      out.append(
+        {
+          "final_return": [
+            self.host["final_return"][i] if i in active else None for i in self._seeds(g)
+          ],
           "seeds": [self.config.seed + i for i in range(self.config.seeds)],
           "return_mean": float(returns.mean()),
           "return_std": float(returns.std()),
@@ -588,7 +663,8 @@ class Run:
           "env_steps_per_s_total": steps * self.runs / run_s,
           "train_env_steps_per_s_per_seed": steps / self.host["train_s"],
           "device": jax.devices()[0].device_kind,
-      })
+        }
+      )
     return out
 
   def summary(self) -> dict:
@@ -606,8 +682,13 @@ class Run:
     return summaries
 
 
-def train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainConfig,
-          logger=None, checkpointer=None, resume: bool = False) -> dict | list[dict]:
+def train(
+  agent_config: AgentConfig | Sequence[AgentConfig],
+  config: TrainConfig,
+  logger=None,
+  checkpointer=None,
+  resume: bool = False,
+) -> dict | list[dict]:
   """Runs `config.seeds` seeds of each agent config to `config.steps`, in one program.
 
   Args:

@@ -7,14 +7,47 @@ import snac_jax as sj
 
 # A pendulum run small enough for a CPU; every test that trains this agent with these
 # settings (any seed, steps or checkpointing) builds the same programs.
-TINY = dict(env="inverted_pendulum", steps=400, num_envs=2, batch_size=32, buffer_size=1000,
-            warmup=100, eval_every=200, log_every=200, eval_episodes=2, episode_length=50,
-            seeds=2, seed=3)
+TINY = dict(
+  env="inverted_pendulum",
+  steps=400,
+  num_envs=2,
+  batch_size=32,
+  buffer_size=1000,
+  warmup=100,
+  eval_every=200,
+  log_every=200,
+  eval_episodes=2,
+  episode_length=50,
+  seeds=2,
+  seed=3,
+)
 TINY_AGENT = sj.preset("snac", width=16)
-TINY_FLAGS = ["--env", "inverted_pendulum", "--algo", "snac", "--seeds", "2", "--num-envs", "2",
-              "--batch-size", "32", "--buffer-size", "1000", "--warmup", "100",
-              "--eval-every", "200", "--log-every", "200", "--eval-episodes", "2",
-              "--episode-length", "50", "--width", "16"]
+TINY_FLAGS = [
+  "--env",
+  "inverted_pendulum",
+  "--algo",
+  "snac",
+  "--seeds",
+  "2",
+  "--num-envs",
+  "2",
+  "--batch-size",
+  "32",
+  "--buffer-size",
+  "1000",
+  "--warmup",
+  "100",
+  "--eval-every",
+  "200",
+  "--log-every",
+  "200",
+  "--eval-episodes",
+  "2",
+  "--episode-length",
+  "50",
+  "--width",
+  "16",
+]
 
 
 class Recorder:

@@ -15,14 +15,16 @@ OBS, ACT = 3, 2
 def random_batch(key, size, obs=OBS, act=ACT):
   k = jax.random.split(key, 5)
   return sj.Transition(
-      obs=jax.random.normal(k[0], (size, obs)),
-      action=jax.random.uniform(k[1], (size, act), minval=-1, maxval=1),
-      reward=jax.random.normal(k[2], (size,)),
-      next_obs=jax.random.normal(k[3], (size, obs)),
-      done=(jax.random.uniform(k[4], (size,)) < 0.5).astype(jnp.float32))
+    obs=jax.random.normal(k[0], (size, obs)),
+    action=jax.random.uniform(k[1], (size, act), minval=-1, maxval=1),
+    reward=jax.random.normal(k[2], (size,)),
+    next_obs=jax.random.normal(k[3], (size, obs)),
+    done=(jax.random.uniform(k[4], (size,)) < 0.5).astype(jnp.float32),
+  )
 
 
 # NumPy reference of one network pass (float64), one power step from the stored u.
+
 
 def _np(x):
   return np.asarray(x, np.float64)
@@ -65,8 +67,9 @@ def ref_critics(net, obs, action, hidden, n_critics):
 def ref_sample(mean, log_std, key):
   eps = _np(jax.random.normal(key, mean.shape))
   u = mean + np.exp(log_std) * eps
-  log_prob = np.sum(-0.5 * eps**2 - log_std - 0.5 * math.log(2 * math.pi)
-                    - np.log(1 - np.tanh(u) ** 2), -1)
+  log_prob = np.sum(
+    -0.5 * eps**2 - log_std - 0.5 * math.log(2 * math.pi) - np.log(1 - np.tanh(u) ** 2), -1
+  )
   return np.tanh(u), log_prob
 
 
@@ -75,8 +78,11 @@ def test_update_matches_numpy_reference(name):
   cfg = sj.preset(name, width=5)
   agent = sj.make_agent(cfg, OBS, ACT)
   state = agent.init(jax.random.key(0))
-  state = state.replace(target_critic=jax.tree.map(  # targets unlike the critics
-      lambda x: x * 0.9, state.target_critic))
+  state = state.replace(
+    target_critic=jax.tree.map(  # targets unlike the critics
+      lambda x: x * 0.9, state.target_critic
+    )
+  )
   batch = random_batch(jax.random.key(1), 6)
   new, metrics = jax.jit(agent.update)(state, batch)
 
@@ -85,8 +91,7 @@ def test_update_matches_numpy_reference(name):
   obs, next_obs = _np(batch.obs), _np(batch.next_obs)
   next_action, next_log_prob = ref_sample(*ref_actor(state.actor, next_obs, h), key_next)
   next_q = ref_critics(state.target_critic, next_obs, next_action, h, n)
-  target = _np(batch.reward) + 0.99 * (1 - _np(batch.done)) * (
-      next_q.min(0) - 0.2 * next_log_prob)
+  target = _np(batch.reward) + 0.99 * (1 - _np(batch.done)) * (next_q.min(0) - 0.2 * next_log_prob)
   q = ref_critics(state.critic, obs, _np(batch.action), h, n)
   critic_loss = 0.5 * np.sum(np.mean((q - target) ** 2, -1))
   np.testing.assert_allclose(metrics["q/target"], target.mean(), rtol=1e-4, atol=1e-5)
@@ -96,14 +101,20 @@ def test_update_matches_numpy_reference(name):
   # The actor step is taken against the critics after their own step.
   action, log_prob = ref_sample(*ref_actor(state.actor, obs, h), key_actor)
   q_pi = ref_critics(new.critic, obs, action, h, n)
-  np.testing.assert_allclose(metrics["loss/actor"], np.mean(0.2 * log_prob - q_pi.min(0)),
-                             rtol=1e-4)
+  np.testing.assert_allclose(
+    metrics["loss/actor"], np.mean(0.2 * log_prob - q_pi.min(0)), rtol=1e-4
+  )
   np.testing.assert_allclose(metrics["entropy"], -log_prob.mean(), rtol=1e-4)
 
   # Polyak: θ̄' = τθ' + (1 − τ)θ̄, with θ' the critics after this step.
-  jax.tree.map(lambda t, c, t0: np.testing.assert_allclose(
-      t, 0.005 * _np(c) + 0.995 * _np(t0), rtol=1e-5, atol=1e-7),
-      new.target_critic.params, new.critic.params, state.target_critic.params)
+  jax.tree.map(
+    lambda t, c, t0: np.testing.assert_allclose(
+      t, 0.005 * _np(c) + 0.995 * _np(t0), rtol=1e-5, atol=1e-7
+    ),
+    new.target_critic.params,
+    new.critic.params,
+    state.target_critic.params,
+  )
   assert int(new.steps) == 1
   assert metrics["alpha"] == pytest.approx(0.2)
 
@@ -112,8 +123,11 @@ def test_each_network_takes_one_power_step_per_update():
   cfg = sj.preset("snac", width=6)
   agent = sj.make_agent(cfg, OBS, ACT)
   state = agent.init(jax.random.key(0))
-  state = state.replace(target_critic=state.target_critic.replace(
-      spectral=jax.tree.map(lambda u: -u, state.target_critic.spectral)))
+  state = state.replace(
+    target_critic=state.target_critic.replace(
+      spectral=jax.tree.map(lambda u: -u, state.target_critic.spectral)
+    )
+  )
   new, _ = jax.jit(agent.update)(state, random_batch(jax.random.key(1), 4))
 
   def stepped(u, w):  # one power step from u on raw kernel w
@@ -123,16 +137,19 @@ def test_each_network_takes_one_power_step_per_update():
     return u / np.linalg.norm(u)
 
   u_actor = state.actor.spectral["layer1"]["u"]
-  np.testing.assert_allclose(new.actor.spectral["layer1"]["u"],
-                             stepped(_np(u_actor), _np(state.actor.params["layer1"]["kernel"])),
-                             rtol=1e-4, atol=1e-6)
+  np.testing.assert_allclose(
+    new.actor.spectral["layer1"]["u"],
+    stepped(_np(u_actor), _np(state.actor.params["layer1"]["kernel"])),
+    rtol=1e-4,
+    atol=1e-6,
+  )
   for c in range(2):
-    for net_old, net_new in ((state.critic, new.critic),
-                             (state.target_critic, new.target_critic)):
+    for net_old, net_new in ((state.critic, new.critic), (state.target_critic, new.target_critic)):
       u_old = _np(net_old.spectral["layer1"]["u"][c])
       w_old = _np(net_old.params["layer1"]["kernel"][c])
-      np.testing.assert_allclose(net_new.spectral["layer1"]["u"][c],
-                                 stepped(u_old, w_old), rtol=1e-4, atol=1e-6)
+      np.testing.assert_allclose(
+        net_new.spectral["layer1"]["u"][c], stepped(u_old, w_old), rtol=1e-4, atol=1e-6
+      )
   # act and evaluation leave the vectors alone.
   assert agent.act(new, jnp.zeros(OBS), jax.random.key(2)).shape == (ACT,)
 
@@ -142,18 +159,24 @@ def test_init_keeps_raw_draws_and_first_sigma_is_their_estimate():
   snac, sac = (sj.make_agent(sj.preset(name, width=16), OBS, ACT) for name in ("snac", "sac"))
   state = snac.init(jax.random.key(0))
   # Same key, same draws: sac's parameters are snac's, layer for layer.
-  jax.tree.map(np.testing.assert_array_equal, state.actor.params,
-               sac.init(jax.random.key(0)).actor.params)
-  jax.tree.map(np.testing.assert_array_equal, state.critic.params,
-               sac.init(jax.random.key(0)).critic.params)
+  jax.tree.map(
+    np.testing.assert_array_equal, state.actor.params, sac.init(jax.random.key(0)).actor.params
+  )
+  jax.tree.map(
+    np.testing.assert_array_equal, state.critic.params, sac.init(jax.random.key(0)).critic.params
+  )
   kernel = _np(state.actor.params["layer1"]["kernel"])
   assert np.abs(kernel).max() <= math.sqrt(6 / 32)  # Xavier-uniform bound for 16 x 16
   assert np.linalg.svd(kernel, compute_uv=False)[0] > 1.2  # not normalised
   # The policy at step 0 is W/σ̂ with σ̂ from the stored u (the same function as before).
   obs = np.linspace(-1, 1, 2 * OBS).reshape(2, OBS)
   mean, _ = ref_actor(state.actor, obs, 1)
-  np.testing.assert_allclose(snac.act(state, jnp.asarray(obs), jax.random.key(1),
-                                      deterministic=True), np.tanh(mean), rtol=1e-5, atol=1e-6)
+  np.testing.assert_allclose(
+    snac.act(state, jnp.asarray(obs), jax.random.key(1), deterministic=True),
+    np.tanh(mean),
+    rtol=1e-5,
+    atol=1e-6,
+  )
   # The first logged σ is one power step from the stored u on the raw kernel.
   _, metrics = jax.jit(snac.update)(state, random_batch(jax.random.key(1), 8))
   u = _np(state.actor.spectral["layer1"]["u"])
@@ -175,6 +198,7 @@ def test_sigma_converges_to_largest_singular_value_and_grads_reach_raw_weights()
   def run(state, key):
     def body(state, key):
       return agent.update(state, random_batch(key, 32))
+
     return jax.lax.scan(body, state, jax.random.split(key, 200))
 
   new, metrics = run(state, jax.random.key(1))
@@ -195,15 +219,22 @@ def test_sigma_converges_to_largest_singular_value_and_grads_reach_raw_weights()
 
 def test_metric_names():
   agent = sj.make_agent(sj.preset("snac_2[-1]", width=4), OBS, ACT)
-  _, metrics = jax.jit(agent.update)(agent.init(jax.random.key(0)),
-                                    random_batch(jax.random.key(1), 3))
+  _, metrics = jax.jit(agent.update)(
+    agent.init(jax.random.key(0)), random_batch(jax.random.key(1), 3)
+  )
   expected = {"loss/critic", "loss/actor", "alpha", "q/mean", "q/target", "entropy"}
-  for net, layers in (("actor", ["layer0", "layer1", "layer2", "mean", "log_std"]),
-                      ("critic0", ["layer0", "layer1", "layer2", "layer3"]),
-                      ("critic1", ["layer0", "layer1", "layer2", "layer3"])):
+  for net, layers in (
+    ("actor", ["layer0", "layer1", "layer2", "mean", "log_std"]),
+    ("critic0", ["layer0", "layer1", "layer2", "layer3"]),
+    ("critic1", ["layer0", "layer1", "layer2", "layer3"]),
+  ):
     expected |= {f"grad/{net}/{l}/{s}" for l in layers for s in ("mean", "norm")}
-  expected |= {"sigma/actor/mean", "sigma/actor/log_std", "sigma/critic0/layer3",
-               "sigma/critic1/layer3"}
+  expected |= {
+    "sigma/actor/mean",
+    "sigma/actor/log_std",
+    "sigma/critic0/layer3",
+    "sigma/critic1/layer3",
+  }
   assert set(metrics) == expected
   assert all(v.shape == () for v in metrics.values())
 
@@ -237,8 +268,11 @@ def test_vmapped_seeds_equal_separate_calls_and_differ(name):
     new_one, metrics_one = update(one, jax.tree.map(lambda x: x[i], batches))
     for k in metrics:
       np.testing.assert_allclose(metrics[k][i], metrics_one[k], rtol=1e-5, atol=1e-7)
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a[i], b, rtol=1e-5, atol=1e-7),
-                 new.critic.params, new_one.critic.params)
+    jax.tree.map(
+      lambda a, b: np.testing.assert_allclose(a[i], b, rtol=1e-5, atol=1e-7),
+      new.critic.params,
+      new_one.critic.params,
+    )
 
 
 def test_update_is_deterministic_and_compiles_once():
@@ -277,14 +311,21 @@ def test_learns_one_step_task(name):
   @jax.jit
   def train(key):
     key_init, key_run = jax.random.split(key)
+
     def body(state, key):
       state, metrics = agent.update(state, batch(key))
       return state, metrics["loss/critic"]
+
     return jax.lax.scan(body, agent.init(key_init), jax.random.split(key_run, 5000))
 
   obs = jax.random.normal(jax.random.key(9), (16, OBS))
-  error = lambda state: float(jnp.max(jnp.linalg.norm(
-      agent.act(state, obs, jax.random.key(1), deterministic=True) - target, axis=-1)))
+  error = lambda state: float(
+    jnp.max(
+      jnp.linalg.norm(
+        agent.act(state, obs, jax.random.key(1), deterministic=True) - target, axis=-1
+      )
+    )
+  )
   assert error(agent.init(jax.random.key(0))) > 0.3
   state, critic_loss = train(jax.random.key(0))
   assert error(state) < 0.08, error(state)

@@ -15,8 +15,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def _throughput():
-  spec = importlib.util.spec_from_file_location("throughput", ROOT / "benchmarks" /
-                                                "throughput.py")
+  spec = importlib.util.spec_from_file_location("throughput", ROOT / "benchmarks" / "throughput.py")
   throughput = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(throughput)
   return throughput
@@ -28,13 +27,14 @@ def test_throughput_quick_runs_every_part(tmp_path):
   saved = json.loads((tmp_path / "throughput.json").read_text())
   assert saved["results"].keys() == {"update", "stages", "ours", "brax"}
   assert {(r["algo"], r["runs"], r["metrics"]) for r in saved["results"]["update"]} == {
-      (algo, 2, metrics) for algo in ("sac", "snac") for metrics in (True, False)}
+    (algo, 2, metrics) for algo in ("sac", "snac") for metrics in (True, False)
+  }
   positive = lambda x: isinstance(x, float) and math.isfinite(x) and x > 0
-  assert all(positive(r["us_per_step"]) and r["compile_s"] > 0
-             for r in saved["results"]["update"])
+  assert all(positive(r["us_per_step"]) and r["compile_s"] > 0 for r in saved["results"]["update"])
   assert all(positive(r["us_per_step"]) for r in saved["results"]["stages"])
-  assert [r["fast_solver"] for r in saved["results"]["stages"]
-          if r.get("task") == "inverted_pendulum"] == [True]
+  assert [
+    r["fast_solver"] for r in saved["results"]["stages"] if r.get("task") == "inverted_pendulum"
+  ] == [True]
   (ours,) = saved["results"]["ours"]
   assert ours["agents"] == ["sac", "snac"] and ours["seeds_per_agent"] == 2 and ours["finite"]
   assert positive(ours["steps_per_s_total"])
@@ -48,10 +48,12 @@ def test_throughput_quick_runs_every_part(tmp_path):
 
 
 def test_stage_filter_keeps_only_the_named_rows(tmp_path):
-  _throughput().main(["--quick", "--part", "stages", "--stage", "replay", "--stage", "act",
-                      "--out", str(tmp_path)])
+  _throughput().main(
+    ["--quick", "--part", "stages", "--stage", "replay", "--stage", "act", "--out", str(tmp_path)]
+  )
   rows = json.loads((tmp_path / "stages.json").read_text())["results"]["stages"]
   assert [r["label"].split()[0] for r in rows] == ["replay", "act"]
   with pytest.raises(ValueError, match="matches no stage row"):
-    _throughput().main(["--quick", "--part", "stages", "--stage", "no such stage",
-                        "--out", str(tmp_path)])
+    _throughput().main(
+      ["--quick", "--part", "stages", "--stage", "no such stage", "--out", str(tmp_path)]
+    )

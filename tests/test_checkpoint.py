@@ -11,12 +11,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import TINY, TINY_AGENT, TINY_FLAGS, Recorder
 
-import snac_jax as sj
 from snac_jax.checkpoint import Checkpointer
 from snac_jax.trainer import NonFiniteError, Run, TrainConfig, preflight
-
-from helpers import TINY, TINY_AGENT, TINY_FLAGS, Recorder
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TINY = TINY | dict(checkpoint_every=200)
@@ -49,13 +47,24 @@ def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
   run = Run(AGENT, TrainConfig(**TINY), Recorder(), Checkpointer(tmp_path))
   run.advance(until=200)
   poisoned = run.state.agents[0].actor.params["layer0"]["kernel"].at[1, 0, 0].set(jnp.nan)
-  run.state = run.state.replace(agents=(run.state.agents[0].replace(
-      actor=run.state.agents[0].actor.replace(params={**run.state.agents[0].actor.params,
-                                                  "layer0": {**run.state.agents[0].actor.params[
-                                                      "layer0"], "kernel": poisoned}})),))
+  run.state = run.state.replace(
+    agents=(
+      run.state.agents[0].replace(
+        actor=run.state.agents[0].actor.replace(
+          params={
+            **run.state.agents[0].actor.params,
+            "layer0": {**run.state.agents[0].actor.params["layer0"], "kernel": poisoned},
+          }
+        )
+      ),
+    )
+  )
   like = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), (run.state, run.last))
-  with pytest.raises(NonFiniteError, match=r"seed 4 \(index 1\) became non-finite by step "
-                     r"400: .*params/actor.*last good checkpoint: step 200"):
+  with pytest.raises(
+    NonFiniteError,
+    match=r"seed 4 \(index 1\) became non-finite by step "
+    r"400: .*params/actor.*last good checkpoint: step 200",
+  ):
     run.advance()
   checkpointer = Checkpointer(tmp_path)
   assert checkpointer.latest_step() == 200
@@ -70,10 +79,13 @@ def test_nan_policy_drop_goes_on_without_the_seed():
   run = Run(AGENT, TrainConfig(**TINY | dict(nan_policy="drop")), log)
   run.advance(until=200)
   params = run.state.agents[0].critic.params
-  params = {**params, "layer1": {**params["layer1"],
-                                 "bias": params["layer1"]["bias"].at[0].set(jnp.inf)}}
-  run.state = run.state.replace(agents=(run.state.agents[0].replace(
-      critic=run.state.agents[0].critic.replace(params=params)),))
+  params = {
+    **params,
+    "layer1": {**params["layer1"], "bias": params["layer1"]["bias"].at[0].set(jnp.inf)},
+  }
+  run.state = run.state.replace(
+    agents=(run.state.agents[0].replace(critic=run.state.agents[0].critic.replace(params=params)),)
+  )
   run.advance()
   summary = run.summary()
   assert summary["final_return"][0] is None and summary["final_return"][1] is not None
@@ -100,8 +112,11 @@ def cli(*flags, wait=True):
 def wait_for_checkpoint(run_dir, after, proc, timeout=300):
   start = time.perf_counter()
   while time.perf_counter() - start < timeout:
-    steps = [int(p.name) for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit()] \
-        if (run_dir / "checkpoints").is_dir() else []
+    steps = (
+      [int(p.name) for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit()]
+      if (run_dir / "checkpoints").is_dir()
+      else []
+    )
     if steps and max(steps) > after:
       return max(steps)
     assert proc.poll() is None, proc.stderr.read()
@@ -111,8 +126,17 @@ def wait_for_checkpoint(run_dir, after, proc, timeout=300):
 
 def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path):
   out = tmp_path / "runs"
-  proc = cli(*TINY_FLAGS, "--steps", "8000", "--checkpoint-every", "400", "--out", str(out),
-             "--no-progress", wait=False)
+  proc = cli(
+    *TINY_FLAGS,
+    "--steps",
+    "8000",
+    "--checkpoint-every",
+    "400",
+    "--out",
+    str(out),
+    "--no-progress",
+    wait=False,
+  )
   deadline = time.perf_counter() + 300
   while not out.is_dir() or not any(out.iterdir()):
     assert time.perf_counter() < deadline and proc.poll() is None
@@ -142,12 +166,15 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
   assert json.loads((run_dir / "snac" / "config.json").read_text())["train"]["steps"] == 4000
 
 
-@pytest.mark.parametrize("flags, message", [
+@pytest.mark.parametrize(
+  "flags, message",
+  [
     (["--resume", "/nonexistent/run"], "is not a program directory"),
     (["--checkpoint-every", "-1"], "checkpoint_every must be a non-negative integer"),
     (["--keep", "0"], "keep must be a positive integer"),
     (["--env", "humanoid", "--buffer-size", "100000000000"], "replay buffers need"),
-])
+  ],
+)
 def test_bad_checkpoint_flags(flags, message, tmp_path):
   code, err = cli(*flags, "--out", str(tmp_path))
   assert code == 2 and message in err, err
@@ -157,16 +184,18 @@ def test_bad_checkpoint_flags(flags, message, tmp_path):
 def test_resume_with_conflicting_flags_is_refused(tmp_path):
   run_dir = tmp_path / "run"
   (run_dir / "snac").mkdir(parents=True)
-  config = {"algos": ["snac"], "agents": [AGENT.to_dict()],
-            "train": TrainConfig(**TINY).to_dict()}
+  config = {"algos": ["snac"], "agents": [AGENT.to_dict()], "train": TrainConfig(**TINY).to_dict()}
   (run_dir / "config.json").write_text(json.dumps(config))
-  (run_dir / "snac" / "config.json").write_text(json.dumps(
-      {"algo": "snac", "agent": AGENT.to_dict(), "train": config["train"]}))
+  (run_dir / "snac" / "config.json").write_text(
+    json.dumps({"algo": "snac", "agent": AGENT.to_dict(), "train": config["train"]})
+  )
   before = (run_dir / "config.json").read_text()
-  for flags, message in ((["--seeds", "5"], "--seeds 5 conflicts with the run's 2"),
-                         (["--algo", "sac"], "--algo sac conflicts"),
-                         (["--brax-solver"], "--brax-solver conflicts"),
-                         (["--width", "8"], "--width 8 conflicts")):
+  for flags, message in (
+    (["--seeds", "5"], "--seeds 5 conflicts with the run's 2"),
+    (["--algo", "sac"], "--algo sac conflicts"),
+    (["--brax-solver"], "--brax-solver conflicts"),
+    (["--width", "8"], "--width 8 conflicts"),
+  ):
     code, err = cli("--resume", str(run_dir), *flags)
     assert code == 2 and message in err, err
   assert (run_dir / "config.json").read_text() == before
@@ -188,9 +217,11 @@ def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   assert time.perf_counter() - sent < 10
   assert proc.returncode == 130, err
   program = next(out.iterdir())
-  assert err.strip().splitlines()[-1] == (f"interrupted before training began; --resume "
-                                          f"{program}: it holds no checkpoint, so it starts "
-                                          f"again"), err
+  assert err.strip().splitlines()[-1] == (
+    f"interrupted before training began; --resume "
+    f"{program}: it holds no checkpoint, so it starts "
+    f"again"
+  ), err
   assert "Traceback" not in err
   code, err = cli("--resume", str(program), "--no-progress")
   assert code == 0, err

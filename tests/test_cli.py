@@ -11,21 +11,32 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import run  # noqa: E402
-from snac_jax import cli  # noqa: E402
-
 from helpers import TINY_FLAGS  # noqa: E402
+
+from snac_jax import cli  # noqa: E402
 
 
 def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
   # The snac run is the program of test_trainer's and test_checkpoint's TINY runs, so the
   # session's compilation cache serves it.
-  code = run.main([*TINY_FLAGS, "--algo", "snac,sac", "--steps", "400",
-                   "--checkpoint-every", "200", "--out", str(tmp_path), "--no-progress"])
+  code = run.main(
+    [
+      *TINY_FLAGS,
+      "--algo",
+      "snac,sac",
+      "--steps",
+      "400",
+      "--checkpoint-every",
+      "200",
+      "--out",
+      str(tmp_path),
+      "--no-progress",
+    ]
+  )
   assert code == 0
   (program,) = tmp_path.iterdir()  # one program: inverted_pendulum_<date-time>
   assert program.name.startswith("inverted_pendulum_")
-  assert sorted(p.name for p in program.iterdir()) == ["checkpoints", "config.json", "sac",
-                                                        "snac"]
+  assert sorted(p.name for p in program.iterdir()) == ["checkpoints", "config.json", "sac", "snac"]
   assert sorted(p.name for p in (program / "checkpoints").iterdir()) == ["200", "400"]
   saved = json.loads((program / "config.json").read_text())
   assert saved["algos"] == ["snac", "sac"] and saved["train"]["steps"] == 400
@@ -37,11 +48,23 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
     assert config["agent"]["width"] == 16 and config["agent"]["autotune_alpha"] is False
     lines = [json.loads(l) for l in (d / "metrics.jsonl").read_text().splitlines()]
     assert [(l["step"], l["seed"]) for l in lines if "eval/return" in l] == [
-        (200, 0), (200, 1), (400, 0), (400, 1)]
+      (200, 0),
+      (200, 1),
+      (400, 0),
+      (400, 1),
+    ]
     last = lines[-1]
-    for key in ("eval/return", "eval/return_std", "loss/critic", "loss/actor", "alpha",
-                "grad/actor/layer0/mean", "grad/actor/log_std/norm",
-                "grad/critic0/layer2/norm", "grad/critic1/layer0/mean"):
+    for key in (
+      "eval/return",
+      "eval/return_std",
+      "loss/critic",
+      "loss/actor",
+      "alpha",
+      "grad/actor/layer0/mean",
+      "grad/actor/log_std/norm",
+      "grad/critic0/layer2/norm",
+      "grad/critic1/layer0/mean",
+    ):
       assert key in last, key
     sigmas = {k for k in last if k.startswith("sigma/")}
     if config["algo"] == "sac":
@@ -50,8 +73,14 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
       assert sigmas == {f"sigma/{n}/layer1" for n in ("actor", "critic0", "critic1")}
     summary = json.loads((d / "summary.json").read_text())
     assert len(summary["final_return"]) == 2 and summary["steps"] == 400
-    for key in ("return_mean", "return_std", "wall_clock_s", "compile_s",
-                "env_steps_per_s_per_seed", "env_steps_per_s_total"):
+    for key in (
+      "return_mean",
+      "return_std",
+      "wall_clock_s",
+      "compile_s",
+      "env_steps_per_s_per_seed",
+      "env_steps_per_s_total",
+    ):
       assert summary[key] >= 0, key
     assert summary["final_return"] == [l["eval/return"] for l in lines[-2:]]
     assert len(list((d / "tb").glob("seed*/events.out.tfevents.*"))) == 2
@@ -67,15 +96,16 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
 def test_default_intervals_need_no_rounding():
   from snac_jax.trainer import TrainConfig, schedule
 
-  for num_envs, log_every, eval_every in ((1, 1000, 1000), (16, 2000, 10_000),
-                                          (4, 1000, 10_000)):
+  for num_envs, log_every, eval_every in ((1, 1000, 1000), (16, 2000, 10_000), (4, 1000, 10_000)):
     flags = cli.derived(cli.DEFAULTS | {"num_envs": num_envs})
     assert (flags["log_every"], flags["eval_every"]) == (log_every, eval_every)
     config = TrainConfig(**{k: flags[k] for k in cli.TRAIN_FLAGS})
     assert not schedule(config).notes, num_envs
 
 
-@pytest.mark.parametrize("flags, message", [
+@pytest.mark.parametrize(
+  "flags, message",
+  [
     (["--env", "pong"], "unknown env 'pong'; valid: hopper"),
     (["--seeds", "0"], "seeds must be a positive integer"),
     (["--steps", "-1"], "steps must be a positive integer"),
@@ -83,11 +113,16 @@ def test_default_intervals_need_no_rounding():
     (["--algo", "td9"], "unknown preset 'td9'"),
     (["--algo", "sac,sac"], "--algo must name distinct presets"),
     (["--buffer-size", "16", "--batch-size", "32"], "buffer_size (16) is smaller than batch_size"),
-])
+  ],
+)
 def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):
   start = time.perf_counter()
-  proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "run.py"), *flags,
-                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
+  proc = subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "run.py"), *flags, "--out", str(tmp_path)],
+    capture_output=True,
+    text=True,
+    timeout=60,
+  )
   assert proc.returncode != 0
   errors = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
   assert len(errors) == 1 and message in errors[0], proc.stderr
@@ -97,7 +132,12 @@ def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):
 
 def test_out_naming_a_file_is_one_line(tmp_path):
   (tmp_path / "file").write_text("")
-  proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "run.py"), "--out",
-                         str(tmp_path / "file")], capture_output=True, text=True, timeout=60)
+  proc = subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "run.py"), "--out", str(tmp_path / "file")],
+    capture_output=True,
+    text=True,
+    timeout=60,
+  )
   assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1] == (
-      f"error: --out: {tmp_path / 'file'} is a file, not a directory"), proc.stderr
+    f"error: --out: {tmp_path / 'file'} is a file, not a directory"
+  ), proc.stderr

@@ -15,22 +15,55 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import compare  # noqa: E402
 import run  # noqa: E402
+
 from snac_jax import plots, results  # noqa: E402
 
 TASK = "inverted_pendulum"
-FIGURES = ["returns.png", f"gradients_mean_{TASK}.png", f"gradients_norm_{TASK}.png",
-           f"sigma_{TASK}.png"]
+FIGURES = [
+  "returns.png",
+  f"gradients_mean_{TASK}.png",
+  f"gradients_norm_{TASK}.png",
+  f"sigma_{TASK}.png",
+]
 
 
 @pytest.fixture(scope="module")
 def program(tmp_path_factory):
   """A tiny program of sac and snac, 2 seeds, evaluations at steps 200 and 400."""
   out = tmp_path_factory.mktemp("runs")
-  code = run.main(["--env", TASK, "--algo", "sac,snac", "--seeds", "2", "--num-envs", "2",
-                   "--batch-size", "32", "--buffer-size", "1000", "--warmup", "100",
-                   "--eval-every", "200", "--log-every", "200", "--eval-episodes", "2",
-                   "--episode-length", "50", "--width", "16", "--steps", "400",
-                   "--no-progress", "--out", str(out)])
+  code = run.main(
+    [
+      "--env",
+      TASK,
+      "--algo",
+      "sac,snac",
+      "--seeds",
+      "2",
+      "--num-envs",
+      "2",
+      "--batch-size",
+      "32",
+      "--buffer-size",
+      "1000",
+      "--warmup",
+      "100",
+      "--eval-every",
+      "200",
+      "--log-every",
+      "200",
+      "--eval-episodes",
+      "2",
+      "--episode-length",
+      "50",
+      "--width",
+      "16",
+      "--steps",
+      "400",
+      "--no-progress",
+      "--out",
+      str(out),
+    ]
+  )
   assert code == 0
   (path,) = out.iterdir()
   return path
@@ -44,16 +77,24 @@ def finite_or_none(x: float):
   return x if math.isfinite(x) else None
 
 
-def copy_run(src: pathlib.Path, dst: pathlib.Path, env: str | None = None, shift: int = 0,
-             drop: tuple[int, int] | None = None) -> pathlib.Path:
+def copy_run(
+  src: pathlib.Path,
+  dst: pathlib.Path,
+  env: str | None = None,
+  shift: int = 0,
+  drop: tuple[int, int] | None = None,
+) -> pathlib.Path:
   """A copy of run directory `src`: of another task, with its steps shifted, or with seed
   drop[0] dropped (no lines) from step drop[1] on."""
   shutil.copytree(src, dst, ignore=shutil.ignore_patterns("tb"))
   config = json.loads((dst / "config.json").read_text())
   config["train"]["env"] = env or config["train"]["env"]
   (dst / "config.json").write_text(json.dumps(config))
-  lines = [l | {"step": l["step"] + shift} for l in metric_lines(src)
-           if drop is None or (l["seed"], l["step"] >= drop[1]) != (drop[0], True)]
+  lines = [
+    l | {"step": l["step"] + shift}
+    for l in metric_lines(src)
+    if drop is None or (l["seed"], l["step"] >= drop[1]) != (drop[0], True)
+  ]
   (dst / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines))
   return dst
 
@@ -62,14 +103,22 @@ def test_compare_writes_every_output(program, tmp_path):
   out = tmp_path / "cmp"
   assert compare.main([str(program), "--out", str(out)]) == 0
   assert sorted(p.name for p in out.iterdir()) == sorted(
-      ["comparison.json", "table.md", "curves.json", *FIGURES])
+    ["comparison.json", "table.md", "curves.json", *FIGURES]
+  )
   for name in FIGURES:
     data = (out / name).read_bytes()
     assert data.startswith(b"\x89PNG") and len(data) < 400_000, name
 
   lines = {a: metric_lines(program / a) for a in ("sac", "snac")}
-  evals = {a: np.array([[l["eval/return"] for l in lines[a] if l["seed"] == s and
-                         "eval/return" in l] for s in (0, 1)]) for a in lines}  # (seed, step)
+  evals = {
+    a: np.array(
+      [
+        [l["eval/return"] for l in lines[a] if l["seed"] == s and "eval/return" in l]
+        for s in (0, 1)
+      ]
+    )
+    for a in lines
+  }  # (seed, step)
   c = json.loads((out / "comparison.json").read_text())
   assert c["samples"]["selection"] == "per_seed" and c["samples"]["final_window"] == 1
   t = c["tasks"][TASK]
@@ -97,8 +146,9 @@ def test_compare_writes_every_output(program, tmp_path):
   # One panel per layer that the metrics hold, in the figure and in comparison.json.
   last = lines["snac"][-1]
   for stat in ("mean", "norm"):
-    layers = {tuple(k.split("/")[1:3]) for k in last if k.startswith("grad/")
-              and k.endswith(f"/{stat}")}
+    layers = {
+      tuple(k.split("/")[1:3]) for k in last if k.startswith("grad/") and k.endswith(f"/{stat}")
+    }
     panels = c["figures"][f"gradients_{stat}_{TASK}.png"]
     assert len(panels) == len(layers) == 10
     assert {tuple(p.split()[:2]) for p in panels} == layers
@@ -107,11 +157,14 @@ def test_compare_writes_every_output(program, tmp_path):
   assert len(c["figures"][f"sigma_{TASK}.png"]) == 3 and c["figures"]["returns.png"] == [TASK]
 
   table = (out / "table.md").read_text().splitlines()
-  assert table[0] == ("| task | sac | snac | Welch t (snac vs sac) | p-value | "
-                      "Wilcoxon (snac vs sac) | p-value |")
+  assert table[0] == (
+    "| task | sac | snac | Welch t (snac vs sac) | p-value | Wilcoxon (snac vs sac) | p-value |"
+  )
   row = table[2].split(" | ")
-  assert row[0] == f"| {TASK}" and row[1] == f"{evals['sac'][:, -1].mean():.1f} ± " \
-                                             f"{evals['sac'][:, -1].std():.1f}"
+  assert (
+    row[0] == f"| {TASK}"
+    and row[1] == f"{evals['sac'][:, -1].mean():.1f} ± {evals['sac'][:, -1].std():.1f}"
+  )
   text = "\n".join(table)
   assert "Welch: " in text and "Wilcoxon: " in text and "paired by step" in text
 
@@ -123,15 +176,28 @@ def test_compare_writes_every_output(program, tmp_path):
 
 def test_compare_pooled_window_and_reference(program, tmp_path):
   out = tmp_path / "cmp"
-  code = compare.main([str(program / "sac"), str(program / "snac"), "--out", str(out),
-                       "--final-window", "2", "--samples", "pooled", "--reference", "snac"])
+  code = compare.main(
+    [
+      str(program / "sac"),
+      str(program / "snac"),
+      "--out",
+      str(out),
+      "--final-window",
+      "2",
+      "--samples",
+      "pooled",
+      "--reference",
+      "snac",
+    ]
+  )
   assert code == 0
   c = json.loads((out / "comparison.json").read_text())
   assert c["samples"]["selection"] == "pooled" and c["samples"]["final_window"] == 2
   t = c["tasks"][TASK]
   assert t["reference"] == "snac" and list(t["comparisons"]) == ["sac vs snac"]
-  sac = [[l["eval/return"] for l in metric_lines(program / "sac") if l["seed"] == s]
-         for s in (0, 1)]
+  sac = [
+    [l["eval/return"] for l in metric_lines(program / "sac") if l["seed"] == s] for s in (0, 1)
+  ]
   assert t["algorithms"]["sac"]["returns"] == sac and t["algorithms"]["sac"]["n"] == 4
   assert t["algorithms"]["sac"]["std"] == pytest.approx(np.std(sac))
   pair = t["comparisons"]["sac vs snac"]
@@ -164,8 +230,9 @@ def test_a_dropped_seed_leaves_the_paired_tests_out(program, tmp_path):
   assert t["algorithms"]["snac"]["seeds"] == [0] and t["algorithms"]["snac"]["dropped_seeds"] == [1]
   assert t["algorithms"]["snac"]["iqm"]["ci"] is None
   pair = t["comparisons"]["snac vs sac"]
-  assert pair["paired"] == {"skipped": "paired tests need the same seeds: snac has [0], sac has "
-                                       "[0, 1]"}
+  assert pair["paired"] == {
+    "skipped": "paired tests need the same seeds: snac has [0], sac has [0, 1]"
+  }
   assert pair["welch"]["samples"]["runs"][0]["n"] == 1
   assert "paired tests not run" in (out / "table.md").read_text()
 
@@ -173,23 +240,41 @@ def test_a_dropped_seed_leaves_the_paired_tests_out(program, tmp_path):
 def test_layer_figures_have_one_panel_per_logged_layer():
   # One critic with two hidden layers (critic0 layer0..layer3) and an actor whose heads are
   # normalised: 4 + 5 gradient panels, 2 sigma panels.
-  names = [f"grad/critic0/layer{i}/norm" for i in range(4)] + \
-      [f"grad/actor/{l}/norm" for l in ("layer0", "layer1", "layer2", "mean", "log_std")]
+  names = [f"grad/critic0/layer{i}/norm" for i in range(4)] + [
+    f"grad/actor/{l}/norm" for l in ("layer0", "layer1", "layer2", "mean", "log_std")
+  ]
   steps = np.array([1000, 2000, 3000])
   metrics = {n: np.arange(6.0).reshape(2, 3) for n in names}
   metrics |= {"sigma/actor/mean": np.ones((2, 3)), "sigma/actor/log_std": np.ones((2, 3))}
   metrics["grad/critic0/layer0/norm"][:, 0] = np.nan  # before learning: drawn from step 2000
-  r = results.RunData(path=pathlib.Path("/r"), algo="snac_one", env="ant", config={},
-                      seeds=np.array([0, 1]), eval_steps=steps, eval_return=np.ones((2, 3)),
-                      log_steps=steps, metrics=metrics)
+  r = results.RunData(
+    path=pathlib.Path("/r"),
+    algo="snac_one",
+    env="ant",
+    config={},
+    seeds=np.array([0, 1]),
+    eval_steps=steps,
+    eval_return=np.ones((2, 3)),
+    log_steps=steps,
+    metrics=metrics,
+  )
   fig = plots.gradient_dynamics([r], "norm")
   assert [ax.get_title() for ax in fig.axes] == [
-      "critic0 layer0 (input)", "critic0 layer1 (hidden)", "critic0 layer2 (hidden)",
-      "critic0 layer3 (output)", "actor layer0 (input)", "actor layer1 (hidden)",
-      "actor layer2 (hidden)", "actor mean (mean head)", "actor log_std (log_std head)"]
+    "critic0 layer0 (input)",
+    "critic0 layer1 (hidden)",
+    "critic0 layer2 (hidden)",
+    "critic0 layer3 (output)",
+    "actor layer0 (input)",
+    "actor layer1 (hidden)",
+    "actor layer2 (hidden)",
+    "actor mean (mean head)",
+    "actor log_std (log_std head)",
+  ]
   assert fig.axes[0].lines[0].get_xdata().tolist() == [2000, 3000]
   assert [ax.get_title() for ax in plots.sigma_curves([r]).axes] == [
-      "actor mean (mean head)", "actor log_std (log_std head)"]
+    "actor mean (mean head)",
+    "actor log_std (log_std head)",
+  ]
   with pytest.raises(ValueError, match="no grad/.../mean metrics"):
     plots.gradient_dynamics([r], "mean")
 

@@ -7,14 +7,14 @@ import pytest
 import snac_jax as sj
 
 TABLE = {  # DESIGN.md: name -> (hidden_layers, sn_layers, n_critics)
-    "sac": (1, (), 2),
-    "snac": (1, (-2,), 2),
-    "snac_2[-1]": (2, (-1,), 2),
-    "snac_2[-2]": (2, (-2,), 2),
-    "snac_2[-3]": (2, (-3,), 2),
-    "snac_2[-3,-2]": (2, (-3, -2), 2),
-    "snac_4": (4, (-5, -4, -3, -2), 2),
-    "snac_one": (1, (-2,), 1),
+  "sac": (1, (), 2),
+  "snac": (1, (-2,), 2),
+  "snac_2[-1]": (2, (-1,), 2),
+  "snac_2[-2]": (2, (-2,), 2),
+  "snac_2[-3]": (2, (-3,), 2),
+  "snac_2[-3,-2]": (2, (-3, -2), 2),
+  "snac_4": (4, (-5, -4, -3, -2), 2),
+  "snac_one": (1, (-2,), 1),
 }
 
 
@@ -25,7 +25,12 @@ def test_presets_match_design_table():
     assert (cfg.hidden_layers, cfg.sn_layers, cfg.n_critics) == (hidden, sn, critics), name
     assert cfg.algo == "sac" and cfg.width == 256 and not cfg.autotune_alpha
     assert (cfg.actor_lr, cfg.critic_lr, cfg.gamma, cfg.tau, cfg.init_alpha) == (
-        3e-4, 3e-4, 0.99, 0.005, 0.2)
+      3e-4,
+      3e-4,
+      0.99,
+      0.005,
+      0.2,
+    )
 
 
 def test_grammar_beyond_the_table():
@@ -46,7 +51,9 @@ def test_config_round_trips_through_dict():
   assert sj.AgentConfig.from_dict(cfg.to_dict()) == cfg
 
 
-@pytest.mark.parametrize("build, message", [
+@pytest.mark.parametrize(
+  "build, message",
+  [
     (lambda: sj.preset("snac_x"), "unknown preset 'snac_x'; valid: sac, snac, snac_one"),
     (lambda: sj.preset("__import__('os')"), "unknown preset"),
     (lambda: sj.preset("sac[-2]"), "unknown preset"),
@@ -65,7 +72,8 @@ def test_config_round_trips_through_dict():
     (lambda: sj.make_agent(sj.AgentConfig(sn_layers=(-4,)), 3, 1), "outside the network"),
     (lambda: sj.make_agent(sj.preset("sac"), 0, 1), "obs_size must be a positive integer"),
     (lambda: sj.make_agent(sj.preset("sac"), 3, -1), "action_size must be a positive"),
-])
+  ],
+)
 def test_bad_config_is_a_one_line_value_error(build, message):
   with pytest.raises(ValueError) as info:
     build()

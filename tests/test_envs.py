@@ -2,11 +2,11 @@
 
 import types
 
-from brax import envs as brax_envs
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax import envs as brax_envs
 
 from snac_jax import envs
 
@@ -61,9 +61,7 @@ def pendulum():
   env = envs.make_env("inverted_pendulum", episode_length=LIMIT)
   reset, step, traces = _batched(env)
   keys = jax.random.split(jax.random.key(0), NUM_ENVS)
-  return types.SimpleNamespace(
-      env=env, reset=reset, step=step, traces=traces, keys=keys
-  )
+  return types.SimpleNamespace(env=env, reset=reset, step=step, traces=traces, keys=keys)
 
 
 def _is_reset_obs(obs):
@@ -100,9 +98,7 @@ def test_vmap_keys_give_different_reset_obs(pendulum):
 
 
 def test_truncation_keeps_true_final_obs(pendulum):
-  no_reset = envs.make_env(
-      "inverted_pendulum", episode_length=LIMIT, auto_reset=False
-  )
+  no_reset = envs.make_env("inverted_pendulum", episode_length=LIMIT, auto_reset=False)
   reset_ref, step_ref, ref_traces = _batched(no_reset)
   state, ref = pendulum.reset(pendulum.keys), reset_ref(pendulum.keys)
   first_obs = state.obs
@@ -272,7 +268,6 @@ def test_physics_is_traced_once_for_every_wrapper_and_batch_shape():
   traced = []
 
   class Counting(_CounterEnv):
-
     def step(self, state, action):
       traced.append(None)
       return super().step(state, action)
@@ -288,8 +283,10 @@ def test_physics_is_traced_once_for_every_wrapper_and_batch_shape():
   assert len(traced) == 1
   # make_env builds one brax env per task, so the trainer's and the evaluation's
   # environments share that trace too.
-  assert envs.make_env("inverted_pendulum").env is envs.make_env(
-      "inverted_pendulum", episode_length=7, auto_reset=False).env
+  assert (
+    envs.make_env("inverted_pendulum").env
+    is envs.make_env("inverted_pendulum", episode_length=7, auto_reset=False).env
+  )
 
 
 def test_import_and_make_env_print_nothing_but_other_warnings_stay_visible():
@@ -297,11 +294,12 @@ def test_import_and_make_env_print_nothing_but_other_warnings_stay_visible():
   import subprocess
   import sys
 
-  code = ("import warnings; import snac_jax.envs as e; e.make_env('inverted_pendulum'); "
-          "warnings.warn_explicit('another warning', UserWarning, 'mjcf.py', 1, "
-          "module='brax.io.mjcf')")
-  proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                        timeout=120)
+  code = (
+    "import warnings; import snac_jax.envs as e; e.make_env('inverted_pendulum'); "
+    "warnings.warn_explicit('another warning', UserWarning, 'mjcf.py', 1, "
+    "module='brax.io.mjcf')"
+  )
+  proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
   assert proc.returncode == 0, proc.stderr
   assert proc.stdout == ""
   assert "warp" not in proc.stderr and "not actively being maintained" not in proc.stderr

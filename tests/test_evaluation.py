@@ -28,15 +28,17 @@ def reference(env, policy, key, episodes):
 def test_evaluate_equals_step_by_step_rollouts(gain):
   env = envs.make_env("inverted_pendulum", episode_length=60, auto_reset=False)
   # A linear policy per run: run r uses gain * (r + 1) on the observation's sum.
-  policy = lambda gains, obs: jnp.clip(gains[:, None, None] * jnp.sum(obs, -1, keepdims=True),
-                                       -1, 1)
+  policy = lambda gains, obs: jnp.clip(
+    gains[:, None, None] * jnp.sum(obs, -1, keepdims=True), -1, 1
+  )
   gains = jnp.asarray([gain, 2 * gain])
   evaluate = jax.jit(make_evaluate(env, policy, episodes=3))
   keys = jax.random.split(jax.random.key(0), 2)
   out = evaluate(gains, keys)
   for r in range(2):
-    ret, length = reference(env, lambda o: policy(gains[r:r + 1], o[None, None])[0, 0],
-                            keys[r], 3)
+    ret, length = reference(
+      env, lambda o: policy(gains[r : r + 1], o[None, None])[0, 0], keys[r], 3
+    )
     np.testing.assert_allclose(out["eval/return"][r], ret.mean(), rtol=1e-5)
     np.testing.assert_allclose(out["eval/return_std"][r], ret.std(), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(out["eval/length"][r], length.mean())

@@ -21,8 +21,9 @@ def test_soft_target_twin_min_entropy_and_done_masking():
 
 
 def test_soft_target_single_critic_uses_its_own_value():
-  y = losses.soft_target(jnp.array([0.0]), jnp.array([0.0]), jnp.array([[2.0]]),
-                         jnp.array([1.0]), alpha=0.5, gamma=1.0)
+  y = losses.soft_target(
+    jnp.array([0.0]), jnp.array([0.0]), jnp.array([[2.0]]), jnp.array([1.0]), alpha=0.5, gamma=1.0
+  )
   np.testing.assert_allclose(y, [1.5])
 
 

@@ -11,15 +11,39 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import paper  # noqa: E402
+
 from snac_jax import cli, studies  # noqa: E402
 from snac_jax.presets import preset  # noqa: E402
 
 # The settings of helpers.TINY, so the session's compilation cache serves the programs
 # that other tests compile too.
-TINY = ["--tasks", "inverted_pendulum", "--steps", "400", "--seeds", "2", "--width", "16",
-        "--num-envs", "2", "--batch-size", "32", "--buffer-size", "1000", "--warmup", "100",
-        "--eval-every", "200", "--log-every", "200", "--eval-episodes", "2",
-        "--episode-length", "50", "--no-progress"]
+TINY = [
+  "--tasks",
+  "inverted_pendulum",
+  "--steps",
+  "400",
+  "--seeds",
+  "2",
+  "--width",
+  "16",
+  "--num-envs",
+  "2",
+  "--batch-size",
+  "32",
+  "--buffer-size",
+  "1000",
+  "--warmup",
+  "100",
+  "--eval-every",
+  "200",
+  "--log-every",
+  "200",
+  "--eval-episodes",
+  "2",
+  "--episode-length",
+  "50",
+  "--no-progress",
+]
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +58,7 @@ def trained(tmp_path_factory):
       assert paper.main([study, *TINY, "--out", str(out)]) == 0
       (dirs[study],) = out.iterdir()
     return dirs[study]
+
   return get
 
 
@@ -51,22 +76,45 @@ def compare_calls(monkeypatch):
 
 # The paper's studies: algorithms (in its tables' order) and tasks.
 PAPER_STUDIES = {
-    "table1": (["snac", "sac"], ["hopper", "walker2d", "halfcheetah", "ant", "humanoid"]),
-    "table2": (["sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]"],
-               ["humanoid", "walker2d"]),
-    "table3": (["sac", "snac", "snac_one"], ["walker2d", "humanoid"]),
-    "depth": (["sac", "snac", "snac_2[-3,-2]", "snac_4"], ["humanoid"]),
+  "table1": (["snac", "sac"], ["hopper", "walker2d", "halfcheetah", "ant", "humanoid"]),
+  "table2": (
+    ["sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]"],
+    ["humanoid", "walker2d"],
+  ),
+  "table3": (["sac", "snac", "snac_one"], ["walker2d", "humanoid"]),
+  "depth": (["sac", "snac", "snac_2[-3,-2]", "snac_4"], ["humanoid"]),
 }
 
 
 def test_the_studies_and_defaults_are_the_papers():
   assert {name: (list(s.algos), list(s.tasks)) for name, s in studies.STUDIES.items()} == (
-      PAPER_STUDIES)
+    PAPER_STUDIES
+  )
   defaults = studies.settings({})
-  assert {k: defaults[k] for k in ("steps", "seeds", "num_envs", "eval_every", "log_every",
-                                   "eval_episodes", "utd", "batch_size", "width")} == dict(
-      steps=3_000_000, seeds=5, num_envs=1, eval_every=1000, log_every=1000, eval_episodes=10,
-      utd=1, batch_size=256, width=256)
+  assert {
+    k: defaults[k]
+    for k in (
+      "steps",
+      "seeds",
+      "num_envs",
+      "eval_every",
+      "log_every",
+      "eval_episodes",
+      "utd",
+      "batch_size",
+      "width",
+    )
+  } == dict(
+    steps=3_000_000,
+    seeds=5,
+    num_envs=1,
+    eval_every=1000,
+    log_every=1000,
+    eval_episodes=10,
+    utd=1,
+    batch_size=256,
+    width=256,
+  )
 
 
 @pytest.mark.parametrize("study", list(PAPER_STUDIES))
@@ -89,13 +137,18 @@ def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
     assert config["train"]["env"] == "inverted_pendulum" and config["train"]["seeds"] == 2
     lines = [json.loads(l) for l in (program / algo / "metrics.jsonl").read_text().splitlines()]
     assert [(l["step"], l["seed"]) for l in lines if "eval/return" in l] == [
-        (200, 0), (200, 1), (400, 0), (400, 1)]
+      (200, 0),
+      (200, 1),
+      (400, 0),
+      (400, 1),
+    ]
     assert {l["step"] for l in lines if "loss/critic" in l} == {200, 400}
   assert (directory / "comparison" / "table.md").is_file()
 
 
-def test_resume_of_a_finished_study_only_compares_again(trained, compare_calls, monkeypatch,
-                                                        capsys):
+def test_resume_of_a_finished_study_only_compares_again(
+  trained, compare_calls, monkeypatch, capsys
+):
   directory = trained("table1")
   program = directory / "inverted_pendulum"
   metrics = {a: (program / a / "metrics.jsonl").read_text() for a in ("sac", "snac")}
@@ -114,8 +167,9 @@ def metrics_steps(run_dir):
   return [l["step"] for l in lines if "eval/return" in l]
 
 
-def test_resume_continues_a_started_program_to_more_steps(trained, compare_calls,
-                                                          monkeypatch, tmp_path):
+def test_resume_continues_a_started_program_to_more_steps(
+  trained, compare_calls, monkeypatch, tmp_path
+):
   # How a program continues from its checkpoint is cli's (tested there); here, that it does.
   directory = shutil.copytree(trained("table1"), tmp_path / "study")
   continued = []
@@ -140,16 +194,21 @@ def test_resume_starts_the_tasks_not_started(compare_calls, monkeypatch, tmp_pat
   assert len(compare_calls) == 1
 
 
-@pytest.mark.parametrize("flags, message", [
-    (["--seeds", "3"], "--seeds 3 conflicts with the study's 2; a resumed study may change "
-     "only --steps, --checkpoint-every, --keep, --nan-policy"),
+@pytest.mark.parametrize(
+  "flags, message",
+  [
+    (
+      ["--seeds", "3"],
+      "--seeds 3 conflicts with the study's 2; a resumed study may change "
+      "only --steps, --checkpoint-every, --keep, --nan-policy",
+    ),
     (["--width", "32"], "--width 32 conflicts with the study's 16"),
     (["--tasks", "hopper"], "--tasks hopper conflicts with the study's inverted_pendulum"),
     (["table3"], "study table3 conflicts with"),
     (["--out", "elsewhere"], "--out cannot be combined with --resume"),
-])
-def test_resume_with_a_conflicting_flag_is_refused(flags, message, trained, monkeypatch,
-                                                   capsys):
+  ],
+)
+def test_resume_with_a_conflicting_flag_is_refused(flags, message, trained, monkeypatch, capsys):
   directory = trained("table1")
   before = (directory / "study.json").read_text()
   monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("trained"))
@@ -159,29 +218,44 @@ def test_resume_with_a_conflicting_flag_is_refused(flags, message, trained, monk
   assert (directory / "study.json").read_text() == before
 
 
-def test_training_failure_stops_the_study_and_says_how_to_resume(tmp_path, compare_calls,
-                                                                 monkeypatch, capsys):
+def test_training_failure_stops_the_study_and_says_how_to_resume(
+  tmp_path, compare_calls, monkeypatch, capsys
+):
   started = []
   monkeypatch.setattr(cli, "train_program", lambda p, progress: started.append(p) or 3)
-  code = paper.main(["table1", *TINY, "--tasks", "inverted_pendulum,inverted_double_pendulum",
-                     "--out", str(tmp_path)])
+  code = paper.main(
+    [
+      "table1",
+      *TINY,
+      "--tasks",
+      "inverted_pendulum,inverted_double_pendulum",
+      "--out",
+      str(tmp_path),
+    ]
+  )
   assert code == 3 and len(started) == 1 and not compare_calls
   (directory,) = tmp_path.iterdir()
   assert contents(directory) == ["study.json"]
-  assert (f"table1 stopped at inverted_pendulum (exit status 3); continue the study with "
-          f"python experiments/paper.py --resume {directory}") in capsys.readouterr().err
+  assert (
+    f"table1 stopped at inverted_pendulum (exit status 3); continue the study with "
+    f"python experiments/paper.py --resume {directory}"
+  ) in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("flags, message", [
+@pytest.mark.parametrize(
+  "flags, message",
+  [
     (["table9"], "unknown study 'table9'; valid: table1, table2, table3, depth"),
     ([], "name a study (table1, table2, table3, depth) or --resume STUDY_DIR"),
     (["table1", "--tasks", "inverted_pendulum,pong"], "unknown task 'pong'; valid: hopper"),
     (["table1", "--seeds", "0"], "seeds must be a positive integer, got 0"),
-    (["table2", "--tasks", "inverted_pendulum", "--buffer-size", "16"],
-     "inverted_pendulum: buffer_size (16) is smaller than batch_size (256)"),
-])
-def test_bad_input_is_one_line_and_creates_nothing(flags, message, tmp_path, monkeypatch,
-                                                    capsys):
+    (
+      ["table2", "--tasks", "inverted_pendulum", "--buffer-size", "16"],
+      "inverted_pendulum: buffer_size (16) is smaller than batch_size (256)",
+    ),
+  ],
+)
+def test_bad_input_is_one_line_and_creates_nothing(flags, message, tmp_path, monkeypatch, capsys):
   monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("trained"))
   assert paper.main([*flags, "--out", str(tmp_path / "out")]) == 2
   (error,) = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
@@ -192,13 +266,18 @@ def test_bad_input_is_one_line_and_creates_nothing(flags, message, tmp_path, mon
 def test_resume_of_a_directory_that_is_not_a_study(tmp_path, capsys):
   assert paper.main(["--resume", str(tmp_path)]) == 2
   assert capsys.readouterr().err.strip() == (
-      f"error: {tmp_path} is not a study directory (no study.json)")
+    f"error: {tmp_path} is not a study directory (no study.json)"
+  )
   assert not any(tmp_path.iterdir())
 
 
 def test_the_command_line_script_reports_a_bad_study(tmp_path):
-  proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "paper.py"), "tabel1",
-                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
+  proc = subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "paper.py"), "tabel1", "--out", str(tmp_path)],
+    capture_output=True,
+    text=True,
+    timeout=60,
+  )
   assert proc.returncode == 2
   errors = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
   assert errors == ["error: unknown study 'tabel1'; valid: table1, table2, table3, depth"]

@@ -15,11 +15,11 @@ def _items(values):
   """Transitions whose every field encodes the float id in `values`."""
   v = jnp.asarray(values, jnp.float32)
   return Transition(
-      obs=jnp.stack([v] * OBS, axis=-1),
-      action=jnp.stack([-v] * ACT, axis=-1),
-      reward=v + 0.5,
-      next_obs=jnp.stack([v + 100.0] * OBS, axis=-1),
-      done=v % 2,
+    obs=jnp.stack([v] * OBS, axis=-1),
+    action=jnp.stack([-v] * ACT, axis=-1),
+    reward=v + 0.5,
+    next_obs=jnp.stack([v + 100.0] * OBS, axis=-1),
+    done=v % 2,
   )
 
 
@@ -111,9 +111,7 @@ def test_vmap_over_two_buffers():
   init = jax.vmap(lambda _: replay.init(4, OBS, ACT))
   state = init(jnp.arange(2))
   assert state.data.obs.shape == (2, 4, OBS) and state.capacity == 4
-  batches = jax.tree.map(
-      lambda a, b: jnp.stack([a, b]), _items([1, 2, 3]), _items([11, 12, 13])
-  )
+  batches = jax.tree.map(lambda a, b: jnp.stack([a, b]), _items([1, 2, 3]), _items([11, 12, 13]))
   add = jax.jit(jax.vmap(replay.add))
   state = add(add(state, batches), batches)  # 6 items each into 4 slots
   np.testing.assert_array_equal(state.size, [4, 4])

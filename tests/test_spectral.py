@@ -5,11 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_agent import ACT, OBS, random_batch
 
 import snac_jax as sj
 from snac_jax.spectral import Linear
-
-from test_agent import ACT, OBS, random_batch
 
 
 @pytest.mark.parametrize("steps", [1, 3])
@@ -24,20 +23,28 @@ def test_linear_equals_flax_spectral_norm(steps):
     @nn.compact
     def __call__(self, x):
       return nn.SpectralNorm(nn.Dense(5, name="dense"), n_steps=steps, name="sn")(
-          x, update_stats=True)
+        x, update_stats=True
+      )
 
   def flax_apply(kernel):
-    out, new = Flax().apply({"params": {"dense": {"kernel": kernel, "bias": bias}},
-                             "batch_stats": {"sn": {"dense/kernel/u": u,
-                                                    "dense/kernel/sigma": jnp.ones(())}}},
-                            x, mutable=["batch_stats"])
+    out, new = Flax().apply(
+      {
+        "params": {"dense": {"kernel": kernel, "bias": bias}},
+        "batch_stats": {"sn": {"dense/kernel/u": u, "dense/kernel/sigma": jnp.ones(())}},
+      },
+      x,
+      mutable=["batch_stats"],
+    )
     return jnp.sum(jnp.sin(out)), (out, new["batch_stats"]["sn"])
 
   def ours_apply(kernel):
     out, new = Linear(5, may_normalise=True, power_steps=steps).apply(
-        {"params": {"kernel": kernel, "bias": bias},
-         "batch_stats": {"u": u, "sigma": jnp.ones(())}},
-        x, jnp.asarray(True), update_stats=True, mutable=["batch_stats"])
+      {"params": {"kernel": kernel, "bias": bias}, "batch_stats": {"u": u, "sigma": jnp.ones(())}},
+      x,
+      jnp.asarray(True),
+      update_stats=True,
+      mutable=["batch_stats"],
+    )
     return jnp.sum(jnp.sin(out)), (out, new["batch_stats"])
 
   (_, (out_f, stats_f)), grad_f = jax.value_and_grad(flax_apply, has_aux=True)(kernel)
@@ -51,8 +58,9 @@ def test_linear_equals_flax_spectral_norm(steps):
 
 def test_not_normalised_is_a_plain_dense_layer():
   layer = Linear(3, may_normalise=True)
-  variables = layer.init(jax.random.key(0), jnp.ones((2, 4)), jnp.asarray(False),
-                         update_stats=False)
+  variables = layer.init(
+    jax.random.key(0), jnp.ones((2, 4)), jnp.asarray(False), update_stats=False
+  )
   x = jax.random.normal(jax.random.key(1), (2, 4))
   out = layer.apply(variables, x, jnp.asarray(False), update_stats=False)
   p = variables["params"]
@@ -69,14 +77,21 @@ def test_sac_and_snac_as_one_agent_equal_each_alone():
   for member, cfg in enumerate((sac, snac)):
     alone = sj.make_agent(cfg, OBS, ACT)
     state = alone.init(keys[member])
-    jax.tree.map(np.testing.assert_array_equal, state.actor.params,
-                 jax.tree.map(lambda x: x[member], states.actor.params))
+    jax.tree.map(
+      np.testing.assert_array_equal,
+      state.actor.params,
+      jax.tree.map(lambda x: x[member], states.actor.params),
+    )
     new_alone, metrics_alone = jax.jit(alone.update)(
-        state, jax.tree.map(lambda x: x[member], batches))
+      state, jax.tree.map(lambda x: x[member], batches)
+    )
     for k, v in metrics_alone.items():
       np.testing.assert_allclose(metrics[k][member], v, rtol=1e-5, atol=1e-6, err_msg=k)
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a[member], b, rtol=1e-5, atol=1e-6),
-                 new.critic.params, new_alone.critic.params)
+    jax.tree.map(
+      lambda a, b: np.testing.assert_allclose(a[member], b, rtol=1e-5, atol=1e-6),
+      new.critic.params,
+      new_alone.critic.params,
+    )
   assert set(metrics) - set(metrics_alone) == set()  # sigma of layer1 for both members
   assert not bool(states.actor.normalised[0].any()) and bool(states.actor.normalised[1, 1])
 

@@ -16,32 +16,37 @@ def make_run(returns, steps=None, seeds=None, algo="sac", env="hopper") -> resul
   returns = np.asarray(returns, dtype=float)
   steps = np.arange(1, returns.shape[1] + 1) * 1000 if steps is None else np.asarray(steps)
   seeds = np.arange(returns.shape[0]) if seeds is None else np.asarray(seeds)
-  return results.RunData(path=pathlib.Path(f"/runs/{env}/{algo}"), algo=algo, env=env,
-                         config={"algo": algo, "train": {"env": env}}, seeds=seeds,
-                         eval_steps=steps, eval_return=returns, log_steps=steps, metrics={})
+  return results.RunData(
+    path=pathlib.Path(f"/runs/{env}/{algo}"),
+    algo=algo,
+    env=env,
+    config={"algo": algo, "train": {"env": env}},
+    seeds=seeds,
+    eval_steps=steps,
+    eval_return=returns,
+    log_steps=steps,
+    metrics={},
+  )
 
 
 def write_run(path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="") -> None:
   """A run directory: config.json and metrics.jsonl of `lines` (then `tail`, unterminated)."""
   path.mkdir(parents=True)
-  (path / "config.json").write_text(json.dumps({"algo": algo, "agent": {},
-                                                "train": {"env": env}}))
+  (path / "config.json").write_text(json.dumps({"algo": algo, "agent": {}, "train": {"env": env}}))
   (path / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines) + tail)
 
 
 # Seeds 0 and 1 reach the end; seed 2 was dropped after step 200. Seed 1 has no evaluation
 # at step 200, so that step is not an evaluation step of the run; step 100 precedes learning.
 LINES = [
-    {"step": 100, "seed": 0, "train/episode_return": 1.0, "eval/return": 10.0},
-    {"step": 100, "seed": 1, "train/episode_return": 2.0, "eval/return": 20.0},
-    {"step": 100, "seed": 2, "train/episode_return": 3.0, "eval/return": 30.0},
-    {"step": 200, "seed": 0, "loss/critic": 0.5, "grad/actor/layer0/norm": 1.5,
-     "eval/return": 11.0},
-    {"step": 200, "seed": 1, "loss/critic": 0.7, "grad/actor/layer0/norm": 1.7},
-    {"step": 200, "seed": 2, "loss/critic": 0.9, "grad/actor/layer0/norm": 1.9,
-     "eval/return": 31.0},
-    {"step": 300, "seed": 1, "loss/critic": 0.6, "eval/return": 22.0, "eval/return_std": 1.0},
-    {"step": 300, "seed": 0, "loss/critic": 0.4, "eval/return": 12.0, "eval/return_std": 2.0},
+  {"step": 100, "seed": 0, "train/episode_return": 1.0, "eval/return": 10.0},
+  {"step": 100, "seed": 1, "train/episode_return": 2.0, "eval/return": 20.0},
+  {"step": 100, "seed": 2, "train/episode_return": 3.0, "eval/return": 30.0},
+  {"step": 200, "seed": 0, "loss/critic": 0.5, "grad/actor/layer0/norm": 1.5, "eval/return": 11.0},
+  {"step": 200, "seed": 1, "loss/critic": 0.7, "grad/actor/layer0/norm": 1.7},
+  {"step": 200, "seed": 2, "loss/critic": 0.9, "grad/actor/layer0/norm": 1.9, "eval/return": 31.0},
+  {"step": 300, "seed": 1, "loss/critic": 0.6, "eval/return": 22.0, "eval/return_std": 1.0},
+  {"step": 300, "seed": 0, "loss/critic": 0.4, "eval/return": 12.0, "eval/return_std": 2.0},
 ]
 
 
@@ -53,32 +58,37 @@ def test_load_run_arrays(tmp_path):
   assert run.eval_steps.tolist() == [100, 300]
   np.testing.assert_array_equal(run.eval_return, [[10, 12], [20, 22]])
   assert run.log_steps.tolist() == [100, 200, 300]
-  assert sorted(run.metrics) == ["grad/actor/layer0/norm", "loss/critic",
-                                 "train/episode_return"]
-  np.testing.assert_array_equal(run.metrics["loss/critic"], [[np.nan, 0.5, 0.4],
-                                                             [np.nan, 0.7, 0.6]])
-  np.testing.assert_array_equal(run.metrics["grad/actor/layer0/norm"],
-                                [[np.nan, 1.5, np.nan], [np.nan, 1.7, np.nan]])
+  assert sorted(run.metrics) == ["grad/actor/layer0/norm", "loss/critic", "train/episode_return"]
+  np.testing.assert_array_equal(
+    run.metrics["loss/critic"], [[np.nan, 0.5, 0.4], [np.nan, 0.7, 0.6]]
+  )
+  np.testing.assert_array_equal(
+    run.metrics["grad/actor/layer0/norm"], [[np.nan, 1.5, np.nan], [np.nan, 1.7, np.nan]]
+  )
 
 
 def test_load_runs_expands_program_directories_in_config_order(tmp_path):
   program = tmp_path / "hopper_20260101-000000"
   write_run(program / "snac", LINES, algo="snac")
   write_run(program / "sac", LINES, algo="sac")
-  (program / "config.json").write_text(json.dumps({"algos": ["snac", "sac"], "agents": [{}, {}],
-                                                   "train": {"env": "hopper"}}))
+  (program / "config.json").write_text(
+    json.dumps({"algos": ["snac", "sac"], "agents": [{}, {}], "train": {"env": "hopper"}})
+  )
   write_run(tmp_path / "other", LINES, algo="snac_4")
   runs = results.load_runs([program, tmp_path / "other"])
   assert [r.algo for r in runs] == ["snac", "sac", "snac_4"]
   assert [r.path for r in runs] == [program / "snac", program / "sac", tmp_path / "other"]
 
 
-@pytest.mark.parametrize("case, message", [
+@pytest.mark.parametrize(
+  "case, message",
+  [
     ("empty", "is not a run directory (no config.json"),
     ("program", "is not a run directory (no config.json"),
     ("no_metrics", "is not a run directory (no metrics.jsonl)"),
     ("no_eval", "has no evaluation"),
-])
+  ],
+)
 def test_load_run_rejects_what_is_not_a_run(tmp_path, case, message):
   path = tmp_path / case
   if case == "empty":
@@ -100,11 +110,14 @@ RETURNS_A = [[1.0, 2.0, 4.0, 8.0], [3.0, 1.0, 5.0, 9.0], [2.0, 6.0, 3.0, 13.0]]
 RETURNS_B = [[0.0, 1.0, 2.0, 3.0], [5.0, 7.0, 1.0, 1.0], [4.0, 2.0, 2.0, 5.0]]
 
 
-@pytest.mark.parametrize("window, samples, expected", [
+@pytest.mark.parametrize(
+  "window, samples, expected",
+  [
     (1, "per_seed", [8.0, 9.0, 13.0]),
     (2, "per_seed", [6.0, 7.0, 8.0]),
     (2, "pooled", [[4.0, 8.0], [5.0, 9.0], [3.0, 13.0]]),
-])
+  ],
+)
 def test_final_performance_sample_selection(window, samples, expected):
   run = make_run(RETURNS_A)
   out = stats.final_performance(run, window, samples)
@@ -113,8 +126,12 @@ def test_final_performance_sample_selection(window, samples, expected):
   assert out["mean"] == pytest.approx(flat.mean()) and out["n"] == flat.size
   assert out["std"] == pytest.approx(np.sqrt(np.mean((flat - flat.mean()) ** 2)))  # ddof 0
   s = out["samples"]
-  assert (s["selection"], s["window"], s["n"], s["seeds"]) == (samples, window, flat.size,
-                                                              [0, 1, 2])
+  assert (s["selection"], s["window"], s["n"], s["seeds"]) == (
+    samples,
+    window,
+    flat.size,
+    [0, 1, 2],
+  )
   assert s["steps"] == ([4000] if window == 1 else [3000, 4000])
   assert f"{flat.size} values" in s["description"]
   assert ("pooled" in s["description"]) == (samples == "pooled")
@@ -151,8 +168,7 @@ def test_wilcoxon_spread_pairs_by_common_step():
   spread_b = np.std([[1, 1, 1], [2, 5, 4]], axis=0)  # [0.5, 2, 1.5]
   expected = sps.wilcoxon(spread_a, spread_b)
   out = stats.wilcoxon_spread(a, b)
-  assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic,
-                                                             expected.pvalue))
+  assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic, expected.pvalue))
   assert out["mean_std"] == pytest.approx([2.0, 4 / 3])
   s = out["samples"]
   assert s["paired"] and s["paired_by"] == "step" and s["n"] == 3
@@ -166,8 +182,7 @@ def test_wilcoxon_spread_uses_ddof_0():
   out = stats.wilcoxon_spread(a, b)
   assert out["mean_std"] == pytest.approx([3.0, 0.5])  # np.std(ddof=0): half the range
   expected = sps.wilcoxon([1, 2, 3, 4, 5], [0.5] * 5)
-  assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic,
-                                                             expected.pvalue))
+  assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic, expected.pvalue))
 
 
 def test_runs_sharing_no_evaluation_step_are_a_value_error():
@@ -178,12 +193,16 @@ def test_runs_sharing_no_evaluation_step_are_a_value_error():
   assert "\n" not in str(e.value)
 
 
-@pytest.mark.parametrize("test", [stats.welch, stats.wilcoxon_spread, stats.paired,
-                                  stats.probability_of_improvement])
+@pytest.mark.parametrize(
+  "test", [stats.welch, stats.wilcoxon_spread, stats.paired, stats.probability_of_improvement]
+)
 def test_runs_of_different_tasks_are_a_value_error(test):
   a, b = make_run(RETURNS_A, env="hopper"), make_run(RETURNS_B, env="ant", algo="snac")
-  with pytest.raises(ValueError, match=r"\(hopper\) and .* \(ant\) are runs of different "
-                                       r"tasks") as e:
+  with pytest.raises(
+    ValueError,
+    match=r"\(hopper\) and .* \(ant\) are runs of different "
+    r"tasks",
+  ) as e:
     test(a, b)
   assert "\n" not in str(e.value)
 
@@ -197,9 +216,11 @@ def test_paired_tests_are_scipy_paired_by_seed():
   x, y = ra[:, -2:].mean(1), rb[:, -2:].mean(1)
   t, w = sps.ttest_rel(x, y), sps.wilcoxon(x, y)
   assert (out["ttest_rel"]["statistic"], out["ttest_rel"]["pvalue"]) == pytest.approx(
-      (t.statistic, t.pvalue))
+    (t.statistic, t.pvalue)
+  )
   assert (out["wilcoxon"]["statistic"], out["wilcoxon"]["pvalue"]) == pytest.approx(
-      (w.statistic, w.pvalue))
+    (w.statistic, w.pvalue)
+  )
   assert out["min_pvalue"] == 0.0625 and "0.0625" in out["note"] and "5 seeds" in out["note"]
   assert out["samples"]["paired"] and "paired by seed" in out["samples"]["description"]
   assert [r["n"] for r in out["samples"]["runs"]] == [5, 5]
@@ -227,9 +248,13 @@ def test_iqm_and_its_ci_are_scipy_on_the_seeds():
   out = stats.iqm(make_run(values), seed=7, n_resamples=999)
   x = np.ravel(values)
   assert out["iqm"] == pytest.approx(sps.trim_mean(x, 0.25)) and out["iqm"] == 4.5
-  expected = sps.bootstrap((x,), lambda v, axis: sps.trim_mean(v, 0.25, axis=axis),
-                           n_resamples=999, method="percentile",
-                           rng=np.random.default_rng(7)).confidence_interval
+  expected = sps.bootstrap(
+    (x,),
+    lambda v, axis: sps.trim_mean(v, 0.25, axis=axis),
+    n_resamples=999,
+    method="percentile",
+    rng=np.random.default_rng(7),
+  ).confidence_interval
   assert out["ci"] == pytest.approx([expected.low, expected.high])
   assert out["confidence"] == 0.95 and "percentile" in out["bootstrap"]
   assert out["samples"]["n"] == 8
@@ -259,8 +284,14 @@ def test_probability_of_improvement_is_mann_whitney_over_nm():
   def poi(u, v, axis):
     return sps.mannwhitneyu(u, v, axis=axis).statistic / (len(x) * len(y))
 
-  expected = sps.bootstrap((np.array(x), np.array(y)), poi, n_resamples=999,
-                           method="percentile", rng=np.random.default_rng(3))
-  assert out["ci"] == pytest.approx([expected.confidence_interval.low,
-                                     expected.confidence_interval.high])
+  expected = sps.bootstrap(
+    (np.array(x), np.array(y)),
+    poi,
+    n_resamples=999,
+    method="percentile",
+    rng=np.random.default_rng(3),
+  )
+  assert out["ci"] == pytest.approx(
+    [expected.confidence_interval.low, expected.confidence_interval.high]
+  )
   assert not out["samples"]["paired"]

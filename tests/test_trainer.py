@@ -4,11 +4,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import TINY, TINY_AGENT, Recorder
 
 import snac_jax as sj
 from snac_jax.trainer import TrainConfig, make_train, schedule, seed_keys, train
 
-from helpers import TINY, TINY_AGENT, Recorder
 
 def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
   config = TrainConfig(**TINY | dict(seeds=1, warmup=10_000, episode_length=5, num_envs=1))
@@ -50,10 +50,10 @@ def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
     for (_, m_alone, _), (_, m_both, _) in zip(alone.lines, both.lines):
       assert set(m_alone) == set(m_both)
       for k in m_alone:
-        np.testing.assert_allclose(np.asarray(m_alone[k])[0], np.asarray(m_both[k])[i],
-                                   rtol=2e-4, atol=1e-5, err_msg=k)
-    assert alone.summary["final_return"][0] == pytest.approx(summary["final_return"][i],
-                                                             rel=1e-4)
+        np.testing.assert_allclose(
+          np.asarray(m_alone[k])[0], np.asarray(m_both[k])[i], rtol=2e-4, atol=1e-5, err_msg=k
+        )
+    assert alone.summary["final_return"][0] == pytest.approx(summary["final_return"][i], rel=1e-4)
   last = [r.lines[-1][1] for r in together]
   assert not np.allclose(last[0]["loss/critic"], last[1]["loss/critic"])  # sac is not snac
   assert not np.allclose(*last[1]["loss/critic"])  # nor one seed the other
@@ -69,30 +69,41 @@ def test_layout_groups_configs_that_differ_only_in_sn_layers():
   assert places.groups == ((0, 2), (1,), (3, 4))
   assert places.runs == (range(0, 3), range(6, 9), range(3, 6), range(9, 12), range(12, 15))
   assert places.group_runs == (range(0, 6), range(6, 9), range(9, 15))
-  metrics = {"sigma/actor/layer1": 1, "sigma/actor/mean": 2, "sigma/critic0/layer3": 3,
-             "loss/critic": 4}
+  metrics = {
+    "sigma/actor/layer1": 1,
+    "sigma/actor/mean": 2,
+    "sigma/critic0/layer3": 3,
+    "loss/critic": 4,
+  }
   assert own_metrics(metrics, configs[2]) == {"loss/critic": 4}
-  assert own_metrics(metrics, configs[3]) == {"sigma/actor/mean": 2, "sigma/critic0/layer3": 3,
-                                              "loss/critic": 4}
+  assert own_metrics(metrics, configs[3]) == {
+    "sigma/actor/mean": 2,
+    "sigma/critic0/layer3": 3,
+    "loss/critic": 4,
+  }
 
 
 def test_schedule_rounds_to_whole_iterations_and_says_so():
-  sched = schedule(TrainConfig(env="hopper", steps=1009, num_envs=16, eval_every=1000,
-                               log_every=1000))
+  sched = schedule(
+    TrainConfig(env="hopper", steps=1009, num_envs=16, eval_every=1000, log_every=1000)
+  )
   assert (sched.log_every, sched.eval_every) == (1008, 1008)
   assert sched.steps == 2016 and sched.chunk_iterations == 63
   assert len(sched.notes) == 3
   assert not schedule(TrainConfig()).notes
 
 
-@pytest.mark.parametrize("field, value, message", [
+@pytest.mark.parametrize(
+  "field, value, message",
+  [
     ("env", "pong", "unknown env 'pong'; valid: hopper, walker2d"),
     ("seeds", 0, "seeds must be a positive integer"),
     ("steps", -1, "steps must be a positive integer"),
     ("num_envs", 0, "num_envs must be a positive integer"),
     ("buffer_size", 0, "buffer_size must be a positive integer"),
     ("warmup", -5, "warmup must be a non-negative integer"),
-])
+  ],
+)
 def test_bad_train_config(field, value, message):
   with pytest.raises(ValueError, match=message):
     make_train(sj.preset("sac"), TrainConfig(**{field: value}))
@@ -101,8 +112,17 @@ def test_bad_train_config(field, value, message):
 def test_learns_inverted_pendulum():
   """sac and snac, two seeds each in one program: every seed's final deterministic return
   reaches 900 (of 1000) within 20k steps."""
-  config = TrainConfig(env="inverted_pendulum", steps=20_000, seeds=2, num_envs=4, utd=1,
-                       warmup=1000, eval_every=5000, log_every=5000, buffer_size=20_000)
+  config = TrainConfig(
+    env="inverted_pendulum",
+    steps=20_000,
+    seeds=2,
+    num_envs=4,
+    utd=1,
+    warmup=1000,
+    eval_every=5000,
+    log_every=5000,
+    buffer_size=20_000,
+  )
   names = ("sac", "snac")
   # Adam at 1e-3 (not 3e-4) lets a 64-wide net on a CPU solve the task in this budget.
   agents = [sj.preset(name, width=64, actor_lr=1e-3, critic_lr=1e-3) for name in names]

@@ -1,7 +1,8 @@
 """SAC, and SNAC as SAC with spectral norm on configured layers: `init`, `update`, `act`."""
 
 import math
-from typing import Any, Callable, NamedTuple, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -43,8 +44,9 @@ class Agent(NamedTuple):
   act: Callable[..., jax.Array]
 
 
-def make_agent(config: AgentConfig | Sequence[AgentConfig], obs_size: int,
-               action_size: int) -> Agent:
+def make_agent(
+  config: AgentConfig | Sequence[AgentConfig], obs_size: int, action_size: int
+) -> Agent:
   """Builds the SAC/SNAC agent of `config` for the given observation and action sizes.
 
   Args:
@@ -86,8 +88,9 @@ def make_agent(config: AgentConfig | Sequence[AgentConfig], obs_size: int,
     validate(c)
     if shape_key(c) != shape_key(configs[0]):
       differ = [a for (a, x), (_, y) in zip(shape_key(c), shape_key(configs[0])) if x != y]
-      raise ValueError(f"configs of one agent may differ only in sn_layers; these differ "
-                       f"in {', '.join(differ)}")
+      raise ValueError(
+        f"configs of one agent may differ only in sn_layers; these differ in {', '.join(differ)}"
+      )
   config = configs[0]
   for name, size in (("obs_size", obs_size), ("action_size", action_size)):
     if not isinstance(size, int) or isinstance(size, bool) or size <= 0:
@@ -95,23 +98,27 @@ def make_agent(config: AgentConfig | Sequence[AgentConfig], obs_size: int,
   layers = num_linear_layers(config)
   # Which layers each config normalises (member x position); any of them keeps u and σ.
   normalised = np.asarray([[i in sn_positions(c) for i in range(layers)] for c in configs])
-  trunk = dict(hidden_layers=config.hidden_layers, width=config.width,
-               sn_positions=frozenset(np.flatnonzero(normalised.any(0)).tolist()),
-               power_steps=config.sn_power_steps)
-  actor = networks.Actor(action_size=action_size, log_std_min=config.log_std_min,
-                         log_std_max=config.log_std_max, **trunk)
+  trunk = dict(
+    hidden_layers=config.hidden_layers,
+    width=config.width,
+    sn_positions=frozenset(np.flatnonzero(normalised.any(0)).tolist()),
+    power_steps=config.sn_power_steps,
+  )
+  actor = networks.Actor(
+    action_size=action_size, log_std_min=config.log_std_min, log_std_max=config.log_std_max, **trunk
+  )
   critic = networks.Critic(**trunk)
   n_critics = config.n_critics
-  target_entropy = (-float(action_size) if config.target_entropy is None
-                    else config.target_entropy)
+  target_entropy = -float(action_size) if config.target_entropy is None else config.target_entropy
   actor_tx = optax.adam(config.actor_lr)
   critic_tx = optax.adam(config.critic_lr)
   alpha_tx = optax.adam(config.alpha_lr)
 
   def critics(net, obs, action, update_stats):
     """Q of every critic, (n_critics, batch), and the critics' new vectors."""
-    return jax.vmap(lambda n: networks.apply(critic, n, obs, action,
-                                             update_stats=update_stats))(net)
+    return jax.vmap(lambda n: networks.apply(critic, n, obs, action, update_stats=update_stats))(
+      net
+    )
 
   def init(key, member=0):
     key_actor, key_critic, key_state = jax.random.split(key, 3)
@@ -119,21 +126,29 @@ def make_agent(config: AgentConfig | Sequence[AgentConfig], obs_size: int,
     mask = jnp.asarray(normalised)[member]
     actor_net = networks.init(actor, key_actor, mask, obs)
     critic_net = jax.vmap(lambda k: networks.init(critic, k, mask, obs, action))(
-        jax.random.split(key_critic, n_critics))
+      jax.random.split(key_critic, n_critics)
+    )
     log_alpha = jnp.asarray(math.log(config.init_alpha), jnp.float32)
     return AgentState(
-        actor=actor_net, critic=critic_net, target_critic=critic_net,
-        actor_opt=actor_tx.init(actor_net.params), critic_opt=critic_tx.init(critic_net.params),
-        alpha_opt=alpha_tx.init(log_alpha), log_alpha=log_alpha, key=key_state,
-        steps=jnp.zeros((), jnp.int32))
+      actor=actor_net,
+      critic=critic_net,
+      target_critic=critic_net,
+      actor_opt=actor_tx.init(actor_net.params),
+      critic_opt=critic_tx.init(critic_net.params),
+      alpha_opt=alpha_tx.init(log_alpha),
+      log_alpha=log_alpha,
+      key=key_state,
+      steps=jnp.zeros((), jnp.int32),
+    )
 
   def critic_loss_fn(params, state, batch, target):
     q, net = critics(state.critic.replace(params=params), batch.obs, batch.action, True)
     return losses.critic_loss(q, target), (q, net.spectral)
 
   def actor_loss_fn(params, state, critic_net, obs, alpha, key):
-    (mean, log_std), net = networks.apply(actor, state.actor.replace(params=params), obs,
-                                          update_stats=True)
+    (mean, log_std), net = networks.apply(
+      actor, state.actor.replace(params=params), obs, update_stats=True
+    )
     action, log_prob = networks.sample_tanh_gaussian(mean, log_std, key)
     q, _ = critics(critic_net, obs, action, False)
     return losses.actor_loss(q, log_prob, alpha), (log_prob, net.spectral)
@@ -146,48 +161,68 @@ def make_agent(config: AgentConfig | Sequence[AgentConfig], obs_size: int,
     (mean, log_std), _ = networks.apply(actor, state.actor, batch.next_obs, update_stats=False)
     next_action, next_log_prob = networks.sample_tanh_gaussian(mean, log_std, key_next)
     next_q, target_net = critics(state.target_critic, batch.next_obs, next_action, True)
-    target = losses.soft_target(batch.reward, batch.done, next_q, next_log_prob, alpha,
-                                config.gamma)
+    target = losses.soft_target(
+      batch.reward, batch.done, next_q, next_log_prob, alpha, config.gamma
+    )
 
     (critic_loss, (q, critic_spectral)), critic_grads = jax.value_and_grad(
-        critic_loss_fn, has_aux=True)(state.critic.params, state, batch, target)
+      critic_loss_fn, has_aux=True
+    )(state.critic.params, state, batch, target)
     critic_updates, critic_opt = critic_tx.update(critic_grads, state.critic_opt)
     critic_net = state.critic.replace(
-        params=optax.apply_updates(state.critic.params, critic_updates), spectral=critic_spectral)
+      params=optax.apply_updates(state.critic.params, critic_updates), spectral=critic_spectral
+    )
 
     # The actor improves against the critics just updated (as in the reference PyTorch SAC).
     (actor_loss, (log_prob, actor_spectral)), actor_grads = jax.value_and_grad(
-        actor_loss_fn, has_aux=True)(state.actor.params, state, critic_net, batch.obs, alpha,
-                                     key_actor)
+      actor_loss_fn, has_aux=True
+    )(state.actor.params, state, critic_net, batch.obs, alpha, key_actor)
     actor_updates, actor_opt = actor_tx.update(actor_grads, state.actor_opt)
     actor_net = state.actor.replace(
-        params=optax.apply_updates(state.actor.params, actor_updates), spectral=actor_spectral)
+      params=optax.apply_updates(state.actor.params, actor_updates), spectral=actor_spectral
+    )
 
-    metrics = {"loss/critic": critic_loss, "loss/actor": actor_loss, "alpha": alpha,
-               "q/mean": jnp.mean(q), "q/target": jnp.mean(target),
-               "entropy": -jnp.mean(log_prob)}
+    metrics = {
+      "loss/critic": critic_loss,
+      "loss/actor": actor_loss,
+      "alpha": alpha,
+      "q/mean": jnp.mean(q),
+      "q/target": jnp.mean(target),
+      "entropy": -jnp.mean(log_prob),
+    }
     log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
     if config.autotune_alpha:
       alpha_loss, alpha_grad = jax.value_and_grad(losses.alpha_loss)(
-          state.log_alpha, log_prob, target_entropy)
+        state.log_alpha, log_prob, target_entropy
+      )
       alpha_updates, alpha_opt = alpha_tx.update(alpha_grad, state.alpha_opt)
       log_alpha = optax.apply_updates(state.log_alpha, alpha_updates)
       metrics["loss/alpha"] = alpha_loss
 
-    target_net = target_net.replace(params=optax.incremental_update(
-        critic_net.params, state.target_critic.params, config.tau))
+    target_net = target_net.replace(
+      params=optax.incremental_update(critic_net.params, state.target_critic.params, config.tau)
+    )
 
     metrics |= diagnostics.gradient_stats(actor_grads, "actor")
     metrics |= diagnostics.sigma_stats(actor_spectral, "actor")
     for i in range(n_critics):
-      metrics |= diagnostics.gradient_stats(jax.tree.map(lambda g: g[i], critic_grads),
-                                            f"critic{i}")
-      metrics |= diagnostics.sigma_stats(jax.tree.map(lambda s: s[i], critic_spectral),
-                                         f"critic{i}")
+      metrics |= diagnostics.gradient_stats(
+        jax.tree.map(lambda g: g[i], critic_grads), f"critic{i}"
+      )
+      metrics |= diagnostics.sigma_stats(
+        jax.tree.map(lambda s: s[i], critic_spectral), f"critic{i}"
+      )
     new_state = AgentState(
-        actor=actor_net, critic=critic_net, target_critic=target_net, actor_opt=actor_opt,
-        critic_opt=critic_opt, alpha_opt=alpha_opt, log_alpha=log_alpha, key=key,
-        steps=state.steps + 1)
+      actor=actor_net,
+      critic=critic_net,
+      target_critic=target_net,
+      actor_opt=actor_opt,
+      critic_opt=critic_opt,
+      alpha_opt=alpha_opt,
+      log_alpha=log_alpha,
+      key=key,
+      steps=state.steps + 1,
+    )
     return new_state, metrics
 
   def act(state, obs, key, deterministic=False):

@@ -12,9 +12,16 @@ import jax
 import jax.numpy as jnp
 
 
-def soft_target(reward: jax.Array, done: jax.Array, next_q: jax.Array,
-                next_log_prob: jax.Array, alpha: jax.Array, gamma: float) -> jax.Array:
-  """The regression target of the SNAC paper's Eq 7, r + γ(1 − d)·(min_i Q̄_i(s', a') − α log π(a'|s')).
+def soft_target(
+  reward: jax.Array,
+  done: jax.Array,
+  next_q: jax.Array,
+  next_log_prob: jax.Array,
+  alpha: jax.Array,
+  gamma: float,
+) -> jax.Array:
+  """The regression target of the SNAC paper's Eq 7:
+  r + γ(1 − d)·(min_i Q̄_i(s', a') − α log π(a'|s')).
 
   With one critic the min is that critic's own value (SNAC_One). Gradients stop here.
   """
