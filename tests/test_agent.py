@@ -150,8 +150,13 @@ def test_each_network_takes_one_power_step_per_update():
       np.testing.assert_allclose(
         net_new.spectral["layer1"]["u"][c], stepped(u_old, w_old), rtol=1e-4, atol=1e-6
       )
-  # act and evaluation leave the vectors alone.
-  assert agent.act(new, jnp.zeros(OBS), jax.random.key(2)).shape == (ACT,)
+  # act (and so evaluation) normalises with the stored u and keeps no step: its action is
+  # the reference computed from `new`'s own vectors, and twice the same.
+  obs = np.linspace(-1.0, 1.0, 2 * OBS).reshape(2, OBS)
+  mean, _ = ref_actor(new.actor, obs, cfg.hidden_layers)
+  act = jax.jit(lambda s: agent.act(s, jnp.asarray(obs), jax.random.key(2), deterministic=True))
+  np.testing.assert_allclose(act(new), np.tanh(mean), rtol=1e-5, atol=1e-6)
+  np.testing.assert_array_equal(act(new), act(new))
 
 
 def test_init_keeps_raw_draws_and_first_sigma_is_their_estimate():

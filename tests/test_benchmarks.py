@@ -37,12 +37,17 @@ def test_throughput_quick_runs_every_part(tmp_path):
   ] == [True]
   (ours,) = saved["results"]["ours"]
   assert ours["agents"] == ["sac", "snac"] and ours["seeds_per_agent"] == 2 and ours["finite"]
-  assert positive(ours["steps_per_s_total"])
+  assert positive(ours["steps_per_s_per_run"]) and ours["runs"] == 4
+  # The figures of a row are one measurement: total = per run x runs, and the iteration
+  # time is num_envs steps at the per-run rate.
+  assert ours["steps_per_s_total"] == pytest.approx(4 * ours["steps_per_s_per_run"])
+  assert ours["us_per_iteration"] == pytest.approx(
+    1e6 * ours["num_envs"] / ours["steps_per_s_per_run"]
+  )
   (brax,) = saved["results"]["brax"]
   assert positive(brax["steps_per_s_per_run"]) and positive(brax["time_to_first_update_s"])
-  (ratio,) = saved["ratios"]
-  assert ratio["speedup"] == ours["steps_per_s_total"] / brax["steps_per_s_per_run"]
-  assert summary["ratios"] == saved["ratios"]
+  assert brax["num_envs"] == ours["num_envs"]
+  assert len(saved["ratios"]) == 1 and summary["ratios"] == saved["ratios"]
   for part in ("update", "stages", "ours", "brax"):
     assert json.loads((tmp_path / f"{part}.json").read_text())["results"].keys() == {part}
 
@@ -57,3 +62,22 @@ def test_stage_filter_keeps_only_the_named_rows(tmp_path):
     _throughput().main(
       ["--quick", "--part", "stages", "--stage", "no such stage", "--out", str(tmp_path)]
     )
+
+
+def test_ratios_pair_rows_of_the_same_num_envs():
+  results = {
+    "ours": [
+      {"num_envs": 1, "runs": 10, "steps_per_s_total": 2000.0, "steps_per_s_per_run": 200.0},
+      {"num_envs": 16, "runs": 10, "steps_per_s_total": 9000.0, "steps_per_s_per_run": 900.0},
+    ],
+    "brax": [{"num_envs": 1, "steps_per_s_per_run": 100.0}],
+  }
+  (ratio,) = _throughput().ratios(results)  # no Brax row with 16 environments
+  assert ratio == {
+    "num_envs": 1,
+    "runs": 10,
+    "ours_total": 2000.0,
+    "brax_total_derived": 100.0,
+    "speedup": 20.0,
+    "per_run_ratio": 2.0,
+  }

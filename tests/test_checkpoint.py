@@ -21,6 +21,33 @@ TINY = TINY | dict(checkpoint_every=200)
 AGENT = TINY_AGENT
 
 
+def test_checkpointer_round_trip_keeps_the_last_ones(tmp_path):
+  from snac_jax.checkpoint import latest_step
+
+  state = {
+    "a": jnp.arange(6.0).reshape(2, 3),
+    "empty": jnp.zeros((0, 4)),
+    "key": jnp.asarray([7, 9], jnp.uint32),
+  }
+  checkpointer = Checkpointer(tmp_path, keep=2)
+  assert checkpointer.latest_step() is None and latest_step(tmp_path) is None
+  for step in (10, 20, 30):
+    checkpointer.save(
+      step,
+      jax.tree.map(lambda x: x + step if x.dtype != jnp.uint32 else x, state),
+      {"step": step, "dropped": [1]},
+    )
+  assert sorted(int(p.name) for p in (tmp_path / "checkpoints").iterdir()) == [20, 30]
+  assert latest_step(tmp_path) == checkpointer.latest_step() == 30
+  restored, host = checkpointer.restore(state)
+  assert host == {"step": 30, "dropped": [1]}
+  np.testing.assert_array_equal(restored["a"], np.arange(6.0).reshape(2, 3) + 30)
+  assert restored["empty"].shape == (0, 4) and restored["key"].dtype == jnp.uint32
+  older, host = checkpointer.restore(state, step=20)
+  assert host["step"] == 20 and float(older["a"][0, 0]) == 20.0
+  checkpointer.close()
+
+
 def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
   whole = Recorder()
   uninterrupted = Run(AGENT, TrainConfig(**TINY), whole)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -73,15 +74,18 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
       assert sigmas == {f"sigma/{n}/layer1" for n in ("actor", "critic0", "critic1")}
     summary = json.loads((d / "summary.json").read_text())
     assert len(summary["final_return"]) == 2 and summary["steps"] == 400
-    for key in (
-      "return_mean",
-      "return_std",
-      "wall_clock_s",
-      "compile_s",
-      "env_steps_per_s_per_seed",
-      "env_steps_per_s_total",
-    ):
-      assert summary[key] >= 0, key
+    final = np.asarray(summary["final_return"])
+    assert summary["return_mean"] == pytest.approx(final.mean())
+    assert summary["return_std"] == pytest.approx(final.std())  # ddof 0
+    assert summary["wall_clock_s"] > summary["compile_s"] > 0
+    assert summary["train_s"] > 0 and summary["eval_s"] > 0
+    # Throughput counts every run of the program: 2 algorithms x 2 seeds.
+    assert summary["env_steps_per_s_total"] == pytest.approx(
+      4 * summary["env_steps_per_s_per_seed"]
+    )
+    assert summary["env_steps_per_s_per_seed"] == pytest.approx(
+      400 / (summary["train_s"] + summary["eval_s"])
+    )
     assert summary["final_return"] == [l["eval/return"] for l in lines[-2:]]
     assert len(list((d / "tb").glob("seed*/events.out.tfevents.*"))) == 2
   # Side by side in one program: the two algorithms' metrics differ, their seeds' keys not.

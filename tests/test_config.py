@@ -40,10 +40,17 @@ def test_grammar_beyond_the_table():
   assert sj.preset("snac", width=64).width == 64
 
 
-def test_preset_does_not_share_or_mutate_state():
-  a = sj.preset("snac")
-  b = dataclasses.replace(sj.preset("snac"), width=8)
-  assert sj.preset("snac") == a and b.width == 8 and a.width == 256
+def test_configs_are_frozen_and_building_mutates_nothing():
+  overrides = {"width": 8, "actor_lr": 1e-3}
+  cfg = sj.preset("snac", **overrides)
+  assert overrides == {"width": 8, "actor_lr": 1e-3}  # the caller's dict is untouched
+  with pytest.raises(dataclasses.FrozenInstanceError):
+    cfg.width = 16
+  before = cfg.to_dict()
+  sj.make_agent(cfg, obs_size=3, action_size=2)
+  sj.make_agent([cfg, sj.preset("sac", **overrides)], obs_size=3, action_size=2)
+  assert cfg.to_dict() == before
+  assert sj.preset("snac").width == 256  # a fresh preset is not the overridden one
 
 
 def test_config_round_trips_through_dict():

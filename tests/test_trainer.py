@@ -83,6 +83,25 @@ def test_layout_groups_configs_that_differ_only_in_sn_layers():
   }
 
 
+def test_a_run_traces_its_chunk_once(monkeypatch):
+  """Compiled ahead of time from the state's shapes: every chunk reuses one trace."""
+  import snac_jax.trainer as trainer
+
+  traces = []
+  make = trainer.make_train
+
+  def counting(*args, **kwargs):
+    fns = make(*args, **kwargs)
+    return fns._replace(chunk=lambda *a: traces.append(1) or fns.chunk(*a))
+
+  monkeypatch.setattr(trainer, "make_train", counting)
+  config = TrainConfig(**TINY | dict(seeds=1, steps=800))
+  run = trainer.Run(TINY_AGENT, config, Recorder())
+  run.advance()
+  assert run.host["step"] == 800 and schedule(config).chunk_steps == 200  # four chunks
+  assert len(traces) == 1
+
+
 def test_schedule_rounds_to_whole_iterations_and_says_so():
   sched = schedule(
     TrainConfig(env="hopper", steps=1009, num_envs=16, eval_every=1000, log_every=1000)

@@ -1,0 +1,68 @@
+"""Host sinks: metrics lines per active seed, resume truncation, summary, plain progress."""
+
+import io
+import json
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from snac_jax.logging import ProgressDisplay, RunLogger
+from snac_jax.trainer import TrainConfig, schedule
+
+CONFIG = {"algo": "snac", "train": {"warmup": 0}}
+SCHED = schedule(
+  TrainConfig(env="inverted_pendulum", steps=300, log_every=100, eval_every=100, num_envs=1)
+)
+
+
+def plain():
+  """A progress display that writes plain lines into a buffer (not a terminal)."""
+  out = io.StringIO()
+  return ProgressDisplay(Console(file=out, width=200)), out
+
+
+def test_lines_per_active_seed_then_summary(tmp_path):
+  display, out = plain()
+  logger = RunLogger(tmp_path / "run", CONFIG, seeds=[3, 4], progress=display)
+  assert json.loads((tmp_path / "run" / "config.json").read_text()) == CONFIG
+  logger.start(SCHED)
+  logger.log(100, {"loss/critic": np.asarray([1.0, 2.0])})
+  logger.log(
+    200,
+    {"loss/critic": np.asarray([3.0, np.nan]), "eval/return": np.asarray([5.0, 7.0])},
+    active=[0],
+  )
+  logger.finish({"return_mean": 5.0, "return_std": 0.0})
+  lines = [json.loads(l) for l in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+  assert lines == [
+    {"step": 100, "seed": 3, "loss/critic": 1.0},
+    {"step": 100, "seed": 4, "loss/critic": 2.0},
+    {"step": 200, "seed": 3, "eval/return": 5.0, "loss/critic": 3.0},
+  ]
+  assert json.loads((tmp_path / "run" / "summary.json").read_text())["return_mean"] == 5.0
+  printed = out.getvalue().splitlines()
+  assert printed[0] == "snac: step 100/300"
+  assert printed[1].startswith("snac: step 200/300, ") and printed[1].endswith(
+    "steps/s per seed, eval 5.0 (mean over seeds)"
+  )  # only the active seed's return
+  with pytest.raises(ValueError, match="already holds a run"):
+    RunLogger(tmp_path / "run", CONFIG, seeds=[3, 4], progress=False)
+
+
+def test_resume_drops_lines_past_the_checkpoint_and_keeps_the_rest(tmp_path):
+  logger = RunLogger(tmp_path / "run", CONFIG, seeds=[0], progress=False)
+  logger.start(SCHED)
+  for step in (100, 200, 300):
+    logger.log(step, {"loss/critic": np.asarray([float(step)])})
+  logger.close()
+  with open(tmp_path / "run" / "metrics.jsonl", "a") as f:
+    f.write('{"step": 400, "seed"')  # a line cut short by a kill
+  changed = CONFIG | {"train": {"warmup": 0, "steps": 600}}
+  resumed = RunLogger(tmp_path / "run", changed, seeds=[0], progress=False, resume=True)
+  resumed.start(SCHED, first_step=200)
+  resumed.log(300, {"loss/critic": np.asarray([-1.0])})
+  resumed.close()
+  lines = [json.loads(l) for l in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+  assert [(l["step"], l["loss/critic"]) for l in lines] == [(100, 100.0), (200, 200.0), (300, -1.0)]
+  assert json.loads((tmp_path / "run" / "config.json").read_text()) == changed
