@@ -12,7 +12,8 @@ import jax
 
 import snac_jax as sj
 from snac_jax.checkpoint import Checkpointer
-from snac_jax.trainer import Run, TrainConfig
+from snac_jax.config import TrainConfig
+from snac_jax.run import Run
 
 
 def main():

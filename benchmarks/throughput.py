@@ -41,7 +41,9 @@ import numpy as np
 
 import snac_jax as sj
 from snac_jax import envs, replay
-from snac_jax.trainer import Run, TrainConfig, make_train, seed_keys
+from snac_jax.config import TrainConfig
+from snac_jax.run import Run
+from snac_jax.trainer import make_train, seed_keys
 
 PARTS = ("update", "stages", "ours", "brax", "halfcheetah")
 
@@ -408,12 +410,13 @@ def _run_chunks(
 ) -> dict:
   """One chunk of random actions, then `s.timed_chunks` timed chunks of training."""
   chunk = cfg.log_every
-  state, last, out = program(state, last, jnp.asarray(0, jnp.int32))
+  log = jnp.asarray(True)  # every chunk ends at a logging point, as in the trainer
+  state, last, out = program(state, last, jnp.asarray(0, jnp.int32), log)
   jax.device_get(out)
   times = []
   for k in range(s.timed_chunks):
     t = time.perf_counter()
-    state, last, out = program(state, last, jnp.asarray(chunk * (k + 1), jnp.int32))
+    state, last, out = program(state, last, jnp.asarray(chunk * (k + 1), jnp.int32), log)
     out = jax.device_get(out)
     times.append(time.perf_counter() - t)
   per_run = chunk / statistics.median(times)
@@ -469,7 +472,7 @@ def part_ours(s: Settings) -> Iterator[dict]:
     jobs[i, "chunk"] = functools.partial(
       lambda fns, keys, last: (
         jax.jit(fns.chunk, donate_argnums=(0, 1))
-        .lower(jax.eval_shape(fns.init, keys), last, jnp.asarray(0, jnp.int32))
+        .lower(jax.eval_shape(fns.init, keys), last, jnp.asarray(0, jnp.int32), jnp.asarray(True))
         .compile()
       ),
       fns,

@@ -1,7 +1,7 @@
 """snac_jax: SAC and spectral-normalised SAC (SNAC) as pure JAX functions."""
 
 from snac_jax.agents.sac import Agent, AgentState, make_agent, param_count
-from snac_jax.config import AgentConfig
+from snac_jax.config import ENV_NAMES, AgentConfig, TrainConfig
 from snac_jax.presets import PRESETS, preset
 from snac_jax.types import Metrics, Transition
 
@@ -23,11 +23,9 @@ __all__ = [
 ]
 
 _LAZY = {
-  "train": "snac_jax.trainer",
-  "TrainConfig": "snac_jax.trainer",
+  "train": "snac_jax.run",
   "make_train": "snac_jax.trainer",
   "make_env": "snac_jax.envs",
-  "ENV_NAMES": "snac_jax.envs",
 }
 
 

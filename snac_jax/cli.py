@@ -234,8 +234,9 @@ def make_program(
 ) -> Program:
   """A new program of `algos` (preset names) with the training `flags`; checks them all
   (presets, settings, replay memory) and raises a one-line ValueError, creating nothing."""
+  from snac_jax.config import TrainConfig
   from snac_jax.presets import preset
-  from snac_jax.trainer import TrainConfig, preflight
+  from snac_jax.trainer import preflight
 
   if not algos or len(set(algos)) != len(algos):
     raise ValueError(f"--algo must name distinct presets, got {','.join(algos)!r}")
@@ -257,7 +258,7 @@ def make_program(
 
 def load_program(directory) -> Program:
   """The program saved in `directory`; a one-line ValueError if it holds none."""
-  from snac_jax.trainer import TrainConfig
+  from snac_jax.config import TrainConfig
 
   directory = pathlib.Path(directory)
   path = directory / "config.json"
@@ -320,7 +321,7 @@ def resumed_program(
 def finished(program: Program) -> int | None:
   """The step a program finished at, if it reached its --steps; None otherwise."""
   from snac_jax.checkpoint import latest_step
-  from snac_jax.trainer import schedule
+  from snac_jax.config import schedule
 
   step = latest_step(program.dir)
   done = all((program.run_dir(i) / "summary.json").is_file() for i in range(len(program.algos)))
@@ -332,7 +333,7 @@ def train_program(program: Program, progress: bool = True) -> int:
   program; returns the command's exit status and prints what went wrong in one line."""
   from snac_jax.checkpoint import Checkpointer, latest_step
   from snac_jax.logging import ProgressDisplay, RunLogger, write_json
-  from snac_jax.trainer import Interrupted, NonFiniteError, train
+  from snac_jax.run import Interrupted, NonFiniteError, train
 
   if (step := finished(program)) is not None:
     print(

@@ -1,10 +1,22 @@
-"""Agent configuration: one frozen dataclass for SAC, SNAC and the paper's ablations."""
+"""Configuration: the agent (`AgentConfig`) and the training run (`TrainConfig`), each a
+frozen dataclass saved with every run, with their validation and derived sizes."""
 
 import dataclasses
+from typing import NamedTuple
 
 from flax import struct
 
 ALGOS = ("sac",)
+# Brax tasks on MJX (`snac_jax.envs` builds them).
+ENV_NAMES = (
+  "hopper",
+  "walker2d",
+  "halfcheetah",
+  "ant",
+  "humanoid",
+  "inverted_pendulum",
+  "inverted_double_pendulum",
+)
 
 
 @struct.dataclass
@@ -109,3 +121,134 @@ def validate(cfg: AgentConfig) -> AgentConfig:
   if not cfg.log_std_min < cfg.log_std_max:
     raise ValueError("log_std_min must be below log_std_max")
   return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+  """A training run; every field is saved in the run's `config.json`."""
+
+  # Brax task on the MJX backend, one of `ENV_NAMES`.
+  env: str = "humanoid"
+  # Environment steps per seed.
+  steps: int = 1_000_000
+  # Number of seeds, trained side by side in one program; seed i uses `seed + i`.
+  seeds: int = 5
+  seed: int = 0
+  # Environments stepped per seed per iteration; 1 is the paper's protocol.
+  num_envs: int = 1
+  # Gradient updates per environment step; an iteration runs num_envs * utd updates.
+  utd: int = 1
+  batch_size: int = 256
+  # Replay capacity per seed (transitions).
+  buffer_size: int = 1_000_000
+  # Environment steps per seed of uniform random actions, before any update.
+  warmup: int = 10_000
+  # Environment steps per seed between evaluations, and episodes per evaluation.
+  eval_every: int = 1000
+  eval_episodes: int = 10
+  # Environment steps per seed between logged update metrics (gradient diagnostics).
+  log_every: int = 1000
+  # Time limit of an episode (truncation, bootstrapped through).
+  episode_length: int = 1000
+  # Environment steps per seed between checkpoints (0: only at the end and on SIGINT/TERM),
+  # and how many checkpoints to keep.
+  checkpoint_every: int = 0
+  keep: int = 2
+  # Give halfcheetah the MJX solver settings Brax uses for ant and humanoid
+  # (`envs.FAST_SOLVER`); False keeps Brax's own settings.
+  fast_solver: bool = True
+  # What a non-finite loss or parameter of one seed does: "stop" the run, or "drop" the
+  # seed (it trains on, unlogged and left out of the summary).
+  nan_policy: str = "stop"
+
+  def to_dict(self) -> dict:
+    return dataclasses.asdict(self)
+
+
+class Schedule(NamedTuple):
+  """Derived sizes of a run (never written back into the config)."""
+
+  chunk_steps: int  # environment steps per seed in one compiled chunk
+  chunk_iterations: int
+  log_every: int
+  eval_every: int
+  checkpoint_every: int  # 0: only at the end and when interrupted
+  steps: int
+  notes: tuple[str, ...]  # what was rounded, to be said once
+
+
+def _round_up(value: int, multiple: int) -> int:
+  return -(-value // multiple) * multiple
+
+
+def validate_train(cfg: TrainConfig) -> TrainConfig:
+  """Raises a one-line ValueError for a run that cannot start; nothing is built."""
+  if cfg.env not in ENV_NAMES:
+    raise ValueError(f"unknown env {cfg.env!r}; valid: {', '.join(ENV_NAMES)}")
+  for name in (
+    "steps",
+    "seeds",
+    "num_envs",
+    "utd",
+    "batch_size",
+    "buffer_size",
+    "eval_every",
+    "eval_episodes",
+    "log_every",
+    "episode_length",
+  ):
+    value = getattr(cfg, name)
+    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+      raise ValueError(f"{name} must be a positive integer, got {value!r}")
+  if not isinstance(cfg.warmup, int) or cfg.warmup < 0:
+    raise ValueError(f"warmup must be a non-negative integer, got {cfg.warmup!r}")
+  if not isinstance(cfg.checkpoint_every, int) or cfg.checkpoint_every < 0:
+    raise ValueError(
+      f"checkpoint_every must be a non-negative integer, got {cfg.checkpoint_every!r}"
+    )
+  if not isinstance(cfg.keep, int) or cfg.keep <= 0:
+    raise ValueError(f"keep must be a positive integer, got {cfg.keep!r}")
+  if not isinstance(cfg.fast_solver, bool):
+    raise ValueError(f"fast_solver must be True or False, got {cfg.fast_solver!r}")
+  if cfg.nan_policy not in ("stop", "drop"):
+    raise ValueError(f"nan_policy must be 'stop' or 'drop', got {cfg.nan_policy!r}")
+  if cfg.num_envs > cfg.buffer_size:
+    raise ValueError(f"num_envs ({cfg.num_envs}) exceeds buffer_size ({cfg.buffer_size})")
+  if cfg.buffer_size < cfg.batch_size:
+    raise ValueError(
+      f"buffer_size ({cfg.buffer_size}) is smaller than batch_size ({cfg.batch_size})"
+    )
+  return cfg
+
+
+def schedule(cfg: TrainConfig) -> Schedule:
+  """Chunk size and logging/evaluation/checkpoint points, rounded to whole chunks.
+
+  A chunk is the shorter of the logging and evaluation intervals (rounded up to whole
+  iterations of num_envs steps); every other interval is rounded up to whole chunks.
+  """
+  notes = []
+
+  def rounded(name, value, multiple, why):
+    if value % multiple:
+      notes.append(f"{name} rounded up to {_round_up(value, multiple)} ({why})")
+    return _round_up(value, multiple)
+
+  first = "log_every" if cfg.log_every <= cfg.eval_every else "eval_every"
+  chunk_steps = rounded(first, getattr(cfg, first), cfg.num_envs, "a multiple of num_envs")
+  whole = f"a multiple of {chunk_steps}"
+  log_every, eval_every = (
+    chunk_steps if first == name else rounded(name, getattr(cfg, name), chunk_steps, whole)
+    for name in ("log_every", "eval_every")
+  )
+  steps = rounded("steps", cfg.steps, chunk_steps, whole)
+  checkpoint_every = rounded("checkpoint_every", cfg.checkpoint_every, chunk_steps, whole)
+  return Schedule(
+    chunk_steps,
+    chunk_steps // cfg.num_envs,
+    log_every,
+    eval_every,
+    checkpoint_every,
+    steps,
+    tuple(notes),
+  )

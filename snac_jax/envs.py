@@ -42,17 +42,8 @@ warnings.filterwarnings(
 
 from brax import envs as brax_envs  # noqa: E402
 
+from snac_jax.config import ENV_NAMES  # noqa: E402
 from snac_jax.types import Transition  # noqa: E402
-
-ENV_NAMES = (
-  "hopper",
-  "walker2d",
-  "halfcheetah",
-  "ant",
-  "humanoid",
-  "inverted_pendulum",
-  "inverted_double_pendulum",
-)
 
 
 @struct.dataclass

@@ -13,8 +13,11 @@ import numpy as np
 import pytest
 from helpers import TINY, TINY_AGENT, TINY_FLAGS, Recorder
 
+import snac_jax as sj
 from snac_jax.checkpoint import Checkpointer
-from snac_jax.trainer import NonFiniteError, Run, TrainConfig, preflight
+from snac_jax.config import TrainConfig
+from snac_jax.run import NonFiniteError, Run
+from snac_jax.trainer import preflight
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TINY = TINY | dict(checkpoint_every=200)
@@ -58,7 +61,7 @@ def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
   run.advance(until=200)
   assert Checkpointer(tmp_path).latest_step() == 200
   resumed = Run(AGENT, TrainConfig(**TINY), second, Checkpointer(tmp_path), resume=True)
-  assert resumed.host["step"] == 200
+  assert resumed.host.step == 200
   resumed.advance()
   assert int(resumed.state.agents[0].steps[0]) == int(run.state.agents[0].steps[0]) + 200 * 1
   lines = first.lines + second.lines
@@ -68,6 +71,24 @@ def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
     for k in a:
       np.testing.assert_array_equal(a[k], b[k], err_msg=k)  # bit-identical on CPU
   assert resumed.summary()["final_return"] == uninterrupted.summary()["final_return"]
+
+
+def test_resumed_side_by_side_run_is_identical_to_uninterrupted(tmp_path):
+  agents = [AGENT, sj.preset("sac", width=16)]  # one agent: they differ only in sn_layers
+  whole = [Recorder(), Recorder()]
+  Run(agents, TrainConfig(**TINY), whole).advance()
+  first, second = [Recorder(), Recorder()], [Recorder(), Recorder()]
+  Run(agents, TrainConfig(**TINY), first, Checkpointer(tmp_path)).advance(until=200)
+  resumed = Run(agents, TrainConfig(**TINY), second, Checkpointer(tmp_path), resume=True)
+  resumed.advance()
+  assert resumed.summaries()[0]["compile_s"] > resumed.host.compile_s / 2  # both sessions'
+  for a, b, w in zip(first, second, whole):
+    lines = a.lines + b.lines
+    assert [s for s, _, _ in lines] == [s for s, _, _ in w.lines] == [200, 400]
+    for (_, x, _), (_, y, _) in zip(lines, w.lines):
+      assert set(x) == set(y)
+      for k in x:
+        np.testing.assert_array_equal(x[k], y[k], err_msg=k)
 
 
 def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):

@@ -98,7 +98,7 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
 
 
 def test_default_intervals_need_no_rounding():
-  from snac_jax.trainer import TrainConfig, schedule
+  from snac_jax.config import TrainConfig, schedule
 
   for num_envs, log_every, eval_every in ((1, 1000, 1000), (16, 2000, 10_000), (4, 1000, 10_000)):
     flags = cli.derived(cli.DEFAULTS | {"num_envs": num_envs})

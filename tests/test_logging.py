@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from rich.console import Console
 
+from snac_jax.config import TrainConfig, schedule
 from snac_jax.logging import ProgressDisplay, RunLogger
-from snac_jax.trainer import TrainConfig, schedule
 
 CONFIG = {"algo": "snac", "train": {"warmup": 0}}
 SCHED = schedule(

@@ -7,7 +7,9 @@ import pytest
 from helpers import TINY, TINY_AGENT, Recorder
 
 import snac_jax as sj
-from snac_jax.trainer import TrainConfig, make_train, schedule, seed_keys, train
+from snac_jax.config import TrainConfig, schedule
+from snac_jax.run import train
+from snac_jax.trainer import make_train, seed_keys
 
 
 def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
@@ -15,9 +17,13 @@ def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
   fns = make_train(sj.preset("sac", width=8), config)
   state = jax.jit(fns.init)(seed_keys(config))
   # Only random actions (warm-up) for 40 steps: episodes of at most 5 steps.
-  state, _, _ = jax.jit(fns.chunk)(state, fns.metrics_like(), jnp.asarray(0, jnp.int32))
+  state, _, _ = jax.jit(fns.chunk)(
+    state, fns.metrics_like(), jnp.asarray(0, jnp.int32), jnp.asarray(False)
+  )
   for _ in range(3):
-    state, _, _ = jax.jit(fns.chunk)(state, fns.metrics_like(), jnp.asarray(0, jnp.int32))
+    state, _, _ = jax.jit(fns.chunk)(
+      state, fns.metrics_like(), jnp.asarray(0, jnp.int32), jnp.asarray(False)
+    )
   data = jax.tree.map(lambda x: np.asarray(x[0]), state.replay.data)
   size = int(state.replay.size[0])
   assert size == 4 * schedule(config).chunk_steps
@@ -85,21 +91,39 @@ def test_layout_groups_configs_that_differ_only_in_sn_layers():
 
 def test_a_run_traces_its_chunk_once(monkeypatch):
   """Compiled ahead of time from the state's shapes: every chunk reuses one trace."""
-  import snac_jax.trainer as trainer
+  import snac_jax.run as run_module
 
   traces = []
-  make = trainer.make_train
+  make = run_module.make_train
 
   def counting(*args, **kwargs):
     fns = make(*args, **kwargs)
     return fns._replace(chunk=lambda *a: traces.append(1) or fns.chunk(*a))
 
-  monkeypatch.setattr(trainer, "make_train", counting)
+  monkeypatch.setattr(run_module, "make_train", counting)
   config = TrainConfig(**TINY | dict(seeds=1, steps=800))
-  run = trainer.Run(TINY_AGENT, config, Recorder())
+  run = run_module.Run(TINY_AGENT, config, Recorder())
   run.advance()
-  assert run.host["step"] == 800 and schedule(config).chunk_steps == 200  # four chunks
+  assert run.host.step == 800 and schedule(config).chunk_steps == 200  # four chunks
   assert len(traces) == 1
+
+
+def test_metrics_computed_only_at_logging_points_equal_metrics_computed_every_iteration():
+  """Logging every iteration (every chunk is one iteration) or every 100 iterations: the
+  metrics logged at the common points are the same numbers, up to float rounding."""
+  every, sparse = Recorder(), Recorder()
+  train(TINY_AGENT, TrainConfig(**TINY | dict(seeds=1, log_every=2)), every)
+  train(TINY_AGENT, TrainConfig(**TINY | dict(seeds=1)), sparse)
+  assert [s for s, _, _ in sparse.lines] == [200, 400]
+  # Every iteration from the end of the warm-up (100 steps) on logged its update metrics.
+  assert [s for s, m, _ in every.lines if "loss/critic" in m] == list(range(102, 401, 2))
+  for step, metrics, _ in sparse.lines:
+    (dense,) = [m for s, m, _ in every.lines if s == step]
+    # (train/episode_return is the mean since the last logging point, so it differs)
+    metrics.pop("train/episode_return"), dense.pop("train/episode_return", None)
+    assert set(dense) == set(metrics) and any(k.startswith("grad/") for k in metrics)
+    for k in metrics:  # two programs (chunks of 1 and 100 iterations): float rounding apart
+      np.testing.assert_allclose(dense[k], metrics[k], rtol=1e-4, atol=1e-6, err_msg=k)
 
 
 def test_schedule_rounds_to_whole_iterations_and_says_so():

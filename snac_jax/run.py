@@ -1,0 +1,309 @@
+"""The host loop: compiled chunks one after another, logging, evaluation, checkpoints.
+
+`Run` holds the device state of every run of a program (`snac_jax.trainer`) and a typed
+`HostState` of the host's counters, checkpointed together; everything it reports is
+computed by the pure helpers below from what the chunks return.
+"""
+
+import dataclasses
+import signal
+import threading
+import time
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from snac_jax.config import AgentConfig, TrainConfig, schedule
+from snac_jax.trainer import Layout, compile_programs, make_train, own_metrics, seed_keys
+from snac_jax.types import Metrics
+
+
+class NonFiniteError(RuntimeError):
+  """A seed's loss or parameters became NaN/Inf; the last good checkpoint is intact."""
+
+
+class Interrupted(Exception):
+  """SIGINT/SIGTERM arrived; a checkpoint was written at `step`."""
+
+  def __init__(self, signum: int, step: int):
+    super().__init__(f"{signal.Signals(signum).name} at step {step}")
+    self.signum, self.step = signum, step
+
+
+@dataclasses.dataclass
+class HostState:
+  """The host's counters of a program, checkpointed beside the device state (as JSON)."""
+
+  step: int  # environment steps per run done
+  episode_sum: list[float]  # per run: returns of training episodes since the last log
+  episode_count: list[int]
+  dropped: list[int] = dataclasses.field(default_factory=list)  # runs dropped for NaN
+  final_return: list[float] | None = None  # per run: the last evaluation's return
+  train_s: float = 0.0  # these four sum over every session of a resumed run
+  eval_s: float = 0.0
+  compile_s: float = 0.0
+  wall_s: float = 0.0  # sessions before this one (this one's: `Run.elapsed`)
+
+  @classmethod
+  def fresh(cls, runs: int) -> "HostState":
+    return cls(step=0, episode_sum=[0.0] * runs, episode_count=[0] * runs)
+
+  @classmethod
+  def from_dict(cls, d: dict) -> "HostState":
+    """From a checkpoint; those written before a field existed get its default."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def config_of(places: Layout, run: int) -> int:
+  """The agent config that run `run` belongs to."""
+  return next(g for g, runs in enumerate(places.runs) if run in runs)
+
+
+def config_updates(last: tuple[Metrics, ...], places: Layout, configs) -> list[Metrics]:
+  """Per agent config: its runs' rows of its group's update metrics, its own names only."""
+  out = []
+  for g, config in enumerate(configs):
+    k = next(k for k, group in enumerate(places.groups) if g in group)
+    start = places.runs[g].start - places.group_runs[k].start
+    rows = slice(start, start + len(places.runs[g]))
+    out.append(own_metrics({name: v[rows] for name, v in last[k].items()}, config))
+  return out
+
+
+def non_finite(finite: dict, runs: list[int]) -> dict[int, list[str]]:
+  """Per run of `runs` whose flags say so: the non-finite quantities, parameters first."""
+  rank = lambda name: (not name.startswith("params/"), not name.startswith("loss/"), name)
+  bad = {
+    i: sorted((n for n, ok in finite.items() if not np.asarray(ok)[i]), key=rank) for i in runs
+  }
+  return {i: names for i, names in bad.items() if names}
+
+
+def summaries(host: HostState, places: Layout, config: TrainConfig, wall_s: float) -> list[dict]:
+  """Per agent config: final evaluation return per seed (None if dropped), their mean and
+  std (ddof 0), timings over every session, throughput (`env_steps_per_s_total` counts
+  every run of the program)."""
+  run_s, runs = host.train_s + host.eval_s, sum(len(r) for r in places.runs)
+  out = []
+  for seeds in places.runs:
+    kept = [host.final_return[i] if i not in host.dropped else None for i in seeds]
+    returns = np.asarray([r for r in kept if r is not None], np.float64)
+    out.append(
+      {
+        "final_return": kept,
+        "seeds": [config.seed + s for s in range(config.seeds)],
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "steps": host.step,
+        "wall_clock_s": wall_s,
+        "compile_s": host.compile_s,
+        "train_s": host.train_s,
+        "eval_s": host.eval_s,
+        "env_steps_per_s_per_seed": host.step / run_s,
+        "env_steps_per_s_total": host.step * runs / run_s,
+        "train_env_steps_per_s_per_seed": host.step / host.train_s,
+        "device": jax.devices()[0].device_kind,
+      }
+    )
+  return out
+
+
+class Run:
+  """A run in progress: compiled programs, the state of all runs and the host's counters.
+
+  Args:
+    agent_config: the agent, e.g. `preset("snac")`, or several (e.g. sac and snac), each
+      trained on `config.seeds` seeds in the same program.
+    config: the run.
+    logger: receives `start(schedule, first_step)`, `log(step, metrics, active_seeds)` at
+      every logging point, `note(message)` and `finish(summary)`; e.g.
+      `snac_jax.logging.RunLogger`. With several agent configs, one logger per config
+      (or None).
+    checkpointer: a `checkpoint.Checkpointer` of the whole program's state; with `resume`,
+      the run continues from its latest checkpoint.
+  """
+
+  def __init__(
+    self,
+    agent_config: AgentConfig | Sequence[AgentConfig],
+    config: TrainConfig,
+    logger=None,
+    checkpointer=None,
+    resume: bool = False,
+  ):
+    self.start_time = time.perf_counter()
+    single = isinstance(agent_config, AgentConfig)
+    self.agent_configs = (agent_config,) if single else tuple(agent_config)
+    self.fns = make_train(self.agent_configs, config)  # validates first, then checks memory
+    self.config, self.sched, self.places = config, schedule(config), self.fns.layout
+    n = len(self.agent_configs)
+    self.loggers = list(logger) if isinstance(logger, (list, tuple)) else [logger] * n
+    if len(self.loggers) != n:
+      raise ValueError(f"{len(self.loggers)} loggers for {n} agent configs")
+    self.checkpointer, self.runs = checkpointer, n * config.seeds
+    self.last, self.host = self.fns.metrics_like(), HostState.fresh(self.runs)
+    keys = seed_keys(config)
+    like = jax.eval_shape(self.fns.init, keys)
+    if resume:
+      if checkpointer is None or checkpointer.latest_step() is None:
+        raise ValueError("nothing to resume: the run directory has no checkpoint")
+      (self.state, self.last), host = checkpointer.restore((like, self.last))
+      self.host = HostState.from_dict(host)
+      if self.host.step > self.sched.steps:
+        raise ValueError(f"the run is at step {self.host.step}, past --steps {self.sched.steps}")
+    t = time.perf_counter()
+    programs = compile_programs(self.fns, like, self.last, None if resume else keys)
+    self.state = self.state if resume else programs.init(keys)
+    self.chunk, self.evaluate = programs.chunk, programs.evaluate
+    self.host.compile_s += time.perf_counter() - t
+    for lg in {id(lg): lg for lg in self.loggers if lg is not None}.values():
+      lg.start(self.sched, self.host.step)
+
+  @property
+  def active(self) -> list[int]:
+    """Indices of the runs still reported (all but those dropped for NaN)."""
+    return [i for i in range(self.runs) if i not in self.host.dropped]
+
+  @property
+  def elapsed(self) -> float:
+    """Wall-clock seconds of the run over every session, this one included."""
+    return self.host.wall_s + time.perf_counter() - self.start_time
+
+  def save(self) -> None:
+    """Checkpoints the current step (once: an interrupt right after a save adds none)."""
+    if self.checkpointer is not None and self.checkpointer.latest_step() != self.host.step:
+      host = dataclasses.replace(self.host, wall_s=self.elapsed)
+      self.checkpointer.save(self.host.step, (self.state, self.last), dataclasses.asdict(host))
+
+  def advance(self, until: int | None = None) -> None:
+    """Trains to step `until` (default: the configured steps), chunk by chunk.
+
+    Raises:
+      NonFiniteError: a seed went NaN/Inf under `nan_policy="stop"`.
+      Interrupted: SIGINT or SIGTERM; a checkpoint of the step reached was written.
+    """
+    until, received, previous = self.sched.steps if until is None else until, [], {}
+
+    def handler(signum, frame):
+      del frame
+      received.append(signum)
+      signal.signal(signum, previous[signum])  # a second one is not deferred
+
+    if threading.current_thread() is threading.main_thread():  # signals reach only it
+      previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+      while self.host.step < until:
+        self._chunk()
+        if received:
+          self.save()
+          raise Interrupted(received[0], self.host.step)
+    finally:
+      for s, h in previous.items():
+        signal.signal(s, h)
+
+  def _chunk(self) -> None:
+    host, sched = self.host, self.sched
+    step = host.step + sched.chunk_steps
+    at = lambda every: step % every == 0 or step == sched.steps
+    t = time.perf_counter()
+    args = (jnp.asarray(host.step, jnp.int32), jnp.asarray(at(sched.log_every)))
+    state, last, out = self.chunk(self.state, self.last, *args)
+    out = jax.device_get(out)
+    host.train_s += time.perf_counter() - t
+    self.state, self.last = None, None  # donated; a non-finite stop leaves only checkpoints
+    self._check_finite(out["finite"], step)
+    self.state, self.last, host.step = state, last, step
+    host.episode_sum = (np.asarray(host.episode_sum) + out["return_sum"]).tolist()
+    host.episode_count = (np.asarray(host.episode_count) + out["count"]).tolist()
+    per_run, updates = {}, [{} for _ in self.agent_configs]  # per_run: one entry per run
+    if at(sched.log_every):
+      if out["learned"]:
+        updates = config_updates(jax.device_get(last), self.places, self.agent_configs)
+      count = np.asarray(host.episode_count, np.float64)
+      if count[self.active].min() > 0:
+        per_run["train/episode_return"] = np.asarray(host.episode_sum) / np.maximum(count, 1)
+        host.episode_sum, host.episode_count = [0.0] * self.runs, [0] * self.runs
+    if at(sched.eval_every):
+      t = time.perf_counter()
+      evaluation = jax.device_get(self.evaluate(self.state, jnp.asarray(step, jnp.int32)))
+      host.eval_s += time.perf_counter() - t
+      host.final_return = np.asarray(evaluation["eval/return"]).tolist()
+      per_run |= evaluation
+    for g, logger in enumerate(self.loggers):
+      seeds = self.places.runs[g]
+      metrics = updates[g] | {
+        k: np.asarray(v)[seeds.start : seeds.stop] for k, v in per_run.items()
+      }
+      if logger is not None and metrics:
+        logger.log(step, metrics, [i - seeds.start for i in self.active if i in seeds])
+    if (sched.checkpoint_every and step % sched.checkpoint_every == 0) or step == sched.steps:
+      self.save()
+
+  def _check_finite(self, finite: dict, step: int) -> None:
+    """Stops (or drops the seed) when any quantity of an active run is not finite."""
+    for i, bad in non_finite(finite, self.active).items():
+      g = config_of(self.places, i)
+      index = i - self.places.runs[g].start
+      who = "" if len(self.agent_configs) == 1 else f"agent config {g}, "
+      message = (
+        f"{who}seed {self.config.seed + index} (index {index}) became non-finite "
+        f"by step {step}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}"
+      )
+      if self.config.nan_policy == "stop":
+        kept = None if self.checkpointer is None else self.checkpointer.latest_step()
+        raise NonFiniteError(f"{message}; last good checkpoint: step {kept}")
+      self.host.dropped.append(i)
+      if self.loggers[g] is not None:
+        self.loggers[g].note(f"{message}; seed dropped")
+    if any(not set(runs) & set(self.active) for runs in self.places.runs):
+      raise NonFiniteError(
+        f"every seed of an agent config was dropped for non-finite values by step {step}"
+      )
+
+  def summaries(self) -> list[dict]:
+    """Per agent config: see `summaries` (the module function)."""
+    return summaries(self.host, self.places, self.config, self.elapsed)
+
+  def summary(self) -> dict:
+    """The summary of a run of one agent config (see `summaries`)."""
+    if len(self.agent_configs) != 1:
+      raise ValueError("this run trains several agent configs: use summaries()")
+    return self.summaries()[0]
+
+  def finish(self) -> list[dict]:
+    """Hands each logger its config's summary; returns `summaries()`."""
+    out = self.summaries()
+    for logger, summary in zip(self.loggers, out):
+      if logger is not None:
+        logger.finish(summary)
+    return out
+
+
+def train(
+  agent_config: AgentConfig | Sequence[AgentConfig],
+  config: TrainConfig,
+  logger=None,
+  checkpointer=None,
+  resume: bool = False,
+) -> dict | list[dict]:
+  """Runs `config.seeds` seeds of each agent config to `config.steps`, in one program.
+
+  Args:
+    agent_config: the agent, e.g. `preset("snac")`, or a sequence of them.
+    config: the run.
+    logger: optional sink for metrics (see `Run`), e.g. `snac_jax.logging.RunLogger`;
+      one per agent config when there are several.
+    checkpointer: optional `checkpoint.Checkpointer`.
+    resume: continue from the checkpointer's latest checkpoint.
+
+  Returns:
+    Summary dict (a list of them, one per agent config, for a sequence): final
+    evaluation return per seed, mean, std, timings, throughput.
+  """
+  run = Run(agent_config, config, logger, checkpointer, resume)
+  run.advance()
+  summaries = run.finish()
+  return summaries[0] if isinstance(agent_config, AgentConfig) else summaries
