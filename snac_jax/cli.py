@@ -16,7 +16,9 @@ import math
 import os
 import pathlib
 import re
+import signal
 import sys
+import threading
 
 from snac_jax.config import AgentConfig
 
@@ -68,7 +70,7 @@ PAPER_INTERVAL, FAST_EVAL_EVERY = 1000, 10_000
 RESUMABLE = ("steps", "checkpoint_every", "keep", "nan_policy")
 
 EXIT_ERROR, EXIT_NONFINITE = 2, 3
-INTERRUPTED_EARLY = 130  # Ctrl-C while compiling
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 USAGE = """Train one or more agents (presets) side by side, all their seeds in one program.
 
@@ -328,12 +330,19 @@ def finished(program: Program) -> int | None:
   return step if done and step is not None and step >= schedule(program.train).steps else None
 
 
-def train_program(program: Program, progress: bool = True) -> int:
+def train_program(
+  program: Program, progress: bool = True, resume_command: str | None = None
+) -> int:
   """Trains (or continues, from its latest checkpoint) every algorithm of `program` in one
-  program; returns the command's exit status and prints what went wrong in one line."""
+  program; returns the command's exit status and prints what went wrong in one line.
+
+  `resume_command` is what the messages tell a user to type to continue (default: this
+  command's `--resume`). Ctrl-C (or SIGTERM) while the programs compile exits at once:
+  there is nothing to save yet, and XLA's compile threads cannot be stopped.
+  """
   from snac_jax.checkpoint import Checkpointer, latest_step
   from snac_jax.logging import ProgressDisplay, RunLogger, write_json
-  from snac_jax.run import Interrupted, NonFiniteError, train
+  from snac_jax.run import Interrupted, NonFiniteError, Run
 
   if (step := finished(program)) is not None:
     print(
@@ -341,9 +350,18 @@ def train_program(program: Program, progress: bool = True) -> int:
       file=sys.stderr,
     )
     return 0
+  how = resume_command or f"python experiments/run.py --resume {program.dir}"
   # A directory without a checkpoint (stopped before its first one) starts again.
-  resume = latest_step(program.dir) is not None
+  kept = latest_step(program.dir)
   started = (program.dir / "config.json").exists()
+
+  def abort(signum, frame):
+    del frame
+    again = "it starts again" if kept is None else f"it continues from step {kept:,}"
+    print(f"interrupted before training began; {how}: {again}", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(128 + signum)
+
   seeds = [program.train.seed + i for i in range(program.train.seeds)]
   loggers, checkpointer, display = [], None, ProgressDisplay(enabled=progress)
   try:
@@ -355,7 +373,15 @@ def train_program(program: Program, progress: bool = True) -> int:
       )
     write_json(program.dir / "config.json", program.config())
     checkpointer = Checkpointer(program.dir, keep=program.train.keep)
-    train(list(program.agents), program.train, loggers, checkpointer, resume=resume)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, abort) for s in _SIGNALS} if main_thread else {}
+    try:
+      run = Run(list(program.agents), program.train, loggers, checkpointer, kept is not None)
+    finally:
+      for s, handler in previous.items():
+        signal.signal(s, handler)
+    run.advance()
+    run.finish()
   except (ValueError, NotADirectoryError, FileExistsError) as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR
@@ -363,19 +389,8 @@ def train_program(program: Program, progress: bool = True) -> int:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_NONFINITE
   except Interrupted as e:
-    print(
-      f"interrupted: {e}; checkpoint written; continue with --resume {program.dir}", file=sys.stderr
-    )
+    print(f"interrupted: {e}; checkpoint written; continue with {how}", file=sys.stderr)
     return 128 + e.signum
-  except KeyboardInterrupt:  # before training began (compiling), so no new checkpoint
-    kept = latest_step(program.dir)
-    kept = (
-      "it holds no checkpoint, so it starts again"
-      if kept is None
-      else f"it continues from the checkpoint of step {kept:,}"
-    )
-    print(f"interrupted before training began; --resume {program.dir}: {kept}", file=sys.stderr)
-    return INTERRUPTED_EARLY
   finally:
     for sink in (*loggers, checkpointer):
       if sink is not None:
@@ -407,9 +422,4 @@ def main(argv=None) -> int:
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR
-  code = train_program(program, progress=not args.no_progress)
-  if code == INTERRUPTED_EARLY:  # everything is closed; XLA's compile threads cannot be
-    sys.stdout.flush()  # stopped, so exit without waiting for them
-    sys.stderr.flush()
-    os._exit(code)
-  return code
+  return train_program(program, progress=not args.no_progress)

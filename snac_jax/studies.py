@@ -178,11 +178,10 @@ def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) 
     print(
       f"{name} {i + 1}/{n} {task}: {', '.join(program.algos)} -> {program.dir}", file=sys.stderr
     )
-    if code := cli.train_program(program, progress=progress):
+    resume = f"python experiments/paper.py --resume {plan.dir}"
+    if code := cli.train_program(program, progress=progress, resume_command=resume):
       print(
-        f"{name} stopped at {task} (exit status {code}); continue the study with "
-        f"python experiments/paper.py --resume {plan.dir}",
-        file=sys.stderr,
+        f"{name} stopped at {task} (exit status {code}); continue with {resume}", file=sys.stderr
       )
       return code
   return compare([*(str(p.dir) for p in plan.programs), "--out", str(plan.dir / "comparison")])

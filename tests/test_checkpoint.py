@@ -253,7 +253,9 @@ def test_resume_with_conflicting_flags_is_refused(tmp_path):
 
 def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   out = tmp_path / "runs"
-  proc = cli(*TINY_FLAGS, "--steps", "400", "--out", str(out), "--no-progress", wait=False)
+  # A width no other test compiles: no cache entry, so the interrupt lands while compiling.
+  flags = [*TINY_FLAGS[:-1], "12", "--steps", "400", "--out", str(out), "--no-progress"]
+  proc = cli(*flags, wait=False)
   deadline = time.perf_counter() + 120
   while not out.is_dir() or not any(out.iterdir()):  # the program directory exists: compiling
     assert time.perf_counter() < deadline and proc.poll() is None
@@ -266,9 +268,8 @@ def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   assert proc.returncode == 130, err
   program = next(out.iterdir())
   assert err.strip().splitlines()[-1] == (
-    f"interrupted before training began; --resume "
-    f"{program}: it holds no checkpoint, so it starts "
-    f"again"
+    f"interrupted before training began; python experiments/run.py --resume {program}: "
+    f"it starts again"
   ), err
   assert "Traceback" not in err
   code, err = cli("--resume", str(program), "--no-progress")

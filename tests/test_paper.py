@@ -150,6 +150,7 @@ def test_resume_of_a_finished_study_only_compares_again(
   trained, compare_calls, monkeypatch, capsys
 ):
   directory = trained("table1")
+  compare_calls.clear()  # the training above may have run in this test
   program = directory / "inverted_pendulum"
   metrics = {a: (program / a / "metrics.jsonl").read_text() for a in ("sac", "snac")}
   (directory / "comparison" / "table.md").unlink()
@@ -173,7 +174,7 @@ def test_resume_continues_a_started_program_to_more_steps(
   # How a program continues from its checkpoint is cli's (tested there); here, that it does.
   directory = shutil.copytree(trained("table1"), tmp_path / "study")
   continued = []
-  monkeypatch.setattr(cli, "train_program", lambda p, progress: continued.append(p) or 0)
+  monkeypatch.setattr(cli, "train_program", lambda p, **k: continued.append(p) or 0)
   assert paper.main(["--resume", str(directory), "--steps", "600", "--no-progress"]) == 0
   (program,) = continued
   assert program.dir == directory / "inverted_pendulum" and program.algos == ("snac", "sac")
@@ -184,7 +185,7 @@ def test_resume_continues_a_started_program_to_more_steps(
 
 def test_resume_starts_the_tasks_not_started(compare_calls, monkeypatch, tmp_path):
   train_program = cli.train_program
-  monkeypatch.setattr(cli, "train_program", lambda p, progress: 130)  # as if interrupted
+  monkeypatch.setattr(cli, "train_program", lambda p, **k: 130)  # as if interrupted
   assert paper.main(["table1", *TINY, "--out", str(tmp_path)]) == 130
   (directory,) = tmp_path.iterdir()
   monkeypatch.setattr(cli, "train_program", train_program)
@@ -222,7 +223,7 @@ def test_training_failure_stops_the_study_and_says_how_to_resume(
   tmp_path, compare_calls, monkeypatch, capsys
 ):
   started = []
-  monkeypatch.setattr(cli, "train_program", lambda p, progress: started.append(p) or 3)
+  monkeypatch.setattr(cli, "train_program", lambda p, **k: started.append(p) or 3)
   code = paper.main(
     [
       "table1",
@@ -237,7 +238,7 @@ def test_training_failure_stops_the_study_and_says_how_to_resume(
   (directory,) = tmp_path.iterdir()
   assert contents(directory) == ["study.json"]
   assert (
-    f"table1 stopped at inverted_pendulum (exit status 3); continue the study with "
+    f"table1 stopped at inverted_pendulum (exit status 3); continue with "
     f"python experiments/paper.py --resume {directory}"
   ) in capsys.readouterr().err
 
