@@ -23,11 +23,11 @@ ENV_NAMES = (
 class AgentConfig:
   """Everything that defines an agent; saved with each run.
 
-  Sizes and switches are static (`pytree_node=False`). Which layers are normalised
-  (`sn_layers`) is per-run data in the agent state: configs that differ only there share
-  one agent and one compiled update (`shape_key`). Learning rates, γ, τ and α are pytree
-  leaves, but the agent still closes over them: configs trained as one agent must agree
-  on them.
+  The fields of `RUN_DATA` are per-run data in the agent state (which layers are
+  normalised, learning rates, γ, τ, α and its tuning): configs that differ only in them
+  are one agent with one compiled update, vmapped over all their runs. The others are
+  static shape (`pytree_node=False` for sizes and switches): configs that differ there
+  are separate agents (`shape_key`).
   """
 
   # Loss family. "sac" today; TD3 and DDPG will be other losses over the same networks.
@@ -74,10 +74,24 @@ class AgentConfig:
     return validate(cls(**d))
 
 
+# Fields the agent holds as per-run data in its state (the rest are static shape).
+RUN_DATA = (
+  "sn_layers",
+  "actor_lr",
+  "critic_lr",
+  "alpha_lr",
+  "gamma",
+  "tau",
+  "init_alpha",
+  "autotune_alpha",
+  "target_entropy",
+)
+
+
 def shape_key(cfg: AgentConfig) -> tuple:
-  """What configs trained as one agent must share: every field but `sn_layers`."""
+  """What configs trained as one agent must share: every field but those of `RUN_DATA`."""
   return tuple(
-    (f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name != "sn_layers"
+    (f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name not in RUN_DATA
   )
 
 

@@ -49,18 +49,20 @@ def layout(configs: Sequence[AgentConfig], seeds: int) -> Layout:
 
 
 def own_metrics(metrics: Metrics, config: AgentConfig) -> Metrics:
-  """`metrics` without the σ of layers that `config` does not normalise (its group's
-  agent keeps σ for every layer some config of the group normalises)."""
+  """`metrics` without what `config` does not have: the σ of layers it does not normalise
+  and the α loss when it does not tune α (its group's agent reports both for every run
+  where some config of the group has them)."""
   positions, out = sn_positions(config), config.hidden_layers + 1
 
   def position(layer):
     return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
 
-  return {
-    k: v
-    for k, v in metrics.items()
-    if not k.startswith("sigma/") or position(k.rsplit("/", 1)[1]) in positions
-  }
+  def own(name):
+    if name.startswith("sigma/"):
+      return position(name.rsplit("/", 1)[1]) in positions
+    return name != "loss/alpha" or config.autotune_alpha
+
+  return {k: v for k, v in metrics.items() if own(k)}
 
 
 @struct.dataclass

@@ -67,14 +67,31 @@ def test_not_normalised_is_a_plain_dense_layer():
   np.testing.assert_array_equal(out, x @ p["kernel"] + p["bias"])
 
 
-def test_sac_and_snac_as_one_agent_equal_each_alone():
-  sac, snac = sj.preset("sac", width=16), sj.preset("snac", width=16)
-  both = sj.make_agent([sac, snac], OBS, ACT)
-  keys = jax.random.split(jax.random.key(0), 2)
-  states = jax.vmap(both.init)(keys, jnp.arange(2))
-  batches = jax.vmap(lambda k: random_batch(k, 8))(jax.random.split(jax.random.key(1), 2))
-  new, metrics = jax.jit(jax.vmap(both.update))(states, batches)
-  for member, cfg in enumerate((sac, snac)):
+def test_configs_that_differ_in_run_data_as_one_agent_equal_each_alone():
+  """sac, snac and a sac with other learning rates, γ, τ and a tuned α: one agent."""
+  configs = [
+    sj.preset("sac", width=16),
+    sj.preset("snac", width=16),
+    sj.preset(
+      "sac",
+      width=16,
+      actor_lr=1e-3,
+      critic_lr=2e-3,
+      alpha_lr=1e-2,
+      gamma=0.9,
+      tau=0.05,
+      init_alpha=0.5,
+      autotune_alpha=True,
+      target_entropy=-0.5,
+    ),
+  ]
+  together = sj.make_agent(configs, OBS, ACT)
+  keys = jax.random.split(jax.random.key(0), 3)
+  states = jax.vmap(together.init)(keys, jnp.arange(3))
+  batches = jax.vmap(lambda k: random_batch(k, 8))(jax.random.split(jax.random.key(1), 3))
+  update = jax.jit(jax.vmap(together.update))
+  new, metrics = update(*update(states, batches)[:1], batches)  # two updates
+  for member, cfg in enumerate(configs):
     alone = sj.make_agent(cfg, OBS, ACT)
     state = alone.init(keys[member])
     jax.tree.map(
@@ -82,20 +99,27 @@ def test_sac_and_snac_as_one_agent_equal_each_alone():
       state.actor.params,
       jax.tree.map(lambda x: x[member], states.actor.params),
     )
-    new_alone, metrics_alone = jax.jit(alone.update)(
-      state, jax.tree.map(lambda x: x[member], batches)
-    )
+    batch = jax.tree.map(lambda x: x[member], batches)
+    step = jax.jit(alone.update)
+    new_alone, metrics_alone = step(step(state, batch)[0], batch)
+    assert set(metrics_alone) <= set(metrics)
     for k, v in metrics_alone.items():
       np.testing.assert_allclose(metrics[k][member], v, rtol=1e-5, atol=1e-6, err_msg=k)
-    jax.tree.map(
-      lambda a, b: np.testing.assert_allclose(a[member], b, rtol=1e-5, atol=1e-6),
-      new.critic.params,
-      new_alone.critic.params,
-    )
-  assert set(metrics) - set(metrics_alone) == set()  # sigma of layer1 for both members
+    for tree, tree_alone in (
+      (new.critic.params, new_alone.critic.params),
+      (new.log_alpha, new_alone.log_alpha),
+    ):
+      jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a[member], b, rtol=1e-5, atol=1e-6),
+        tree,
+        tree_alone,
+      )
+  assert "loss/alpha" in metrics_alone and "loss/alpha" in metrics  # the tuned one, last
+  np.testing.assert_allclose(np.exp(new.log_alpha[:2]), 0.2)  # untuned α stays
+  assert float(np.exp(new.log_alpha[2])) != pytest.approx(0.5)  # the tuned one moved
   assert not bool(states.actor.normalised[0].any()) and bool(states.actor.normalised[1, 1])
 
 
 def test_configs_of_different_shapes_are_not_one_agent():
-  with pytest.raises(ValueError, match="differ only in sn_layers; these differ in n_critics"):
+  with pytest.raises(ValueError, match="differ only in sn_layers, .*; these differ in n_critics"):
     sj.make_agent([sj.preset("snac"), sj.preset("snac_one")], OBS, ACT)

@@ -80,8 +80,12 @@ def test_layout_groups_configs_that_differ_only_in_sn_layers():
     "sigma/actor/mean": 2,
     "sigma/critic0/layer3": 3,
     "loss/critic": 4,
+    "loss/alpha": 5,
   }
   assert own_metrics(metrics, configs[2]) == {"loss/critic": 4}
+  tuned = sj.preset("sac", autotune_alpha=True)
+  assert own_metrics(metrics, tuned) == {"loss/critic": 4, "loss/alpha": 5}
+  assert layout([configs[0], tuned, sj.preset("sac", actor_lr=1e-3)], 1).groups == ((0, 1, 2),)
   assert own_metrics(metrics, configs[3]) == {
     "sigma/actor/mean": 2,
     "sigma/critic0/layer3": 3,

@@ -1,6 +1,5 @@
 """SAC, and SNAC as SAC with spectral norm on configured layers: `init`, `update`, `act`."""
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -11,10 +10,28 @@ import optax
 from flax import struct
 
 from snac_jax import diagnostics, networks
-from snac_jax.config import AgentConfig, num_linear_layers, shape_key, sn_positions, validate
+from snac_jax.config import (
+  RUN_DATA,
+  AgentConfig,
+  num_linear_layers,
+  shape_key,
+  sn_positions,
+  validate,
+)
 from snac_jax.losses import sac as losses
 from snac_jax.networks import NetState
 from snac_jax.types import Metrics, Transition
+
+
+@struct.dataclass
+class Hyper:
+  """The per-run hyperparameters `update` reads from the state (`config.RUN_DATA`); the
+  learning rates live in the optimiser states (`optax.inject_hyperparams`)."""
+
+  gamma: jax.Array
+  tau: jax.Array
+  autotune_alpha: jax.Array  # bool: α follows its loss, or stays at its initial value
+  target_entropy: jax.Array
 
 
 @struct.dataclass
@@ -28,6 +45,7 @@ class AgentState:
   critic_opt: Any
   alpha_opt: Any
   log_alpha: jax.Array
+  hyper: Hyper
   key: jax.Array
   steps: jax.Array  # gradient updates done
 
@@ -51,9 +69,9 @@ def make_agent(
 
   Args:
     config: an AgentConfig, e.g. `preset("snac")`; validated here, before any tracing.
-      Or several that differ only in `sn_layers` (e.g. sac and snac): one agent whose
-      states say which layers they normalise, so one update serves a batch of states of
-      all of them.
+      Or several that differ only in the fields of `config.RUN_DATA` (e.g. sac and snac,
+      or learning rates): one agent whose states hold those values, so one update serves a
+      batch of states of all of them.
     obs_size: length of an observation vector.
     action_size: length of an action vector; actions lie in [-1, 1].
 
@@ -89,7 +107,8 @@ def make_agent(
     if shape_key(c) != shape_key(configs[0]):
       differ = [a for (a, x), (_, y) in zip(shape_key(c), shape_key(configs[0])) if x != y]
       raise ValueError(
-        f"configs of one agent may differ only in sn_layers; these differ in {', '.join(differ)}"
+        f"configs of one agent may differ only in {', '.join(RUN_DATA)}; these differ in "
+        f"{', '.join(differ)}"
       )
   config = configs[0]
   for name, size in (("obs_size", obs_size), ("action_size", action_size)):
@@ -109,10 +128,20 @@ def make_agent(
   )
   critic = networks.Critic(**trunk)
   n_critics = config.n_critics
-  target_entropy = -float(action_size) if config.target_entropy is None else config.target_entropy
-  actor_tx = optax.adam(config.actor_lr)
-  critic_tx = optax.adam(config.critic_lr)
-  alpha_tx = optax.adam(config.alpha_lr)
+  # Per member: the values the states carry (one row per config).
+  data = {
+    name: np.asarray([getattr(c, name) for c in configs], np.float32)
+    for name in ("actor_lr", "critic_lr", "alpha_lr", "gamma", "tau", "init_alpha")
+  }
+  data["target_entropy"] = np.asarray(
+    [-float(action_size) if c.target_entropy is None else c.target_entropy for c in configs],
+    np.float32,
+  )
+  data["autotune_alpha"] = np.asarray([c.autotune_alpha for c in configs])
+  may_autotune = bool(data["autotune_alpha"].any())
+  # Adam whose learning rate is state: `update` reads it from the optimiser state.
+  adam = lambda lr: optax.inject_hyperparams(optax.adam)(learning_rate=lr)
+  actor_tx, critic_tx, alpha_tx = adam(0.0), adam(0.0), adam(0.0)
 
   def critics(net, obs, action, update_stats):
     """Q of every critic, (n_critics, batch), and the critics' new vectors."""
@@ -123,20 +152,27 @@ def make_agent(
   def init(key, member=0):
     key_actor, key_critic, key_state = jax.random.split(key, 3)
     obs, action = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
+    mine = {name: jnp.asarray(values)[member] for name, values in data.items()}
     mask = jnp.asarray(normalised)[member]
     actor_net = networks.init(actor, key_actor, mask, obs)
     critic_net = jax.vmap(lambda k: networks.init(critic, k, mask, obs, action))(
       jax.random.split(key_critic, n_critics)
     )
-    log_alpha = jnp.asarray(math.log(config.init_alpha), jnp.float32)
+    log_alpha = jnp.log(mine["init_alpha"])
     return AgentState(
       actor=actor_net,
       critic=critic_net,
       target_critic=critic_net,
-      actor_opt=actor_tx.init(actor_net.params),
-      critic_opt=critic_tx.init(critic_net.params),
-      alpha_opt=alpha_tx.init(log_alpha),
+      actor_opt=adam(mine["actor_lr"]).init(actor_net.params),
+      critic_opt=adam(mine["critic_lr"]).init(critic_net.params),
+      alpha_opt=adam(mine["alpha_lr"]).init(log_alpha),
       log_alpha=log_alpha,
+      hyper=Hyper(
+        gamma=mine["gamma"],
+        tau=mine["tau"],
+        autotune_alpha=mine["autotune_alpha"],
+        target_entropy=mine["target_entropy"],
+      ),
       key=key_state,
       steps=jnp.zeros((), jnp.int32),
     )
@@ -162,7 +198,7 @@ def make_agent(
     next_action, next_log_prob = networks.sample_tanh_gaussian(mean, log_std, key_next)
     next_q, target_net = critics(state.target_critic, batch.next_obs, next_action, True)
     target = losses.soft_target(
-      batch.reward, batch.done, next_q, next_log_prob, alpha, config.gamma
+      batch.reward, batch.done, next_q, next_log_prob, alpha, state.hyper.gamma
     )
 
     (critic_loss, (q, critic_spectral)), critic_grads = jax.value_and_grad(
@@ -191,16 +227,20 @@ def make_agent(
       "entropy": -jnp.mean(log_prob),
     }
     log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
-    if config.autotune_alpha:
+    if may_autotune:  # some config of this agent tunes α: its states keep the step
       alpha_loss, alpha_grad = jax.value_and_grad(losses.alpha_loss)(
-        state.log_alpha, log_prob, target_entropy
+        state.log_alpha, log_prob, state.hyper.target_entropy
       )
-      alpha_updates, alpha_opt = alpha_tx.update(alpha_grad, state.alpha_opt)
-      log_alpha = optax.apply_updates(state.log_alpha, alpha_updates)
+      alpha_updates, tuned_opt = alpha_tx.update(alpha_grad, state.alpha_opt)
+      keep = lambda new, old: jnp.where(state.hyper.autotune_alpha, new, old)
+      log_alpha = keep(optax.apply_updates(state.log_alpha, alpha_updates), log_alpha)
+      alpha_opt = jax.tree.map(keep, tuned_opt, alpha_opt)
       metrics["loss/alpha"] = alpha_loss
 
     target_net = target_net.replace(
-      params=optax.incremental_update(critic_net.params, state.target_critic.params, config.tau)
+      params=optax.incremental_update(
+        critic_net.params, state.target_critic.params, state.hyper.tau
+      )
     )
 
     metrics |= diagnostics.gradient_stats(actor_grads, "actor")
@@ -212,7 +252,7 @@ def make_agent(
       metrics |= diagnostics.sigma_stats(
         jax.tree.map(lambda s: s[i], critic_spectral), f"critic{i}"
       )
-    new_state = AgentState(
+    new_state = state.replace(
       actor=actor_net,
       critic=critic_net,
       target_critic=target_net,
