@@ -1,6 +1,7 @@
 """snac_jax: SAC and spectral-normalised SAC (SNAC) as pure JAX functions."""
 
-from snac_jax.agents.sac import Agent, AgentState, make_agent, param_count
+from snac_jax.agents import Agent, make_agent, param_count
+from snac_jax.agents.sac import AgentState
 from snac_jax.config import ENV_NAMES, AgentConfig, TrainConfig
 from snac_jax.presets import PRESETS, preset
 from snac_jax.types import Metrics, Transition

@@ -6,7 +6,9 @@ from typing import NamedTuple
 
 from flax import struct
 
-ALGOS = ("sac",)
+# Loss families: SAC's stochastic actor; TD3's and DDPG's deterministic one.
+ALGOS = ("sac", "td3", "ddpg")
+LIPSCHITZ_SCHEDULES = ("constant", "linear", "cosine")
 # Brax tasks on MJX (`snac_jax.envs` builds them).
 ENV_NAMES = (
   "hopper",
@@ -24,59 +26,85 @@ class AgentConfig:
   """Everything that defines an agent; saved with each run.
 
   The fields of `RUN_DATA` are per-run data in the agent state (which layers are
-  normalised, learning rates, γ, τ, α and its tuning): configs that differ only in them
-  are one agent with one compiled update, vmapped over all their runs. The others are
-  static shape (`pytree_node=False` for sizes and switches): configs that differ there
-  are separate agents (`shape_key`).
+  normalised and their Lipschitz constant, learning rates, γ, τ, α and its tuning, TD3's
+  noises and delay): configs that differ only in them are one agent with one compiled
+  update, vmapped over all their runs. The others are static shape (`pytree_node=False`
+  for sizes and switches): configs that differ there are separate agents (`shape_key`).
   """
 
-  # Loss family. "sac" today; TD3 and DDPG will be other losses over the same networks.
+  # Loss family, one of `ALGOS`: "sac" (SAC, SNAC), "td3" or "ddpg".
   algo: str = struct.field(pytree_node=False, default="sac")
   # Number of width->width hidden layers; the networks have hidden_layers + 2 linear layers.
   hidden_layers: int = struct.field(pytree_node=False, default=1)
   # Units of every hidden layer (and of the input layer's output).
   width: int = struct.field(pytree_node=False, default=256)
   # Python indices into the linear layers that get spectral norm (-1 = output layer; for
-  # the actor that is both the mean and the log-std head). Same list for actor and critics.
+  # the actor that is both the mean and the log-std head), for actor and critics alike...
   sn_layers: tuple[int, ...] = struct.field(pytree_node=False, default=())
+  # ... unless these name the actor's or the critics' own (None: `sn_layers`).
+  actor_sn_layers: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)
+  critic_sn_layers: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)
+  # Normalised layers use c·W/σ(W): c starts at `lipschitz` and moves to `lipschitz_final`
+  # (None: stays) over the first `lipschitz_steps` gradient updates, as `lipschitz_schedule`
+  # (one of `LIPSCHITZ_SCHEDULES`) says; the paper's SNAC is c = 1 throughout.
+  lipschitz: float = struct.field(pytree_node=False, default=1.0)
+  lipschitz_final: float | None = struct.field(pytree_node=False, default=None)
+  lipschitz_schedule: str = struct.field(pytree_node=False, default="constant")
+  lipschitz_steps: int = struct.field(pytree_node=False, default=1_000_000)
   # Power-iteration steps per normalised-layer pass (the paper: one per gradient update).
   sn_power_steps: int = struct.field(pytree_node=False, default=1)
-  # 2: clipped double-Q (min of two target critics); 1: the critic's own value (SNAC_One).
+  # 2: clipped double-Q (min of two target critics); 1: the critic's own value (SNAC_One,
+  # DDPG).
   n_critics: int = struct.field(pytree_node=False, default=2)
-  # Learn α by dual descent towards `target_entropy`; the paper keeps α fixed at 0.2.
+  # SAC: learn α by dual descent towards `target_entropy`; the paper keeps α fixed at 0.2.
   autotune_alpha: bool = struct.field(pytree_node=False, default=False)
   # Adam learning rates.
   actor_lr: float = 3e-4
   critic_lr: float = 3e-4
   alpha_lr: float = 3e-4
-  # Discount γ and Polyak rate τ of the target critics (updated every step).
+  # Discount γ and Polyak rate τ of the target networks (updated every step).
   gamma: float = 0.99
   tau: float = 0.005
-  # Entropy temperature α (fixed, or the starting value when auto-tuned).
+  # SAC: entropy temperature α (fixed, or the starting value when auto-tuned).
   init_alpha: float = 0.2
-  # Entropy target when auto-tuning; None means -|A| (the original SAC choice).
+  # SAC: entropy target when auto-tuning; None means -|A| (the original SAC choice).
   target_entropy: float | None = struct.field(pytree_node=False, default=None)
-  # Clip range of the actor's log standard deviation (as in the original SAC code).
+  # SAC: clip range of the actor's log standard deviation (as in the original SAC code).
   log_std_min: float = struct.field(pytree_node=False, default=-20.0)
   log_std_max: float = struct.field(pytree_node=False, default=2.0)
+  # TD3/DDPG: std of the target policy's smoothing noise and its clip (TD3: 0.2 and 0.5;
+  # DDPG: none), actor and target updates every `policy_delay` critic updates (TD3: 2),
+  # std of the Gaussian exploration noise on the deterministic action.
+  policy_noise: float = struct.field(pytree_node=False, default=0.2)
+  noise_clip: float = struct.field(pytree_node=False, default=0.5)
+  policy_delay: int = struct.field(pytree_node=False, default=2)
+  exploration_noise: float = struct.field(pytree_node=False, default=0.1)
 
   def to_dict(self) -> dict:
     """Plain JSON-ready dict of every field."""
     d = dataclasses.asdict(self)
-    d["sn_layers"] = list(self.sn_layers)
+    for name in _LAYER_LISTS:
+      d[name] = None if d[name] is None else list(d[name])
     return d
 
   @classmethod
   def from_dict(cls, d: dict) -> "AgentConfig":
-    """Inverse of `to_dict`."""
+    """Inverse of `to_dict` (a dict from before a field existed gets its default)."""
     d = dict(d)
-    d["sn_layers"] = tuple(d.get("sn_layers", ()))
+    for name in _LAYER_LISTS:
+      if d.get(name) is not None:
+        d[name] = tuple(d[name])
     return validate(cls(**d))
 
 
+_LAYER_LISTS = ("sn_layers", "actor_sn_layers", "critic_sn_layers")
 # Fields the agent holds as per-run data in its state (the rest are static shape).
 RUN_DATA = (
-  "sn_layers",
+  *_LAYER_LISTS,
+  "lipschitz",
+  "lipschitz_final",
+  "lipschitz_schedule",
+  "lipschitz_steps",
   "actor_lr",
   "critic_lr",
   "alpha_lr",
@@ -85,6 +113,10 @@ RUN_DATA = (
   "init_alpha",
   "autotune_alpha",
   "target_entropy",
+  "policy_noise",
+  "noise_clip",
+  "policy_delay",
+  "exploration_noise",
 )
 
 
@@ -100,40 +132,68 @@ def num_linear_layers(cfg: AgentConfig) -> int:
   return cfg.hidden_layers + 2
 
 
-def sn_positions(cfg: AgentConfig) -> frozenset[int]:
-  """Non-negative positions of the normalised layers (validated config)."""
+def _positions(cfg: AgentConfig, layers: tuple[int, ...]) -> frozenset[int]:
   n = num_linear_layers(cfg)
-  return frozenset(i % n for i in cfg.sn_layers)
+  return frozenset(i % n for i in layers)
+
+
+def actor_positions(cfg: AgentConfig) -> frozenset[int]:
+  """Non-negative positions of the actor's normalised layers (validated config)."""
+  return _positions(cfg, cfg.sn_layers if cfg.actor_sn_layers is None else cfg.actor_sn_layers)
+
+
+def critic_positions(cfg: AgentConfig) -> frozenset[int]:
+  """Non-negative positions of each critic's normalised layers (validated config)."""
+  return _positions(cfg, cfg.sn_layers if cfg.critic_sn_layers is None else cfg.critic_sn_layers)
 
 
 def validate(cfg: AgentConfig) -> AgentConfig:
   """Raises a one-line ValueError for a configuration that cannot be built."""
   if cfg.algo not in ALGOS:
     raise ValueError(f"unknown algo {cfg.algo!r}; valid: {', '.join(ALGOS)}")
-  for name in ("hidden_layers", "width", "sn_power_steps"):
+  for name in ("hidden_layers", "width", "sn_power_steps", "lipschitz_steps", "policy_delay"):
     value = getattr(cfg, name)
     if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
       raise ValueError(f"{name} must be a positive integer, got {value!r}")
   if cfg.n_critics not in (1, 2):
     raise ValueError(f"n_critics must be 1 or 2, got {cfg.n_critics!r}")
   n = num_linear_layers(cfg)
-  for i in cfg.sn_layers:
-    if not isinstance(i, int) or isinstance(i, bool) or not -n <= i < n:
-      raise ValueError(
-        f"sn_layers index {i!r} is outside the network: with hidden_layers="
-        f"{cfg.hidden_layers} there are {n} linear layers, valid indices {-n}..{n - 1}"
-      )
-  if len(sn_positions(cfg)) != len(cfg.sn_layers):
-    raise ValueError(f"sn_layers {cfg.sn_layers} names the same layer twice")
-  for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha"):
+  for name in _LAYER_LISTS:
+    layers = getattr(cfg, name)
+    for i in layers or ():
+      if not isinstance(i, int) or isinstance(i, bool) or not -n <= i < n:
+        raise ValueError(
+          f"{name} index {i!r} is outside the network: with hidden_layers="
+          f"{cfg.hidden_layers} there are {n} linear layers, valid indices {-n}..{n - 1}"
+        )
+    if layers is not None and len(_positions(cfg, layers)) != len(layers):
+      raise ValueError(f"{name} {layers} names the same layer twice")
+  for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "lipschitz"):
     if not getattr(cfg, name) > 0:
       raise ValueError(f"{name} must be positive, got {getattr(cfg, name)!r}")
+  if cfg.lipschitz_final is not None and not cfg.lipschitz_final > 0:
+    raise ValueError(f"lipschitz_final must be positive, got {cfg.lipschitz_final!r}")
+  if cfg.lipschitz_schedule not in LIPSCHITZ_SCHEDULES:
+    raise ValueError(
+      f"unknown lipschitz_schedule {cfg.lipschitz_schedule!r}; valid: "
+      f"{', '.join(LIPSCHITZ_SCHEDULES)}"
+    )
+  for name in ("policy_noise", "noise_clip", "exploration_noise"):
+    if not getattr(cfg, name) >= 0:
+      raise ValueError(f"{name} must be non-negative, got {getattr(cfg, name)!r}")
   if not 0 <= cfg.gamma <= 1:
     raise ValueError(f"gamma must be in [0, 1], got {cfg.gamma!r}")
   if not 0 < cfg.tau <= 1:
     raise ValueError(f"tau must be in (0, 1], got {cfg.tau!r}")
   if not cfg.log_std_min < cfg.log_std_max:
     raise ValueError("log_std_min must be below log_std_max")
+  ddpg = (cfg.n_critics, cfg.policy_noise, cfg.noise_clip, cfg.policy_delay) == (1, 0, 0, 1)
+  if cfg.algo == "ddpg" and not ddpg:
+    raise ValueError(
+      "algo 'ddpg' has one critic, no target smoothing and no delay: n_critics=1, "
+      "policy_noise=0, noise_clip=0, policy_delay=1 (preset('ddpg') sets them; with two "
+      "critics or smoothing it is algo 'td3')"
+    )
   return cfg
 
 

@@ -33,8 +33,8 @@ def power_step(kernel: jax.Array, u: jax.Array, steps: int = 1) -> tuple[jax.Arr
 
 
 class Linear(nn.Module):
-  """Dense layer (Xavier-uniform kernel, zero bias) that divides its kernel by σ(W) where
-  `normalise` is true.
+  """Dense layer (Xavier-uniform kernel, zero bias) that uses c·W/σ(W) where `normalise`
+  is true (c = `lipschitz`, 1 in the paper), W otherwise.
 
   With `may_normalise` it keeps the power-iteration state `u` (drawn N(0, I)) and the last
   `sigma` in `batch_stats` and takes `power_steps` power steps per call; with
@@ -47,7 +47,9 @@ class Linear(nn.Module):
   power_steps: int = 1
 
   @nn.compact
-  def __call__(self, x: jax.Array, normalise: jax.Array, *, update_stats: bool) -> jax.Array:
+  def __call__(
+    self, x: jax.Array, normalise: jax.Array, lipschitz: jax.Array = 1.0, *, update_stats: bool
+  ) -> jax.Array:
     kernel = self.param("kernel", nn.initializers.xavier_uniform(), (x.shape[-1], self.features))
     bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
     if self.may_normalise:
@@ -62,7 +64,8 @@ class Linear(nn.Module):
       new_u, new_sigma = power_step(kernel, u.value, self.power_steps)
       if update_stats and not self.is_initializing():
         u.value, sigma.value = new_u, new_sigma
-      kernel = jnp.where(normalise, kernel / jnp.where(new_sigma != 0, new_sigma, 1), kernel)
+      sigma_safe = jnp.where(new_sigma != 0, new_sigma, 1)
+      kernel = jnp.where(normalise, kernel / sigma_safe * lipschitz, kernel)  # exact for c = 1
     return x @ kernel + bias
 
 

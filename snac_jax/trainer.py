@@ -15,10 +15,18 @@ import jax.numpy as jnp
 from flax import struct
 
 from snac_jax import envs, replay
-from snac_jax.agents.sac import AgentState, make_agent
-from snac_jax.config import AgentConfig, TrainConfig, schedule, shape_key, sn_positions
+from snac_jax.agents import make_agent
+from snac_jax.config import (
+  AgentConfig,
+  TrainConfig,
+  actor_positions,
+  critic_positions,
+  schedule,
+  shape_key,
+)
 from snac_jax.config import validate_train as validate
 from snac_jax.evaluation import make_evaluate
+from snac_jax.networks import NetState
 from snac_jax.types import Metrics
 
 
@@ -49,17 +57,20 @@ def layout(configs: Sequence[AgentConfig], seeds: int) -> Layout:
 
 
 def own_metrics(metrics: Metrics, config: AgentConfig) -> Metrics:
-  """`metrics` without what `config` does not have: the σ of layers it does not normalise
-  and the α loss when it does not tune α (its group's agent reports both for every run
-  where some config of the group has them)."""
-  positions, out = sn_positions(config), config.hidden_layers + 1
+  """`metrics` without what `config` does not have: the σ of layers it does not normalise,
+  the Lipschitz constant when it normalises none and the α loss when it does not tune α
+  (its group's agent reports them for every run where some config of the group has them)."""
+  actor, critic, out = actor_positions(config), critic_positions(config), config.hidden_layers + 1
 
   def position(layer):
     return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
 
   def own(name):
     if name.startswith("sigma/"):
-      return position(name.rsplit("/", 1)[1]) in positions
+      _, network, layer = name.split("/")
+      return position(layer) in (actor if network == "actor" else critic)
+    if name == "lipschitz":
+      return bool(actor or critic)
     return name != "loss/alpha" or config.autotune_alpha
 
   return {k: v for k, v in metrics.items() if own(k)}
@@ -73,7 +84,7 @@ class TrainState:
   leading axis of all runs.
   """
 
-  agents: tuple[AgentState, ...]
+  agents: tuple  # one agent state per group (SAC's, TD3's, ...)
   replay: replay.ReplayState
   env: envs.EnvState  # (runs, num_envs) environments
   key: jax.Array
@@ -210,24 +221,39 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
     flags = [jnp.all(jnp.isfinite(x).reshape(x.shape[0], -1), -1) for x in jax.tree.leaves(tree)]
     return jnp.all(jnp.stack(flags), 0)
 
+  def healthy(agent_state):
+    """Per run, for each network of an agent state (by field name) and each float array
+    beside them (e.g. SAC's log α): whether it is finite."""
+    out = {}
+    for name in agent_state.__dataclass_fields__:
+      value = getattr(agent_state, name)
+      if isinstance(value, NetState):
+        out[f"params/{name}"] = finite(value.params)
+      elif isinstance(value, jax.Array) and jnp.issubdtype(value.dtype, jnp.floating):
+        out[name] = finite(value)
+    return out
+
+  def per_run(trees, names):
+    """Flags of every group's runs in one array per name (true where a group lacks it)."""
+    return {
+      name: jnp.concatenate(
+        [
+          tree[name] if name in tree else jnp.ones((len(r),), bool)
+          for tree, r in zip(trees, places.group_runs)
+        ]
+      )
+      for name in names
+    }
+
   def chunk(state, last, first_step, log):
     steps = first_step + n * jnp.arange(sched.chunk_iterations, dtype=jnp.int32)
     logs = log & (jnp.arange(sched.chunk_iterations) == sched.chunk_iterations - 1)
     (state, last), (returns, counts) = jax.lax.scan(iteration, (state, last), (steps, logs))
-    per_run = lambda f: jnp.concatenate([f(agent_state) for agent_state in state.agents])
-    health = {
-      f"params/{name}": per_run(lambda s: finite(getattr(s, name).params))
-      for name in ("actor", "critic", "target_critic")
-    }
-    health["log_alpha"] = per_run(lambda s: jnp.isfinite(s.log_alpha))
+    states = [healthy(agent_state) for agent_state in state.agents]
+    health = per_run(states, sorted(set().union(*states)))
     health |= {"env/obs": finite(state.env.obs), "train/episode_return": finite(returns.T)}
-    for name in sorted(set().union(*last)):
-      health[name] = jnp.concatenate(
-        [
-          jnp.isfinite(m[name]) if name in m else jnp.ones((len(r),), bool)
-          for m, r in zip(last, places.group_runs)
-        ]
-      )
+    metrics = [{k: jnp.isfinite(v) for k, v in m.items()} for m in last]
+    health |= per_run(metrics, sorted(set().union(*metrics)))
     out = {"learned": steps[-1] >= config.warmup, "return_sum": jnp.sum(returns, 0)}
     return state, last, out | {"count": jnp.sum(counts, 0), "finite": health}
 

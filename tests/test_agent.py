@@ -227,7 +227,7 @@ def test_metric_names():
   _, metrics = jax.jit(agent.update)(
     agent.init(jax.random.key(0)), random_batch(jax.random.key(1), 3)
   )
-  expected = {"loss/critic", "loss/actor", "alpha", "q/mean", "q/target", "entropy"}
+  expected = {"loss/critic", "loss/actor", "alpha", "q/mean", "q/target", "entropy", "lipschitz"}
   for net, layers in (
     ("actor", ["layer0", "layer1", "layer2", "mean", "log_std"]),
     ("critic0", ["layer0", "layer1", "layer2", "layer3"]),

@@ -18,8 +18,36 @@ TABLE = {  # DESIGN.md: name -> (hidden_layers, sn_layers, n_critics)
 }
 
 
+# Beyond the paper: name -> (algo, n_critics, actor's and critics' normalised layers, delay)
+BEYOND = {
+  "snac_critic": ("sac", 2, (), (-2,), 2),
+  "snac_actor": ("sac", 2, (-2,), (), 2),
+  "td3": ("td3", 2, (), (), 2),
+  "sn_td3": ("td3", 2, (-2,), (-2,), 2),
+  "ddpg": ("ddpg", 1, (), (), 1),
+  "sn_ddpg": ("ddpg", 1, (-2,), (-2,), 1),
+}
+
+
+def layers_of(cfg):
+  """(actor's, critics') normalised layers as configured."""
+  pick = lambda own: cfg.sn_layers if own is None else own
+  return pick(cfg.actor_sn_layers), pick(cfg.critic_sn_layers)
+
+
 def test_presets_match_design_table():
-  assert set(sj.PRESETS) == set(TABLE)
+  assert set(sj.PRESETS) == set(TABLE) | set(BEYOND)
+  for name, (algo, critics, actor, critic, delay) in BEYOND.items():
+    cfg = sj.preset(name)
+    assert (cfg.algo, cfg.n_critics, *layers_of(cfg), cfg.policy_delay) == (
+      algo,
+      critics,
+      actor,
+      critic,
+      delay,
+    ), name
+  assert (sj.preset("td3").policy_noise, sj.preset("td3").noise_clip) == (0.2, 0.5)
+  assert (sj.preset("ddpg").policy_noise, sj.preset("ddpg").exploration_noise) == (0.0, 0.1)
   for name, (hidden, sn, critics) in TABLE.items():
     cfg = sj.preset(name)
     assert (cfg.hidden_layers, cfg.sn_layers, cfg.n_critics) == (hidden, sn, critics), name
@@ -64,6 +92,20 @@ def test_config_round_trips_through_dict():
     (lambda: sj.preset("snac_x"), "unknown preset 'snac_x'; valid: sac, snac, snac_one"),
     (lambda: sj.preset("__import__('os')"), "unknown preset"),
     (lambda: sj.preset("sac[-2]"), "unknown preset"),
+    (lambda: sj.preset("td3[-2]"), "unknown preset 'td3[-2]'"),  # indices without sn_
+    (lambda: sj.preset("td3_one"), "unknown preset"),
+    (lambda: sj.preset("sn_sac"), "unknown preset"),
+    (lambda: sj.preset("snac_td3"), "unknown preset"),
+    (lambda: sj.preset("snac_critic[-2]"), "unknown preset"),
+    (lambda: sj.preset("ddpg", n_critics=2), "algo 'ddpg' has one critic"),
+    (lambda: sj.preset("snac", lipschitz=0.0), "lipschitz must be positive"),
+    (lambda: sj.preset("snac", lipschitz_final=-1.0), "lipschitz_final must be positive"),
+    (lambda: sj.preset("snac", lipschitz_schedule="step"), "unknown lipschitz_schedule 'step'"),
+    (lambda: sj.preset("snac", lipschitz_steps=0), "lipschitz_steps must be a positive"),
+    (lambda: sj.preset("snac", actor_sn_layers=(-4,)), "actor_sn_layers index -4 is outside"),
+    (lambda: sj.preset("snac", critic_sn_layers=(2, 2)), "critic_sn_layers (2, 2) names"),
+    (lambda: sj.preset("td3", policy_delay=0), "policy_delay must be a positive"),
+    (lambda: sj.preset("td3", policy_noise=-0.1), "policy_noise must be non-negative"),
     (lambda: sj.preset("snac_2[4]"), "valid indices -4..3"),
     (lambda: sj.preset("snac_2[-5]"), "sn_layers index -5 is outside the network"),
     (lambda: sj.preset("snac", sn_layers=(3,)), "valid indices -3..2"),

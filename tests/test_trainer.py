@@ -156,9 +156,11 @@ def test_bad_train_config(field, value, message):
     make_train(sj.preset("sac"), TrainConfig(**{field: value}))
 
 
+@pytest.mark.slow
 def test_learns_inverted_pendulum():
-  """sac and snac, two seeds each in one program: every seed's final deterministic return
-  reaches 900 (of 1000) within 20k steps."""
+  """sac, snac, td3 and sn_td3, two seeds each in one program (two agents: the SAC pair and
+  the TD3 pair): every seed's final deterministic return reaches 900 (of 1000) within 20k
+  steps."""
   config = TrainConfig(
     env="inverted_pendulum",
     steps=20_000,
@@ -170,7 +172,7 @@ def test_learns_inverted_pendulum():
     log_every=5000,
     buffer_size=20_000,
   )
-  names = ("sac", "snac")
+  names = ("sac", "snac", "td3", "sn_td3")
   # Adam at 1e-3 (not 3e-4) lets a 64-wide net on a CPU solve the task in this budget.
   agents = [sj.preset(name, width=64, actor_lr=1e-3, critic_lr=1e-3) for name in names]
   for name, summary in zip(names, train(agents, config)):

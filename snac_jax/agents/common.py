@@ -1,0 +1,224 @@
+"""What the agents share: the agent contract, per-run data, the critic ensemble, one
+gradient step, the Lipschitz schedule and the per-network diagnostics."""
+
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from snac_jax import diagnostics, networks
+from snac_jax.config import (
+  LIPSCHITZ_SCHEDULES,
+  RUN_DATA,
+  AgentConfig,
+  actor_positions,
+  critic_positions,
+  num_linear_layers,
+  shape_key,
+  validate,
+)
+from snac_jax.losses.sac import critic_loss
+from snac_jax.networks import NetState
+from snac_jax.types import Metrics, Transition
+
+
+class Agent(NamedTuple):
+  """Pure functions over an agent state, in the manner of an optax transformation.
+
+  `init(key, member=0)` builds the state of config `member` of the configs the agent was
+  made for; `update` and `act` serve all of them (vmap them over a batch of states).
+  """
+
+  init: Callable[..., Any]
+  update: Callable[[Any, Transition], tuple[Any, Metrics]]
+  act: Callable[..., jax.Array]
+
+
+@struct.dataclass
+class Hyper:
+  """The per-run hyperparameters an update reads from the state (`config.RUN_DATA`); the
+  learning rates live in the optimiser states (`optax.inject_hyperparams`) and which
+  layers are normalised in the networks' states. Fields another algorithm does not read
+  are carried along unused."""
+
+  gamma: jax.Array
+  tau: jax.Array
+  lipschitz: jax.Array  # c at the first update ...
+  lipschitz_final: jax.Array  # ... and after `lipschitz_steps` updates
+  lipschitz_schedule: jax.Array  # int: index into config.LIPSCHITZ_SCHEDULES
+  lipschitz_steps: jax.Array
+  autotune_alpha: jax.Array  # SAC: bool, α follows its loss or stays at its initial value
+  target_entropy: jax.Array
+  policy_noise: jax.Array  # TD3/DDPG
+  noise_clip: jax.Array
+  policy_delay: jax.Array
+  exploration_noise: jax.Array
+
+
+class Members(NamedTuple):
+  """The configs of one agent as arrays with a leading member axis."""
+
+  data: dict[str, np.ndarray]  # the fields of `Hyper`, learning rates and init_alpha
+  actor_normalised: np.ndarray  # (members, linear layers) bool
+  critic_normalised: np.ndarray
+
+  def hyper(self, member) -> Hyper:
+    """Hyper of config `member` (an int, traced or not)."""
+    names = [f.name for f in Hyper.__dataclass_fields__.values()]
+    return Hyper(**{name: jnp.asarray(self.data[name])[member] for name in names})
+
+  def value(self, name: str, member) -> jax.Array:
+    return jnp.asarray(self.data[name])[member]
+
+  def normalised(self, network: str, member) -> jax.Array:
+    """Which layers of the "actor" or of each "critic" config `member` normalises."""
+    return jnp.asarray(getattr(self, f"{network}_normalised"))[member]
+
+  @property
+  def any_normalised(self) -> bool:
+    return bool(self.actor_normalised.any() or self.critic_normalised.any())
+
+  def trunk(self, config: AgentConfig, normalised: np.ndarray) -> dict:
+    """The static trunk settings of a network whose members normalise `normalised`."""
+    return dict(
+      hidden_layers=config.hidden_layers,
+      width=config.width,
+      sn_positions=frozenset(np.flatnonzero(normalised.any(0)).tolist()),
+      power_steps=config.sn_power_steps,
+    )
+
+
+def members(
+  config: AgentConfig | Sequence[AgentConfig], obs_size: int, action_size: int
+) -> tuple[AgentConfig, Members]:
+  """Validates the configs of one agent (they may differ only in `RUN_DATA`) and the sizes;
+  returns the first config (its static shape) and every config's data."""
+  configs = (config,) if isinstance(config, AgentConfig) else tuple(config)
+  if not configs:
+    raise ValueError("make_agent needs at least one config")
+  for c in configs:
+    validate(c)
+    if shape_key(c) != shape_key(configs[0]):
+      differ = [a for (a, x), (_, y) in zip(shape_key(c), shape_key(configs[0])) if x != y]
+      raise ValueError(
+        f"configs of one agent may differ only in {', '.join(RUN_DATA)}; these differ in "
+        f"{', '.join(differ)}"
+      )
+  for name, size in (("obs_size", obs_size), ("action_size", action_size)):
+    if not isinstance(size, int) or isinstance(size, bool) or size <= 0:
+      raise ValueError(f"{name} must be a positive integer, got {size!r}")
+  column = lambda f, dtype=np.float32: np.asarray([f(c) for c in configs], dtype)
+  data = {
+    name: column(lambda c, name=name: getattr(c, name))
+    for name in ("actor_lr", "critic_lr", "alpha_lr", "gamma", "tau", "init_alpha", "lipschitz")
+    + ("policy_noise", "noise_clip", "exploration_noise")
+  }
+  data |= {
+    "lipschitz_final": column(
+      lambda c: c.lipschitz if c.lipschitz_final is None else c.lipschitz_final
+    ),
+    "lipschitz_schedule": column(
+      lambda c: LIPSCHITZ_SCHEDULES.index(c.lipschitz_schedule), np.int32
+    ),
+    "lipschitz_steps": column(lambda c: c.lipschitz_steps, np.int32),
+    "policy_delay": column(lambda c: c.policy_delay, np.int32),
+    "autotune_alpha": column(lambda c: c.autotune_alpha, bool),
+    "target_entropy": column(
+      lambda c: -float(action_size) if c.target_entropy is None else c.target_entropy
+    ),
+  }
+  layers = range(num_linear_layers(configs[0]))
+  mask = lambda positions: np.asarray([[i in positions(c) for i in layers] for c in configs])
+  return configs[0], Members(data, mask(actor_positions), mask(critic_positions))
+
+
+def adam(learning_rate) -> optax.GradientTransformation:
+  """Adam whose learning rate is state: `update` reads it from the optimiser state, so
+  one transformation serves runs with different rates."""
+  return optax.inject_hyperparams(optax.adam)(learning_rate=learning_rate)
+
+
+def lipschitz(hyper: Hyper, updates: jax.Array) -> jax.Array:
+  """c after `updates` gradient updates: constant, or moving from `lipschitz` to
+  `lipschitz_final` over `lipschitz_steps` updates, linearly or along a half cosine."""
+  start, final = hyper.lipschitz, hyper.lipschitz_final
+  done = jnp.clip(updates / hyper.lipschitz_steps, 0.0, 1.0)
+  linear = start + (final - start) * done
+  cosine = final + (start - final) * 0.5 * (1.0 + jnp.cos(jnp.pi * done))
+  return jnp.select(
+    [hyper.lipschitz_schedule == 1, hyper.lipschitz_schedule == 2], [linear, cosine], start
+  )
+
+
+def make_critics(critic: networks.Critic, n_critics: int):
+  """(init, apply) of an ensemble of `n_critics` critics stacked on a leading axis.
+
+  `init(key, normalised, obs, action) -> NetState`;
+  `apply(net, obs, action, update_stats, c) -> (q of shape (n_critics, batch), net)`.
+  """
+
+  def init(key, normalised, obs, action):
+    return jax.vmap(lambda k: networks.init(critic, k, normalised, obs, action))(
+      jax.random.split(key, n_critics)
+    )
+
+  def apply(net, obs, action, update_stats, c):
+    return jax.vmap(
+      lambda n: networks.apply(critic, n, obs, action, update_stats=update_stats, lipschitz=c)
+    )(net)
+
+  return init, apply
+
+
+def gradient_step(loss_fn, params, opt_state, tx, *args):
+  """loss → gradients → optimiser → new parameters.
+
+  Returns:
+    (loss, aux, grads, params, opt_state) for `loss_fn(params, *args) -> (loss, aux)`.
+  """
+  (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, *args)
+  updates, opt_state = tx.update(grads, opt_state)
+  return loss, aux, grads, optax.apply_updates(params, updates), opt_state
+
+
+def critic_step(critics, tx, net: NetState, opt_state, batch: Transition, target, c):
+  """One gradient step of the critic ensemble on ½(Q(s, a) − y)² (each critic takes its
+  power step in this pass): (loss, q, grads, new net, new opt_state)."""
+
+  def loss_fn(params):
+    q, new = critics(net.replace(params=params), batch.obs, batch.action, True, c)
+    return critic_loss(q, target), (q, new.spectral)
+
+  loss, (q, spectral), grads, params, opt_state = gradient_step(loss_fn, net.params, opt_state, tx)
+  return loss, q, grads, net.replace(params=params, spectral=spectral), opt_state
+
+
+def network_metrics(actor_grads, actor_spectral, critic_grads, critic_spectral) -> Metrics:
+  """`grad/<network>/<layer>/{mean,norm}` and `sigma/<network>/<layer>` of the actor and
+  of every critic (the critic trees are stacked over critics)."""
+  metrics = diagnostics.gradient_stats(actor_grads, "actor")
+  metrics |= diagnostics.sigma_stats(actor_spectral, "actor")
+  for i in range(jax.tree.leaves(critic_grads)[0].shape[0]):
+    pick = lambda tree, i=i: jax.tree.map(lambda x: x[i], tree)
+    metrics |= diagnostics.gradient_stats(pick(critic_grads), f"critic{i}")
+    metrics |= diagnostics.sigma_stats(pick(critic_spectral), f"critic{i}")
+  return metrics
+
+
+def param_count(state) -> dict[str, int]:
+  """Trainable parameters of the actor and of all critics (targets not counted)."""
+  count = lambda tree: sum(x.size for x in jax.tree.leaves(tree))
+  return {"actor": count(state.actor.params), "critics": count(state.critic.params)}
+
+
+def nets(state) -> dict[str, NetState]:
+  """The networks of an agent state by field name (actor, critic, targets, ...)."""
+  return {
+    name: getattr(state, name)
+    for name in state.__dataclass_fields__
+    if isinstance(getattr(state, name), NetState)
+  }
