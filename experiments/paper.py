@@ -68,7 +68,7 @@ def parse(argv):
 def main(argv=None) -> int:
   """Trains a study's tasks one after another, or --resume STUDY_DIR, then compares them."""
   args = parse(argv)
-  flags = {k: getattr(args, k) for k in (*cli.TRAIN_FLAGS, "width") if k != "env"}
+  flags = {k: getattr(args, k) for k in (*cli.TRAIN_FLAGS, *cli.AGENT_FLAGS) if k != "env"}
   flags["brax_solver"] = args.brax_solver or None  # a switch: None when not given
   try:
     if args.resume:

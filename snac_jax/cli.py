@@ -20,7 +20,7 @@ import signal
 import sys
 import threading
 
-from snac_jax.config import AgentConfig
+from snac_jax.config import LIPSCHITZ_SCHEDULES, AgentConfig
 
 # Flags of the training command; None means "derived from --num-envs" (see `derived`).
 DEFAULTS = dict(
@@ -66,6 +66,16 @@ TRAIN_FLAGS = (
 # intervals are the least multiples of 1000 (logging) and 10,000 (evaluation: 10
 # episodes of 1000 steps cost 1000 sequential environment steps) in whole iterations.
 PAPER_INTERVAL, FAST_EVAL_EVERY = 1000, 10_000
+# AgentConfig fields the flags set for every preset of --algo.
+AGENT_FLAGS = (
+  "width",
+  "actor_sn_layers",
+  "critic_sn_layers",
+  "lipschitz",
+  "lipschitz_final",
+  "lipschitz_schedule",
+  "lipschitz_steps",
+)
 # Flags that a resumed run may change; every other flag must match the run's config.
 RESUMABLE = ("steps", "checkpoint_every", "keep", "nan_policy")
 
@@ -135,6 +145,41 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
     ),
     ("--seed", dict(type=int, help=f"first seed; seed i is --seed + i {d('seed')}")),
     ("--width", dict(type=int, help="hidden width of every preset (default 256)")),
+    (
+      "--actor-sn-layers",
+      dict(
+        type=layer_list,
+        help="linear layers of the actor with spectral norm, e.g. --actor-sn-layers=-3,-2 "
+        "(with '=' since the list starts with '-'), or --actor-sn-layers= for none "
+        "(default: the preset's)",
+      ),
+    ),
+    (
+      "--critic-sn-layers",
+      dict(
+        type=layer_list,
+        help="linear layers of each critic with spectral norm (default: the preset's)",
+      ),
+    ),
+    (
+      "--lipschitz",
+      dict(
+        type=float,
+        help="Lipschitz constant c of the normalised layers, c·W/σ(W) (default 1, the paper's)",
+      ),
+    ),
+    (
+      "--lipschitz-final",
+      dict(type=float, help="c after --lipschitz-steps gradient updates (default: constant)"),
+    ),
+    (
+      "--lipschitz-schedule",
+      dict(choices=LIPSCHITZ_SCHEDULES, help="how c moves to --lipschitz-final (default constant)"),
+    ),
+    (
+      "--lipschitz-steps",
+      dict(type=int, help="gradient updates over which c moves (default 1,000,000)"),
+    ),
     ("--batch-size", dict(type=int, help=f"transitions per gradient update {d('batch_size')}")),
     (
       "--checkpoint-every",
@@ -185,6 +230,16 @@ def parse(argv):
   return p.parse_args(argv)
 
 
+def layer_list(text: str) -> tuple[int, ...]:
+  """--actor-sn-layers / --critic-sn-layers: comma-separated layer indices, '' for none."""
+  try:
+    return tuple(int(i) for i in text.split(",") if i.strip())
+  except ValueError:
+    raise argparse.ArgumentTypeError(
+      f"layer indices such as -3,-2 expected, got {text!r}"
+    ) from None
+
+
 def split_algos(text: str) -> list[str]:
   """Comma-separated preset names; commas inside [...] belong to the name."""
   return [n.strip() for n in re.split(r",(?![^\[]*\])", text) if n.strip()]
@@ -232,9 +287,10 @@ class Program:
 
 
 def make_program(
-  directory, algos: list[str], flags: dict, fast_solver: bool = True, width: int | None = None
+  directory, algos: list[str], flags: dict, fast_solver: bool = True, agent: dict | None = None
 ) -> Program:
-  """A new program of `algos` (preset names) with the training `flags`; checks them all
+  """A new program of `algos` (preset names) with the training `flags` and the `agent`
+  fields (`AGENT_FLAGS`, None where not given) set for every preset; checks them all
   (presets, settings, replay memory) and raises a one-line ValueError, creating nothing."""
   from snac_jax.config import TrainConfig
   from snac_jax.presets import preset
@@ -244,7 +300,7 @@ def make_program(
     raise ValueError(f"--algo must name distinct presets, got {','.join(algos)!r}")
   flags = derived(DEFAULTS | {k: v for k, v in flags.items() if v is not None})
   train = TrainConfig(**{k: flags[k] for k in TRAIN_FLAGS}, fast_solver=fast_solver)
-  overrides = {} if width is None else {"width": width}
+  overrides = {k: v for k, v in (agent or {}).items() if v is not None}
   agents = tuple(preset(name, **overrides) for name in algos)
   directory = pathlib.Path(directory)
   if directory.exists() and not directory.is_dir():
@@ -290,7 +346,7 @@ def resumed_program(
   directory,
   flags: dict,
   algos: list[str] | None = None,
-  width: int | None = None,
+  agent: dict | None = None,
   brax_solver: bool = False,
 ) -> Program:
   """The program of `directory` with the flags a resume may change applied; other flags
@@ -310,8 +366,12 @@ def resumed_program(
     raise ValueError(
       f"--algo {','.join(algos)} conflicts with the program's {','.join(program.algos)}"
     )
-  if width is not None and any(a.width != width for a in program.agents):
-    raise ValueError(f"--width {width} conflicts with the program's {program.agents[0].width}")
+  for name, value in (agent or {}).items():
+    saved = [getattr(a, name) for a in program.agents]
+    if value is not None and any(v != value for v in saved):
+      raise ValueError(
+        f"--{name.replace('_', '-')} {value} conflicts with the program's {saved[0]!r}"
+      )
   if brax_solver and program.train.fast_solver:
     raise ValueError("--brax-solver conflicts with the run's solver settings (the fast ones)")
   changes = {k: v for k, v in flags.items() if k in RESUMABLE and v is not None}
@@ -403,10 +463,11 @@ def main(argv=None) -> int:
   """`experiments/run.py`: train the presets of --algo side by side, or --resume DIR."""
   args = parse(argv)
   flags = {k: getattr(args, k) for k in TRAIN_FLAGS}
+  agent = {k: getattr(args, k) for k in AGENT_FLAGS}
   algos = None if args.algo is None else split_algos(args.algo)
   try:
     if args.resume:
-      program = resumed_program(args.resume, flags, algos, args.width, args.brax_solver)
+      program = resumed_program(args.resume, flags, algos, agent, args.brax_solver)
       if args.out is not None:
         raise ValueError("--out cannot be combined with --resume (the run stays where it is)")
     else:
@@ -417,7 +478,7 @@ def main(argv=None) -> int:
         algos or split_algos(DEFAULTS["algo"]),
         flags,
         fast_solver=not args.brax_solver,
-        width=args.width,
+        agent=agent,
       )
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)

@@ -15,7 +15,6 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 from snac_jax import cli
-from snac_jax.config import AgentConfig
 
 
 class Study(NamedTuple):
@@ -68,7 +67,7 @@ def settings(flags: dict) -> dict:
   """Every setting of a study from the flags given: else the paper's, else `cli.DEFAULTS`."""
   given = {k: v for k, v in flags.items() if v is not None}
   return cli.derived(cli.DEFAULTS | PAPER | given) | {
-    "width": given.get("width", AgentConfig().width),
+    "agent": {k: given.get(k) for k in cli.AGENT_FLAGS},
     "brax_solver": given.get("brax_solver", False),
   }
 
@@ -100,16 +99,16 @@ def _program(directory: pathlib.Path, record: dict, task: str) -> cli.Program:
       record["algos"],
       s | {"env": task},
       fast_solver=not s["brax_solver"],
-      width=s["width"],
+      agent=s["agent"],
     )
   except ValueError as e:
     raise ValueError(f"{task}: {e}") from None
 
 
 def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
-  """A new study `out/<name>_<date-time>/`; `flags` (`cli.TRAIN_FLAGS` less env, width and
-  brax_solver) are None where not given. Every task's program is checked, nothing is
-  created."""
+  """A new study `out/<name>_<date-time>/`; `flags` (`cli.TRAIN_FLAGS` less env,
+  `cli.AGENT_FLAGS` and brax_solver) are None where not given. Every task's program is
+  checked, nothing is created."""
   if name not in STUDIES:
     raise ValueError(f"unknown study {name!r}; valid: {', '.join(STUDIES)}")
   tasks = parse_tasks(tasks, name)
@@ -149,6 +148,7 @@ def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) ->
   if tasks is not None and list(parse_tasks(tasks, record["study"])) != record["tasks"]:
     raise ValueError(f"--tasks {tasks} conflicts with the study's {','.join(record['tasks'])}")
   saved = settings(record["flags"])
+  saved |= saved.pop("agent")  # the agent flags given (None: each preset's own)
   for key, value in flags.items():
     if value is not None and key not in cli.RESUMABLE and value != saved[key]:
       flag = "--" + key.replace("_", "-")

@@ -145,3 +145,45 @@ def test_out_naming_a_file_is_one_line(tmp_path):
   assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1] == (
     f"error: --out: {tmp_path / 'file'} is a file, not a directory"
   ), proc.stderr
+
+
+def test_agent_flags_set_every_preset(tmp_path):
+  args = cli.parse(
+    [
+      "--algo",
+      "snac,td3",
+      "--lipschitz",
+      "2",
+      "--lipschitz-final",
+      "1",
+      "--lipschitz-schedule",
+      "cosine",
+      "--lipschitz-steps",
+      "500",
+      "--actor-sn-layers=",
+      "--critic-sn-layers=-3,-2",
+      "--env",
+      "inverted_pendulum",
+      "--width",
+      "8",
+    ]
+  )
+  agent = {k: getattr(args, k) for k in cli.AGENT_FLAGS}
+  program = cli.make_program(
+    tmp_path / "p", cli.split_algos(args.algo), {"env": "inverted_pendulum"}, agent=agent
+  )
+  for config in program.agents:
+    assert (config.lipschitz, config.lipschitz_final, config.lipschitz_schedule) == (
+      2.0,
+      1.0,
+      "cosine",
+    )
+    assert (config.lipschitz_steps, config.width) == (500, 8)
+    assert (config.actor_sn_layers, config.critic_sn_layers) == ((), (-3, -2))
+  assert [c.algo for c in program.agents] == ["sac", "td3"] and not (tmp_path / "p").exists()
+  with pytest.raises(ValueError, match="critic_sn_layers index -5 is outside the network"):
+    cli.make_program(
+      tmp_path / "q", ["snac"], {"env": "inverted_pendulum"}, agent={"critic_sn_layers": (-5,)}
+    )
+  with pytest.raises(SystemExit):
+    cli.parse(["--actor-sn-layers", "top"])

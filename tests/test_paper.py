@@ -102,7 +102,6 @@ def test_the_studies_and_defaults_are_the_papers():
       "eval_episodes",
       "utd",
       "batch_size",
-      "width",
     )
   } == dict(
     steps=3_000_000,
@@ -113,8 +112,8 @@ def test_the_studies_and_defaults_are_the_papers():
     eval_episodes=10,
     utd=1,
     batch_size=256,
-    width=256,
   )
+  assert defaults["agent"] == dict.fromkeys(cli.AGENT_FLAGS)  # each preset's own settings
 
 
 @pytest.mark.parametrize("study", list(PAPER_STUDIES))
