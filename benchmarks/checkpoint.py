@@ -44,12 +44,13 @@ def main():
   run = Run(sj.preset(args.algo), config, checkpointer=checkpointer)
   run.advance(until=config.log_every * 1)
   if args.fill:
-    data = run.state.replay.data
+    buffer = run.state.replay
     noise = lambda x: jax.random.normal(jax.random.PRNGKey(x.size % 997), x.shape, x.dtype)
+    fields = ("obs", "action", "reward", "done", "finals", "next_obs")
     run.state = run.state.replace(
-      replay=run.state.replay.replace(
-        data=jax.tree.map(noise, data),
-        size=jax.numpy.full_like(run.state.replay.size, args.buffer_size),
+      replay=buffer.replace(
+        **{name: noise(getattr(buffer, name)) for name in fields},
+        size=jax.numpy.full_like(buffer.size, args.buffer_size),
       )
     )
   jax.block_until_ready(run.state)

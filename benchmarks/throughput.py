@@ -323,7 +323,7 @@ def part_stages(s: Settings) -> Iterator[dict]:
       def body(carry, _):
         buffers, key = carry
         key, key_sample = jax.random.split(key)
-        buffers = jax.vmap(replay.add)(buffers, batch)
+        buffers = jax.vmap(replay.add)(buffers, batch, jnp.zeros((runs, num_envs)))
         sample = jax.vmap(lambda b, k: replay.sample_many(b, k, num_envs, s.batch_size))(
           buffers, jax.random.split(key_sample, runs)
         )
@@ -333,9 +333,11 @@ def part_stages(s: Settings) -> Iterator[dict]:
       return buffers, jnp.sum(total)
 
     buffers = lambda: (
-      jax.jit(jax.vmap(lambda _: replay.init(s.buffer_size, obs_size, action_size)))(
-        jnp.arange(runs)
-      ),
+      jax.jit(
+        jax.vmap(
+          lambda _: replay.init(s.buffer_size, obs_size, action_size, num_envs, s.episode_length)
+        )
+      )(jnp.arange(runs)),
       jax.random.PRNGKey(3),
     )
     stages.append(

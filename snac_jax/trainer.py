@@ -145,9 +145,9 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
         jax.vmap(agent.init)(tile(key_agent, len(g)), member)
         for agent, g, member in zip(agents, places.groups, members)
       ),
-      replay=jax.vmap(lambda _: replay.init(config.buffer_size, obs_size, action_size))(
-        jnp.arange(seeds * len(configs))
-      ),
+      replay=jax.vmap(
+        lambda _: replay.init(config.buffer_size, obs_size, action_size, n, config.episode_length)
+      )(jnp.arange(seeds * len(configs))),
       env=tile(env_state, len(configs)),
       key=tile(key_train, len(configs)),
       eval_key=tile(key_eval, len(configs)),
@@ -192,7 +192,7 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
     )
     action = jnp.where(step < config.warmup, uniform, policy)
     env_state, transition = env.step_batch(state.env, action)
-    buffer = jax.vmap(replay.add)(state.replay, transition)
+    buffer = jax.vmap(replay.add)(state.replay, transition, env_state.truncated)
 
     def learn(agent_states, with_metrics):
       batches = jax.vmap(lambda b, k: replay.sample_many(b, k, n_updates, config.batch_size))(
@@ -304,7 +304,13 @@ def preflight(
   """
   validate(config)
   env = env or envs.make_env(config.env, config.episode_length)
-  per_seed = replay.nbytes(config.buffer_size, env.observation_size, env.action_size)
+  per_seed = replay.nbytes(
+    config.buffer_size,
+    env.observation_size,
+    env.action_size,
+    config.num_envs,
+    config.episode_length,
+  )
   runs = config.seeds * agent_configs
   need, have = per_seed * runs, device_memory_bytes()
   if need > 0.8 * have:  # the rest of the run (networks, MJX, XLA workspace) needs room too

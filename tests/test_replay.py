@@ -1,4 +1,4 @@
-"""Tests for snac_jax.replay."""
+"""The compact replay buffer against a reference that stores every next_obs."""
 
 import jax
 import jax.numpy as jnp
@@ -11,127 +11,159 @@ from snac_jax.types import Transition
 OBS, ACT = 3, 2
 
 
-def _items(values):
-  """Transitions whose every field encodes the float id in `values`."""
-  v = jnp.asarray(values, jnp.float32)
-  return Transition(
-    obs=jnp.stack([v] * OBS, axis=-1),
-    action=jnp.stack([-v] * ACT, axis=-1),
-    reward=v + 0.5,
-    next_obs=jnp.stack([v + 100.0] * OBS, axis=-1),
-    done=v % 2,
-  )
+def episodes(n_envs, adds, episode_length, seed=0):
+  """`adds` steps of `n_envs` environments whose observations are unique ids: a list of
+  (Transition with leading axis n_envs, truncated). Episodes end by termination at random
+  and by truncation at the time limit; at an end next_obs is the final observation
+  (−id) and the next transition starts from a fresh one."""
+  rng = np.random.default_rng(seed)
+  obs = np.arange(n_envs, dtype=np.float32) + 1.0
+  length = np.zeros(n_envs, int)
+  next_id = n_envs + 1.0
+  out = []
+  for _ in range(adds):
+    length += 1
+    terminated = rng.random(n_envs) < 0.15
+    truncated = (length >= episode_length) & ~terminated
+    ended = terminated | truncated
+    following = np.empty(n_envs, np.float32)
+    for e in range(n_envs):
+      following[e] = next_id
+      next_id += 1
+    true_next = np.where(ended, -following, following)  # the final observation at an end
+    batch = Transition(
+      obs=np.repeat(obs[:, None], OBS, 1),
+      action=np.repeat(-obs[:, None], ACT, 1),
+      reward=obs + 0.5,
+      next_obs=np.repeat(true_next[:, None], OBS, 1),
+      done=terminated.astype(np.float32),
+    )
+    out.append((batch, truncated.astype(np.float32)))
+    obs = following  # after an end: the fresh episode's first observation
+    length = np.where(ended, 0, length)
+  return out
 
 
-def _assert_consistent(batch):
-  """Every sampled item's fields come from one stored item."""
-  ids = np.asarray(batch.obs[..., 0])
-  np.testing.assert_array_equal(batch.obs, np.stack([ids] * OBS, -1))
-  np.testing.assert_array_equal(batch.action, -np.stack([ids] * ACT, -1))
-  np.testing.assert_array_equal(batch.reward, ids + 0.5)
-  np.testing.assert_array_equal(batch.next_obs, np.stack([ids + 100] * OBS, -1))
-  np.testing.assert_array_equal(batch.done, ids % 2)
-  return ids
+def reference(steps, capacity):
+  """What a buffer that keeps next_obs holds: (row -> transition) and the insert row."""
+  rows, pos = {}, 0
+  for batch, _ in steps:
+    for e in range(batch.reward.shape[0]):
+      rows[pos] = jax.tree.map(lambda x, e=e: np.asarray(x[e]), batch)
+      pos = (pos + 1) % capacity
+  return rows
 
 
-def test_init_shapes_and_dtypes():
-  state = replay.init(7, OBS, ACT)
-  assert state.data.obs.shape == (7, OBS)
-  assert state.data.next_obs.shape == (7, OBS)
-  assert state.data.action.shape == (7, ACT)
-  assert state.data.reward.shape == (7,)
-  assert state.data.done.shape == (7,)
-  assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(state.data))
-  assert state.size.dtype == jnp.int32 and state.insert_pos.dtype == jnp.int32
-  assert int(state.size) == 0 and int(state.insert_pos) == 0
-  assert state.capacity == 7
-
-
-def test_add_wraps_around_and_saturates():
+def filled(steps, capacity, n_envs, episode_length):
+  state = replay.init(capacity, OBS, ACT, rows_per_add=n_envs, episode_length=episode_length)
   add = jax.jit(replay.add)
-  state = replay.init(5, OBS, ACT)
-  state = add(state, _items([1, 2, 3]))
-  assert int(state.size) == 3 and int(state.insert_pos) == 3
-  np.testing.assert_array_equal(state.data.reward, [1.5, 2.5, 3.5, 0, 0])
-  # Items 4..7: 4, 5 fill slots 3, 4; 6, 7 overwrite the oldest, slots 0, 1.
-  state = add(state, _items([4, 5, 6, 7]))
-  assert int(state.size) == 5 and int(state.insert_pos) == 2
-  np.testing.assert_array_equal(state.data.obs[:, 0], [6, 7, 3, 4, 5])
-  np.testing.assert_array_equal(state.data.next_obs[:, 0], [106, 107, 103, 104, 105])
-  np.testing.assert_array_equal(state.data.action[:, 1], [-6, -7, -3, -4, -5])
-  np.testing.assert_array_equal(state.data.done, [0, 1, 1, 0, 1])
-  # A full-capacity add from a non-zero position keeps exactly the newest 5.
-  state = add(state, _items([10, 11, 12, 13, 14]))
-  assert int(state.size) == 5 and int(state.insert_pos) == 2
-  np.testing.assert_array_equal(state.data.obs[:, 0], [13, 14, 10, 11, 12])
+  for batch, truncated in steps:
+    state = add(state, jax.tree.map(jnp.asarray, batch), jnp.asarray(truncated))
+  return state
 
 
-def test_add_matches_reference_over_many_adds():
-  capacity, rng = 6, np.random.default_rng(0)
-  add = jax.jit(replay.add)
-  state, history = replay.init(capacity, OBS, ACT), []
-  for n in [1, 4, 6, 2, 5, 3, 1]:
-    values = rng.integers(0, 1000, n)
-    state = add(state, _items(values))
-    history.extend(values)
-    # Reference: item i of the whole history lives in slot i % capacity.
-    expected = np.zeros(capacity)
-    for i, v in enumerate(history[-capacity:], max(0, len(history) - capacity)):
-      expected[i % capacity] = v
-    np.testing.assert_array_equal(state.data.obs[:, 0], expected)
-    assert int(state.size) == min(len(history), capacity)
-    assert int(state.insert_pos) == len(history) % capacity
+def expected_next(ref, row, capacity, n_envs, newest):
+  """The reference next_obs, except at a termination of an older row: the following row's
+  observation (the next episode's first), which the compact buffer returns instead."""
+  item = ref[row]
+  if item.done and not newest:
+    return ref[(row + n_envs) % capacity].obs
+  return item.next_obs
 
 
-def test_sample_returns_only_filled_items():
-  state = replay.init(100, OBS, ACT)
-  state = replay.add(state, _items([7, 8, 9]))  # slots 3..99 stay zero
-  batch = jax.jit(replay.sample, static_argnums=2)(state, jax.random.key(0), 512)
-  assert batch.obs.shape == (512, OBS) and batch.reward.shape == (512,)
-  ids = _assert_consistent(batch)
-  assert set(ids.tolist()) == {7.0, 8.0, 9.0}  # all three, nothing else
+@pytest.mark.parametrize(
+  "capacity, n_envs, adds", [(10, 3, 2), (10, 3, 17), (12, 4, 40), (5, 5, 9), (7, 1, 30)]
+)
+def test_holds_the_reference_transitions_across_ends_truncations_and_wrap_around(
+  capacity, n_envs, adds
+):
+  episode_length = 4
+  steps = episodes(n_envs, adds, episode_length)
+  state = filled(steps, capacity, n_envs, episode_length)
+  ref = reference(steps, capacity)
+  total = n_envs * adds
+  assert int(state.size) == min(total, capacity)
+  assert int(state.insert_pos) == total % capacity
+  stored = replay.transitions(state)
+  order = [(total - min(total, capacity) + k) % capacity for k in range(min(total, capacity))]
+  newest = set(order[-n_envs:])
+  for k, row in enumerate(order):
+    got = jax.tree.map(lambda x, k=k: np.asarray(x[k]), stored)
+    want = ref[row]
+    for field in ("obs", "action", "reward", "done"):
+      np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
+    np.testing.assert_array_equal(
+      got.next_obs, expected_next(ref, row, capacity, n_envs, row in newest), err_msg=str(row)
+    )
+  if adds > 2 * episode_length:  # the long cases cover both kinds of end
+    assert any(float(t.sum()) for _, t in steps) and any(float(b.done.sum()) for b, _ in steps)
 
 
-def test_sample_many_shapes_and_contents():
-  state = replay.add(replay.init(50, OBS, ACT), _items(np.arange(1, 21)))
-  sample_many = jax.jit(replay.sample_many, static_argnums=(2, 3))
-  batches = sample_many(state, jax.random.key(1), 4, 64)
-  assert batches.obs.shape == (4, 64, OBS)
-  assert batches.action.shape == (4, 64, ACT)
-  assert batches.reward.shape == (4, 64) and batches.done.shape == (4, 64)
-  ids = _assert_consistent(batches)
-  assert set(ids.ravel().tolist()) <= set(range(1, 21))
-  assert not np.array_equal(ids[0], ids[1])  # independent minibatches
-  # Roughly uniform over the 20 filled slots: 256 draws, 12.8 expected each.
-  counts = np.bincount(ids.ravel().astype(int), minlength=21)[1:]
-  assert counts.min() >= 2 and counts.max() <= 30
+def test_sample_draws_the_rows_the_reference_draws():
+  capacity, n_envs, length = 20, 4, 5
+  steps = episodes(n_envs, 13, length, seed=3)  # 52 transitions into 20 rows
+  state = filled(steps, capacity, n_envs, length)
+  ref = reference(steps, capacity)
+  key = jax.random.key(7)
+  batch = jax.jit(replay.sample_many, static_argnums=(2, 3))(state, key, 3, 64)
+  rows = np.asarray(jax.random.randint(key, (3, 64), 0, capacity))
+  newest = {(int(state.insert_pos) - 1 - k) % capacity for k in range(n_envs)}
+  for index in np.ndindex(rows.shape):
+    row = int(rows[index])
+    np.testing.assert_array_equal(batch.obs[index], ref[row].obs)
+    np.testing.assert_array_equal(batch.reward[index], ref[row].reward)
+    np.testing.assert_array_equal(
+      batch.next_obs[index], expected_next(ref, row, capacity, n_envs, row in newest)
+    )
+
+
+def test_bootstrapped_targets_equal_the_reference_buffers():
+  """What a loss reads: r + γ(1 − d)·f(next_obs) is the same as with the true next_obs."""
+  capacity, n_envs, length = 16, 4, 3
+  steps = episodes(n_envs, 11, length, seed=1)
+  stored = replay.transitions(filled(steps, capacity, n_envs, length))
+  ref = reference(steps, capacity)
+  total = n_envs * 11
+  order = [(total - capacity + k) % capacity for k in range(capacity)]
+  value = lambda next_obs: np.sin(next_obs).sum(-1)  # any function of the next observation
+  target = lambda r, d, nxt: r + 0.99 * (1 - d) * value(nxt)
+  ours = target(np.asarray(stored.reward), np.asarray(stored.done), np.asarray(stored.next_obs))
+  theirs = np.asarray([target(ref[r].reward, ref[r].done, ref[r].next_obs) for r in order])
+  np.testing.assert_array_equal(ours, theirs)
 
 
 def test_vmap_over_two_buffers():
-  init = jax.vmap(lambda _: replay.init(4, OBS, ACT))
-  state = init(jnp.arange(2))
-  assert state.data.obs.shape == (2, 4, OBS) and state.capacity == 4
-  batches = jax.tree.map(lambda a, b: jnp.stack([a, b]), _items([1, 2, 3]), _items([11, 12, 13]))
+  state = jax.vmap(lambda _: replay.init(6, OBS, ACT, rows_per_add=2, episode_length=3))(
+    jnp.arange(2)
+  )
+  assert state.obs.shape == (2, 6, OBS) and state.capacity == 6 and state.rows_per_add == 2
+  steps = [episodes(2, 5, 3, seed=s) for s in (0, 1)]
   add = jax.jit(jax.vmap(replay.add))
-  state = add(add(state, batches), batches)  # 6 items each into 4 slots
-  np.testing.assert_array_equal(state.size, [4, 4])
-  np.testing.assert_array_equal(state.insert_pos, [2, 2])
-  np.testing.assert_array_equal(state.data.obs[0, :, 0], [2, 3, 3, 1])
-  np.testing.assert_array_equal(state.data.obs[1, :, 0], [12, 13, 13, 11])
-  keys = jax.random.split(jax.random.key(0), 2)
-  batch = jax.jit(jax.vmap(lambda s, k: replay.sample(s, k, 32)))(state, keys)
-  assert batch.obs.shape == (2, 32, OBS)
-  ids = _assert_consistent(batch)
-  assert set(ids[0].tolist()) <= {1, 2, 3} and set(ids[1].tolist()) <= {11, 12, 13}
+  for (a, ta), (b, tb) in zip(*steps):
+    both = jax.tree.map(lambda x, y: jnp.stack([x, y]), a, b)
+    state = add(state, both, jnp.stack([ta, tb]))
+  np.testing.assert_array_equal(state.size, [6, 6])
+  for i in range(2):
+    one = jax.tree.map(lambda x, i=i: x[i], state)
+    alone = filled(steps[i], 6, 2, 3)
+    jax.tree.map(np.testing.assert_array_equal, replay.transitions(one), replay.transitions(alone))
 
 
-@pytest.mark.parametrize("sizes", [(7, 3, 2), (1000, 244, 17), (1, 1, 1)])
+@pytest.mark.parametrize("sizes", [(7, 3, 2, 1, 1), (1000, 244, 17, 16, 1000), (1, 1, 1, 1, 1)])
 def test_nbytes_matches_arrays(sizes):
   state = replay.init(*sizes)
   assert replay.nbytes(*sizes) == sum(x.nbytes for x in jax.tree.leaves(state))
 
 
-@pytest.mark.parametrize("sizes", [(0, 3, 2), (5, -1, 2), (5, 3, 0), (2.5, 3, 2)])
+def test_humanoid_needs_about_half_the_bytes_of_a_buffer_with_next_obs():
+  ours = replay.nbytes(1_000_000, 244, 17, rows_per_add=16, episode_length=1000)
+  with_next_obs = 4 * 1_000_000 * (2 * 244 + 17 + 2)
+  assert 0.5 < ours / with_next_obs < 0.53
+
+
+@pytest.mark.parametrize(
+  "sizes", [(0, 3, 2), (5, -1, 2), (5, 3, 0), (2.5, 3, 2), (5, 3, 2, 0), (5, 3, 2, 1, 0)]
+)
 def test_bad_sizes_raise(sizes):
   with pytest.raises(ValueError, match="must be a positive int"):
     replay.init(*sizes)
@@ -139,14 +171,16 @@ def test_bad_sizes_raise(sizes):
     replay.nbytes(*sizes)
 
 
-def test_bad_batch_sizes_raise():
-  state = replay.add(replay.init(4, OBS, ACT), _items([1]))
+def test_bad_batches_raise():
+  state = replay.init(4, OBS, ACT, rows_per_add=2)
+  batch, truncated = episodes(2, 1, 5)[0]
+  state = replay.add(state, jax.tree.map(jnp.asarray, batch), truncated)
   key = jax.random.key(0)
   with pytest.raises(ValueError, match="batch_size"):
     replay.sample(state, key, 0)
   with pytest.raises(ValueError, match="num_batches"):
     replay.sample_many(state, key, 0, 8)
-  with pytest.raises(ValueError, match="batch_size"):
-    replay.sample_many(state, key, 2, -1)
-  with pytest.raises(ValueError, match="capacity 4"):
-    replay.add(state, _items([1, 2, 3, 4, 5]))
+  with pytest.raises(ValueError, match="add takes 2 transitions at a time, got 1"):
+    replay.add(state, jax.tree.map(lambda x: x[:1], batch), truncated[:1])
+  with pytest.raises(ValueError, match="rows_per_add \\(5\\) exceeds capacity \\(4\\)"):
+    replay.init(4, OBS, ACT, rows_per_add=5)

@@ -7,6 +7,7 @@ import pytest
 from helpers import TINY, TINY_AGENT, Recorder
 
 import snac_jax as sj
+from snac_jax import replay
 from snac_jax.config import TrainConfig, schedule
 from snac_jax.run import train
 from snac_jax.trainer import make_train, seed_keys
@@ -16,31 +17,29 @@ def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
   config = TrainConfig(**TINY | dict(seeds=1, warmup=10_000, episode_length=5, num_envs=1))
   fns = make_train(sj.preset("sac", width=8), config)
   state = jax.jit(fns.init)(seed_keys(config))
-  # Only random actions (warm-up) for 40 steps: episodes of at most 5 steps.
-  state, _, _ = jax.jit(fns.chunk)(
-    state, fns.metrics_like(), jnp.asarray(0, jnp.int32), jnp.asarray(False)
-  )
-  for _ in range(3):
-    state, _, _ = jax.jit(fns.chunk)(
-      state, fns.metrics_like(), jnp.asarray(0, jnp.int32), jnp.asarray(False)
-    )
-  data = jax.tree.map(lambda x: np.asarray(x[0]), state.replay.data)
-  size = int(state.replay.size[0])
-  assert size == 4 * schedule(config).chunk_steps
-  obs, next_obs, done = data.obs[:size], data.next_obs[:size], data.done[:size]
-  continues = np.all(np.isclose(next_obs[:-1], obs[1:]), axis=-1)  # same episode goes on
-  ends = ~continues
-  truncated = ends & (done[:-1] == 0)
-  terminated = ends & (done[:-1] == 1)
+  chunk = jax.jit(fns.chunk)
+  # Only random actions (warm-up) for 4 chunks: episodes of at most 5 steps.
+  for _ in range(4):
+    state, _, _ = chunk(state, fns.metrics_like(), jnp.asarray(0, jnp.int32), jnp.asarray(False))
+  stored = jax.tree.map(np.asarray, replay.transitions(jax.tree.map(lambda x: x[0], state.replay)))
+  assert len(stored.reward) == 4 * schedule(config).chunk_steps
+  obs, next_obs, done = stored.obs, stored.next_obs, stored.done
+  starts = np.abs(obs).max(-1) <= 0.01  # reset states lie within 0.01 of zero
+  follows = np.all(np.isclose(next_obs[:-1], obs[1:]), axis=-1)
+  truncated = (done[:-1] == 0) & ~follows  # the true final state is kept
+  terminated = done[:-1] == 1
   assert truncated.any() and terminated.any()
-  # Where an episode ended, next_obs is the true final state, not the next reset state:
-  # reset states lie within 0.01 of zero, final states do not.
-  assert np.all(np.abs(next_obs[:-1][ends]).max(axis=-1) > 0.01)
-  assert np.all(np.abs(obs[1:][ends]).max(axis=-1) <= 0.01)
-  # Terminations are the pole past 0.2 rad; truncations end with the pole still up.
-  assert np.all(np.abs(next_obs[:-1][terminated][:, 1]) > 0.2)
+  # A time-limit end keeps its final state (not a reset state), the pole still up, and
+  # the next row starts a new episode; so does the row after a termination (the pole past
+  # 0.2 rad), whose next_obs is that next row's (the value no loss reads: done = 1).
+  assert np.all(np.abs(next_obs[:-1][truncated]).max(-1) > 0.01)
   assert np.all(np.abs(next_obs[:-1][truncated][:, 1]) <= 0.2)
-  assert not np.any(done[:-1][continues])
+  assert np.all(starts[1:][truncated]) and np.all(starts[1:][terminated])
+  assert np.all(follows[terminated])
+  # Episodes last at most 5 steps, and those cut by the time limit exactly 5.
+  ends = np.flatnonzero(truncated | terminated)
+  lengths = np.diff(np.concatenate([[-1], ends]))
+  assert lengths.max() == 5 and set(lengths[truncated[ends]]) == {5}
 
 
 def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
