@@ -19,6 +19,7 @@ import re
 import signal
 import sys
 import threading
+import time
 
 from snac_jax.config import LIPSCHITZ_SCHEDULES, AgentConfig
 
@@ -400,6 +401,8 @@ def train_program(
   command's `--resume`). Ctrl-C (or SIGTERM) while the programs compile exits at once:
   there is nothing to save yet, and XLA's compile threads cannot be stopped.
   """
+  import jax
+
   from snac_jax.checkpoint import Checkpointer, latest_step
   from snac_jax.logging import ProgressDisplay, RunLogger, write_json
   from snac_jax.run import Interrupted, NonFiniteError, Run
@@ -435,11 +438,20 @@ def train_program(
     checkpointer = Checkpointer(program.dir, keep=program.train.keep)
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, abort) for s in _SIGNALS} if main_thread else {}
+    runs = len(program.algos) * program.train.seeds
+    print(
+      f"compiling the training, evaluation and init programs of {', '.join(program.algos)} "
+      f"({runs} runs, {program.train.env}) on {jax.devices()[0].device_kind} ...",
+      file=sys.stderr,
+      flush=True,
+    )
+    t = time.perf_counter()
     try:
       run = Run(list(program.agents), program.train, loggers, checkpointer, kept is not None)
     finally:
       for s, handler in previous.items():
         signal.signal(s, handler)
+    print(f"compiled in {time.perf_counter() - t:.0f} s; training", file=sys.stderr, flush=True)
     run.advance()
     run.finish()
   except (ValueError, NotADirectoryError, FileExistsError) as e:

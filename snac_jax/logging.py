@@ -70,7 +70,7 @@ class ProgressDisplay:
       parts.append(f"{rate:,.0f} steps/s per seed")
     if eval_return is not None:
       parts.append(f"eval {eval_return:.1f} (mean over seeds)")
-    self.console.print(", ".join(parts), highlight=False)
+    self.console.print(", ".join(parts), highlight=False, soft_wrap=True)
 
   def stop(self) -> None:
     if self.bar is not None and self.tasks:
@@ -197,5 +197,6 @@ class RunLogger:
     write_json(self.dir / "summary.json", summary)
     self.console.print(
       f"{self.name}: final return {summary['return_mean']:.1f} ± "
-      f"{summary['return_std']:.1f} over {len(self.seeds)} seeds -> {self.dir}"
+      f"{summary['return_std']:.1f} over {len(self.seeds)} seeds -> {self.dir}",
+      soft_wrap=True,
     )

@@ -119,6 +119,7 @@ def test_update_matches_numpy_reference(name):
   assert metrics["alpha"] == pytest.approx(0.2)
 
 
+@pytest.mark.slow
 def test_each_network_takes_one_power_step_per_update():
   cfg = sj.preset("snac", width=6)
   agent = sj.make_agent(cfg, OBS, ACT)
@@ -159,6 +160,7 @@ def test_each_network_takes_one_power_step_per_update():
   np.testing.assert_array_equal(act(new), act(new))
 
 
+@pytest.mark.slow
 def test_init_keeps_raw_draws_and_first_sigma_is_their_estimate():
   """flax's SpectralNorm would store W/σ̂ at init; the state keeps the raw draw W."""
   snac, sac = (sj.make_agent(sj.preset(name, width=16), OBS, ACT) for name in ("snac", "sac"))
@@ -194,6 +196,7 @@ def test_init_keeps_raw_draws_and_first_sigma_is_their_estimate():
   np.testing.assert_allclose(metrics["sigma/actor/layer1"], sigma, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_sigma_converges_to_largest_singular_value_and_grads_reach_raw_weights():
   cfg = sj.preset("snac_2[-3,-2]", width=32)
   agent = sj.make_agent(cfg, OBS, ACT)
@@ -244,6 +247,7 @@ def test_metric_names():
   assert all(v.shape == () for v in metrics.values())
 
 
+@pytest.mark.slow
 def test_autotuned_alpha_moves_towards_target_entropy():
   cfg = sj.preset("sac", width=8, autotune_alpha=True, target_entropy=10.0)
   agent = sj.make_agent(cfg, OBS, ACT)
@@ -257,6 +261,7 @@ def test_autotuned_alpha_moves_towards_target_entropy():
   assert "loss/alpha" not in metrics_fixed
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sac", "snac"])
 def test_vmapped_seeds_equal_separate_calls_and_differ(name):
   agent = sj.make_agent(sj.preset(name, width=16), OBS, ACT)
@@ -300,6 +305,7 @@ def test_update_is_deterministic_and_compiles_once():
   assert int(c.steps) == 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sac", "snac"])
 def test_learns_one_step_task(name):
   """Reward −‖a − a*‖², done every step: the deterministic action approaches a*."""

@@ -21,13 +21,14 @@ def _throughput():
   return throughput
 
 
+@pytest.mark.slow
 def test_throughput_quick_runs_every_part(tmp_path):
   throughput = _throughput()
   summary = throughput.main(["--quick", "--out", str(tmp_path)])
   saved = json.loads((tmp_path / "throughput.json").read_text())
   assert saved["results"].keys() == {"update", "stages", "ours", "brax"}
   assert {(r["algo"], r["runs"], r["metrics"]) for r in saved["results"]["update"]} == {
-    (algo, 2, metrics) for algo in ("sac", "snac") for metrics in (True, False)
+    (algo, 2, metrics) for algo in ("sac", "snac", "sac+snac") for metrics in (True, False)
   }
   positive = lambda x: isinstance(x, float) and math.isfinite(x) and x > 0
   assert all(positive(r["us_per_step"]) and r["compile_s"] > 0 for r in saved["results"]["update"])
@@ -52,6 +53,7 @@ def test_throughput_quick_runs_every_part(tmp_path):
     assert json.loads((tmp_path / f"{part}.json").read_text())["results"].keys() == {part}
 
 
+@pytest.mark.slow
 def test_stage_filter_keeps_only_the_named_rows(tmp_path):
   _throughput().main(
     ["--quick", "--part", "stages", "--stage", "replay", "--stage", "act", "--out", str(tmp_path)]
@@ -81,3 +83,20 @@ def test_ratios_pair_rows_of_the_same_num_envs():
     "speedup": 20.0,
     "per_run_ratio": 2.0,
   }
+
+
+def test_profile_counts_device_time_once_where_kernels_overlap():
+  throughput = _throughput()
+  trace = {
+    "traceEvents": [
+      {"ph": "M", "pid": 1, "name": "process_name", "args": {"name": "/device:GPU:0"}},
+      {"ph": "M", "pid": 2, "name": "process_name", "args": {"name": "/host:CPU"}},
+      {"ph": "X", "pid": 1, "tid": 1, "ts": 0.0, "dur": 10.0, "name": "gemm"},
+      {"ph": "X", "pid": 1, "tid": 2, "ts": 5.0, "dur": 10.0, "name": "fusion"},  # overlaps
+      {"ph": "X", "pid": 1, "tid": 1, "ts": 30.0, "dur": 5.0, "name": "fusion"},
+      {"ph": "X", "pid": 2, "tid": 1, "ts": 0.0, "dur": 100.0, "name": "host work"},
+    ]
+  }
+  events = throughput._device_events(trace)
+  assert sorted(e["name"] for e in events) == ["fusion", "fusion", "gemm"]
+  assert throughput.busy_us(events) == 20.0  # [0, 15] and [30, 35]

@@ -51,6 +51,7 @@ def test_checkpointer_round_trip_keeps_the_last_ones(tmp_path):
   checkpointer.close()
 
 
+@pytest.mark.slow
 def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
   whole = Recorder()
   uninterrupted = Run(AGENT, TrainConfig(**TINY), whole)
@@ -73,6 +74,7 @@ def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
   assert resumed.summary()["final_return"] == uninterrupted.summary()["final_return"]
 
 
+@pytest.mark.slow
 def test_resumed_side_by_side_run_is_identical_to_uninterrupted(tmp_path):
   agents = [AGENT, sj.preset("sac", width=16)]  # one agent: they differ only in sn_layers
   whole = [Recorder(), Recorder()]
@@ -91,6 +93,7 @@ def test_resumed_side_by_side_run_is_identical_to_uninterrupted(tmp_path):
         np.testing.assert_array_equal(x[k], y[k], err_msg=k)
 
 
+@pytest.mark.slow
 def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
   run = Run(AGENT, TrainConfig(**TINY), Recorder(), Checkpointer(tmp_path))
   run.advance(until=200)
@@ -122,6 +125,7 @@ def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
   assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.agents[0].actor.params))
 
 
+@pytest.mark.slow
 def test_nan_policy_drop_goes_on_without_the_seed():
   log = Recorder()
   run = Run(AGENT, TrainConfig(**TINY | dict(nan_policy="drop")), log)
@@ -172,6 +176,7 @@ def wait_for_checkpoint(run_dir, after, proc, timeout=300):
   raise TimeoutError
 
 
+@pytest.mark.slow
 def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path):
   out = tmp_path / "runs"
   proc = cli(
@@ -229,6 +234,7 @@ def test_bad_checkpoint_flags(flags, message, tmp_path):
   assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_resume_with_conflicting_flags_is_refused(tmp_path):
   run_dir = tmp_path / "run"
   (run_dir / "snac").mkdir(parents=True)
@@ -251,6 +257,7 @@ def test_resume_with_conflicting_flags_is_refused(tmp_path):
   assert code == 2 and "is the run directory of one algorithm" in err, err
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   out = tmp_path / "runs"
   # A width no other test compiles: no cache entry, so the interrupt lands while compiling.

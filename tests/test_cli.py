@@ -17,6 +17,7 @@ from helpers import TINY_FLAGS  # noqa: E402
 from snac_jax import cli  # noqa: E402
 
 
+@pytest.mark.slow
 def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
   # The snac run is the program of test_trainer's and test_checkpoint's TINY runs, so the
   # session's compilation cache serves it.

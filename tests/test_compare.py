@@ -99,6 +99,7 @@ def copy_run(
   return dst
 
 
+@pytest.mark.slow
 def test_compare_writes_every_output(program, tmp_path):
   out = tmp_path / "cmp"
   assert compare.main([str(program), "--out", str(out)]) == 0
@@ -174,6 +175,7 @@ def test_compare_writes_every_output(program, tmp_path):
     assert curves[TASK][algo]["eval_return"] == evals[algo].tolist()
 
 
+@pytest.mark.slow
 def test_compare_pooled_window_and_reference(program, tmp_path):
   out = tmp_path / "cmp"
   code = compare.main(
@@ -208,6 +210,7 @@ def test_compare_pooled_window_and_reference(program, tmp_path):
   assert "| Welch t (sac vs snac) |" in (out / "table.md").read_text()
 
 
+@pytest.mark.slow
 def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
   hopper = copy_run(program / "snac", tmp_path / "hopper_snac", env="hopper")
   out = tmp_path / "cmp"
@@ -221,6 +224,7 @@ def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
   assert table[3].startswith("| hopper | – |") and table[3].endswith("| – | – | – | – |")
 
 
+@pytest.mark.slow
 def test_a_dropped_seed_leaves_the_paired_tests_out(program, tmp_path):
   snac = copy_run(program / "snac", tmp_path / "snac", drop=(1, 400))
   out = tmp_path / "cmp"
@@ -288,6 +292,7 @@ def run_compare_expecting_error(capsys, out: pathlib.Path, *argv) -> str:
   return err
 
 
+@pytest.mark.slow
 def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   out = tmp_path / "cmp"
   (tmp_path / "empty").mkdir()

@@ -97,6 +97,7 @@ def test_vmap_keys_give_different_reset_obs(pendulum):
   np.testing.assert_array_equal(state.episode_length, np.zeros(NUM_ENVS))
 
 
+@pytest.mark.slow
 def test_truncation_keeps_true_final_obs(pendulum):
   no_reset = envs.make_env("inverted_pendulum", episode_length=LIMIT, auto_reset=False)
   reset_ref, step_ref, ref_traces = _batched(no_reset)

@@ -24,6 +24,7 @@ def reference(env, policy, key, episodes):
   return np.asarray(returns), np.asarray(lengths)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gain", [0.0, 3.0])  # 3.0 pushes the pole over: early ends
 def test_evaluate_equals_step_by_step_rollouts(gain):
   env = envs.make_env("inverted_pendulum", episode_length=60, auto_reset=False)

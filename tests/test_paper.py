@@ -116,6 +116,7 @@ def test_the_studies_and_defaults_are_the_papers():
   assert defaults["agent"] == dict.fromkeys(cli.AGENT_FLAGS)  # each preset's own settings
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("study", list(PAPER_STUDIES))
 def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
   directory = trained(study)
@@ -145,6 +146,7 @@ def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
   assert (directory / "comparison" / "table.md").is_file()
 
 
+@pytest.mark.slow
 def test_resume_of_a_finished_study_only_compares_again(
   trained, compare_calls, monkeypatch, capsys
 ):
@@ -167,6 +169,7 @@ def metrics_steps(run_dir):
   return [l["step"] for l in lines if "eval/return" in l]
 
 
+@pytest.mark.slow
 def test_resume_continues_a_started_program_to_more_steps(
   trained, compare_calls, monkeypatch, tmp_path
 ):
@@ -182,6 +185,7 @@ def test_resume_continues_a_started_program_to_more_steps(
   assert len(compare_calls) == 1
 
 
+@pytest.mark.slow
 def test_resume_starts_the_tasks_not_started(compare_calls, monkeypatch, tmp_path):
   train_program = cli.train_program
   monkeypatch.setattr(cli, "train_program", lambda p, **k: 130)  # as if interrupted
@@ -208,6 +212,7 @@ def test_resume_starts_the_tasks_not_started(compare_calls, monkeypatch, tmp_pat
     (["--out", "elsewhere"], "--out cannot be combined with --resume"),
   ],
 )
+@pytest.mark.slow
 def test_resume_with_a_conflicting_flag_is_refused(flags, message, trained, monkeypatch, capsys):
   directory = trained("table1")
   before = (directory / "study.json").read_text()

@@ -3,9 +3,12 @@
 import pathlib
 import re
 
+import pytest
+
 README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
 
 
+@pytest.mark.slow
 def test_readme_scan_vmap_example_runs():
   blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
   example = next(b for b in blocks if "jax.lax.scan" in b)

@@ -67,6 +67,7 @@ def test_not_normalised_is_a_plain_dense_layer():
   np.testing.assert_array_equal(out, x @ p["kernel"] + p["bias"])
 
 
+@pytest.mark.slow
 def test_configs_that_differ_in_run_data_as_one_agent_equal_each_alone():
   """sac, snac and a sac with other learning rates, γ, τ and a tuned α: one agent."""
   configs = [

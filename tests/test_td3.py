@@ -90,6 +90,7 @@ def test_td3_moves_actor_and_targets_every_second_update_and_critics_every_updat
   assert moved == [(True, True, True, True), (False, False, True, False)] * 2
 
 
+@pytest.mark.slow
 def test_ddpg_and_sn_ddpg_train_end_to_end():
   loggers = [Recorder(), Recorder()]
   summaries = train(
@@ -121,6 +122,7 @@ def test_actor_and_critic_layer_lists_normalise_exactly_what_they_name(name, net
   assert bool(state.critic.normalised.any()) == ("critic0" in networks)
 
 
+@pytest.mark.slow
 def test_lipschitz_two_gives_effective_kernels_of_spectral_norm_two():
   cfg = sj.preset("snac_2[-3,-2]", width=32, lipschitz=2.0, sn_power_steps=50)
   agent = sj.make_agent(cfg, OBS, ACT)

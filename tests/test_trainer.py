@@ -13,6 +13,7 @@ from snac_jax.run import train
 from snac_jax.trainer import make_train, seed_keys
 
 
+@pytest.mark.slow
 def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
   config = TrainConfig(**TINY | dict(seeds=1, warmup=10_000, episode_length=5, num_envs=1))
   fns = make_train(sj.preset("sac", width=8), config)
@@ -42,6 +43,7 @@ def test_time_limit_is_stored_with_final_obs_and_termination_with_done():
   assert lengths.max() == 5 and set(lengths[truncated[ends]]) == {5}
 
 
+@pytest.mark.slow
 def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
   """sac and snac, two seeds each, in one program: each seed of each equals it trained alone."""
   agents = (sj.preset("sac", width=16), TINY_AGENT)
@@ -92,6 +94,7 @@ def test_layout_groups_configs_that_differ_only_in_sn_layers():
   }
 
 
+@pytest.mark.slow
 def test_a_run_traces_its_chunk_once(monkeypatch):
   """Compiled ahead of time from the state's shapes: every chunk reuses one trace."""
   import snac_jax.run as run_module
@@ -111,6 +114,7 @@ def test_a_run_traces_its_chunk_once(monkeypatch):
   assert len(traces) == 1
 
 
+@pytest.mark.slow
 def test_metrics_computed_only_at_logging_points_equal_metrics_computed_every_iteration():
   """Logging every iteration (every chunk is one iteration) or every 100 iterations: the
   metrics logged at the common points are the same numbers, up to float rounding."""
