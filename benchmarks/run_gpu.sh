@@ -1,24 +1,60 @@
 #!/usr/bin/env bash
-# The measurements behind benchmarks/RESULTS.md's throughput section, one after another on
-# one GPU (~25 min on an H100). Usage: bash benchmarks/run_gpu.sh DIR
-# DIR/progress says which step is running; each step writes DIR/<step>/*.json and a log.
-set -u
-out=${1:?usage: bash benchmarks/run_gpu.sh DIR}
-mkdir -p "$out"
-bench="python3 benchmarks/throughput.py"
-step() {
-  local name=$1
-  shift
-  echo "start $name $(date +%T)" >>"$out/progress"
-  "$@" --out "$out/$name" >"$out/$name.log" 2>&1
-  echo "end $name rc=$? $(date +%T)" >>"$out/progress"
-}
-step main $bench --part ours --part brax --part update --part stages
-step halfcheetah $bench --part halfcheetah
-# CUDA graphs for loops and branches too (XLA records fusions and GEMMs by default).
-step cmdbuf env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \
-  $bench --part ours --ours 1x10,16x10 --part update --update-runs 10
-# JAX's persistent compilation cache: a second run of the same program.
-step cache_cold env JAX_COMPILATION_CACHE_DIR=/tmp/xla_cache $bench --part ours --ours 1x1
-step cache_warm env JAX_COMPILATION_CACHE_DIR=/tmp/xla_cache $bench --part ours --ours 1x1
-echo done >>"$out/progress"
+# One GPU session's measurements, started in the background on the lent machine (its calls
+# last 10 minutes at most; see experiments/device/study.sh for the pattern):
+#   bash benchmarks/run_gpu.sh start DIR      install .whl once, run every step below
+#   bash benchmarks/run_gpu.sh wait DIR SECS  wait up to SECS, copy what is done to $OUT
+# Steps (DIR/progress says which one runs):
+#   targets  throughput.py, timed alone: update (10 runs: sac, snac, both as one agent), the
+#            trainer at 1x10, 16x10 and 1x64 (1e6-transition buffers each), a profile of the
+#            16x10 chunk, and Brax's SAC with 1 env: the issue's targets in one process.
+#   returns  five trainings at once (returns only; their speeds are shared): hopper and
+#            walker2d SAC, 3 seeds x 100k steps, with Brax's solver and with the fast one;
+#            humanoid td3 and sn_td3 side by side, 5 seeds each.
+set -uo pipefail
+cmd=$1 dir=$2
+site=/tmp/site
+export PYTHONPATH=$PWD:$site PYTHONUNBUFFERED=1
+case $cmd in
+  start)
+    if [ ! -d $site ]; then
+      python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
+        --target $site .whl/*.whl || exit 1
+    fi
+    mkdir -p "$dir"
+    { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+      git rev-parse HEAD 2>/dev/null; date -u; } > "$dir/machine.txt"
+    setsid nohup bash "$0" steps "$dir" > "$dir/steps.log" 2>&1 < /dev/null &
+    sleep 2; cat "$dir/machine.txt";;
+  steps)
+    echo "targets $(date +%T)" >> "$dir/progress"
+    XLA_PYTHON_CLIENT_MEM_FRACTION=.95 python3 benchmarks/throughput.py --part update \
+      --update-runs 10 --part ours --ours 1x10,16x10,1x64 --full-buffers --part profile \
+      --keep-trace "$dir/trace.json.gz" --part brax --brax-envs 1 --out "$dir/targets" \
+      > "$dir/targets.log" 2>&1
+    echo "returns $(date +%T) (targets rc=$?)" >> "$dir/progress"
+    # Hopper and walker2d with the fast solver: FAST_SOLVER_ENVS widened for these runs only.
+    fast="import sys; from snac_jax import envs, cli
+envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main())"
+    common=(--algo sac --seeds 3 --steps 100000 --num-envs 16 --checkpoint-every 0)
+    export XLA_PYTHON_CLIENT_PREALLOCATE=false
+    for env in hopper walker2d; do
+      python3 experiments/run.py --env $env "${common[@]}" --brax-solver \
+        --out "$dir/solver/$env-brax" > "$dir/$env-brax.log" 2>&1 &
+      python3 -c "$fast" --env $env "${common[@]}" \
+        --out "$dir/solver/$env-fast" > "$dir/$env-fast.log" 2>&1 &
+    done
+    python3 experiments/run.py --env humanoid --algo td3,sn_td3 --seeds 5 --steps 200000 \
+      --num-envs 16 --eval-every 20000 --checkpoint-every 0 --out "$dir/td3" \
+      > "$dir/td3.log" 2>&1 &
+    wait
+    echo "done $(date +%T)" >> "$dir/progress";;
+  wait)
+    end=$((SECONDS + $3))
+    while [ $SECONDS -lt $end ] && ! grep -q '^done' "$dir/progress" 2>/dev/null; do sleep 5; done
+    cat "$dir/progress"
+    cp "$dir"/targets/*.json "$OUT/" 2>/dev/null
+    cp "$dir/trace.json.gz" "$OUT/" 2>/dev/null
+    (cd "$dir" && tar czf "$OUT/logs.tgz" --exclude=checkpoints --exclude=tb --exclude=trace.json.gz \
+      --exclude=targets *.log machine.txt progress solver td3 2>/dev/null)
+    tail -3 "$dir"/*.log;;
+esac

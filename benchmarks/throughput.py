@@ -7,7 +7,8 @@
   python benchmarks/throughput.py --quick --out DIR        # tiny CPU configuration (CI)
 
 Parts:
-  update   µs per `update` for 1, 5, 10 and 32 vmapped runs, sac and snac.
+  update   µs per `update` for 1, 5, 10 and 32 vmapped runs: sac, snac, and both as one
+           agent (the trainer's grouping), with the logged diagnostics and without.
   stages   where an iteration's time goes: environment step (three ways), replay buffer,
            acting, and the physics step of each task (halfcheetah with either solver).
   ours     the trainer's program at the paper protocol (num_envs=1, utd=1) and with
@@ -15,6 +16,8 @@ Parts:
   brax     Brax's SAC on the same task and settings, one seed. Brax trains seeds one after
            another, so its time for N runs is N times one run's: every "Brax, N runs" figure
            is derived from the one run, and the output says so.
+  profile  a profiler trace of one learning chunk with num_envs=16 and 10 runs: the device's
+           busy time per iteration against the wall time, and the kernels that take it.
   halfcheetah  returns of SAC trained with Brax's halfcheetah solver and with the fast one.
 
 Each part writes DIR/<part>.json; the ratio table uses every part measured in this call
@@ -22,15 +25,19 @@ or merged from an earlier call on the same card (--merge). `--quick` asserts no 
 """
 
 import argparse
+import collections
 import concurrent.futures
 import dataclasses
 import datetime
 import functools
+import gzip
 import json
 import os
 import pathlib
+import shutil
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from typing import NamedTuple
@@ -45,7 +52,7 @@ from snac_jax.config import TrainConfig
 from snac_jax.run import Run
 from snac_jax.trainer import make_train, seed_keys
 
-PARTS = ("update", "stages", "ours", "brax", "halfcheetah")
+PARTS = ("update", "stages", "ours", "brax", "profile", "halfcheetah")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +80,9 @@ class Settings:
   cheetah_seeds: int = 3
   compile_threads: int = 8  # programs compiled at once (each part's; the host has 16 cores)
   stage_filter: tuple = ()  # only the stage rows whose label contains one of these
+  profile: tuple = (16, 10)  # (num_envs, runs) of the profiled program
+  profile_top: int = 40  # kernels kept in the profile's row
+  profile_keep: str = ""  # copy the trace (perfetto JSON, gzipped) here
 
 
 # The tests' tiny run (tests/helpers.py TINY, sac and snac): its program is in their cache.
@@ -95,6 +105,7 @@ QUICK = Settings(
   brax_num_envs=(2,),
   brax_epoch_steps=40,
   cheetah_steps=0,
+  profile=(2, 4),
 )
 
 
@@ -129,6 +140,13 @@ def compile_parallel(jobs: dict, threads: int) -> dict:
 def sizes(env_name: str) -> tuple[int, int]:
   env = envs.make_env(env_name)
   return env.observation_size, env.action_size
+
+
+def device_memory() -> dict:
+  """Bytes in use on the device now and at most so far in this process (GPU; {} on CPU)."""
+  stats = jax.devices()[0].memory_stats() or {}
+  names = {"bytes_in_use": "device_bytes_in_use", "peak_bytes_in_use": "device_peak_bytes"}
+  return {ours: stats[theirs] for theirs, ours in names.items() if theirs in stats}
 
 
 def checksum(tree) -> jax.Array:
@@ -210,11 +228,22 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
 
 
 def part_update(s: Settings) -> Iterator[dict]:
+  """sac and snac each as their own agent, and both as one agent (half the runs each, the
+  trainer's grouping), with the diagnostics the trainer logs at a logging point and without
+  (every other update)."""
   obs_size, action_size = sizes(s.env)
   stages = []
-  for algo in ("sac", "snac"):
-    agent = sj.make_agent(sj.preset(algo, width=s.width), obs_size, action_size)
+  agents = {
+    algo: (
+      sj.make_agent([sj.preset(a, width=s.width) for a in algo.split("+")], obs_size, action_size)
+    )
+    for algo in ("sac", "snac", "sac+snac")
+  }
+  for algo, agent in agents.items():
+    members = len(algo.split("+"))
     for runs in s.update_runs:
+      if runs % members:
+        continue
       for keep_metrics in (True, False):
         if not keep_metrics and runs != 10 and runs != max(s.update_runs):
           continue
@@ -227,14 +256,16 @@ def part_update(s: Settings) -> Iterator[dict]:
           states, metrics = jax.lax.scan(body, states, None, length=s.iterations)
           return states, checksum(metrics)  # else XLA drops the diagnostics' work
 
-        def args(agent=agent, runs=runs):
+        def args(agent=agent, runs=runs, members=members):
           keys = jax.random.split(jax.random.PRNGKey(0), runs)
+          member = jnp.repeat(jnp.arange(members), runs // members)
           return (
-            jax.jit(jax.vmap(agent.init))(keys),
+            jax.jit(jax.vmap(agent.init))(keys, member),
             random_batch(jax.random.PRNGKey(1), runs, s.batch_size, obs_size, action_size),
           )
 
-        label = f"update {algo}" + ("" if keep_metrics else " without logged metrics")
+        label = f"update {algo}" + (" (one agent)" if members > 1 else "")
+        label += "" if keep_metrics else " without logged metrics"
         stages.append(
           Stage(
             {
@@ -423,19 +454,24 @@ def _run_chunks(
     times.append(time.perf_counter() - t)
   per_run = chunk / statistics.median(times)
   runs = cfg.seeds * len(names)
-  row = {
-    "runs": runs,
-    "num_envs": cfg.num_envs,
-    "utd": 1,
-    "agents": names,
-    "seeds_per_agent": cfg.seeds,
-    "buffer_size": cfg.buffer_size,
-    "chunk_steps": chunk,
-    "steps_per_s_per_run": per_run,
-    "steps_per_s_total": per_run * runs,
-    "us_per_iteration": 1e6 * statistics.median(times) / (chunk // cfg.num_envs),
-    "finite": bool(all(np.all(v) for v in out["finite"].values())),
-  } | extra
+  row = (
+    {
+      "runs": runs,
+      "num_envs": cfg.num_envs,
+      "utd": 1,
+      "agents": names,
+      "seeds_per_agent": cfg.seeds,
+      "buffer_size": cfg.buffer_size,
+      "chunk_steps": chunk,
+      "steps_per_s_per_run": per_run,
+      "steps_per_s_total": per_run * runs,
+      "us_per_iteration": 1e6 * statistics.median(times) / (chunk // cfg.num_envs),
+      "finite": bool(all(np.all(v) for v in out["finite"].values())),
+      "replay_bytes": sum(x.nbytes for x in jax.tree.leaves(state.replay)),
+    }
+    | device_memory()
+    | extra
+  )
   when = (
     f"first update {row['time_to_first_update_s']:.0f} s"
     if "time_to_first_update_s" in row
@@ -494,6 +530,83 @@ def part_ours(s: Settings) -> Iterator[dict]:
       {"compile_s": compile_s, "compiled_with": len(rest)},
     )
     del program
+
+
+# --- profile ------------------------------------------------------------------------------
+
+
+def _device_events(trace: dict) -> list[dict]:
+  """The complete events of a Chrome/Perfetto trace that ran on a device (GPU) stream."""
+  devices = {
+    e["pid"]
+    for e in trace["traceEvents"]
+    if e.get("ph") == "M"
+    and e.get("name") == "process_name"
+    and "/device:" in e.get("args", {}).get("name", "")
+  }
+  return [e for e in trace["traceEvents"] if e.get("ph") == "X" and e.get("pid") in devices]
+
+
+def busy_us(events: list[dict]) -> float:
+  """µs during which at least one of `events` ran (the union of their intervals)."""
+  total, end = 0.0, -float("inf")
+  for start, stop in sorted((e["ts"], e["ts"] + e["dur"]) for e in events):
+    if stop > end:
+      total += stop - max(start, end)
+      end = stop
+  return total
+
+
+def part_profile(s: Settings) -> Iterator[dict]:
+  """A profiler trace (`jax.profiler`) of one learning chunk of the 16-env, 10-run program:
+  the device's busy time against the chunk's wall time, and the kernels that take it."""
+  names, cfg = _train_config(s, *s.profile)
+  run = Run([sj.preset(name, width=s.width) for name in names], cfg)
+  state, last, chunk, log = run.state, run.last, cfg.log_every, jnp.asarray(True)
+  for k in range(2):  # the warm-up chunk, then one learning chunk untraced
+    state, last, out = run.chunk(state, last, jnp.asarray(k * chunk, jnp.int32), log)
+    jax.device_get(out)
+  trace_dir = pathlib.Path(tempfile.mkdtemp())
+  options = jax.profiler.ProfileOptions()
+  options.python_tracer_level = options.host_tracer_level = 0  # the device's kernels only
+  with jax.profiler.trace(trace_dir, create_perfetto_trace=True, profiler_options=options):
+    t = time.perf_counter()
+    state, last, out = run.chunk(state, last, jnp.asarray(2 * chunk, jnp.int32), log)
+    jax.device_get(out)
+    wall_us = 1e6 * (time.perf_counter() - t)
+  (path,) = trace_dir.glob("**/perfetto_trace.json.gz")
+  events = _device_events(json.loads(gzip.decompress(path.read_bytes())))
+  iterations = chunk // cfg.num_envs
+  kernels = collections.defaultdict(lambda: [0.0, 0])
+  for e in events:
+    kernels[e["name"]][0] += e["dur"]
+    kernels[e["name"]][1] += 1
+  top = sorted(kernels.items(), key=lambda kv: -kv[1][0])[: s.profile_top]
+  row = {
+    "runs": cfg.seeds * len(names),
+    "num_envs": cfg.num_envs,
+    "iterations": iterations,
+    "wall_us_per_iteration": wall_us / iterations,
+    "device_busy_us_per_iteration": busy_us(events) / iterations,
+    "kernel_us_per_iteration": sum(v[0] for v in kernels.values()) / iterations,
+    "kernels_per_iteration": len(events) / iterations,
+    "trace_events": len(events),  # the trace keeps at most 1e6 events
+    "top_kernels": [
+      {"name": name, "us_per_iteration": us / iterations, "calls_per_iteration": n / iterations}
+      for name, (us, n) in top
+    ],
+  }
+  if s.profile_keep:
+    shutil.copy(path, s.profile_keep)
+  print(
+    f"profile {row['runs']} runs x {row['num_envs']} envs: {row['wall_us_per_iteration']:.0f} "
+    f"µs/iteration wall, device busy {row['device_busy_us_per_iteration']:.0f}, "
+    f"{row['kernels_per_iteration']:.0f} kernels/iteration",
+    flush=True,
+  )
+  for k in row["top_kernels"][:15]:
+    print(f"  {k['us_per_iteration']:9.1f} µs  {k['calls_per_iteration']:7.1f}x  {k['name'][:90]}")
+  yield row
 
 
 # --- brax ---------------------------------------------------------------------------------
@@ -676,7 +789,7 @@ def main(argv=None) -> dict:
     "--part",
     action="append",
     choices=PARTS,
-    help="part to run (repeatable; default: all but halfcheetah)",
+    help="part to run (repeatable; default: all but profile and halfcheetah)",
   )
   p.add_argument("--quick", action="store_true", help="tiny CPU configuration (CI)")
   p.add_argument(
@@ -693,9 +806,23 @@ def main(argv=None) -> dict:
     default=[],
     help="only the stage rows whose label contains this, e.g. replay (repeatable)",
   )
+  p.add_argument("--brax-envs", help="only these num_envs of the brax part, e.g. 1")
+  p.add_argument(
+    "--full-buffers",
+    action="store_true",
+    help="every row of the ours part gets 1e6-transition buffers (default: 5e5 above 10 runs)",
+  )
+  p.add_argument("--keep-trace", help="copy the profile part's trace (perfetto JSON) here")
   p.add_argument("--out", required=True, help="directory for the JSON files")
   args = p.parse_args(argv)
   settings = QUICK if args.quick else Settings()
+  if args.brax_envs:
+    envs_ = tuple(int(x) for x in args.brax_envs.split(","))
+    settings = dataclasses.replace(settings, brax_num_envs=envs_)
+  if args.full_buffers:
+    settings = dataclasses.replace(settings, big_buffer_runs=10**9)
+  if args.keep_trace:
+    settings = dataclasses.replace(settings, profile_keep=args.keep_trace)
   if args.ours:
     chosen = tuple(tuple(int(x) for x in item.split("x")) for item in args.ours.split(","))
     settings = dataclasses.replace(settings, ours=chosen)
@@ -705,7 +832,7 @@ def main(argv=None) -> dict:
     )
   if args.stage:
     settings = dataclasses.replace(settings, stage_filter=tuple(args.stage))
-  parts = args.part or [part for part in PARTS if part != "halfcheetah"]
+  parts = args.part or [part for part in PARTS if part not in ("halfcheetah", "profile")]
   if args.stage and "stages" not in parts:
     p.error("--stage selects rows of the stages part: add --part stages")
   if args.quick and "halfcheetah" in parts:

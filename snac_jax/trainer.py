@@ -313,12 +313,15 @@ def preflight(
   )
   runs = config.seeds * agent_configs
   need, have = per_seed * runs, device_memory_bytes()
-  if need > 0.8 * have:  # the rest of the run (networks, MJX, XLA workspace) needs room too
-    fits = int(0.8 * have / runs / (per_seed / config.buffer_size))
+  room = 0.9 * have  # the rest of the run (networks, MJX, XLA workspace) needs ~1 GiB
+  if need > room:
+    fits = int(room / runs / (per_seed / config.buffer_size))
+    gpu = jax.devices()[0].platform == "gpu"
     raise ValueError(
       f"replay buffers need {need / 2**30:.1f} GiB ({runs} runs x "
       f"{per_seed / 2**30:.2f} GiB) but {jax.devices()[0].device_kind} has "
       f"{have / 2**30:.1f} GiB; use --buffer-size {fits} or less, or fewer --seeds"
+      + (" (or give JAX more of the GPU: XLA_PYTHON_CLIENT_MEM_FRACTION=.95)" if gpu else "")
     )
 
 
