@@ -7,6 +7,8 @@
 #   targets  throughput.py, timed alone: update (10 runs: sac, snac, both as one agent), the
 #            trainer at 1x10, 16x10 and 1x64 (1e6-transition buffers each), a profile of the
 #            16x10 chunk, and Brax's SAC with 1 env: the issue's targets in one process.
+#   sharding benchmarks/sharding.py: the sharded program on this one device against the
+#            plain one (humanoid, sac+snac, 5 seeds, 16 envs), alone.
 #   returns  five trainings at once (returns only; their speeds are shared): hopper and
 #            walker2d SAC, 3 seeds x 100k steps, with Brax's solver and with the fast one;
 #            humanoid td3 and sn_td3 side by side, 5 seeds each.
@@ -31,7 +33,9 @@ case $cmd in
       --update-runs 10 --part ours --ours 1x10,16x10,1x64 --full-buffers --part profile \
       --keep-trace "$dir/trace.json.gz" --part brax --brax-envs 1 --out "$dir/targets" \
       > "$dir/targets.log" 2>&1
-    echo "returns $(date +%T) (targets rc=$?)" >> "$dir/progress"
+    echo "sharding $(date +%T) (targets rc=$?)" >> "$dir/progress"
+    python3 benchmarks/sharding.py --out "$dir/targets" > "$dir/sharding.log" 2>&1
+    echo "returns $(date +%T) (sharding rc=$?)" >> "$dir/progress"
     # Hopper and walker2d with the fast solver: FAST_SOLVER_ENVS widened for these runs only.
     fast="import sys; from snac_jax import envs, cli
 envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main())"

@@ -57,7 +57,10 @@ class Checkpointer:
   def restore(self, like: Any, step: int | None = None) -> tuple[Any, dict]:
     """(state structured like `like`, host dict) of `step`, by default the latest."""
     step = self.latest_step() if step is None else step
-    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _nonempty(like))
+    abstract = jax.tree.map(
+      lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)),
+      _nonempty(like),
+    )
     restored = self.manager.restore(
       step,
       args=ocp.args.Composite(
@@ -65,7 +68,8 @@ class Checkpointer:
       ),
     )
     leaves, treedef = jax.tree.flatten(like)
-    leaves = [restored.state.get(str(i), jnp.zeros(x.shape, x.dtype)) for i, x in enumerate(leaves)]
+    empty = lambda x: jax.device_put(jnp.zeros(x.shape, x.dtype), getattr(x, "sharding", None))
+    leaves = [restored.state.get(str(i), empty(x)) for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, leaves), restored.host
 
   def close(self) -> None:

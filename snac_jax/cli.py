@@ -43,6 +43,7 @@ DEFAULTS = dict(
   checkpoint_every=50_000,
   keep=2,
   nan_policy="stop",
+  devices=None,
 )
 # TrainConfig fields that the flags set (the rest keep TrainConfig's defaults).
 TRAIN_FLAGS = (
@@ -62,6 +63,7 @@ TRAIN_FLAGS = (
   "checkpoint_every",
   "keep",
   "nan_policy",
+  "devices",
 )
 # The paper logs and evaluates every 1000 steps; with several environments per seed the
 # intervals are the least multiples of 1000 (logging) and 10,000 (evaluation: 10
@@ -78,7 +80,7 @@ AGENT_FLAGS = (
   "lipschitz_steps",
 )
 # Flags that a resumed run may change; every other flag must match the run's config.
-RESUMABLE = ("steps", "checkpoint_every", "keep", "nan_policy")
+RESUMABLE = ("steps", "checkpoint_every", "keep", "nan_policy", "devices")
 
 EXIT_ERROR, EXIT_NONFINITE = 2, 3
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -197,6 +199,14 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
       dict(
         choices=("stop", "drop"),
         help=f"on a NaN/Inf: stop the run, or drop that seed and go on {d('nan_policy')}",
+      ),
+    ),
+    (
+      "--devices",
+      dict(
+        type=int,
+        help="devices to split the runs over, each training the same number of seeds "
+        "(default: the most local devices the seeds divide over)",
       ),
     ),
     (
@@ -406,6 +416,7 @@ def train_program(
   from snac_jax.checkpoint import Checkpointer, latest_step
   from snac_jax.logging import ProgressDisplay, RunLogger, write_json
   from snac_jax.run import Interrupted, NonFiniteError, Run
+  from snac_jax.trainer import device_count
 
   if (step := finished(program)) is not None:
     print(
@@ -438,10 +449,11 @@ def train_program(
     checkpointer = Checkpointer(program.dir, keep=program.train.keep)
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, abort) for s in _SIGNALS} if main_thread else {}
-    runs = len(program.algos) * program.train.seeds
+    runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
     print(
       f"compiling the training, evaluation and init programs of {', '.join(program.algos)} "
-      f"({runs} runs, {program.train.env}) on {jax.devices()[0].device_kind} ...",
+      f"({runs} runs, {program.train.env}) on "
+      f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind} ...",
       file=sys.stderr,
       flush=True,
     )

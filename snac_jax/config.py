@@ -234,6 +234,10 @@ class TrainConfig:
   # What a non-finite loss or parameter of one seed does: "stop" the run, or "drop" the
   # seed (it trains on, unlogged and left out of the summary).
   nan_policy: str = "stop"
+  # Devices the runs are split over (`snac_jax.sharding`), each training `seeds / devices`
+  # seeds of every agent config; None: the most devices the seeds divide over. Not part of
+  # a run's identity: a resumed run may use another count.
+  devices: int | None = None
 
   def to_dict(self) -> dict:
     return dataclasses.asdict(self)
@@ -286,6 +290,10 @@ def validate_train(cfg: TrainConfig) -> TrainConfig:
     raise ValueError(f"fast_solver must be True or False, got {cfg.fast_solver!r}")
   if cfg.nan_policy not in ("stop", "drop"):
     raise ValueError(f"nan_policy must be 'stop' or 'drop', got {cfg.nan_policy!r}")
+  if cfg.devices is not None and (
+    not isinstance(cfg.devices, int) or isinstance(cfg.devices, bool) or cfg.devices <= 0
+  ):
+    raise ValueError(f"devices must be a positive integer, got {cfg.devices!r}")
   if cfg.num_envs > cfg.buffer_size:
     raise ValueError(f"num_envs ({cfg.num_envs}) exceeds buffer_size ({cfg.buffer_size})")
   if cfg.buffer_size < cfg.batch_size:

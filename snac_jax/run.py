@@ -15,8 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from snac_jax.config import AgentConfig, TrainConfig, schedule
-from snac_jax.trainer import Layout, compile_programs, make_train, own_metrics, seed_keys
+from snac_jax.config import AgentConfig, TrainConfig, schedule, validate_train
+from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
+from snac_jax.trainer import Layout, compile_programs, own_metrics, seed_keys
 from snac_jax.types import Metrics
 
 
@@ -45,6 +46,7 @@ class HostState:
   eval_s: float = 0.0
   compile_s: float = 0.0
   wall_s: float = 0.0  # sessions before this one (this one's: `Run.elapsed`)
+  run_order: str = "seed"  # `trainer.Layout`'s; checkpoints before it ordered by "config"
 
   @classmethod
   def fresh(cls, runs: int) -> "HostState":
@@ -54,7 +56,7 @@ class HostState:
   def from_dict(cls, d: dict) -> "HostState":
     """From a checkpoint; those written before a field existed get its default."""
     names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: v for k, v in d.items() if k in names})
+    return cls(**{k: v for k, v in ({"run_order": "config"} | d).items() if k in names})
 
 
 def config_of(places: Layout, run: int) -> int:
@@ -67,8 +69,7 @@ def config_updates(last: tuple[Metrics, ...], places: Layout, configs) -> list[M
   out = []
   for g, config in enumerate(configs):
     k = next(k for k, group in enumerate(places.groups) if g in group)
-    start = places.runs[g].start - places.group_runs[k].start
-    rows = slice(start, start + len(places.runs[g]))
+    rows = slice(places.groups[k].index(g), None, len(places.groups[k]))  # seed by seed
     out.append(own_metrics({name: v[rows] for name, v in last[k].items()}, config))
   return out
 
@@ -137,25 +138,36 @@ class Run:
     self.start_time = time.perf_counter()
     single = isinstance(agent_config, AgentConfig)
     self.agent_configs = (agent_config,) if single else tuple(agent_config)
-    self.fns = make_train(self.agent_configs, config)  # validates first, then checks memory
+    validate_train(config)
+    self.mesh = make_mesh(device_count(config))
+    # validates first, then checks memory
+    self.fns = make_sharded_train(self.agent_configs, config, self.mesh)
     self.config, self.sched, self.places = config, schedule(config), self.fns.layout
     n = len(self.agent_configs)
     self.loggers = list(logger) if isinstance(logger, (list, tuple)) else [logger] * n
     if len(self.loggers) != n:
       raise ValueError(f"{len(self.loggers)} loggers for {n} agent configs")
     self.checkpointer, self.runs = checkpointer, n * config.seeds
-    self.last, self.host = self.fns.metrics_like(), HostState.fresh(self.runs)
-    keys = seed_keys(config)
-    like = jax.eval_shape(self.fns.init, keys)
+    self.last = sharded(self.fns.metrics_like(), self.mesh)
+    self.host = HostState.fresh(self.runs)
+    keys = sharded(seed_keys(config), self.mesh)
+    like = sharded(jax.eval_shape(self.fns.init, keys), self.mesh)
     if resume:
       if checkpointer is None or checkpointer.latest_step() is None:
         raise ValueError("nothing to resume: the run directory has no checkpoint")
       (self.state, self.last), host = checkpointer.restore((like, self.last))
       self.host = HostState.from_dict(host)
+      if self.host.run_order != "seed" and n > 1:
+        raise ValueError(
+          "this checkpoint orders its runs config by config (written before 2026-12-15, "
+          "snac_jax 0.1 at commit a270f1a or earlier): resume it with that version"
+        )
       if self.host.step > self.sched.steps:
         raise ValueError(f"the run is at step {self.host.step}, past --steps {self.sched.steps}")
     t = time.perf_counter()
-    programs = compile_programs(self.fns, like, self.last, None if resume else keys)
+    programs = compile_programs(
+      self.fns, like, self.last, None if resume else keys, run_sharding(self.mesh)
+    )
     self.state = self.state if resume else programs.init(keys)
     self.chunk, self.evaluate = programs.chunk, programs.evaluate
     self.host.compile_s += time.perf_counter() - t
@@ -234,11 +246,9 @@ class Run:
       per_run |= evaluation
     for g, logger in enumerate(self.loggers):
       seeds = self.places.runs[g]
-      metrics = updates[g] | {
-        k: np.asarray(v)[seeds.start : seeds.stop] for k, v in per_run.items()
-      }
+      metrics = updates[g] | {k: np.asarray(v)[list(seeds)] for k, v in per_run.items()}
       if logger is not None and metrics:
-        logger.log(step, metrics, [i - seeds.start for i in self.active if i in seeds])
+        logger.log(step, metrics, [seeds.index(i) for i in self.active if i in seeds])
     if (sched.checkpoint_every and step % sched.checkpoint_every == 0) or step == sched.steps:
       self.save()
 
@@ -246,7 +256,7 @@ class Run:
     """Stops (or drops the seed) when any quantity of an active run is not finite."""
     for i, bad in non_finite(finite, self.active).items():
       g = config_of(self.places, i)
-      index = i - self.places.runs[g].start
+      index = self.places.runs[g].index(i)
       who = "" if len(self.agent_configs) == 1 else f"agent config {g}, "
       message = (
         f"{who}seed {self.config.seed + index} (index {index}) became non-finite "

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 from flax import struct
+from jax.sharding import NamedSharding, PartitionSpec
 
 from snac_jax import envs, replay
 from snac_jax.agents import make_agent
@@ -36,24 +37,30 @@ class Layout(NamedTuple):
   Configs that differ only in which layers they normalise (sac, snac, snac_2[-1], ... of
   one depth) are one agent, a group, whose update is vmapped over all their runs; configs
   of other shapes (depth, width, critic count, hyperparameters) form groups of their own.
-  Runs are ordered group by group, and each config's seeds are contiguous in given order.
+  Runs are ordered seed by seed: for each seed, one run of every config, group by group
+  (and within a group in given order); a group's states order its runs the same way. So
+  the runs of any block of seeds are contiguous in every array: the block a device holds
+  (`snac_jax.sharding`), whatever the number of devices.
   """
 
   groups: tuple[tuple[int, ...], ...]  # config indices of each group
   runs: tuple[range, ...]  # per config: its run indices (seed s is runs[c][s])
-  group_runs: tuple[range, ...]  # per group: its run indices
+  group_runs: tuple[tuple[int, ...], ...]  # per group: its runs' indices, in its states' order
+  slots: tuple[range, ...]  # per group: the positions of its configs within each seed's runs
 
 
 def layout(configs: Sequence[AgentConfig], seeds: int) -> Layout:
   """Groups `configs` by shape (in order of first appearance) and places their runs."""
   keys = list(dict.fromkeys(shape_key(c) for c in configs))
   groups = tuple(tuple(i for i, c in enumerate(configs) if shape_key(c) == key) for key in keys)
-  order = [i for group in groups for i in group]
-  runs = tuple(
-    range(order.index(i) * seeds, (order.index(i) + 1) * seeds) for i in range(len(configs))
-  )
-  group_runs = tuple(range(runs[g[0]].start, runs[g[-1]].stop) for g in groups)
-  return Layout(groups, runs, group_runs)
+  order, n = [i for group in groups for i in group], len(configs)
+  runs = tuple(range(order.index(i), seeds * n, n) for i in range(len(configs)))
+  slots, start = [], 0
+  for g in groups:
+    slots.append(range(start, start + len(g)))
+    start += len(g)
+  group_runs = tuple(tuple(s * n + p for s in range(seeds) for p in slot) for slot in slots)
+  return Layout(groups, runs, group_runs, tuple(slots))
 
 
 def own_metrics(metrics: Metrics, config: AgentConfig) -> Metrics:
@@ -131,36 +138,46 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
   seeds, n, n_updates = config.seeds, config.num_envs, config.num_envs * config.utd
   places = layout(configs, seeds)
   agents = [make_agent([configs[i] for i in g], obs_size, action_size) for g in places.groups]
-  groups = [slice(r.start, r.stop) for r in places.group_runs]
-  runs = lambda tree, g: jax.tree.map(lambda x: x[groups[g]], tree)  # group g's runs
+  per_seed = lambda x: x.reshape((seeds, len(configs)) + x.shape[1:])
+
+  def runs(tree, g):
+    """Group g's runs of arrays over all runs (seed by seed: a slice of each seed's)."""
+    slot = places.slots[g]
+    return jax.tree.map(
+      lambda x: per_seed(x)[:, slot.start : slot.stop].reshape((-1,) + x.shape[1:]), tree
+    )
+
+  def merge(arrays):
+    """One array over all runs from one per group (the inverse of `runs`)."""
+    pieces = [x.reshape((seeds, -1) + x.shape[1:]) for x in arrays]
+    return jnp.concatenate(pieces, 1).reshape((-1,) + arrays[0].shape[1:])
 
   def init(keys):
     split = jax.vmap(lambda k: jax.random.split(k, 4))(keys)
     key_agent, key_env, key_train, key_eval = (split[:, i] for i in range(4))
     env_state = jax.vmap(lambda k: jax.vmap(env.reset)(jax.random.split(k, n)))(key_env)
-    tile = lambda tree, m: jax.tree.map(lambda x: jnp.concatenate([x] * m), tree)
-    members = [jnp.repeat(jnp.arange(len(g)), seeds) for g in places.groups]
+    repeat = lambda tree, m: jax.tree.map(lambda x: jnp.repeat(x, m, axis=0), tree)
     return TrainState(
       agents=tuple(
-        jax.vmap(agent.init)(tile(key_agent, len(g)), member)
-        for agent, g, member in zip(agents, places.groups, members)
+        jax.vmap(agent.init)(repeat(key_agent, len(g)), jnp.tile(jnp.arange(len(g)), seeds))
+        for agent, g in zip(agents, places.groups)
       ),
       replay=jax.vmap(
         lambda _: replay.init(config.buffer_size, obs_size, action_size, n, config.episode_length)
       )(jnp.arange(seeds * len(configs))),
-      env=tile(env_state, len(configs)),
-      key=tile(key_train, len(configs)),
-      eval_key=tile(key_eval, len(configs)),
+      env=repeat(env_state, len(configs)),
+      key=repeat(key_train, len(configs)),
+      eval_key=repeat(key_eval, len(configs)),
     )
 
   def act(agent_states, obs, keys, deterministic=False):
     """Actions of every run, each from its own group's actor."""
-    return jnp.concatenate(
+    return merge(
       [
         jax.vmap(lambda s, o, k: agent.act(s, o, k, deterministic=deterministic))(
-          state, obs[group], None if keys is None else keys[group]
+          state, runs(obs, g), None if keys is None else runs(keys, g)
         )
-        for agent, state, group in zip(agents, agent_states, groups)
+        for g, (agent, state) in enumerate(zip(agents, agent_states))
       ]
     )
 
@@ -236,7 +253,7 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
   def per_run(trees, names):
     """Flags of every group's runs in one array per name (true where a group lacks it)."""
     return {
-      name: jnp.concatenate(
+      name: merge(
         [
           tree[name] if name in tree else jnp.ones((len(r),), bool)
           for tree, r in zip(trees, places.group_runs)
@@ -286,6 +303,24 @@ def seed_keys(config: TrainConfig) -> jax.Array:
   return jnp.stack([jax.random.PRNGKey(config.seed + i) for i in range(config.seeds)])
 
 
+def device_count(config: TrainConfig, available: int | None = None) -> int:
+  """The devices a run uses: `config.devices`, or by default the most of the available
+  ones that its seeds divide over. A one-line ValueError when the count cannot work."""
+  available = jax.device_count() if available is None else available
+  fits = [n for n in range(1, available + 1) if config.seeds % n == 0]
+  if config.devices is None:
+    return fits[-1]
+  if config.devices > available:
+    raise ValueError(f"devices is {config.devices}, but JAX sees {available} here")
+  if config.seeds % config.devices:
+    raise ValueError(
+      f"{config.seeds} seeds do not divide over {config.devices} devices (each device "
+      f"trains the same number of seeds of every config); --devices "
+      f"{', '.join(map(str, fits))} work here"
+    )
+  return config.devices
+
+
 def device_memory_bytes() -> int:
   """Memory of the default device (available host RAM for the CPU backend)."""
   stats = jax.devices()[0].memory_stats() or {}
@@ -297,7 +332,7 @@ def device_memory_bytes() -> int:
 def preflight(
   config: TrainConfig, env: envs.EpisodeEnv | None = None, agent_configs: int = 1
 ) -> None:
-  """Validates the run and checks that its replay buffers fit the device; compiles nothing.
+  """Validates the run and checks that its replay buffers fit each device; compiles nothing.
 
   Raises a one-line ValueError otherwise. `env` saves building the task again;
   `agent_configs` is how many agent configs train `config.seeds` seeds each.
@@ -311,14 +346,16 @@ def preflight(
     config.num_envs,
     config.episode_length,
   )
-  runs = config.seeds * agent_configs
+  devices = device_count(config)
+  runs = config.seeds // devices * agent_configs  # per device
   need, have = per_seed * runs, device_memory_bytes()
   room = 0.9 * have  # the rest of the run (networks, MJX, XLA workspace) needs ~1 GiB
   if need > room:
     fits = int(room / runs / (per_seed / config.buffer_size))
     gpu = jax.devices()[0].platform == "gpu"
     raise ValueError(
-      f"replay buffers need {need / 2**30:.1f} GiB ({runs} runs x "
+      f"replay buffers need {need / 2**30:.1f} GiB ({runs} runs "
+      f"{'' if devices == 1 else 'per device '}x "
       f"{per_seed / 2**30:.2f} GiB) but {jax.devices()[0].device_kind} has "
       f"{have / 2**30:.1f} GiB; use --buffer-size {fits} or less, or fewer --seeds"
       + (" (or give JAX more of the GPU: XLA_PYTHON_CLIENT_MEM_FRACTION=.95)" if gpu else "")
@@ -333,21 +370,38 @@ class Programs(NamedTuple):
   init: Callable | None  # None when compiled for a restored state
 
 
-def compile_programs(fns: Train, state, last, keys: jax.Array | None = None) -> Programs:
+def compile_programs(
+  fns: Train, state, last, keys: jax.Array | None = None, runs: NamedSharding | None = None
+) -> Programs:
   """Compiles the chunk, the evaluation and, given the seeds' keys, the init program.
 
   `state` may be abstract (`jax.eval_shape(fns.init, keys)`), so that nothing waits for
   the init. XLA compiles the programs at the same time, in threads (compilation releases
   the GIL): all hold the MJX physics, and the smaller compiles hide behind the chunk's.
+  `runs`, the sharding of the run axis (`snac_jax.sharding`), pins every state array to it
+  (XLA would replicate the zero-size ones) and replicates the chunk's small outputs.
   """
   step, log = jnp.asarray(0, jnp.int32), jnp.asarray(True)
+  out = {} if runs is None else {"out_shardings": runs}
+  chunk_out = {} if runs is None else {"out_shardings": (runs, runs, replicated(runs))}
   pool = concurrent.futures.ThreadPoolExecutor(3)
   try:
     chunk = pool.submit(
-      lambda: jax.jit(fns.chunk, donate_argnums=(0, 1)).lower(state, last, step, log).compile()
+      lambda: (
+        jax.jit(fns.chunk, donate_argnums=(0, 1), **chunk_out)
+        .lower(state, last, step, log)
+        .compile()
+      )
     )
-    evaluate = pool.submit(lambda: jax.jit(fns.evaluate).lower(state, step).compile())
-    init = None if keys is None else pool.submit(lambda: jax.jit(fns.init).lower(keys).compile())
+    evaluate = pool.submit(lambda: jax.jit(fns.evaluate, **out).lower(state, step).compile())
+    init = (
+      None if keys is None else pool.submit(lambda: jax.jit(fns.init, **out).lower(keys).compile())
+    )
     return Programs(chunk.result(), evaluate.result(), None if init is None else init.result())
   finally:  # an interrupt (Ctrl-C) returns at once; the compiles it abandons run out
     pool.shutdown(wait=False, cancel_futures=True)
+
+
+def replicated(sharding: NamedSharding) -> NamedSharding:
+  """Every device of `sharding`'s mesh holds the whole array."""
+  return NamedSharding(sharding.mesh, PartitionSpec())

@@ -118,6 +118,8 @@ def test_default_intervals_need_no_rounding():
     (["--algo", "td9"], "unknown preset 'td9'"),
     (["--algo", "sac,sac"], "--algo must name distinct presets"),
     (["--buffer-size", "16", "--batch-size", "32"], "buffer_size (16) is smaller than batch_size"),
+    (["--devices", "2"], "devices is 2, but JAX sees 1 here"),
+    (["--devices", "0"], "devices must be a positive integer"),
   ],
 )
 def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):

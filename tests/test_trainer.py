@@ -74,8 +74,10 @@ def test_layout_groups_configs_that_differ_only_in_sn_layers():
   configs = [sj.preset(n) for n in ("snac", "snac_one", "sac", "snac_2[-1]", "snac_2[-3,-2]")]
   places = layout(configs, seeds=3)
   assert places.groups == ((0, 2), (1,), (3, 4))
-  assert places.runs == (range(0, 3), range(6, 9), range(3, 6), range(9, 12), range(12, 15))
-  assert places.group_runs == (range(0, 6), range(6, 9), range(9, 15))
+  # Seed by seed: each seed's five runs are snac, sac | snac_one | snac_2[-1], snac_2[-3,-2].
+  assert places.runs == tuple(range(p, 15, 5) for p in (0, 2, 1, 3, 4))
+  assert places.group_runs == ((0, 1, 5, 6, 10, 11), (2, 7, 12), (3, 4, 8, 9, 13, 14))
+  assert places.slots == (range(0, 2), range(2, 3), range(3, 5))
   metrics = {
     "sigma/actor/layer1": 1,
     "sigma/actor/mean": 2,
@@ -98,15 +100,16 @@ def test_layout_groups_configs_that_differ_only_in_sn_layers():
 def test_a_run_traces_its_chunk_once(monkeypatch):
   """Compiled ahead of time from the state's shapes: every chunk reuses one trace."""
   import snac_jax.run as run_module
+  import snac_jax.sharding as sharding_module
 
   traces = []
-  make = run_module.make_train
+  make = sharding_module.make_train
 
   def counting(*args, **kwargs):
     fns = make(*args, **kwargs)
     return fns._replace(chunk=lambda *a: traces.append(1) or fns.chunk(*a))
 
-  monkeypatch.setattr(run_module, "make_train", counting)
+  monkeypatch.setattr(sharding_module, "make_train", counting)
   config = TrainConfig(**TINY | dict(seeds=1, steps=800))
   run = run_module.Run(TINY_AGENT, config, Recorder())
   run.advance()

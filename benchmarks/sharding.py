@@ -1,0 +1,129 @@
+"""The sharded program on one device against the plain one: same numbers, same speed?
+
+  python benchmarks/sharding.py --out DIR            # humanoid, sac+snac, 5 seeds, 16 envs
+  python benchmarks/sharding.py --quick --out DIR    # inverted_pendulum (CPU)
+
+Both programs start from the same state and run the same chunks (a warm-up chunk, then
+learning chunks with the logged metrics); the output compares every state array and metric
+after each chunk (bitwise, and the largest relative difference) and times the chunks.
+"""
+
+import argparse
+import dataclasses
+import datetime
+import json
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import snac_jax as sj
+from snac_jax.config import TrainConfig, schedule
+from snac_jax.sharding import make_mesh, make_sharded_train, run_sharding, sharded
+from snac_jax.trainer import compile_programs, make_train, seed_keys
+
+FULL = TrainConfig(
+  env="humanoid",
+  seeds=5,
+  num_envs=16,
+  steps=6000,
+  warmup=2000,
+  log_every=2000,
+  eval_every=2000,
+  buffer_size=100_000,
+)
+QUICK = TrainConfig(
+  env="inverted_pendulum",
+  seeds=2,
+  num_envs=2,
+  steps=600,
+  warmup=200,
+  log_every=200,
+  eval_every=200,
+  buffer_size=1000,
+  batch_size=32,
+  episode_length=50,
+)
+
+
+def compare(a, b) -> dict:
+  """Bitwise-equal leaves of two pytrees, and the largest relative difference."""
+  pairs = [(np.asarray(x), np.asarray(y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b))]
+  pairs = [(x, y) for x, y in pairs if x.size]
+  floats = [(x, y) for x, y in pairs if np.issubdtype(x.dtype, np.floating)]
+  rel = max(
+    (float(np.max(np.abs(x - y) / np.maximum(np.abs(x), 1e-6))) for x, y in floats), default=0.0
+  )
+  equal = sum(bool(np.array_equal(x, y)) for x, y in pairs)
+  return {"leaves": len(pairs), "bitwise_equal": equal, "max_rel_diff": rel}
+
+
+def main(argv=None) -> dict:
+  p = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+  )
+  p.add_argument("--quick", action="store_true")
+  p.add_argument("--out", required=True)
+  args = p.parse_args(argv)
+  cfg = dataclasses.replace(QUICK if args.quick else FULL, devices=1)
+  width = 16 if args.quick else 256
+  agents = [sj.preset("sac", width=width), sj.preset("snac", width=width)]
+  sched, keys = schedule(cfg), seed_keys(cfg)
+  plain = make_train(agents, cfg)
+  mesh = make_mesh(1)
+  shard = make_sharded_train(agents, cfg, mesh)
+  progs = {
+    "plain": compile_programs(plain, jax.eval_shape(plain.init, keys), plain.metrics_like(), keys),
+    "sharded": compile_programs(
+      shard,
+      sharded(jax.eval_shape(shard.init, keys), mesh),
+      sharded(shard.metrics_like(), mesh),
+      sharded(keys, mesh),
+      run_sharding(mesh),
+    ),
+  }
+  states = {
+    "plain": (progs["plain"].init(keys), plain.metrics_like()),
+    "sharded": (progs["sharded"].init(sharded(keys, mesh)), sharded(shard.metrics_like(), mesh)),
+  }
+  rows = [{"after_chunk": 0, "state": compare(states["plain"][0], states["sharded"][0])}]
+  seconds = {"plain": [], "sharded": []}
+  for k in range(sched.steps // sched.chunk_steps):
+    step, log = jnp.asarray(k * sched.chunk_steps, jnp.int32), jnp.asarray(True)
+    outs = {}
+    for name in ("plain", "sharded"):
+      t = time.perf_counter()
+      state, last, out = progs[name].chunk(*states[name], step, log)
+      outs[name] = jax.device_get(out)
+      seconds[name].append(time.perf_counter() - t)
+      states[name] = (state, last)
+    rows.append(
+      {
+        "after_chunk": k + 1,
+        "state": compare(states["plain"][0], states["sharded"][0]),
+        "metrics": compare(states["plain"][1], states["sharded"][1]),
+        "out": compare(outs["plain"], outs["sharded"]),
+      }
+    )
+    print(json.dumps(rows[-1]), flush=True)
+  summary = {
+    "device": jax.devices()[0].device_kind,
+    "jax": jax.__version__,
+    "date": datetime.date.today().isoformat(),
+    "config": cfg.to_dict(),
+    "agents": ["sac", "snac"],
+    "rows": rows,
+    # learning chunks only (the first is the warm-up): seconds per chunk, median
+    "chunk_s": {k: float(np.median(v[1:])) for k, v in seconds.items()},
+  }
+  out = pathlib.Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  (out / "sharding.json").write_text(json.dumps(summary, indent=1))
+  print(json.dumps(summary["chunk_s"]))
+  return summary
+
+
+if __name__ == "__main__":
+  main()

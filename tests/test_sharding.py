@@ -1,0 +1,118 @@
+"""The run axis over (CPU-simulated) devices: same numbers as on one device, checkpoints
+that move between device counts, and the device counts a run accepts."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from snac_jax.config import TrainConfig
+from snac_jax.trainer import device_count
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+# Runs in a fresh process: the device count is fixed when JAX starts.
+SCRIPT = r"""
+import json, sys
+import numpy as np
+sys.path.insert(0, sys.argv[2])
+from helpers import TINY, Recorder
+import jax
+import snac_jax as sj
+from snac_jax.checkpoint import Checkpointer
+from snac_jax.config import TrainConfig
+from snac_jax.run import Run
+
+agents = [sj.preset("snac", width=16), sj.preset("sac", width=16)]
+cfg = lambda devices: TrainConfig(**TINY | dict(seeds=4, devices=devices))
+
+def train(devices, checkpointer=None, resume=False, until=None):
+  logs = [Recorder(), Recorder()]
+  run = Run(agents, cfg(devices), logs, checkpointer, resume)
+  shards = {len(x.sharding.device_set) for x in jax.tree.leaves(run.state) if x.size}
+  run.advance(until)
+  run.save()
+  lines = [{str(step): {k: np.asarray(v).tolist() for k, v in m.items()} for step, m, _ in lg.lines}
+           for lg in logs]
+  return {"shards": sorted(shards), "lines": lines}
+
+out = {"devices": jax.device_count()}
+for n in (4, 1):
+  out[f"whole{n}"] = train(n)
+first = Checkpointer(sys.argv[1] + "/ckpt")
+out["first_half4"] = train(4, first, until=200)
+for n in (2, 1):
+  out[f"resumed{n}"] = train(n, Checkpointer(sys.argv[1] + "/ckpt"), resume=True)
+  Checkpointer(sys.argv[1] + "/ckpt").manager.delete(400)
+print("RESULT" + json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def four_devices(tmp_path_factory):
+  tmp = tmp_path_factory.mktemp("sharding")
+  env = os.environ | {"XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+  proc = subprocess.run(
+    [sys.executable, "-c", SCRIPT, str(tmp), str(ROOT / "tests")],
+    capture_output=True,
+    text=True,
+    env=env,
+    timeout=900,
+  )
+  assert proc.returncode == 0, proc.stderr[-3000:]
+  (line,) = [x for x in proc.stdout.splitlines() if x.startswith("RESULT")]
+  return json.loads(line.removeprefix("RESULT"))
+
+
+def assert_same_numbers(a, b, rtol=1e-4):
+  """Every logged metric of every config, step and seed, to float rounding."""
+  import numpy as np
+
+  assert [list(x) for x in a] == [list(x) for x in b]  # the same logging steps
+  for x, y in zip(a, b):
+    for step in x:
+      assert x[step].keys() == y[step].keys()
+      for k in x[step]:
+        np.testing.assert_allclose(x[step][k], y[step][k], rtol=rtol, atol=1e-6, err_msg=k)
+
+
+@pytest.mark.slow
+def test_four_devices_give_the_numbers_of_one(four_devices):
+  assert four_devices["devices"] == 4
+  assert four_devices["whole4"]["shards"] == [4] and four_devices["whole1"]["shards"] == [1]
+  assert_same_numbers(four_devices["whole4"]["lines"], four_devices["whole1"]["lines"])
+
+
+@pytest.mark.slow
+def test_a_checkpoint_of_four_devices_resumes_on_two_and_one(four_devices):
+  whole = four_devices["whole4"]["lines"]
+  for n in (2, 1):
+    resumed = four_devices[f"resumed{n}"]
+    assert resumed["shards"] == [n]
+    # The first half logged by the 4-device run, the second by the resumed one.
+    halves = [dict(a, **b) for a, b in zip(four_devices["first_half4"]["lines"], resumed["lines"])]
+    assert_same_numbers(halves, whole)
+
+
+@pytest.mark.parametrize(
+  "seeds, devices, available, expected",
+  [(4, None, 4, 4), (5, None, 4, 1), (6, None, 4, 3), (4, 2, 4, 2), (3, None, 1, 1)],
+)
+def test_device_count_splits_the_seeds_evenly(seeds, devices, available, expected):
+  assert device_count(TrainConfig(seeds=seeds, devices=devices), available) == expected
+
+
+@pytest.mark.parametrize(
+  "seeds, devices, message",
+  [
+    (5, 2, "5 seeds do not divide over 2 devices .* --devices 1 work here"),
+    (6, 4, "6 seeds do not divide over 4 devices .* --devices 1, 2, 3 work here"),
+    (4, 8, "devices is 8, but JAX sees 4 here"),
+  ],
+)
+def test_device_counts_that_cannot_work_are_one_line_errors(seeds, devices, message):
+  with pytest.raises(ValueError, match=message):
+    device_count(TrainConfig(seeds=seeds, devices=devices), 4)
