@@ -349,7 +349,7 @@ def preflight(
   devices = device_count(config)
   runs = config.seeds // devices * agent_configs  # per device
   need, have = per_seed * runs, device_memory_bytes()
-  room = 0.9 * have  # the rest of the run (networks, MJX, XLA workspace) needs ~1 GiB
+  room = 0.9 * have  # for the rest: 10 humanoid runs used 60 MB beyond their buffers (H100)
   if need > room:
     fits = int(room / runs / (per_seed / config.buffer_size))
     gpu = jax.devices()[0].platform == "gpu"
