@@ -60,7 +60,7 @@ def parse(argv):
     metavar="STUDY_DIR",
     help="continue this study: finished tasks "
     "are skipped, the others continue or start, then the comparison runs again; "
-    "it may change only --steps, --checkpoint-every, --keep and --nan-policy",
+    "it may change only --steps, --checkpoint-every, --keep, --nan-policy and --devices",
   )
   return p.parse_args(argv)
 
