@@ -225,6 +225,7 @@ def test_sigma_converges_to_largest_singular_value_and_grads_reach_raw_weights()
   assert "sigma/actor/layer0" not in metrics and "sigma/critic1/layer3" not in metrics
 
 
+@pytest.mark.slow
 def test_metric_names():
   agent = sj.make_agent(sj.preset("snac_2[-1]", width=4), OBS, ACT)
   _, metrics = jax.jit(agent.update)(
@@ -285,6 +286,7 @@ def test_vmapped_seeds_equal_separate_calls_and_differ(name):
     )
 
 
+@pytest.mark.slow
 def test_update_is_deterministic_and_compiles_once():
   agent = sj.make_agent(sj.preset("snac", width=8), OBS, ACT)
   traces = []

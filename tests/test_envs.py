@@ -89,6 +89,7 @@ def test_sizes(pendulum):
   assert pendulum.env.action_size == 1
 
 
+@pytest.mark.slow
 def test_vmap_keys_give_different_reset_obs(pendulum):
   state = pendulum.reset(pendulum.keys)
   assert state.obs.shape == (NUM_ENVS, 4)
@@ -127,6 +128,7 @@ def test_truncation_keeps_true_final_obs(pendulum):
   np.testing.assert_array_equal(state.episode_return, np.zeros(NUM_ENVS))
 
 
+@pytest.mark.slow
 def test_termination_sets_done(pendulum):
   state = pendulum.reset(pendulum.keys)
   action = jnp.ones((NUM_ENVS, 1))  # full force: the pole falls in a few steps
