@@ -21,6 +21,8 @@ import sys
 import threading
 import time
 
+import numpy as np
+
 from snac_jax.config import LIPSCHITZ_SCHEDULES, AgentConfig
 
 # Flags of the training command; None means "derived from --num-envs" (see `derived`).
@@ -209,6 +211,18 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
         "(default: the most local devices the seeds divide over)",
       ),
     ),
+    (
+      "--distributed",
+      dict(
+        action="store_true",
+        help="one process of a multi-host program (jax.distributed): every process runs "
+        "this command with the same flags; --coordinator, --num-processes and --process-id "
+        "(default: JAX's own discovery, e.g. SLURM's)",
+      ),
+    ),
+    ("--coordinator", dict(help="HOST:PORT of process 0, with --distributed")),
+    ("--num-processes", dict(type=int, help="processes in all, with --distributed")),
+    ("--process-id", dict(type=int, help="this process's index, with --distributed")),
     (
       "--brax-solver",
       dict(
@@ -437,25 +451,30 @@ def train_program(
     os._exit(128 + signum)
 
   seeds = [program.train.seed + i for i in range(program.train.seeds)]
-  loggers, checkpointer, display = [], None, ProgressDisplay(enabled=progress)
+  primary = jax.process_index() == 0  # the process that writes (all checkpoint together)
+  loggers, checkpointer = [], None
+  display = ProgressDisplay(enabled=progress and primary)
   try:
     for i in range(len(program.algos)):
       loggers.append(
         RunLogger(
           program.run_dir(i), program.run_config(i), seeds, progress=display, resume=started
         )
+        if primary
+        else None
       )
-    write_json(program.dir / "config.json", program.config())
+    if primary:
+      write_json(program.dir / "config.json", program.config())
     checkpointer = Checkpointer(program.dir, keep=program.train.keep)
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, abort) for s in _SIGNALS} if main_thread else {}
     runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
-    print(
+    say = (lambda line: print(line, file=sys.stderr, flush=True)) if primary else (lambda _: None)
+    hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
+    say(
       f"compiling the training, evaluation and init programs of {', '.join(program.algos)} "
       f"({runs} runs, {program.train.env}) on "
-      f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind} ...",
-      file=sys.stderr,
-      flush=True,
+      f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind}{hosts} ..."
     )
     t = time.perf_counter()
     try:
@@ -463,7 +482,7 @@ def train_program(
     finally:
       for s, handler in previous.items():
         signal.signal(s, handler)
-    print(f"compiled in {time.perf_counter() - t:.0f} s; training", file=sys.stderr, flush=True)
+    say(f"compiled in {time.perf_counter() - t:.0f} s; training")
     run.advance()
     run.finish()
   except (ValueError, NotADirectoryError, FileExistsError) as e:
@@ -483,9 +502,32 @@ def train_program(
   return 0
 
 
+def program_stamp() -> str:
+  """The time that names a new program directory: process 0's in a multi-host program."""
+  import jax
+
+  now = int(datetime.datetime.now().timestamp())
+  if jax.process_count() > 1:
+    from jax.experimental import multihost_utils
+
+    now = int(multihost_utils.broadcast_one_to_all(np.int32(now)))
+  return datetime.datetime.fromtimestamp(now).strftime("%Y%m%d-%H%M%S")
+
+
 def main(argv=None) -> int:
   """`experiments/run.py`: train the presets of --algo side by side, or --resume DIR."""
   args = parse(argv)
+  if not args.distributed and any(
+    v is not None for v in (args.coordinator, args.num_processes, args.process_id)
+  ):
+    print(
+      "error: --coordinator, --num-processes and --process-id need --distributed", file=sys.stderr
+    )
+    return EXIT_ERROR
+  if args.distributed:
+    from snac_jax.sharding import initialize
+
+    initialize(args.coordinator, args.num_processes, args.process_id)
   flags = {k: getattr(args, k) for k in TRAIN_FLAGS}
   agent = {k: getattr(args, k) for k in AGENT_FLAGS}
   algos = None if args.algo is None else split_algos(args.algo)
@@ -495,7 +537,7 @@ def main(argv=None) -> int:
       if args.out is not None:
         raise ValueError("--out cannot be combined with --resume (the run stays where it is)")
     else:
-      stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+      stamp = program_stamp()
       env = args.env or DEFAULTS["env"]
       program = make_program(
         pathlib.Path(args.out or DEFAULTS["out"]) / f"{env}_{stamp}",

@@ -285,7 +285,23 @@ def make_env(
 def _brax_env(name: str, fast_solver: bool) -> brax_envs.Env:
   """One brax env per task and solver setting, shared by every `make_env` (so
   are its jitted physics); nothing may change it after this."""
-  env = brax_envs.get_environment(name, backend="mjx")
+  with _local_devices_first():
+    env = brax_envs.get_environment(name, backend="mjx")
   if fast_solver:
     env.sys = env.sys.tree_replace(FAST_SOLVER)
   return env
+
+
+@contextlib.contextmanager
+def _local_devices_first():
+  """MJX puts a model on `jax.devices()[0]`, which in a multi-host program may be another
+  process's device: while it builds one, `jax.devices` lists this process's devices."""
+  if jax.process_count() == 1:
+    yield
+    return
+  devices = jax.devices
+  jax.devices = jax.local_devices
+  try:
+    yield
+  finally:
+    jax.devices = devices

@@ -24,11 +24,33 @@ AXIS = "runs"
 __all__ = [
   "AXIS",
   "device_count",
+  "gather",
+  "initialize",
   "make_mesh",
   "make_sharded_train",
   "run_sharding",
   "sharded",
 ]
+
+
+def initialize(
+  coordinator: str | None = None, num_processes: int | None = None, process_id: int | None = None
+) -> None:
+  """Joins this process to a multi-host program (`jax.distributed.initialize`; arguments
+  left None are JAX's to find, e.g. under SLURM). Call it before anything uses JAX."""
+  # Collectives between CPU processes (it changes nothing for GPUs, which use NCCL).
+  jax.config.update("jax_cpu_collectives_implementation", "gloo")
+  jax.distributed.initialize(coordinator, num_processes, process_id)
+
+
+def gather(tree):
+  """`tree` on the host, whole, in every process (a collective when several take part)."""
+  if jax.process_count() == 1:
+    return jax.device_get(tree)
+  everywhere = jax.tree.map(
+    lambda x: NamedSharding(x.sharding.mesh, PartitionSpec()) if x.size else x.sharding, tree
+  )
+  return jax.device_get(jax.jit(lambda t: t, out_shardings=everywhere)(tree))
 
 
 def make_mesh(devices: int) -> Mesh:

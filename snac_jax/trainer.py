@@ -323,7 +323,7 @@ def device_count(config: TrainConfig, available: int | None = None) -> int:
 
 def device_memory_bytes() -> int:
   """Memory of the default device (available host RAM for the CPU backend)."""
-  stats = jax.devices()[0].memory_stats() or {}
+  stats = jax.local_devices()[0].memory_stats() or {}
   if "bytes_limit" in stats:
     return int(stats["bytes_limit"])
   return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
@@ -379,7 +379,8 @@ def compile_programs(
   the init. XLA compiles the programs at the same time, in threads (compilation releases
   the GIL): all hold the MJX physics, and the smaller compiles hide behind the chunk's.
   `runs`, the sharding of the run axis (`snac_jax.sharding`), pins every state array to it
-  (XLA would replicate the zero-size ones) and replicates the chunk's small outputs.
+  (XLA would replicate the zero-size ones) and replicates the small per-run outputs of the
+  chunk and the evaluation (so every process can read them).
   """
   step, log = jnp.asarray(0, jnp.int32), jnp.asarray(True)
   out = {} if runs is None else {"out_shardings": runs}
@@ -393,7 +394,13 @@ def compile_programs(
         .compile()
       )
     )
-    evaluate = pool.submit(lambda: jax.jit(fns.evaluate, **out).lower(state, step).compile())
+    evaluate = pool.submit(
+      lambda: (
+        jax.jit(fns.evaluate, **({} if runs is None else {"out_shardings": replicated(runs)}))
+        .lower(state, step)
+        .compile()
+      )
+    )
     init = (
       None if keys is None else pool.submit(lambda: jax.jit(fns.init, **out).lower(keys).compile())
     )

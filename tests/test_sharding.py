@@ -116,3 +116,49 @@ def test_device_count_splits_the_seeds_evenly(seeds, devices, available, expecte
 def test_device_counts_that_cannot_work_are_one_line_errors(seeds, devices, message):
   with pytest.raises(ValueError, match=message):
     device_count(TrainConfig(seeds=seeds, devices=devices), 4)
+
+
+def free_port() -> int:
+  import socket
+
+  with socket.socket() as s:
+    s.bind(("localhost", 0))
+    return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_processes_train_one_program_and_write_one_directory(tmp_path):
+  """jax.distributed on this machine's CPU: two processes of one device each train the two
+  seeds of one program (one seed each); only process 0 writes the run directory."""
+  sys.path.insert(0, str(ROOT / "tests"))
+  from helpers import TINY_FLAGS
+
+  port, out = free_port(), tmp_path / "runs"
+  flags = [*TINY_FLAGS, "--steps", "400", "--out", str(out), "--no-progress", "--distributed"]
+  flags += ["--coordinator", f"localhost:{port}", "--num-processes", "2"]
+  env = os.environ | {"XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+  procs = [
+    subprocess.Popen(
+      [sys.executable, str(ROOT / "experiments" / "run.py"), *flags, "--process-id", str(i)],
+      stdout=subprocess.PIPE,
+      stderr=subprocess.PIPE,
+      text=True,
+      env=env,
+    )
+    for i in range(2)
+  ]
+  results = [p.communicate(timeout=600) for p in procs]
+  for p, (_, err) in zip(procs, results):
+    assert p.returncode == 0, err[-3000:]
+  assert "on 2 x cpu of 2 processes" in results[0][1] and "compiling" not in results[1][1]
+  (program,) = out.iterdir()
+  summary = json.loads((program / "snac" / "summary.json").read_text())
+  assert summary["seeds"] == [0, 1] and None not in summary["final_return"]
+  lines = (program / "snac" / "metrics.jsonl").read_text().splitlines()
+  assert [(json.loads(x)["step"], json.loads(x)["seed"]) for x in lines] == [
+    (200, 0),
+    (200, 1),
+    (400, 0),
+    (400, 1),
+  ]
+  assert (program / "checkpoints" / "400").is_dir()
