@@ -53,7 +53,9 @@ def parse(argv):
     type=int,
     help=f"environments per seed (default {studies.PAPER['num_envs']}, the paper's protocol)",
   )
-  cli.add_run_flags(p, skip=("env", "algo", "steps", "seeds", "num_envs"))
+  # A study trains on one host (--devices splits it over that host's devices).
+  host = ("distributed", "coordinator", "num_processes", "process_id")
+  cli.add_run_flags(p, skip=("env", "algo", "steps", "seeds", "num_envs", *host))
   p.add_argument("--out", help=f"parent directory of the study directories (default {OUT})")
   p.add_argument(
     "--resume",
