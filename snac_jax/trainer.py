@@ -305,9 +305,17 @@ def seed_keys(config: TrainConfig) -> jax.Array:
 
 def device_count(config: TrainConfig, available: int | None = None) -> int:
   """The devices a run uses: `config.devices`, or by default the most of the available
-  ones that its seeds divide over. A one-line ValueError when the count cannot work."""
+  ones that its seeds divide over (all of them in a multi-host program). A one-line
+  ValueError when the count cannot work."""
   available = jax.device_count() if available is None else available
   fits = [n for n in range(1, available + 1) if config.seeds % n == 0]
+  if jax.process_count() > 1:  # every process needs a block of seeds
+    if config.seeds % available or config.devices not in (None, available):
+      raise ValueError(
+        f"a multi-host program trains on all its {available} devices, the same number of "
+        f"seeds on each: --seeds a multiple of {available}, --devices {available} or unset"
+      )
+    return available
   if config.devices is None:
     return fits[-1]
   if config.devices > available:
