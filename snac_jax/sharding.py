@@ -18,7 +18,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from snac_jax.config import AgentConfig, TrainConfig
-from snac_jax.trainer import Train, device_count, layout, make_train
+from snac_jax.trainer import Train, device_count, layout, make_train, multi_host_message
 
 AXIS = "runs"
 __all__ = [
@@ -79,6 +79,8 @@ def make_sharded_train(
   checks the replay memory per device."""
   configs = (agent_config,) if isinstance(agent_config, AgentConfig) else tuple(agent_config)
   devices = mesh.devices.size
+  if jax.process_count() > 1 and devices != jax.device_count():
+    raise ValueError(multi_host_message(jax.device_count()))
   if config.seeds % devices:
     raise ValueError(f"{config.seeds} seeds do not divide over {devices} devices")
   local = make_train(configs, dataclasses.replace(config, seeds=config.seeds // devices, devices=1))

@@ -309,14 +309,9 @@ def device_count(config: TrainConfig, available: int | None = None) -> int:
   ValueError when the count cannot work."""
   available = jax.device_count() if available is None else available
   fits = [n for n in range(1, available + 1) if config.seeds % n == 0]
-  if jax.process_count() > 1:  # every process needs a block of seeds
-    if config.seeds % available or config.devices not in (None, available):
-      raise ValueError(
-        f"a multi-host program trains on all its {available} devices, the same number of "
-        f"seeds on each: --seeds a multiple of {available}, --devices {available} or unset"
-      )
-    return available
   if config.devices is None:
+    if jax.process_count() > 1 and config.seeds % available:  # each process needs seeds
+      raise ValueError(multi_host_message(available))
     return fits[-1]
   if config.devices > available:
     raise ValueError(f"devices is {config.devices}, but JAX sees {available} here")
@@ -327,6 +322,13 @@ def device_count(config: TrainConfig, available: int | None = None) -> int:
       f"{', '.join(map(str, fits))} work here"
     )
   return config.devices
+
+
+def multi_host_message(available: int) -> str:
+  return (
+    f"a multi-host program trains on all its {available} devices, the same number of "
+    f"seeds on each: --seeds a multiple of {available}, --devices {available} or unset"
+  )
 
 
 def device_memory_bytes() -> int:
