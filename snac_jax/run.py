@@ -147,7 +147,7 @@ class Run:
     self.agent_configs = (agent_config,) if single else tuple(agent_config)
     validate_train(config)
     self.mesh = make_mesh(device_count(config))
-    # validates first, then checks memory
+    # validates the agents and checks the replay memory per device, compiling nothing
     self.fns = make_sharded_train(self.agent_configs, config, self.mesh)
     self.config, self.sched, self.places = config, schedule(config), self.fns.layout
     n = len(self.agent_configs)
