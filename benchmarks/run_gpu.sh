@@ -3,15 +3,17 @@
 # last 10 minutes at most; see experiments/device/study.sh for the pattern):
 #   bash benchmarks/run_gpu.sh start DIR      install .whl once, run every step below
 #   bash benchmarks/run_gpu.sh wait DIR SECS  wait up to SECS, copy what is done to $OUT
-# Steps (DIR/progress says which one runs):
+# Steps, most wanted first (DIR/progress says which one runs):
 #   targets  throughput.py, timed alone: update (10 runs: sac, snac, both as one agent), the
 #            trainer at 1x10, 16x10 and 1x64 (1e6-transition buffers each), a profile of the
 #            16x10 chunk, and Brax's SAC with 1 env: the issue's targets in one process.
-#   sharding benchmarks/sharding.py: the sharded program on this one device against the
-#            plain one (humanoid, sac+snac, 5 seeds, 16 envs), alone.
+#   cmdbuf   the update and the 16x10 row again with XLA's loops and conditionals recorded
+#            into CUDA graphs (XLA_FLAGS below), against the targets step's figures.
 #   returns  five trainings at once (returns only; their speeds are shared): hopper and
 #            walker2d SAC, 3 seeds x 100k steps, with Brax's solver and with the fast one;
 #            humanoid td3 and sn_td3 side by side, 5 seeds each.
+#   sharding benchmarks/sharding.py: the sharded program on this one device against the
+#            plain one (humanoid, sac+snac, 5 seeds, 16 envs), alone.
 set -uo pipefail
 cmd=$1 dir=$2
 site=/tmp/site
@@ -33,9 +35,11 @@ case $cmd in
       --update-runs 10 --part ours --ours 1x10,16x10,1x64 --full-buffers --part profile \
       --keep-trace "$dir/trace.json.gz" --part brax --brax-envs 1 --out "$dir/targets" \
       > "$dir/targets.log" 2>&1
-    echo "sharding $(date +%T) (targets rc=$?)" >> "$dir/progress"
-    python3 benchmarks/sharding.py --out "$dir/targets" > "$dir/sharding.log" 2>&1
-    echo "returns $(date +%T) (sharding rc=$?)" >> "$dir/progress"
+    echo "cmdbuf $(date +%T) (targets rc=$?)" >> "$dir/progress"
+    XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 400 python3 \
+      benchmarks/throughput.py --part update --update-runs 10 --part ours --ours 16x10 \
+      --out "$dir/cmdbuf" > "$dir/cmdbuf.log" 2>&1
+    echo "returns $(date +%T) (cmdbuf rc=$?)" >> "$dir/progress"
     # Hopper and walker2d with the fast solver: FAST_SOLVER_ENVS widened for these runs only.
     fast="import sys; from snac_jax import envs, cli
 envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main())"
@@ -51,14 +55,18 @@ envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main
       --num-envs 16 --eval-every 20000 --checkpoint-every 0 --out "$dir/td3" \
       > "$dir/td3.log" 2>&1 &
     wait
-    echo "done $(date +%T)" >> "$dir/progress";;
+    echo "sharding $(date +%T)" >> "$dir/progress"
+    unset XLA_PYTHON_CLIENT_PREALLOCATE
+    python3 benchmarks/sharding.py --out "$dir/targets" > "$dir/sharding.log" 2>&1
+    echo "done $(date +%T) (sharding rc=$?)" >> "$dir/progress";;
   wait)
     end=$((SECONDS + $3))
     while [ $SECONDS -lt $end ] && ! grep -q '^done' "$dir/progress" 2>/dev/null; do sleep 5; done
     cat "$dir/progress"
-    cp "$dir"/targets/*.json "$OUT/" 2>/dev/null
+    cp "$dir/targets/throughput.json" "$OUT/targets.json" 2>/dev/null
+    cp "$dir/cmdbuf/throughput.json" "$OUT/cmdbuf.json" 2>/dev/null
     cp "$dir/trace.json.gz" "$OUT/" 2>/dev/null
-    (cd "$dir" && tar czf "$OUT/logs.tgz" --exclude=checkpoints --exclude=tb --exclude=trace.json.gz \
-      --exclude=targets *.log machine.txt progress solver td3 2>/dev/null)
+    (cd "$dir" && tar czf "$OUT/logs.tgz" --exclude=checkpoints --exclude=tb *.log machine.txt \
+      progress targets/*.json cmdbuf/*.json solver td3 2>/dev/null)
     tail -3 "$dir"/*.log;;
 esac

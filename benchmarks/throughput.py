@@ -564,8 +564,10 @@ def part_profile(s: Settings) -> Iterator[dict]:
   run = Run([sj.preset(name, width=s.width) for name in names], cfg)
   state, last, chunk, log = run.state, run.last, cfg.log_every, jnp.asarray(True)
   for k in range(2):  # the warm-up chunk, then one learning chunk untraced
+    t = time.perf_counter()
     state, last, out = run.chunk(state, last, jnp.asarray(k * chunk, jnp.int32), log)
     jax.device_get(out)
+  untraced_us = 1e6 * (time.perf_counter() - t)  # XLA runs op by op while it is traced
   trace_dir = pathlib.Path(tempfile.mkdtemp())
   options = jax.profiler.ProfileOptions()
   options.python_tracer_level = options.host_tracer_level = 0  # the device's kernels only
@@ -587,6 +589,7 @@ def part_profile(s: Settings) -> Iterator[dict]:
     "num_envs": cfg.num_envs,
     "iterations": iterations,
     "wall_us_per_iteration": wall_us / iterations,
+    "untraced_wall_us_per_iteration": untraced_us / iterations,
     "device_busy_us_per_iteration": busy_us(events) / iterations,
     "kernel_us_per_iteration": sum(v[0] for v in kernels.values()) / iterations,
     "kernels_per_iteration": len(events) / iterations,
@@ -600,7 +603,8 @@ def part_profile(s: Settings) -> Iterator[dict]:
     shutil.copy(path, s.profile_keep)
   print(
     f"profile {row['runs']} runs x {row['num_envs']} envs: {row['wall_us_per_iteration']:.0f} "
-    f"µs/iteration wall, device busy {row['device_busy_us_per_iteration']:.0f}, "
+    f"µs/iteration wall ({row['untraced_wall_us_per_iteration']:.0f} untraced), device busy "
+    f"{row['device_busy_us_per_iteration']:.0f}, "
     f"{row['kernels_per_iteration']:.0f} kernels/iteration",
     flush=True,
   )
