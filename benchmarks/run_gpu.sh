@@ -7,11 +7,11 @@
 #   targets  throughput.py, timed alone: update (10 runs: sac, snac, both as one agent), the
 #            trainer at 1x10, 16x10 and 1x64 (1e6-transition buffers each), a profile of the
 #            16x10 chunk, and Brax's SAC with 1 env: the issue's targets in one process.
+#   returns  four trainings at once (returns only; their speeds are shared): hopper and
+#            walker2d SAC, 3 seeds x 100k steps, with Brax's solver and with the fast one.
 #   cmdbuf   the update and the 16x10 row again with XLA's loops and conditionals recorded
 #            into CUDA graphs (XLA_FLAGS below), against the targets step's figures.
-#   returns  five trainings at once (returns only; their speeds are shared): hopper and
-#            walker2d SAC, 3 seeds x 100k steps, with Brax's solver and with the fast one;
-#            humanoid td3 and sn_td3 side by side, 5 seeds each.
+#   td3      humanoid td3 and sn_td3 side by side, 5 seeds each, 200k steps.
 #   sharding benchmarks/sharding.py: the sharded program on this one device against the
 #            plain one (humanoid, sac+snac, 5 seeds, 16 envs), alone.
 set -uo pipefail
@@ -35,11 +35,7 @@ case $cmd in
       --update-runs 10 --part ours --ours 1x10,16x10,1x64 --full-buffers --part profile \
       --keep-trace "$dir/trace.json.gz" --part brax --brax-envs 1 --out "$dir/targets" \
       > "$dir/targets.log" 2>&1
-    echo "cmdbuf $(date +%T) (targets rc=$?)" >> "$dir/progress"
-    XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 400 python3 \
-      benchmarks/throughput.py --part update --update-runs 10 --part ours --ours 16x10 \
-      --out "$dir/cmdbuf" > "$dir/cmdbuf.log" 2>&1
-    echo "returns $(date +%T) (cmdbuf rc=$?)" >> "$dir/progress"
+    echo "returns $(date +%T) (targets rc=$?)" >> "$dir/progress"
     # Hopper and walker2d with the fast solver: FAST_SOLVER_ENVS widened for these runs only.
     fast="import sys; from snac_jax import envs, cli
 envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main())"
@@ -51,12 +47,17 @@ envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main
       python3 -c "$fast" --env $env "${common[@]}" \
         --out "$dir/solver/$env-fast" > "$dir/$env-fast.log" 2>&1 &
     done
+    wait
+    unset XLA_PYTHON_CLIENT_PREALLOCATE
+    echo "cmdbuf $(date +%T)" >> "$dir/progress"
+    XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 400 python3 \
+      benchmarks/throughput.py --part update --update-runs 10 --part ours --ours 16x10 \
+      --out "$dir/cmdbuf" > "$dir/cmdbuf.log" 2>&1
+    echo "td3 $(date +%T) (cmdbuf rc=$?)" >> "$dir/progress"
     python3 experiments/run.py --env humanoid --algo td3,sn_td3 --seeds 5 --steps 200000 \
       --num-envs 16 --eval-every 20000 --checkpoint-every 0 --out "$dir/td3" \
-      > "$dir/td3.log" 2>&1 &
-    wait
-    echo "sharding $(date +%T)" >> "$dir/progress"
-    unset XLA_PYTHON_CLIENT_PREALLOCATE
+      > "$dir/td3.log" 2>&1
+    echo "sharding $(date +%T) (td3 rc=$?)" >> "$dir/progress"
     python3 benchmarks/sharding.py --out "$dir/targets" > "$dir/sharding.log" 2>&1
     echo "done $(date +%T) (sharding rc=$?)" >> "$dir/progress";;
   wait)
