@@ -5,10 +5,11 @@
 #   bash benchmarks/run_gpu.sh wait DIR SECS  wait up to SECS, copy what is done to $OUT
 # Steps, most wanted first (DIR/progress says which one runs):
 #   targets  throughput.py, timed alone: update (10 runs: sac, snac, both as one agent), the
-#            trainer at 1x10, 16x10 and 1x64 (1e6-transition buffers each), a profile of the
-#            16x10 chunk, and Brax's SAC with 1 env: the issue's targets in one process.
+#            trainer at 1x10, 16x10 and 1x64 (1e6-transition buffers each), and a profile of
+#            the 16x10 chunk.
 #   returns  four trainings at once (returns only; their speeds are shared): hopper and
 #            walker2d SAC, 3 seeds x 100k steps, with Brax's solver and with the fast one.
+#   brax     Brax's SAC with 1 env, alone, its ratios against the targets step's rows.
 #   cmdbuf   the update and the 16x10 row again with XLA's loops and conditionals recorded
 #            into CUDA graphs (XLA_FLAGS below), against the targets step's figures.
 #   td3      humanoid td3 and sn_td3 side by side, 5 seeds each, 200k steps.
@@ -33,8 +34,7 @@ case $cmd in
     echo "targets $(date +%T)" >> "$dir/progress"
     XLA_PYTHON_CLIENT_MEM_FRACTION=.95 python3 benchmarks/throughput.py --part update \
       --update-runs 10 --part ours --ours 1x10,16x10,1x64 --full-buffers --part profile \
-      --keep-trace "$dir/trace.json.gz" --part brax --brax-envs 1 --out "$dir/targets" \
-      > "$dir/targets.log" 2>&1
+      --keep-trace "$dir/trace.json.gz" --out "$dir/targets" > "$dir/targets.log" 2>&1
     echo "returns $(date +%T) (targets rc=$?)" >> "$dir/progress"
     # Hopper and walker2d with the fast solver: FAST_SOLVER_ENVS widened for these runs only.
     fast="import sys; from snac_jax import envs, cli
@@ -49,7 +49,11 @@ envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main
     done
     wait
     unset XLA_PYTHON_CLIENT_PREALLOCATE
-    echo "cmdbuf $(date +%T)" >> "$dir/progress"
+    echo "brax $(date +%T)" >> "$dir/progress"
+    merge=(); [ -f "$dir/targets/throughput.json" ] && merge=(--merge "$dir/targets/throughput.json")
+    python3 benchmarks/throughput.py --part brax --brax-envs 1 "${merge[@]}" --out "$dir/brax" \
+      > "$dir/brax.log" 2>&1
+    echo "cmdbuf $(date +%T) (brax rc=$?)" >> "$dir/progress"
     XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 400 python3 \
       benchmarks/throughput.py --part update --update-runs 10 --part ours --ours 16x10 \
       --out "$dir/cmdbuf" > "$dir/cmdbuf.log" 2>&1
@@ -65,9 +69,10 @@ envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main
     while [ $SECONDS -lt $end ] && ! grep -q '^done' "$dir/progress" 2>/dev/null; do sleep 5; done
     cat "$dir/progress"
     cp "$dir/targets/throughput.json" "$OUT/targets.json" 2>/dev/null
+    cp "$dir/brax/throughput.json" "$OUT/brax.json" 2>/dev/null
     cp "$dir/cmdbuf/throughput.json" "$OUT/cmdbuf.json" 2>/dev/null
     cp "$dir/trace.json.gz" "$OUT/" 2>/dev/null
     (cd "$dir" && tar czf "$OUT/logs.tgz" --exclude=checkpoints --exclude=tb *.log machine.txt \
-      progress targets/*.json cmdbuf/*.json solver td3 2>/dev/null)
+      progress targets/*.json brax/*.json cmdbuf/*.json solver td3 2>/dev/null)
     tail -3 "$dir"/*.log;;
 esac

@@ -642,7 +642,7 @@ def part_brax(s: Settings) -> Iterator[dict]:
     brax_sac.train(
       environment=brax_envs.get_environment(s.env, backend="mjx"),
       num_timesteps=-(-prefill // num_envs) * num_envs + 2 * epoch * num_envs,
-      episode_length=1000,
+      episode_length=s.episode_length,
       num_envs=num_envs,
       num_eval_envs=10,
       learning_rate=3e-4,
