@@ -2,6 +2,7 @@
 
   python benchmarks/sharding.py --out DIR            # humanoid, sac+snac, 5 seeds, 16 envs
   python benchmarks/sharding.py --quick --out DIR    # inverted_pendulum (CPU)
+  python benchmarks/sharding.py --compile-only --out DIR  # the two compile times alone
 
 Both programs start from the same state and run the same chunks (a warm-up chunk, then
 learning chunks with the logged metrics); the output compares every state array and metric
@@ -65,6 +66,7 @@ def main(argv=None) -> dict:
     description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
   )
   p.add_argument("--quick", action="store_true")
+  p.add_argument("--compile-only", action="store_true", help="time the two compiles, then stop")
   p.add_argument("--out", required=True)
   args = p.parse_args(argv)
   cfg = dataclasses.replace(QUICK if args.quick else FULL, devices=1)
@@ -74,9 +76,11 @@ def main(argv=None) -> dict:
   plain = make_train(agents, cfg)
   mesh = make_mesh(1)
   shard = make_sharded_train(agents, cfg, mesh)
-  progs = {
-    "plain": compile_programs(plain, jax.eval_shape(plain.init, keys), plain.metrics_like(), keys),
-    "sharded": compile_programs(
+  builds = {
+    "plain": lambda: compile_programs(
+      plain, jax.eval_shape(plain.init, keys), plain.metrics_like(), keys
+    ),
+    "sharded": lambda: compile_programs(
       shard,
       sharded(jax.eval_shape(shard.init, keys), mesh),
       sharded(shard.metrics_like(), mesh),
@@ -84,6 +88,14 @@ def main(argv=None) -> dict:
       run_sharding(mesh),
     ),
   }
+  progs, compile_s = {}, {}
+  for name, build in builds.items():  # one after the other: each compile's time alone
+    t = time.perf_counter()
+    progs[name] = build()
+    compile_s[name] = time.perf_counter() - t
+  print(json.dumps({"compile_s": compile_s}), flush=True)
+  if args.compile_only:
+    return {"compile_s": compile_s}
   states = {
     "plain": (progs["plain"].init(keys), plain.metrics_like()),
     "sharded": (progs["sharded"].init(sharded(keys, mesh)), sharded(shard.metrics_like(), mesh)),
@@ -115,6 +127,7 @@ def main(argv=None) -> dict:
     "config": cfg.to_dict(),
     "agents": ["sac", "snac"],
     "rows": rows,
+    "compile_s": compile_s,  # init, chunk and evaluation programs, in threads
     # learning chunks only (the first is the warm-up): seconds per chunk, median
     "chunk_s": {k: float(np.median(v[1:])) for k, v in seconds.items()},
   }
