@@ -14,16 +14,10 @@ from collections.abc import Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import multihost_utils
 
 from snac_jax.config import AgentConfig, TrainConfig, schedule, validate_train
-from snac_jax.sharding import (
-  device_count,
-  gather,
-  make_mesh,
-  make_sharded_train,
-  run_sharding,
-  sharded,
-)
+from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
 from snac_jax.trainer import Layout, compile_programs, own_metrics, seed_keys
 from snac_jax.types import Metrics
 
@@ -240,7 +234,8 @@ class Run:
     per_run, updates = {}, [{} for _ in self.agent_configs]  # per_run: one entry per run
     if at(sched.log_every):
       if out["learned"]:
-        updates = config_updates(gather(last), self.places, self.agent_configs)
+        whole = multihost_utils.process_allgather(last, tiled=True)  # every process's runs
+        updates = config_updates(whole, self.places, self.agent_configs)
       count = np.asarray(host.episode_count, np.float64)
       if count[self.active].min() > 0:
         per_run["train/episode_return"] = np.asarray(host.episode_sum) / np.maximum(count, 1)

@@ -24,7 +24,6 @@ AXIS = "runs"
 __all__ = [
   "AXIS",
   "device_count",
-  "gather",
   "initialize",
   "make_mesh",
   "make_sharded_train",
@@ -41,16 +40,6 @@ def initialize(
   # Collectives between CPU processes (it changes nothing for GPUs, which use NCCL).
   jax.config.update("jax_cpu_collectives_implementation", "gloo")
   jax.distributed.initialize(coordinator, num_processes, process_id)
-
-
-def gather(tree):
-  """`tree` on the host, whole, in every process (a collective when several take part)."""
-  if jax.process_count() == 1:
-    return jax.device_get(tree)
-  everywhere = jax.tree.map(
-    lambda x: NamedSharding(x.sharding.mesh, PartitionSpec()) if x.size else x.sharding, tree
-  )
-  return jax.device_get(jax.jit(lambda t: t, out_shardings=everywhere)(tree))
 
 
 def make_mesh(devices: int) -> Mesh:
