@@ -94,8 +94,25 @@ def main(argv=None) -> dict:
     progs[name] = build()
     compile_s[name] = time.perf_counter() - t
   print(json.dumps({"compile_s": compile_s}), flush=True)
-  if args.compile_only:
-    return {"compile_s": compile_s}
+  summary = {
+    "device": jax.devices()[0].device_kind,
+    "jax": jax.__version__,
+    "date": datetime.date.today().isoformat(),
+    "config": cfg.to_dict(),
+    "agents": ["sac", "snac"],
+    "compile_s": compile_s,  # init, chunk and evaluation programs, in threads
+  }
+  if not args.compile_only:
+    summary |= run_chunks(progs, plain, shard, mesh, keys, sched)
+    print(json.dumps(summary["chunk_s"]))
+  out = pathlib.Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  (out / "sharding.json").write_text(json.dumps(summary, indent=1))
+  return summary
+
+
+def run_chunks(progs, plain, shard, mesh, keys, sched) -> dict:
+  """Both programs from the same state, chunk by chunk: their comparison and chunk times."""
   states = {
     "plain": (progs["plain"].init(keys), plain.metrics_like()),
     "sharded": (progs["sharded"].init(sharded(keys, mesh)), sharded(shard.metrics_like(), mesh)),
@@ -120,22 +137,8 @@ def main(argv=None) -> dict:
       }
     )
     print(json.dumps(rows[-1]), flush=True)
-  summary = {
-    "device": jax.devices()[0].device_kind,
-    "jax": jax.__version__,
-    "date": datetime.date.today().isoformat(),
-    "config": cfg.to_dict(),
-    "agents": ["sac", "snac"],
-    "rows": rows,
-    "compile_s": compile_s,  # init, chunk and evaluation programs, in threads
-    # learning chunks only (the first is the warm-up): seconds per chunk, median
-    "chunk_s": {k: float(np.median(v[1:])) for k, v in seconds.items()},
-  }
-  out = pathlib.Path(args.out)
-  out.mkdir(parents=True, exist_ok=True)
-  (out / "sharding.json").write_text(json.dumps(summary, indent=1))
-  print(json.dumps(summary["chunk_s"]))
-  return summary
+  # learning chunks only (the first is the warm-up): seconds per chunk, median
+  return {"rows": rows, "chunk_s": {k: float(np.median(v[1:])) for k, v in seconds.items()}}
 
 
 if __name__ == "__main__":

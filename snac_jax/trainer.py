@@ -395,6 +395,7 @@ def compile_programs(
   step, log = jnp.asarray(0, jnp.int32), jnp.asarray(True)
   out = {} if runs is None else {"out_shardings": runs}
   chunk_out = {} if runs is None else {"out_shardings": (runs, runs, replicated(runs))}
+  eval_out = {} if runs is None else {"out_shardings": replicated(runs)}
   pool = concurrent.futures.ThreadPoolExecutor(3)
   try:
     chunk = pool.submit(
@@ -404,13 +405,7 @@ def compile_programs(
         .compile()
       )
     )
-    evaluate = pool.submit(
-      lambda: (
-        jax.jit(fns.evaluate, **({} if runs is None else {"out_shardings": replicated(runs)}))
-        .lower(state, step)
-        .compile()
-      )
-    )
+    evaluate = pool.submit(lambda: jax.jit(fns.evaluate, **eval_out).lower(state, step).compile())
     init = (
       None if keys is None else pool.submit(lambda: jax.jit(fns.init, **out).lower(keys).compile())
     )
