@@ -129,28 +129,33 @@ def free_port() -> int:
 @pytest.mark.slow
 def test_two_processes_train_one_program_and_write_one_directory(tmp_path):
   """jax.distributed on this machine's CPU: two processes of one device each train the two
-  seeds of one program (one seed each); only process 0 writes the run directory."""
+  seeds of one program (one seed each); only process 0 writes the run directory, and its
+  metrics are those of one process with two devices, bitwise."""
   sys.path.insert(0, str(ROOT / "tests"))
   from helpers import TINY_FLAGS
 
-  port, out = free_port(), tmp_path / "runs"
-  flags = [*TINY_FLAGS, "--steps", "400", "--out", str(out), "--no-progress", "--distributed"]
-  flags += ["--coordinator", f"localhost:{port}", "--num-processes", "2"]
-  env = os.environ | {"XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+  port, out, alone = free_port(), tmp_path / "runs", tmp_path / "alone"
+  flags = [*TINY_FLAGS, "--steps", "400", "--no-progress"]
+  distributed = ["--out", str(out), "--distributed", "--coordinator", f"localhost:{port}"]
+  commands = [  # (flags, devices per process): started together
+    *(([*flags, *distributed, "--num-processes", "2", "--process-id", str(i)], 1) for i in (0, 1)),
+    ([*flags, "--out", str(alone)], 2),
+  ]
   procs = [
     subprocess.Popen(
-      [sys.executable, str(ROOT / "experiments" / "run.py"), *flags, "--process-id", str(i)],
+      [sys.executable, str(ROOT / "experiments" / "run.py"), *command],
       stdout=subprocess.PIPE,
       stderr=subprocess.PIPE,
       text=True,
-      env=env,
+      env=os.environ | {"XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"},
     )
-    for i in range(2)
+    for command, devices in commands
   ]
   results = [p.communicate(timeout=600) for p in procs]
   for p, (_, err) in zip(procs, results):
     assert p.returncode == 0, err[-3000:]
   assert "on 2 x cpu of 2 processes" in results[0][1] and "compiling" not in results[1][1]
+  assert "on 2 x cpu ..." in results[2][1]
   (program,) = out.iterdir()
   summary = json.loads((program / "snac" / "summary.json").read_text())
   assert summary["seeds"] == [0, 1] and None not in summary["final_return"]
@@ -161,4 +166,7 @@ def test_two_processes_train_one_program_and_write_one_directory(tmp_path):
     (400, 0),
     (400, 1),
   ]
+  assert any(k.startswith("grad/") for k in json.loads(lines[-1]))  # gathered from both
+  (one,) = alone.iterdir()
+  assert lines == (one / "snac" / "metrics.jsonl").read_text().splitlines()
   assert (program / "checkpoints" / "400").is_dir()
