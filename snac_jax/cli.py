@@ -471,8 +471,9 @@ def train_program(
     runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
     say = (lambda line: print(line, file=sys.stderr, flush=True)) if primary else (lambda _: None)
     hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
+    programs = "training, evaluation and init" if kept is None else "training and evaluation"
     say(
-      f"compiling the training, evaluation and init programs of {', '.join(program.algos)} "
+      f"compiling the {programs} programs of {', '.join(program.algos)} "
       f"({runs} runs, {program.train.env}) on "
       f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind}{hosts} ..."
     )

@@ -209,6 +209,7 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
 
   code, err = cli("--resume", str(run_dir), "--steps", "4000", "--no-progress")
   assert code == 0, err
+  assert "compiling the training and evaluation programs of snac" in err  # no init: restored
   lines = [json.loads(l) for l in (run_dir / "snac" / "metrics.jsonl").read_text().splitlines()]
   keys = [(l["step"], l["seed"]) for l in lines]
   assert keys == [(s, seed) for s in range(200, 4001, 200) for seed in (0, 1)]
@@ -281,4 +282,5 @@ def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   assert "Traceback" not in err
   code, err = cli("--resume", str(program), "--no-progress")
   assert code == 0, err
+  assert "evaluation and init programs" in err  # no checkpoint: it starts again
   assert (program / "snac" / "summary.json").is_file()
