@@ -8,7 +8,8 @@
 #            trainer at 1x10, 16x10 and 1x64 (1e6-transition buffers each), and a profile of
 #            the 16x10 chunk.
 #   returns  four trainings at once (returns only; their speeds are shared): hopper and
-#            walker2d SAC, 3 seeds x 100k steps, with Brax's solver and with the fast one.
+#            walker2d SAC, 3 seeds x 100k steps, 10 evaluations (not 100: an evaluation of
+#            10 episodes of 1000 steps costs seconds), with Brax's solver and the fast one.
 #   brax     Brax's SAC with 1 env, alone, its ratios against the targets step's rows.
 #   cmdbuf   the update and the 16x10 row again with XLA's loops and conditionals recorded
 #            into CUDA graphs (XLA_FLAGS below), against the targets step's figures.
@@ -39,7 +40,8 @@ case $cmd in
     # Hopper and walker2d with the fast solver: FAST_SOLVER_ENVS widened for these runs only.
     fast="import sys; from snac_jax import envs, cli
 envs.FAST_SOLVER_ENVS = ('halfcheetah', 'hopper', 'walker2d'); sys.exit(cli.main())"
-    common=(--algo sac --seeds 3 --steps 100000 --num-envs 16 --checkpoint-every 0)
+    common=(--algo sac --seeds 3 --steps 100000 --num-envs 16 --eval-every 10000
+      --checkpoint-every 0)
     export XLA_PYTHON_CLIENT_PREALLOCATE=false
     for env in hopper walker2d; do
       python3 experiments/run.py --env $env "${common[@]}" --brax-solver \

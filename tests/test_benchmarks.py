@@ -100,3 +100,38 @@ def test_profile_counts_device_time_once_where_kernels_overlap():
   events = throughput._device_events(trace)
   assert sorted(e["name"] for e in events) == ["fusion", "fusion", "gemm"]
   assert throughput.busy_us(events) == 20.0  # [0, 15] and [30, 35]
+
+
+def _sac_run(path: pathlib.Path, env: str, finals: list[float]) -> None:
+  """A run directory with two evaluations per seed, the last one `finals`."""
+  path.mkdir(parents=True)
+  (path / "config.json").write_text(json.dumps({"algo": "sac", "train": {"env": env}}))
+  lines = [
+    {"step": step, "seed": seed, "eval/return": value if step == 2000 else 0.0}
+    for step in (1000, 2000)
+    for seed, value in enumerate(finals)
+  ]
+  (path / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines))
+
+
+def test_solver_returns_agree_only_within_the_seeds_spread(tmp_path):
+  spec = importlib.util.spec_from_file_location(
+    "solver_returns", ROOT / "benchmarks" / "solver_returns.py"
+  )
+  solver_returns = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(solver_returns)
+  finals = {  # hopper: means 100 apart, stds 163 and 82; walker2d: 600 apart, stds 82
+    "hopper": {"brax": [800.0, 1000.0, 1200.0], "fast": [1000.0, 1100.0, 1200.0]},
+    "walker2d": {"brax": [500.0, 600.0, 700.0], "fast": [1100.0, 1200.0, 1300.0]},
+  }
+  for task, solvers in finals.items():
+    for solver, values in solvers.items():
+      _sac_run(tmp_path / "solver" / f"{task}-{solver}" / f"{task}_1" / "sac", task, values)
+  out = solver_returns.main([str(tmp_path), "--out", str(tmp_path / "solver.json")])
+  assert json.loads((tmp_path / "solver.json").read_text()) == out
+  hopper, walker = out["hopper"], out["walker2d"]
+  assert hopper["brax"]["returns"] == finals["hopper"]["brax"] and hopper["steps"] == [2000, 2000]
+  assert hopper["agree"] and hopper["difference"] == pytest.approx(100.0)
+  assert hopper["spread"] == pytest.approx(163.299, abs=1e-3)  # brax's, ddof 0
+  assert not walker["agree"] and walker["difference"] == pytest.approx(600.0)
+  assert walker["welch"]["statistic"] > 0 and walker["welch"]["pvalue"] < 0.01
