@@ -19,13 +19,13 @@ from snac_jax import results, stats
 def compare(brax: results.RunData, fast: results.RunData) -> dict:
   """Final performance under both settings, Welch's test and whether they agree."""
   b, f = stats.final_performance(brax), stats.final_performance(fast)
-  spread = max(b["std"], f["std"])
+  difference, spread = f["mean"] - b["mean"], max(b["std"], f["std"])
   return {
     "brax": b,
     "fast": f,
-    "difference": f["mean"] - b["mean"],
+    "difference": difference,
     "spread": spread,
-    "agree": abs(f["mean"] - b["mean"]) <= spread,
+    "agree": abs(difference) <= spread,
     "welch": stats.welch(fast, brax),
     "steps": [int(brax.eval_steps[-1]), int(fast.eval_steps[-1])],
   }
@@ -38,8 +38,12 @@ def main(argv=None) -> dict:
   args = p.parse_args(argv)
   out = {}
   for task in ("hopper", "walker2d"):
-    found = {
-      solver: sorted((args.dir / "solver" / f"{task}-{solver}").glob("*/sac"))
+    found = {  # each program directory's run directories (results.run_paths)
+      solver: [
+        run
+        for program in sorted((args.dir / "solver" / f"{task}-{solver}").glob("*/"))
+        for run in results.run_paths(program)
+      ]
       for solver in ("brax", "fast")
     }
     if all(len(paths) == 1 for paths in found.values()):

@@ -103,8 +103,10 @@ def test_profile_counts_device_time_once_where_kernels_overlap():
 
 
 def _sac_run(path: pathlib.Path, env: str, finals: list[float]) -> None:
-  """A run directory with two evaluations per seed, the last one `finals`."""
-  path.mkdir(parents=True)
+  """A program directory of one sac run with two evaluations per seed, the last `finals`."""
+  (path / "sac").mkdir(parents=True)
+  (path / "config.json").write_text(json.dumps({"algos": ["sac"]}))
+  path /= "sac"
   (path / "config.json").write_text(json.dumps({"algo": "sac", "train": {"env": env}}))
   lines = [
     {"step": step, "seed": seed, "eval/return": value if step == 2000 else 0.0}
@@ -126,7 +128,7 @@ def test_solver_returns_agree_only_within_the_seeds_spread(tmp_path):
   }
   for task, solvers in finals.items():
     for solver, values in solvers.items():
-      _sac_run(tmp_path / "solver" / f"{task}-{solver}" / f"{task}_1" / "sac", task, values)
+      _sac_run(tmp_path / "solver" / f"{task}-{solver}" / f"{task}_1", task, values)
   out = solver_returns.main([str(tmp_path), "--out", str(tmp_path / "solver.json")])
   assert json.loads((tmp_path / "solver.json").read_text()) == out
   hopper, walker = out["hopper"], out["walker2d"]
