@@ -238,13 +238,16 @@ def _keep_reset_where_ended(state: EnvState, fresh: brax_envs.State) -> EnvState
 # halfcheetah: there the XML's 4 iterations and MuJoCo's 50 line-search steps
 # apply: issue 5 measured ~10 ms per step at batch 1 on an H100 against
 # humanoid's ~1.7 ms; on a CPU with 4 envs they cost twice the fast settings.
+# Walker2d's and hopper's XMLs are alike; SAC's returns after 100k steps (H100,
+# 3 seeds, benchmarks/RESULTS.md) agreed for walker2d and not for hopper, whose
+# steps keep the XML's settings.
 FAST_SOLVER = {
   "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
   "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP,
   "opt.iterations": 1,
   "opt.ls_iterations": 4,
 }
-FAST_SOLVER_ENVS = ("halfcheetah",)
+FAST_SOLVER_ENVS = ("halfcheetah", "walker2d")
 
 
 def make_env(

@@ -258,11 +258,12 @@ def test_step_batch_equals_nested_vmap_and_skips_the_reset_when_nothing_ended():
   assert branches(env.step_batch) == 1 and branches(jax.vmap(jax.vmap(env.step))) == 0
 
 
-def test_fast_solver_only_for_halfcheetah():
-  fast = envs.make_env("halfcheetah").env.sys.opt
-  brax_own = envs.make_env("halfcheetah", fast_solver=False).env.sys.opt
-  assert (fast.iterations, fast.ls_iterations) == (1, 4)
-  assert (brax_own.iterations, brax_own.ls_iterations) == (4, 50)
+def test_fast_solver_for_halfcheetah_and_walker2d_only():
+  for name in ("halfcheetah", "walker2d"):
+    fast = envs.make_env(name).env.sys.opt
+    brax_own = envs.make_env(name, fast_solver=False).env.sys.opt
+    assert (fast.iterations, fast.ls_iterations) == (1, 4)
+    assert (brax_own.iterations, brax_own.ls_iterations) == (4, 50)
   hopper = envs.make_env("hopper").env.sys.opt
   assert (hopper.iterations, hopper.ls_iterations) == (4, 50)  # Brax's own, untouched
 
