@@ -6,7 +6,9 @@
 
 Both programs start from the same state and run the same chunks (a warm-up chunk, then
 learning chunks with the logged metrics); the output compares every state array and metric
-after each chunk (bitwise, and the largest relative difference) and times the chunks.
+after each chunk (bitwise, and the largest relative difference) and times the chunks. The
+plain program also runs a second time from the same start ("repeat"): a difference there
+is the device's own run-to-run nondeterminism, which bounds what the sharded one can match.
 """
 
 import argparse
@@ -112,28 +114,39 @@ def main(argv=None) -> dict:
 
 
 def run_chunks(progs, plain, shard, mesh, keys, sched) -> dict:
-  """Both programs from the same state, chunk by chunk: their comparison and chunk times."""
-  states = {
-    "plain": (progs["plain"].init(keys), plain.metrics_like()),
-    "sharded": (progs["sharded"].init(sharded(keys, mesh)), sharded(shard.metrics_like(), mesh)),
+  """The plain program twice and the sharded one from the same state, chunk by chunk:
+  the sharded run and the plain repeat against the plain run, and the chunk times."""
+  runs = {"plain": "plain", "repeat": "plain", "sharded": "sharded"}  # run: its program
+  start = {
+    "plain": lambda: (progs["plain"].init(keys), plain.metrics_like()),
+    "sharded": lambda: (
+      progs["sharded"].init(sharded(keys, mesh)),
+      sharded(shard.metrics_like(), mesh),
+    ),
   }
-  rows = [{"after_chunk": 0, "state": compare(states["plain"][0], states["sharded"][0])}]
+  states = {run: start[prog]() for run, prog in runs.items()}
+
+  def against_plain(pick) -> dict:
+    return {run: compare(pick("plain"), pick(run)) for run in ("sharded", "repeat")}
+
+  rows = [{"after_chunk": 0, "state": against_plain(lambda run: states[run][0])}]
   seconds = {"plain": [], "sharded": []}
   for k in range(sched.steps // sched.chunk_steps):
     step, log = jnp.asarray(k * sched.chunk_steps, jnp.int32), jnp.asarray(True)
     outs = {}
-    for name in ("plain", "sharded"):
+    for run, prog in runs.items():
       t = time.perf_counter()
-      state, last, out = progs[name].chunk(*states[name], step, log)
-      outs[name] = jax.device_get(out)
-      seconds[name].append(time.perf_counter() - t)
-      states[name] = (state, last)
+      state, last, out = progs[prog].chunk(*states[run], step, log)
+      outs[run] = jax.device_get(out)
+      if run in seconds:
+        seconds[run].append(time.perf_counter() - t)
+      states[run] = (state, last)
     rows.append(
       {
         "after_chunk": k + 1,
-        "state": compare(states["plain"][0], states["sharded"][0]),
-        "metrics": compare(states["plain"][1], states["sharded"][1]),
-        "out": compare(outs["plain"], outs["sharded"]),
+        "state": against_plain(lambda run: states[run][0]),
+        "metrics": against_plain(lambda run: states[run][1]),
+        "out": against_plain(lambda run: outs[run]),
       }
     )
     print(json.dumps(rows[-1]), flush=True)
