@@ -228,7 +228,7 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
       dict(
         action="store_true",
         help="keep Brax's own MJX solver "
-        "settings for halfcheetah (default: the cheaper ones Brax uses "
+        "settings for halfcheetah and walker2d (default: the cheaper ones Brax uses "
         "for ant and humanoid)",
       ),
     ),

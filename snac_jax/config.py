@@ -228,8 +228,8 @@ class TrainConfig:
   # and how many checkpoints to keep.
   checkpoint_every: int = 0
   keep: int = 2
-  # Give halfcheetah the MJX solver settings Brax uses for ant and humanoid
-  # (`envs.FAST_SOLVER`); False keeps Brax's own settings.
+  # Give the tasks of `envs.FAST_SOLVER_ENVS` (halfcheetah, walker2d) the MJX solver
+  # settings Brax uses for ant and humanoid (`envs.FAST_SOLVER`); False keeps Brax's own.
   fast_solver: bool = True
   # What a non-finite loss or parameter of one seed does: "stop" the run, or "drop" the
   # seed (it trains on, unlogged and left out of the summary).
