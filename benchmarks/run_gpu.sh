@@ -4,6 +4,8 @@
 #   bash benchmarks/run_gpu.sh start DIR      install .whl once, run every step below
 #   bash benchmarks/run_gpu.sh wait DIR SECS  wait up to SECS, copy what is done to $OUT
 # Steps, most wanted first (DIR/progress says which one runs):
+#   one_agent benchmarks/one_agent.py: sac and snac as one agent against each alone, the
+#            difference after 1, 10 and 100 updates (humanoid's sizes, 5 seeds each).
 #   sharding benchmarks/sharding.py: the sharded program on this one device against the
 #            plain one, and the plain one against itself run again (humanoid, sac+snac,
 #            5 seeds, 16 envs), alone.
@@ -29,7 +31,9 @@ case $cmd in
     setsid nohup bash "$0" steps "$dir" > "$dir/steps.log" 2>&1 < /dev/null &
     sleep 2; cat "$dir/machine.txt";;
   steps)
-    echo "sharding $(date +%T)" >> "$dir/progress"
+    echo "one_agent $(date +%T)" >> "$dir/progress"
+    python3 benchmarks/one_agent.py --out "$dir/one_agent" > "$dir/one_agent.log" 2>&1
+    echo "sharding $(date +%T) (one_agent rc=$?)" >> "$dir/progress"
     mkdir -p "$dir/sharding"
     python3 benchmarks/sharding.py --out "$dir/sharding" > "$dir/sharding.log" 2>&1
     echo "targets $(date +%T) (sharding rc=$?)" >> "$dir/progress"
@@ -45,11 +49,12 @@ case $cmd in
     end=$((SECONDS + $3))
     while [ $SECONDS -lt $end ] && ! grep -q '^done' "$dir/progress" 2>/dev/null; do sleep 5; done
     cat "$dir/progress"
+    cp "$dir/one_agent/one_agent.json" "$OUT/one_agent.json" 2>/dev/null
     cp "$dir/sharding/sharding.json" "$OUT/sharding.json" 2>/dev/null
     cp "$dir/targets/throughput.json" "$OUT/targets.json" 2>/dev/null
     cp "$dir/brax/throughput.json" "$OUT/brax.json" 2>/dev/null
     cp "$dir/trace.json.gz" "$OUT/" 2>/dev/null
-    (cd "$dir" && tar czf "$OUT/logs.tgz" *.log machine.txt progress sharding/*.json \
+    (cd "$dir" && tar czf "$OUT/logs.tgz" *.log machine.txt progress one_agent/*.json sharding/*.json \
       targets/*.json brax/*.json 2>/dev/null)
     tail -n 3 "$dir"/*.log;;
 esac
