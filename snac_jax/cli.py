@@ -295,20 +295,33 @@ class Program:
   algos: tuple[str, ...]
   agents: tuple[AgentConfig, ...]
   train: "TrainConfig"  # noqa: F821 (snac_jax.trainer, imported late: it loads Brax)
+  solver: dict | None = None  # the MJX solver options its config.json records, if any
 
   def run_dir(self, i: int) -> pathlib.Path:
     """Run directory of the i-th algorithm."""
     return self.dir / self.algos[i]
+
+  def solver_now(self) -> dict:
+    """The MJX solver options this version steps the program's task with."""
+    from snac_jax.envs import solver_settings
+
+    return solver_settings(self.train.env, self.train.fast_solver)
 
   def config(self) -> dict:
     return {
       "algos": list(self.algos),
       "agents": [a.to_dict() for a in self.agents],
       "train": self.train.to_dict(),
+      "solver": self.solver_now(),
     }
 
   def run_config(self, i: int) -> dict:
-    return {"algo": self.algos[i], "agent": self.agents[i].to_dict(), "train": self.train.to_dict()}
+    return {
+      "algo": self.algos[i],
+      "agent": self.agents[i].to_dict(),
+      "train": self.train.to_dict(),
+      "solver": self.solver_now(),
+    }
 
 
 def make_program(
@@ -362,6 +375,7 @@ def load_program(directory) -> Program:
       tuple(config["algos"]),
       tuple(AgentConfig.from_dict(a) for a in config["agents"]),
       TrainConfig(**config["train"]),
+      config.get("solver"),  # absent in programs written before it was recorded
     )
   except (KeyError, TypeError):
     raise ValueError(f"{path} is not a snac_jax program config") from None
@@ -399,6 +413,12 @@ def resumed_program(
       )
   if brax_solver and program.train.fast_solver:
     raise ValueError("--brax-solver conflicts with the run's solver settings (the fast ones)")
+  if program.solver is not None and program.solver != program.solver_now():
+    raise ValueError(
+      f"{directory} stepped {program.train.env} with MJX solver settings {program.solver}, "
+      f"this version with {program.solver_now()} (snac_jax.envs.FAST_SOLVER_ENVS); resume "
+      "it with the version that started it"
+    )
   changes = {k: v for k, v in flags.items() if k in RESUMABLE and v is not None}
   program = dataclasses.replace(program, train=dataclasses.replace(program.train, **changes))
   preflight(program.train, agent_configs=len(program.agents))

@@ -256,6 +256,13 @@ def test_resume_with_conflicting_flags_is_refused(tmp_path):
   assert (run_dir / "config.json").read_text() == before
   code, err = cli("--resume", str(run_dir / "snac"))
   assert code == 2 and "is the run directory of one algorithm" in err, err
+  # A program stepped with other solver settings than this version gives its task.
+  solver = {"solver": 2, "iterations": 99, "ls_iterations": 4, "disableflags": 0}
+  other = config | {"solver": solver}
+  (run_dir / "config.json").write_text(json.dumps(other))
+  code, err = cli("--resume", str(run_dir))
+  assert code == 2 and "stepped inverted_pendulum with MJX solver settings" in err, err
+  assert "'iterations': 99" in err and len(err.strip().splitlines()) == 1, err
 
 
 @pytest.mark.slow

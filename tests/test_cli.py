@@ -14,7 +14,7 @@ sys.path.insert(0, str(ROOT / "experiments"))
 import run  # noqa: E402
 from helpers import TINY_FLAGS  # noqa: E402
 
-from snac_jax import cli  # noqa: E402
+from snac_jax import cli, envs  # noqa: E402
 
 
 @pytest.mark.slow
@@ -43,6 +43,8 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
   saved = json.loads((program / "config.json").read_text())
   assert saved["algos"] == ["snac", "sac"] and saved["train"]["steps"] == 400
   assert [a["sn_layers"] for a in saved["agents"]] == [[-2], []]
+  assert saved["solver"] == envs.solver_settings("inverted_pendulum")  # what it stepped with
+  assert saved["solver"]["iterations"] == envs.make_env("inverted_pendulum").env.sys.opt.iterations
   dirs = [program / "snac", program / "sac"]
   for d in dirs:
     config = json.loads((d / "config.json").read_text())
