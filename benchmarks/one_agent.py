@@ -5,12 +5,14 @@
 
 The trainer runs sac and snac as one agent vmapped over all their runs; each run gets the
 keys and data it gets alone, so its numbers can differ from its config trained alone only
-by how XLA rounds the two programs. From the same initial states and batches (one fixed
-random batch per run), this applies 1, then up to 100 updates of the one agent (10 runs)
-and of each config's own agent vmapped over its 5 runs (what `--algo snac` alone trains),
-and compares every network parameter, optimiser state and logged metric of each run:
-bitwise-equal arrays, the largest absolute difference, and the largest relative to its
-array's scale.
+by how XLA rounds the two programs. From the same keys and batches (one fixed random batch
+per run), this initialises and then updates, up to 100 times, the one agent (10 runs,
+laid out member by member, where the trainer goes seed by seed: the same under vmap) and
+each config's own agent vmapped over its 5 runs (what `--algo snac` alone trains). It
+compares each run's state before the first update and after 1, 10 and 100 (for snac the
+whole state; for sac the parameters, optimiser states and α, since alone it holds no
+power-iteration vectors) and the logged metrics: the arrays of equal values, the largest
+absolute difference, and the largest relative to its array's scale, with that array.
 """
 
 import argparse
@@ -29,27 +31,34 @@ CHECKS = (1, 10, 100)  # update counts at which the two are compared
 
 
 def difference(a, b) -> dict:
-  """Bitwise-equal float leaves of two pytrees, the largest absolute difference, and the
-  largest one relative to its leaf's scale (max |a - b| over max |a|, leaf by leaf)."""
+  """Two pytrees of one structure: their equal float leaves, the largest absolute
+  difference, and the largest relative to its leaf's scale (max |a - b| over max |a|, leaf
+  by leaf) with that leaf's path."""
+  if jax.tree.structure(a) != jax.tree.structure(b):
+    raise ValueError("the two trees differ in structure")
   pairs = [
-    (np.asarray(x, np.float64), np.asarray(y, np.float64))
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b))
+    (jax.tree_util.keystr(path), np.asarray(x, np.float64), np.asarray(y, np.float64))
+    for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(a), jax.tree.leaves(b))
     if x.size and jnp.issubdtype(x.dtype, jnp.floating)
   ]
-  gaps = [float(np.abs(x - y).max()) for x, y in pairs]
-  scales = [float(np.abs(x).max()) for x, _ in pairs]
+  gaps = {path: float(np.abs(x - y).max()) for path, x, y in pairs}
+  scaled = {path: gaps[path] / float(np.abs(x).max()) for path, x, _ in pairs if np.any(x)}
+  worst = max(scaled, key=scaled.get, default=None)
   return {
     "leaves": len(pairs),
-    "bitwise_equal": sum(gap == 0 for gap in gaps),
-    "max_abs_diff": max(gaps, default=0.0),
-    "max_scaled_diff": max((g / s for g, s in zip(gaps, scales) if s), default=0.0),
+    "equal": sum(gap == 0 for gap in gaps.values()),
+    "max_abs_diff": max(gaps.values(), default=0.0),
+    "max_scaled_diff": scaled.get(worst, 0.0),
+    "max_scaled_at": worst,
   }
 
 
 def learned(state):
   """What every agent's state holds: the networks' parameters, optimiser states and α."""
-  nets = (state.actor, state.critic, state.target_critic)
-  return [net.params for net in nets], state.actor_opt, state.critic_opt, state.log_alpha
+  names = ("actor", "critic", "target_critic")
+  return {name: getattr(state, name).params for name in names} | {
+    name: getattr(state, name) for name in ("actor_opt", "critic_opt", "alpha_opt", "log_alpha")
+  }
 
 
 def main(argv=None) -> dict:
@@ -85,26 +94,33 @@ def main(argv=None) -> dict:
   steps |= {m: jax.jit(jax.vmap(agent.update)) for m, agent in enumerate(alone)}
   data = {"together": batches} | {m: rows(batches, m) for m in range(len(ALGOS))}
   out = []
+
+  def compare(m: int, metrics: dict | None) -> dict:
+    theirs = rows(states["together"], m)
+    whole = jax.tree.structure(states[m]) == jax.tree.structure(theirs)
+    pick = (lambda s: s) if whole else learned  # sac alone holds no power-iteration u
+    row = {
+      "algo": ALGOS[m],
+      "compared": "the whole state" if whole else "parameters, optimiser states, log α",
+      "state": difference(pick(states[m]), pick(theirs)),
+    }
+    if metrics is not None:  # its own metrics, from the one agent's
+      mine = {key: rows(metrics["together"][key], m) for key in metrics[m]}
+      row["metrics"] = difference(metrics[m], mine)
+    return row
+
+  for m in range(len(ALGOS)):  # before any update: the same initial states?
+    out.append({"updates": 0} | compare(m, None))
+    print(json.dumps(out[-1]), flush=True)
   for n in range(1, max(CHECKS) + 1):
     metrics = {}
     for name, step in steps.items():
       states[name], metrics[name] = step(states[name], data[name])
     if n not in CHECKS:
       continue
-    for m, algo in enumerate(ALGOS):
-      mine = {key: rows(metrics["together"][key], m) for key in metrics[m]}  # its own metrics
-      theirs = rows(states["together"], m)
-      whole = jax.tree.structure(states[m]) == jax.tree.structure(theirs)
-      pick = (lambda s: s) if whole else learned  # sac alone holds no power-iteration u
-      row = {
-        "updates": n,
-        "algo": algo,
-        "compared": "the whole state" if whole else "parameters, optimiser states, log α",
-        "state": difference(pick(states[m]), pick(theirs)),
-        "metrics": difference(metrics[m], mine),
-      }
-      out.append(row)
-      print(json.dumps(row), flush=True)
+    for m in range(len(ALGOS)):
+      out.append({"updates": n} | compare(m, metrics))
+      print(json.dumps(out[-1]), flush=True)
   summary = {
     "device": jax.devices()[0].device_kind,
     "jax": jax.__version__,

@@ -33,18 +33,18 @@ case $cmd in
   steps)
     echo "one_agent $(date +%T)" >> "$dir/progress"
     python3 benchmarks/one_agent.py --out "$dir/one_agent" > "$dir/one_agent.log" 2>&1
-    echo "sharding $(date +%T) (one_agent rc=$?)" >> "$dir/progress"
+    rc=$?; echo "sharding $(date +%T) (one_agent rc=$rc)" >> "$dir/progress"
     mkdir -p "$dir/sharding"
     python3 benchmarks/sharding.py --out "$dir/sharding" > "$dir/sharding.log" 2>&1
-    echo "targets $(date +%T) (sharding rc=$?)" >> "$dir/progress"
+    rc=$?; echo "targets $(date +%T) (sharding rc=$rc)" >> "$dir/progress"
     XLA_PYTHON_CLIENT_MEM_FRACTION=.95 python3 benchmarks/throughput.py --part update \
       --update-runs 10 --part ours --ours 1x10,16x10,1x64 --full-buffers --part profile \
       --keep-trace "$dir/trace.json.gz" --out "$dir/targets" > "$dir/targets.log" 2>&1
-    echo "brax $(date +%T) (targets rc=$?)" >> "$dir/progress"
+    rc=$?; echo "brax $(date +%T) (targets rc=$rc)" >> "$dir/progress"
     merge=(); [ -f "$dir/targets/throughput.json" ] && merge=(--merge "$dir/targets/throughput.json")
     python3 benchmarks/throughput.py --part brax --brax-envs 1 "${merge[@]}" --out "$dir/brax" \
       > "$dir/brax.log" 2>&1
-    echo "done $(date +%T) (brax rc=$?)" >> "$dir/progress";;
+    rc=$?; echo "done $(date +%T) (brax rc=$rc)" >> "$dir/progress";;
   wait)
     end=$((SECONDS + $3))
     while [ $SECONDS -lt $end ] && ! grep -q '^done' "$dir/progress" 2>/dev/null; do sleep 5; done

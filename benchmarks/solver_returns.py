@@ -2,7 +2,8 @@
 
   python benchmarks/solver_returns.py DIR --out solver.json
 
-Reads the runs of `benchmarks/run_gpu.sh`'s returns step, DIR/solver/<task>-<brax|fast>/
+Reads the runs of the returns step that `benchmarks/run_gpu.sh` had in the ninth session
+(in `benchmarks/results/2026-12-15_h100_session9_runs.tgz`), DIR/solver/<task>-<brax|fast>/
 (one program directory each, its `sac` run inside), and writes per task the final return
 of each seed under both settings, Welch's test and the verdict: the settings agree when
 the means differ by no more than the larger of the two seeds' standard deviations (ddof

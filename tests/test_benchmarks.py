@@ -14,11 +14,15 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
+def _script(name: str):
+  spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  return module
+
+
 def _throughput():
-  spec = importlib.util.spec_from_file_location("throughput", ROOT / "benchmarks" / "throughput.py")
-  throughput = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(throughput)
-  return throughput
+  return _script("throughput")
 
 
 @pytest.mark.slow
@@ -117,11 +121,7 @@ def _sac_run(path: pathlib.Path, env: str, finals: list[float]) -> None:
 
 
 def test_solver_returns_agree_only_within_the_seeds_spread(tmp_path):
-  spec = importlib.util.spec_from_file_location(
-    "solver_returns", ROOT / "benchmarks" / "solver_returns.py"
-  )
-  solver_returns = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(solver_returns)
+  solver_returns = _script("solver_returns")
   finals = {  # hopper: means 100 apart, stds 163 and 82; walker2d: 600 apart, stds 82
     "hopper": {"brax": [800.0, 1000.0, 1200.0], "fast": [1000.0, 1100.0, 1200.0]},
     "walker2d": {"brax": [500.0, 600.0, 700.0], "fast": [1100.0, 1200.0, 1300.0]},
@@ -137,3 +137,21 @@ def test_solver_returns_agree_only_within_the_seeds_spread(tmp_path):
   assert hopper["spread"] == pytest.approx(163.299, abs=1e-3)  # brax's, ddof 0
   assert not walker["agree"] and walker["difference"] == pytest.approx(600.0)
   assert walker["welch"]["statistic"] > 0 and walker["welch"]["pvalue"] < 0.01
+
+
+@pytest.mark.slow
+def test_one_agent_starts_equal_and_stays_within_rounding(tmp_path):
+  out = _script("one_agent").main(["--quick", "--out", str(tmp_path)])
+  assert json.loads((tmp_path / "one_agent.json").read_text())["rows"] == out["rows"]
+  rows = {(r["updates"], r["algo"]): r for r in out["rows"]}
+  assert set(rows) == {(n, a) for n in (0, 1, 10, 100) for a in ("sac", "snac")}
+  for algo in ("sac", "snac"):
+    start = rows[0, algo]["state"]
+    assert start["leaves"] > 20 and start["equal"] == start["leaves"], start
+    assert rows[1, algo]["metrics"]["leaves"] >= 20
+  assert rows[1, "snac"]["compared"] == "the whole state"
+  assert rows[1, "sac"]["compared"].startswith("parameters")
+  # At these sizes the two stay within rounding for 100 updates (~1e-6 of each scale).
+  for row in out["rows"]:
+    for part in ("state", "metrics"):
+      assert row.get(part, {"max_scaled_diff": 0})["max_scaled_diff"] < 1e-3, row
