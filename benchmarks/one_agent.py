@@ -22,35 +22,12 @@ import pathlib
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+from tree_difference import difference
 
 import snac_jax as sj
 
 ALGOS = ("sac", "snac")
 CHECKS = (1, 10, 100)  # update counts at which the two are compared
-
-
-def difference(a, b) -> dict:
-  """Two pytrees of one structure: their equal float leaves, the largest absolute
-  difference, and the largest relative to its leaf's scale (max |a - b| over max |a|, leaf
-  by leaf) with that leaf's path."""
-  if jax.tree.structure(a) != jax.tree.structure(b):
-    raise ValueError("the two trees differ in structure")
-  pairs = [
-    (jax.tree_util.keystr(path), np.asarray(x, np.float64), np.asarray(y, np.float64))
-    for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(a), jax.tree.leaves(b))
-    if x.size and jnp.issubdtype(x.dtype, jnp.floating)
-  ]
-  gaps = {path: float(np.abs(x - y).max()) for path, x, y in pairs}
-  scaled = {path: gaps[path] / float(np.abs(x).max()) for path, x, _ in pairs if np.any(x)}
-  worst = max(scaled, key=scaled.get, default=None)
-  return {
-    "leaves": len(pairs),
-    "equal": sum(gap == 0 for gap in gaps.values()),
-    "max_abs_diff": max(gaps.values(), default=0.0),
-    "max_scaled_diff": scaled.get(worst, 0.0),
-    "max_scaled_at": worst,
-  }
 
 
 def learned(state):

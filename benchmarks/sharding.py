@@ -6,7 +6,8 @@
 
 Both programs start from the same state and run the same chunks (a warm-up chunk, then
 learning chunks with the logged metrics); the output compares every state array and metric
-after each chunk (bitwise, and the largest relative difference) and times the chunks. The
+after each chunk (`tree_difference.difference`: arrays of equal values, the largest
+absolute difference and the largest relative to its array's scale) and times the chunks. The
 plain program also runs a second time from the same start ("repeat"): a difference there
 is the device's own run-to-run nondeterminism, which bounds what the sharded one can match.
 """
@@ -21,6 +22,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tree_difference import difference
 
 import snac_jax as sj
 from snac_jax.config import TrainConfig, schedule
@@ -49,18 +51,6 @@ QUICK = TrainConfig(
   batch_size=32,
   episode_length=50,
 )
-
-
-def compare(a, b) -> dict:
-  """Bitwise-equal leaves of two pytrees, and the largest relative difference."""
-  pairs = [(np.asarray(x), np.asarray(y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b))]
-  pairs = [(x, y) for x, y in pairs if x.size]
-  floats = [(x, y) for x, y in pairs if np.issubdtype(x.dtype, np.floating)]
-  rel = max(
-    (float(np.max(np.abs(x - y) / np.maximum(np.abs(x), 1e-6))) for x, y in floats), default=0.0
-  )
-  equal = sum(bool(np.array_equal(x, y)) for x, y in pairs)
-  return {"leaves": len(pairs), "bitwise_equal": equal, "max_rel_diff": rel}
 
 
 def main(argv=None) -> dict:
@@ -127,7 +117,7 @@ def run_chunks(progs, plain, shard, mesh, keys, sched) -> dict:
   states = {run: start[prog]() for run, prog in runs.items()}
 
   def against_plain(pick) -> dict:
-    return {run: compare(pick("plain"), pick(run)) for run in ("sharded", "repeat")}
+    return {run: difference(pick("plain"), pick(run)) for run in ("sharded", "repeat")}
 
   rows = [{"after_chunk": 0, "state": against_plain(lambda run: states[run][0])}]
   seconds = {"plain": [], "sharded": []}

@@ -287,7 +287,7 @@ def make_env(
 def solver_settings(name: str, fast_solver: bool = True) -> dict:
   """The MJX solver options `make_env(name, fast_solver=fast_solver)` steps with: what a
   program records, so that a resume can tell when this version's settings differ."""
-  opt = _brax_env(name, fast_solver and name in FAST_SOLVER_ENVS).sys.opt
+  opt = make_env(name, fast_solver=fast_solver).env.sys.opt
   return {
     "solver": int(opt.solver),
     "iterations": int(opt.iterations),

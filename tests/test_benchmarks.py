@@ -8,10 +8,12 @@ import importlib.util
 import json
 import math
 import pathlib
+import sys
 
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))  # as when a script runs: its folder's modules
 
 
 def _script(name: str):
