@@ -2,11 +2,17 @@
 
 Final performance is taken from each seed's evaluations: by default its last evaluation;
 with `window=K` the mean of its last K evaluations (one value per seed), or with
-`samples="pooled"` every one of those K evaluations (S*K values). Seed s of every algorithm
-of one program shares its environment keys and warm-up data with seed s of the others, so
-`paired` tests pair final performance by seed number. Pairwise functions take two runs of
-one task; a test's statistic is positive when the first run does better (higher return).
+`samples="pooled"` every one of those K evaluations (S*K values); `tail_window` gives the K
+of the last 10% of training. Seed s of every algorithm of one program shares its environment
+keys and warm-up data with seed s of the others, so `paired` tests pair final performance by
+seed number. Pairwise functions take two runs of one task; a test's statistic is positive
+when the first run does better (higher return). A sample whose variance is 0 (all its values
+equal) is stated in the result's note; a test it leaves undefined has p-value None, and no
+SciPy warning escapes.
 """
+
+import contextlib
+import warnings
 
 import numpy as np
 from scipy import stats
@@ -55,6 +61,33 @@ def final_values(run: RunData, window: int = 1, samples: str = "per_seed") -> np
   _check_selection(run, window, samples)
   last = run.eval_return[:, -window:]
   return last if samples == "pooled" else last.mean(axis=1, keepdims=True)
+
+
+def tail_window(run: RunData, fraction: float = 0.1) -> int:
+  """How many evaluations of `run` fall in the last `fraction` of its training.
+
+  Those at steps t with (1 - fraction) T < t <= T, T the run's last evaluation step: for
+  1M steps evaluated every 10,000, the 10 evaluations of steps 910,000-1,000,000.
+
+  Args:
+    run: the run.
+    fraction: the share of training, in (0, 1].
+
+  Returns:
+    The window (at least 1, the last evaluation) for `final_values` and the tests.
+
+  Example:
+    >>> import pathlib
+    >>> steps = np.arange(1, 101) * 10_000
+    >>> run = RunData(pathlib.Path("r"), "sac", "ant", {}, np.arange(2), steps,
+    ...               np.zeros((2, 100)), steps, {})
+    >>> tail_window(run)
+    10
+  """
+  if not 0 < fraction <= 1:
+    raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+  last = run.eval_steps[-1]
+  return int(np.sum(run.eval_steps > last - fraction * last))
 
 
 def _what(steps: list, seeds: int, samples: str, n: int) -> str:
@@ -138,6 +171,52 @@ def final_performance(run: RunData, window: int = 1, samples: str = "per_seed") 
   }
 
 
+def _constant(*samples: np.ndarray) -> list[int]:
+  """The indices of the samples whose values are all equal (variance 0)."""
+  return [i for i, x in enumerate(samples) if np.ptp(x) == 0]
+
+
+def _constant_note(names: tuple[str, ...], constant: list[int]) -> str | None:
+  """'variance 0 (all values equal) in sac', or None where no sample is constant."""
+  if not constant:
+    return None
+  return f"variance 0 (all values equal) in {' and '.join(names[i] for i in constant)}"
+
+
+@contextlib.contextmanager
+def _stated(constant: list[int]):
+  """Silences SciPy's RuntimeWarnings where the note states a sample of variance 0 (they
+  are about it); otherwise lets every warning through."""
+  with warnings.catch_warnings():
+    if constant:
+      warnings.simplefilter("ignore", RuntimeWarning)
+    yield
+
+
+def _welch(x: np.ndarray, y: np.ndarray, names: tuple[str, str]) -> dict:
+  """Welch's two-sided t-test of x against y: statistic, pvalue, df, note; None where
+  undefined (a sample of fewer than 2 values, or both of variance 0)."""
+  if min(x.size, y.size) < 2:
+    return {
+      "statistic": None,
+      "pvalue": None,
+      "df": None,
+      "note": "not tested: Welch's test needs 2 or more values in each sample",
+    }
+  constant = _constant(x, y)
+  note = _constant_note(names, constant)
+  if len(constant) == 2:
+    return {"statistic": None, "pvalue": None, "df": None, "note": f"not tested: {note}"}
+  with _stated(constant):
+    result = stats.ttest_ind(x, y, equal_var=False)
+  return {
+    "statistic": float(result.statistic),
+    "pvalue": float(result.pvalue),
+    "df": float(result.df),
+    "note": note,
+  }
+
+
 def welch(a: RunData, b: RunData, window: int = 1, samples: str = "per_seed") -> dict:
   """Welch's two-sided t-test on final performance (the paper's Table 1).
 
@@ -151,19 +230,18 @@ def welch(a: RunData, b: RunData, window: int = 1, samples: str = "per_seed") ->
     samples: "per_seed" or "pooled" (see `final_performance`).
 
   Returns:
-    A dict: test, statistic, pvalue, df and samples (unpaired).
+    A dict: test, statistic, pvalue, df (each None if a sample has fewer than 2 values or
+    both have variance 0), note (None, or which sample has variance 0) and samples
+    (unpaired).
 
   Raises:
     ValueError: for runs of different tasks, or a window longer than a run's evaluations.
   """
   _same_task(a, b)
   x, y = final_values(a, window, samples), final_values(b, window, samples)
-  result = stats.ttest_ind(x.ravel(), y.ravel(), equal_var=False)
   return {
     "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided",
-    "statistic": float(result.statistic),
-    "pvalue": float(result.pvalue),
-    "df": float(result.df),
+    **_welch(x.ravel(), y.ravel(), (a.algo, b.algo)),
     "samples": _pair_samples(a, b, window, samples, False),
   }
 
@@ -185,6 +263,15 @@ def common_steps(a: RunData, b: RunData) -> np.ndarray:
   if steps.size == 0:
     raise ValueError(f"{a.path} and {b.path} share no evaluation step")
   return steps
+
+
+def _signed_rank(x: np.ndarray, y: np.ndarray, equal: str) -> dict:
+  """`scipy.stats.wilcoxon(x, y)`: statistic, pvalue and note; None where x == y throughout
+  (`equal` says so)."""
+  if np.all(x == y):
+    return {"statistic": None, "pvalue": None, "note": f"not tested: {equal}"}
+  result = stats.wilcoxon(x, y)
+  return {"statistic": float(result.statistic), "pvalue": float(result.pvalue), "note": None}
 
 
 def wilcoxon_spread(a: RunData, b: RunData) -> dict:
@@ -209,7 +296,7 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
   _same_task(a, b)
   steps = common_steps(a, b)
   spread = [np.std(r.eval_return[:, np.isin(r.eval_steps, steps)], axis=0) for r in (a, b)]
-  result = stats.wilcoxon(spread[0], spread[1])
+  w = _signed_rank(spread[0], spread[1], "the two spreads are equal at every step")
   samples = {
     "paired": True,
     "paired_by": "step",
@@ -224,11 +311,239 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
   return {
     "test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) on the spread across "
     "seeds, two-sided",
-    "statistic": float(result.statistic),
-    "pvalue": float(result.pvalue),
+    **w,
     "mean_std": [float(np.mean(s)) for s in spread],
     "samples": samples,
   }
+
+
+def holm(pvalues) -> np.ndarray:
+  """Holm's step-down adjusted p-values (SciPy has Benjamini-Hochberg only).
+
+  The i-th smallest of m p-values becomes max over j <= i of min(1, (m - j + 1) p_(j)), so
+  rejecting where the adjusted p < alpha controls the chance of any false rejection at alpha,
+  whatever the dependence between the tests.
+
+  Args:
+    pvalues: (m,) p-values.
+
+  Returns:
+    (m,) the adjusted p-values, in the order of `pvalues`.
+
+  Example:
+    >>> holm([0.01, 0.04, 0.03]).round(3).tolist()
+    [0.03, 0.06, 0.06]
+
+  References:
+    Holm, 1979, A simple sequentially rejective multiple test procedure.
+  """
+  p = np.asarray(pvalues, dtype=float)
+  order = np.argsort(p, kind="stable")
+  scaled = (p.size - np.arange(p.size)) * p[order]
+  adjusted = np.empty_like(p)
+  adjusted[order] = np.minimum(1.0, np.maximum.accumulate(scaled))
+  return adjusted
+
+
+def curve_tests(a: RunData, b: RunData, alpha: float = 0.05) -> dict:
+  """The learning curves compared step by step: Welch's test at each common evaluation step.
+
+  At each step both runs evaluated, `scipy.stats.ttest_ind(x, y, equal_var=False)` on the
+  seeds' returns there (one value per seed; the statistic > 0 when `a` is higher). The
+  p-values of the steps tested are corrected for their number two ways: Holm (`holm`; the
+  chance of any false step at most alpha) and Benjamini-Hochberg
+  (`scipy.stats.false_discovery_control`, method "bh"; the expected share of false steps
+  among those found at most alpha, for independent or positively dependent tests). A step
+  where the test is undefined (both samples of variance 0, or fewer than 2 seeds) has
+  None and is not counted.
+
+  Args:
+    a: the first run.
+    b: the second run, of the same task.
+    alpha: the significance level of the corrected p-values.
+
+  Returns:
+    A dict: test, steps, difference (mean return of `a` minus that of `b`, per step),
+    statistic, pvalue, holm and bh (adjusted p-values), m (the steps tested), alpha,
+    significant ({"holm": steps, "bh": steps}), untested (the steps not tested and why)
+    and samples.
+
+  Raises:
+    ValueError: for runs of different tasks or runs that share no evaluation step.
+  """
+  _same_task(a, b)
+  steps = common_steps(a, b)
+  x = a.eval_return[:, np.isin(a.eval_steps, steps)]
+  y = b.eval_return[:, np.isin(b.eval_steps, steps)]
+  tests = [_welch(x[:, j], y[:, j], (a.algo, b.algo)) for j in range(steps.size)]
+  tested = [j for j, t in enumerate(tests) if t["pvalue"] is not None]
+  p = np.array([tests[j]["pvalue"] for j in tested])
+  adjusted = (
+    {"holm": holm(p), "bh": stats.false_discovery_control(p, method="bh")} if tested else {}
+  )
+  corrected = {m: [None] * steps.size for m in ("holm", "bh")}
+  for m, values in adjusted.items():
+    for j, v in zip(tested, values):
+      corrected[m][j] = float(v)
+  return {
+    "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided, at each "
+    "common evaluation step; p-values adjusted by Holm and by Benjamini-Hochberg "
+    "(scipy.stats.false_discovery_control) over the steps tested",
+    "steps": steps.tolist(),
+    "difference": (x.mean(axis=0) - y.mean(axis=0)).tolist(),
+    "statistic": [t["statistic"] for t in tests],
+    "pvalue": [t["pvalue"] for t in tests],
+    **corrected,
+    "m": len(tested),
+    "alpha": alpha,
+    "significant": {
+      m: [int(t) for t, v in zip(steps, corrected[m]) if v is not None and v < alpha]
+      for m in corrected
+    },
+    "untested": [
+      {"step": int(t), "note": tests[j]["note"]}
+      for j, t in enumerate(steps)
+      if tests[j]["pvalue"] is None
+    ],
+    "samples": {
+      "paired": False,
+      "steps": steps.tolist(),
+      "seeds": {"first": a.seeds.tolist(), "second": b.seeds.tolist()},
+      "description": f"at each of {steps.size} common evaluation steps ({_span(steps)}) the "
+      f"return of each of {a.seeds.size} seeds of {a.algo} against each of "
+      f"{b.seeds.size} seeds of {b.algo}, unpaired",
+    },
+  }
+
+
+def _log_variance_ratio(u, v, axis=-1):
+  """log(var(u) / var(v)), ddof 1; infinite where a permuted sample of ties has variance 0."""
+  with np.errstate(divide="ignore", invalid="ignore"):
+    return np.log(np.var(u, axis=axis, ddof=1)) - np.log(np.var(v, axis=axis, ddof=1))
+
+
+def seed_spread(
+  a: RunData, b: RunData, window: int = 1, seed: int = 0, n_resamples: int = 9999
+) -> dict:
+  """Tests of the spread across seeds on one final-performance value per seed.
+
+  x and y are each seed's final performance (the mean of its last `window` evaluations),
+  one value per seed, so no two values of a sample come from one seed's correlated
+  evaluations. Two tests, both two-sided and unpaired:
+
+  - Brown-Forsythe (the primary one): `scipy.stats.levene(x, y, center="median")`, a
+    one-way ANOVA of |x - median(x)| against |y - median(y)|; robust to non-normal returns
+    and a standard, deterministic test. Its sign is that of `difference`, the mean
+    absolute deviation from the median of `a` minus that of `b`.
+  - A permutation test (`scipy.stats.permutation_test`, independent samples, `n_resamples`
+    permutations or, where fewer exist, all of them: 252 for 5 seeds against 5) of
+    log(var(x) / var(y)) (ddof 1) on each sample minus its own median, so that a difference
+    of means is not taken for one of spread. It checks Brown-Forsythe's F approximation.
+
+  Args:
+    a: the first run.
+    b: the second run, of the same task.
+    window: how many of each seed's last evaluations are averaged (default the last one).
+    seed: seed of the permutations' generator.
+    n_resamples: the most permutations drawn.
+
+  Returns:
+    A dict: primary ("brown_forsythe"), brown_forsythe (test, statistic, pvalue,
+    difference, mean_abs_deviation per run), permutation (test, statistic: the log variance
+    ratio, pvalue, permutations), variance_ratio (var(x) / var(y), ddof 1), less_spread
+    (the algorithm with the smaller variance, None if equal), note (None, or which sample
+    has variance 0 or too few seeds; p-values are then None) and samples (unpaired).
+
+  Raises:
+    ValueError: for runs of different tasks.
+  """
+  _same_task(a, b)
+  x, y = final_values(a, window)[:, 0], final_values(b, window)[:, 0]
+  dev = [v - np.median(v) for v in (x, y)]
+  mad = [float(np.mean(np.abs(d))) for d in dev]
+  names = (a.algo, b.algo)
+  constant = _constant(x, y)
+  note = None
+  bf = {"statistic": None, "pvalue": None}
+  perm = {"statistic": None, "pvalue": None, "permutations": None}
+  ratio, less = None, None
+  if min(x.size, y.size) < 2:
+    note = "not tested: a test of spread needs 2 or more seeds in each run"
+  else:
+    var = [float(np.var(v, ddof=1)) for v in (x, y)]
+    less = None if var[0] == var[1] else names[int(var[1] < var[0])]
+    ratio = var[0] / var[1] if var[1] else None
+    notes = []
+    if constant:
+      notes.append(f"{_constant_note(names, constant)}: the permutation test not run")
+    else:
+      result = stats.permutation_test(
+        dev,
+        _log_variance_ratio,
+        permutation_type="independent",
+        vectorized=True,
+        n_resamples=n_resamples,
+        alternative="two-sided",
+        rng=np.random.default_rng(seed),
+      )
+      perm = {
+        "statistic": float(result.statistic),
+        "pvalue": float(result.pvalue),
+        "permutations": int(np.size(result.null_distribution)),
+      }
+    if all(np.ptp(np.abs(d)) == 0 for d in dev):  # levene would divide by 0
+      notes.append("Brown-Forsythe not run: in each run every seed is equally far from the median")
+    else:
+      with _stated(constant):
+        result = stats.levene(x, y, center="median")
+      bf = {"statistic": float(result.statistic), "pvalue": float(result.pvalue)}
+    note = "; ".join(notes) or None
+  return {
+    "primary": "brown_forsythe",
+    "brown_forsythe": {
+      "test": "Brown-Forsythe test (scipy.stats.levene, center='median'), two-sided",
+      **bf,
+      "difference": mad[0] - mad[1],
+      "mean_abs_deviation": mad,
+    },
+    "permutation": {
+      "test": "permutation test (scipy.stats.permutation_test, independent) of "
+      "log(var(first) / var(second)), ddof 1, on each run's values minus their median, "
+      f"two-sided, rng seed {seed}",
+      **perm,
+    },
+    "variance_ratio": ratio,
+    "less_spread": less,
+    "note": note,
+    "samples": _pair_samples(a, b, window, "per_seed", False),
+  }
+
+
+VERDICTS = ("confirmed", "not confirmed", "opposite")
+
+
+def verdict(pvalue: float | None, statistic: float | None, expected_sign: int, alpha=0.05) -> str:
+  """A claim's verdict from its test: the words of `VERDICTS`.
+
+  Args:
+    pvalue: the test's two-sided p-value; None where it could not be computed.
+    statistic: a signed statistic (or difference) whose sign gives the direction found.
+    expected_sign: +1 or -1, the sign the claim predicts.
+    alpha: the significance level.
+
+  Returns:
+    "confirmed" (p < alpha in the claim's direction), "opposite" (p < alpha the other way)
+    or "not confirmed" (p >= alpha, no p-value or no direction).
+
+  Example:
+    >>> verdict(0.01, -2.0, expected_sign=-1), verdict(0.36, 1.0, 1), verdict(0.01, 2.0, -1)
+    ('confirmed', 'not confirmed', 'opposite')
+  """
+  if expected_sign not in (1, -1):
+    raise ValueError(f"expected_sign must be +1 or -1, got {expected_sign}")
+  if pvalue is None or not pvalue < alpha or not statistic:
+    return "not confirmed"
+  return "confirmed" if np.sign(statistic) == expected_sign else "opposite"
 
 
 def paired(a: RunData, b: RunData, window: int = 1) -> dict:
@@ -259,19 +574,21 @@ def paired(a: RunData, b: RunData, window: int = 1) -> dict:
       f"{b.path} has {b.seeds.tolist()}"
     )
   x, y = final_values(a, window)[:, 0], final_values(b, window)[:, 0]
-  t, w = stats.ttest_rel(x, y), stats.wilcoxon(x, y)
   n = x.size
+  if n < 2 or np.ptp(x - y) == 0:
+    t = {"statistic": None, "pvalue": None, "note": "not tested: the differences are all equal"}
+  else:
+    result = stats.ttest_rel(x, y)
+    t = {"statistic": float(result.statistic), "pvalue": float(result.pvalue), "note": None}
   min_p = 2 / 2**n
   return {
     "ttest_rel": {
       "test": "paired t-test (scipy.stats.ttest_rel), two-sided",
-      "statistic": float(t.statistic),
-      "pvalue": float(t.pvalue),
+      **t,
     },
     "wilcoxon": {
       "test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) paired by seed, two-sided",
-      "statistic": float(w.statistic),
-      "pvalue": float(w.pvalue),
+      **_signed_rank(x, y, "every pair is equal"),
     },
     "min_pvalue": min_p,
     "note": f"with {n} seeds the exact two-sided signed-rank test cannot give p below "

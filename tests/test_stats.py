@@ -3,6 +3,7 @@ against SciPy called directly on the same arrays."""
 
 import json
 import pathlib
+import warnings
 
 import numpy as np
 import pytest
@@ -295,3 +296,146 @@ def test_probability_of_improvement_is_mann_whitney_over_nm():
     [expected.confidence_interval.low, expected.confidence_interval.high]
   )
   assert not out["samples"]["paired"]
+
+
+def test_tail_window_is_the_evaluations_after_nine_tenths_of_training():
+  # 1M steps evaluated every 10k: steps in (900k, 1M], the last 10 evaluations.
+  run = make_run(np.zeros((2, 100)), steps=np.arange(1, 101) * 10_000)
+  assert stats.tail_window(run) == 10
+  assert run.eval_steps[-stats.tail_window(run) :].tolist() == list(
+    range(910_000, 1_000_001, 10_000)
+  )
+  # 200k at 20k spacing: only step 200k is after 180k; a fraction of 1 takes every evaluation.
+  sparse = make_run(np.zeros((2, 10)), steps=np.arange(1, 11) * 20_000)
+  assert stats.tail_window(sparse) == 1 and stats.tail_window(sparse, 1.0) == 10
+  with pytest.raises(ValueError, match=r"fraction must be in \(0, 1\]"):
+    stats.tail_window(run, 0.0)
+
+
+def test_holm_is_the_step_down_adjustment():
+  p = np.array([0.04, 0.001, 0.03, 0.2, 0.01])
+  # Sorted 0.001, 0.01, 0.03, 0.04, 0.2 times 5, 4, 3, 2, 1 = 0.005, 0.04, 0.09, 0.08, 0.2,
+  # then the running maximum: 0.005, 0.04, 0.09, 0.09, 0.2.
+  np.testing.assert_allclose(stats.holm(p), [0.09, 0.005, 0.09, 0.2, 0.04])
+  assert stats.holm([0.5, 0.9]).tolist() == [1.0, 1.0]
+
+
+def curve_returns(seed=2):
+  """Two runs of 6 seeds over 8 evaluation steps; b falls behind a after step 4000."""
+  rng = np.random.default_rng(seed)
+  a = rng.normal(100.0, 5.0, size=(6, 8))
+  b = rng.normal(100.0, 5.0, size=(6, 8)) - np.array([0, 0, 0, 0, 30, 40, 50, 60])
+  return a, b
+
+
+def test_curve_tests_are_scipy_welch_per_step_corrected_for_the_steps():
+  ra, rb = curve_returns()
+  out = stats.curve_tests(make_run(ra, algo="snac"), make_run(rb))
+  expected = sps.ttest_ind(ra, rb, axis=0, equal_var=False)
+  assert out["steps"] == [1000 * i for i in range(1, 9)] and out["m"] == 8
+  np.testing.assert_allclose(out["statistic"], expected.statistic)
+  np.testing.assert_allclose(out["pvalue"], expected.pvalue)
+  np.testing.assert_allclose(out["difference"], ra.mean(0) - rb.mean(0))
+  np.testing.assert_allclose(out["bh"], sps.false_discovery_control(expected.pvalue))
+  np.testing.assert_allclose(out["holm"], stats.holm(expected.pvalue))
+  assert out["significant"]["holm"] == [5000, 6000, 7000, 8000]
+  assert set(out["significant"]["holm"]) <= set(out["significant"]["bh"])
+  assert out["untested"] == [] and not out["samples"]["paired"]
+  assert "8 common evaluation steps" in out["samples"]["description"]
+
+
+def test_curve_tests_leave_steps_of_equal_seeds_out_of_the_correction():
+  ra, rb = curve_returns()
+  ra[:, 0] = rb[:, 0] = 7.0  # both constant at step 1000: Welch is undefined there
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")
+    out = stats.curve_tests(make_run(ra, algo="snac"), make_run(rb))
+  p = sps.ttest_ind(ra[:, 1:], rb[:, 1:], axis=0, equal_var=False).pvalue
+  assert out["pvalue"][0] is None and out["holm"][0] is None and out["bh"][0] is None
+  assert out["m"] == 7 and out["untested"][0]["step"] == 1000
+  assert "variance 0" in out["untested"][0]["note"]
+  np.testing.assert_allclose(out["holm"][1:], stats.holm(p))
+  np.testing.assert_allclose(out["bh"][1:], sps.false_discovery_control(p))
+
+
+SPREAD_A = [[0.0, 5010.0], [0.0, 4990.0], [0.0, 5100.0], [0.0, 4900.0], [0.0, 5050.0]]
+SPREAD_B = [[0.0, 5200.0], [0.0, 203.0], [0.0, 4700.0], [0.0, 3000.0], [0.0, 5300.0]]
+
+
+@pytest.mark.parametrize("window", [1, 2])
+def test_seed_spread_is_brown_forsythe_and_a_permutation_test_from_scipy(window):
+  a, b = make_run(SPREAD_A, algo="snac"), make_run(SPREAD_B)
+  out = stats.seed_spread(a, b, window, seed=4)
+  x, y = np.array(SPREAD_A)[:, -window:].mean(1), np.array(SPREAD_B)[:, -window:].mean(1)
+  bf = sps.levene(x, y, center="median")
+  assert out["primary"] == "brown_forsythe"
+  assert (out["brown_forsythe"]["statistic"], out["brown_forsythe"]["pvalue"]) == pytest.approx(
+    (bf.statistic, bf.pvalue)
+  )
+  mad = [np.mean(np.abs(v - np.median(v))) for v in (x, y)]
+  assert out["brown_forsythe"]["mean_abs_deviation"] == pytest.approx(mad)
+  assert out["brown_forsythe"]["difference"] == pytest.approx(mad[0] - mad[1])
+  assert mad[0] < mad[1]
+
+  def log_ratio(u, v, axis):
+    return np.log(np.var(u, axis=axis, ddof=1) / np.var(v, axis=axis, ddof=1))
+
+  perm = sps.permutation_test(
+    (x - np.median(x), y - np.median(y)),
+    log_ratio,
+    permutation_type="independent",
+    n_resamples=9999,
+    rng=np.random.default_rng(4),
+  )
+  assert (out["permutation"]["statistic"], out["permutation"]["pvalue"]) == pytest.approx(
+    (perm.statistic, perm.pvalue)
+  )
+  assert out["permutation"]["permutations"] == 252  # every split of 10 seeds into 5 and 5
+  assert out["variance_ratio"] == pytest.approx(np.var(x, ddof=1) / np.var(y, ddof=1))
+  assert out["less_spread"] == "snac" and out["note"] is None
+  assert [r["n"] for r in out["samples"]["runs"]] == [5, 5]
+  assert not out["samples"]["paired"]
+
+
+@pytest.mark.parametrize(
+  "verdict_args, expected",
+  [
+    ((0.01, 2.0, 1), "confirmed"),
+    ((0.01, -2.0, -1), "confirmed"),
+    ((0.01, 2.0, -1), "opposite"),
+    ((0.049, -0.5, 1), "opposite"),
+    ((0.05, 2.0, 1), "not confirmed"),
+    ((0.47, -1.0, -1), "not confirmed"),
+    ((None, None, 1), "not confirmed"),
+  ],
+)
+def test_verdict_words(verdict_args, expected):
+  assert stats.verdict(*verdict_args) == expected
+  assert expected in stats.VERDICTS
+
+
+def test_equal_seeds_give_no_p_value_and_no_scipy_warning():
+  same = make_run(np.full((5, 3), 50.0), algo="snac")
+  other = make_run(np.full((5, 3), 50.0))
+  spread = make_run(np.arange(15.0).reshape(5, 3), algo="td3")
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")
+    both = stats.welch(same, other)
+    one = stats.welch(same, spread)
+    spread_both = stats.seed_spread(same, other)
+    spread_one = stats.seed_spread(same, spread)
+    wilcoxon = stats.wilcoxon_spread(same, other)
+    pair = stats.paired(same, other)
+  assert both["pvalue"] is None and both["statistic"] is None
+  assert both["note"] == "not tested: variance 0 (all values equal) in snac and sac"
+  with pytest.warns(RuntimeWarning, match="Precision loss"):  # SciPy itself, called directly
+    expected = sps.ttest_ind([50.0] * 5, [2, 5, 8, 11, 14.0], equal_var=False)
+  assert one["pvalue"] == pytest.approx(expected.pvalue)
+  assert one["note"] == "variance 0 (all values equal) in snac"
+  assert spread_both["brown_forsythe"]["pvalue"] is None
+  assert spread_both["permutation"]["pvalue"] is None and "variance 0" in spread_both["note"]
+  assert spread_one["permutation"]["pvalue"] is None and spread_one["less_spread"] == "snac"
+  bf = sps.levene([50.0] * 5, [2, 5, 8, 11, 14.0], center="median")
+  assert spread_one["brown_forsythe"]["pvalue"] == pytest.approx(bf.pvalue)
+  assert wilcoxon["pvalue"] is None and "equal at every step" in wilcoxon["note"]
+  assert pair["ttest_rel"]["pvalue"] is None and pair["wilcoxon"]["pvalue"] is None
