@@ -6,10 +6,14 @@ r"""Compare runs: statistics, the paper's Table 1 and figures from saved metrics
 
 Takes run directories and program directories (which stand for their algorithms' run
 directories), of one or several tasks, and writes into --out: comparison.json (per task
-and algorithm the final returns, mean, std and IQM; per pair of algorithms Welch's test,
-the Wilcoxon test on the spread, paired tests and the probability of improvement, each
-with the samples it used), table.md (Table 1's layout), curves.json (per-seed evaluation
-curves) and PNG figures (returns.png, gradients_mean_<task>.png, gradients_norm_<task>.png,
+and algorithm the final returns, mean, std and IQM, and the same over the last 10% of
+training; per algorithm against the reference Welch's test on both, the spread tests on one
+value per seed (Brown-Forsythe, a permutation test) beside the paper's Wilcoxon test paired
+by step, Welch's test at every evaluation step corrected for their number, paired tests,
+the probability of improvement and each claim's verdict, each with the samples it used),
+table.md (Table 1's layout, then both final-performance definitions, the claims and the
+step-by-step comparison), curves.json (per-seed evaluation curves) and PNG figures
+(returns.png, curve_tests_<task>.png, gradients_mean_<task>.png, gradients_norm_<task>.png,
 sigma_<task>.png).
 """
 
@@ -22,6 +26,7 @@ import sys
 from snac_jax import plots, results, stats
 
 EXIT_ERROR = 2
+TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 10% of training
 
 
 def parse(argv):
@@ -95,23 +100,105 @@ def selection_text(window: int, samples: str) -> dict:
     if window == 1
     else f"the mean of each seed's last {window} evaluations"
   )
+  tail = (
+    f"the mean of each seed's evaluations in the last {TAIL_FRACTION:.0%} of training, at "
+    f"steps t with {1 - TAIL_FRACTION:g} T < t <= T for T the run's last evaluation step, "
+    f"one value per seed"
+  )
   return {
     "selection": samples,
     "final_window": window,
     "final": f"final performance (returns, mean, std ddof 0, IQM): {final}",
+    "tail": f"tail (returns, mean, std ddof 0): {tail}",
+    "tail_fraction": TAIL_FRACTION,
     "welch": f"Welch's t-test, two-sided, unpaired, on final performance ({final}); "
     f"statistic > 0 when the first algorithm of the pair has the higher mean",
+    "welch_tail": f"Welch's t-test, two-sided, unpaired, on {tail}",
+    "spread": f"Brown-Forsythe test (the primary one) and a permutation test of the variance "
+    f"ratio, two-sided, unpaired, on {per_seed} (final) and on {tail} (tail); "
+    f"less_spread names the algorithm of the smaller variance",
     "wilcoxon": "Wilcoxon signed-rank test, two-sided, on the standard deviation (ddof 0) "
     "across seeds of each algorithm at each evaluation step both have, "
-    "paired by step; statistic min(W+, W-), unsigned (mean_std says which "
-    "spreads more)",
+    "paired by step (the paper's test; successive evaluations of a seed are "
+    "correlated, so its p-value is too small); statistic min(W+, W-), unsigned "
+    "(mean_std says which spreads more)",
+    "curves": "Welch's t-test, two-sided, at each evaluation step both have, on the seeds' "
+    "returns there; p-values adjusted for the number of steps by Holm and by "
+    "Benjamini-Hochberg",
     "paired": f"paired t-test and Wilcoxon signed-rank test, two-sided, on {per_seed} "
     f"(one value per seed whatever --samples), paired by seed number",
     "probability_of_improvement": f"P(first > second) over final performance ({final}), "
     f"Mann-Whitney U / (n m)",
     "bootstrap": "95% percentile confidence intervals from scipy.stats.bootstrap "
     "resampling seeds (all of a seed's values together), fixed rng seed",
+    "verdicts": "confirmed: p < 0.05 in the claim's direction; not confirmed: p >= 0.05 or "
+    "no p-value; opposite: p < 0.05 the other way",
   }
+
+
+def tail_tests(a: results.RunData, b: results.RunData) -> dict:
+  """Welch's test and the spread tests on the last 10% of training, or why not."""
+  k = stats.tail_window(a, TAIL_FRACTION)
+  if k != stats.tail_window(b, TAIL_FRACTION):
+    note = (
+      f"not run: {a.algo} and {b.algo} have different numbers of evaluations in their last "
+      f"{TAIL_FRACTION:.0%} of training"
+    )
+    return {"welch": {"skipped": note}, "spread": {"skipped": note}}
+  return {"welch": stats.welch(a, b, k), "spread": stats.seed_spread(a, b, k)}
+
+
+def claims(pair: dict) -> list[dict]:
+  """The paper's two claims for a pair, first against second, under every test made.
+
+  Each row: claim, test, samples, statistic, pvalue, signed (the value whose sign gives the
+  direction found), verdict and note. Higher final return: Welch's t. Smaller spread across
+  seeds: Brown-Forsythe (signed by the difference of mean absolute deviations from the
+  median) and the permutation test (by the log variance ratio) on one value per seed, then
+  the paper's Wilcoxon test paired by step (by the difference of mean spreads).
+  """
+  first, second = pair["first"], pair["second"]
+  higher = f"{first}'s final return is higher than {second}'s"
+  less = f"{first} spreads less across seeds than {second}"
+  tests = []  # (claim, test name, result, signed value, expected sign, samples, note)
+  for key in ("welch", "welch_tail"):
+    t = pair[key]
+    note = t.get("note") or t.get("skipped")
+    samples = t["samples"]["description"] if "samples" in t else None
+    tests.append((higher, "Welch's t-test", t, t.get("statistic"), +1, samples, note))
+  for spread in pair["spread"].values():
+    note = spread.get("note") or spread.get("skipped")
+    samples = spread["samples"]["description"] if "samples" in spread else None
+    bf, perm = spread.get("brown_forsythe", {}), spread.get("permutation", {})
+    tests.append((less, "Brown-Forsythe (primary)", bf, bf.get("difference"), -1, samples, note))
+    tests.append(
+      (less, "permutation, variance ratio", perm, perm.get("statistic"), -1, samples, note)
+    )
+  w = pair["wilcoxon"]
+  tests.append(
+    (
+      less,
+      "the paper's Wilcoxon, paired by step (anti-conservative)",
+      w,
+      w["mean_std"][0] - w["mean_std"][1],
+      -1,
+      w["samples"]["description"],
+      w["note"],
+    )
+  )
+  return [
+    {
+      "claim": claim,
+      "test": test,
+      "samples": samples,
+      "statistic": result.get("statistic"),
+      "pvalue": result.get("pvalue"),
+      "signed": signed,
+      "verdict": stats.verdict(result.get("pvalue"), signed, sign),
+      "note": note,
+    }
+    for claim, test, result, signed, sign, samples, note in tests
+  ]
 
 
 def paired_or_note(a: results.RunData, b: results.RunData, window: int) -> dict:
@@ -140,20 +227,26 @@ def compare(
         "dropped_seeds": list(r.dropped),
         **stats.final_performance(r, window, samples),
         "iqm": stats.iqm(r, window, samples),
+        "tail": stats.final_performance(r, stats.tail_window(r, TAIL_FRACTION)),
       }
       for r in task_runs
     }
     pairs = {}
     for r in task_runs:
       if r is not base:
-        pairs[f"{r.algo} vs {base.algo}"] = {
+        tail = tail_tests(r, base)
+        pair = {
           "first": r.algo,
           "second": base.algo,
           "welch": stats.welch(r, base, window, samples),
+          "welch_tail": tail["welch"],
+          "spread": {"final": stats.seed_spread(r, base, window), "tail": tail["spread"]},
           "wilcoxon": stats.wilcoxon_spread(r, base),
+          "curves": stats.curve_tests(r, base),
           "paired": paired_or_note(r, base, window),
           "probability_of_improvement": stats.probability_of_improvement(r, base, window, samples),
         }
+        pairs[f"{r.algo} vs {base.algo}"] = pair | {"claims": claims(pair)}
     out["tasks"][task] = {"reference": base.algo, "algorithms": algorithms, "comparisons": pairs}
   return out
 
@@ -171,11 +264,16 @@ def curves(runs: list[results.RunData]) -> dict:
   return out
 
 
-def figures(runs: list[results.RunData]) -> dict:
-  """File name -> figure: the learning curves and, per task, the layer figures it has data
-  for."""
+def figures(runs: list[results.RunData], comparison: dict) -> dict:
+  """File name -> figure: the learning curves and, per task, the step-by-step comparison and
+  the layer figures it has data for."""
   out = {"returns.png": plots.learning_curves(runs)}
   for task, task_runs in by_task(runs).items():
+    pairs = comparison["tasks"][task]["comparisons"]
+    if pairs:
+      out[f"curve_tests_{task}.png"] = plots.curve_tests(
+        task, {name: c["curves"] for name, c in pairs.items()}
+      )
     for stat in ("mean", "norm"):
       if plots.layer_metrics(task_runs, "grad", stat):
         out[f"gradients_{stat}_{task}.png"] = plots.gradient_dynamics(task_runs, stat)
@@ -234,7 +332,106 @@ def table(comparison: dict) -> str:
         f"Wilcoxon on {c['wilcoxon']['samples']['description']}; "
         f"{paired_text(c['paired'])}."
       ]
-  return "\n".join(lines) + "\n"
+  return "\n".join(lines + final_table(comparison) + claims_table(comparison)) + "\n"
+
+
+def _rows(header: list[str], rows: list[list[str]]) -> list[str]:
+  """A markdown table."""
+  return ["| " + " | ".join(r) + " |" for r in [header, ["---"] * len(header), *rows]]
+
+
+def _steps(steps: list[int]) -> str:
+  """'3 (200000-400000)': how many steps, and the first and last."""
+  return f"{len(steps)}" + (f" ({steps[0]}-{steps[-1]})" if steps else "")
+
+
+def final_table(comparison: dict) -> list[str]:
+  """table.md's final performance both ways, each algorithm, with its evaluation steps."""
+  s = comparison["samples"]
+  rows = []
+  for task, t in comparison["tasks"].items():
+    for algo, a in t["algorithms"].items():
+      rows.append(
+        [
+          task,
+          algo,
+          f"{a['mean']:.1f} ± {a['std']:.1f}",
+          _span_text(a["samples"]["steps"]),
+          f"{a['tail']['mean']:.1f} ± {a['tail']['std']:.1f}",
+          _span_text(a["tail"]["samples"]["steps"]),
+        ]
+      )
+  header = ["task", "algorithm", "final", "steps", "last 10% of training", "steps"]
+  return [
+    "",
+    "## Final performance, two definitions",
+    "",
+    *_rows(header, rows),
+    "",
+    f"final: {s['final']}. last 10%: {s['tail']}.",
+  ]
+
+
+def _span_text(steps: list[int]) -> str:
+  """'1000000' or '910000-1000000 (10)'."""
+  return str(steps[0]) if len(steps) == 1 else f"{steps[0]}-{steps[-1]} ({len(steps)})"
+
+
+def claims_table(comparison: dict) -> list[str]:
+  """table.md's claims with their verdicts, then the curves compared step by step."""
+  rows, curve_rows = [], []
+  for task, t in comparison["tasks"].items():
+    for pair, c in t["comparisons"].items():
+      for r in c["claims"]:
+        rows.append(
+          [
+            task,
+            r["claim"],
+            r["test"],
+            r["samples"] or "–",
+            _num(r["statistic"]),
+            _num(r["pvalue"], p=True),
+            f"**{r['verdict']}**" + (f" ({r['note']})" if r["note"] else ""),
+          ]
+        )
+      k = c["curves"]
+      diff = dict(zip(k["steps"], k["difference"]))
+      cells = []
+      for method in ("holm", "bh"):
+        found = k["significant"][method]
+        cells += [
+          _steps([t for t in found if diff[t] > 0]),
+          _steps([t for t in found if diff[t] < 0]),
+        ]
+      curve_rows.append([task, pair, f"{k['m']} of {len(k['steps'])}", *cells])
+  header = ["task", "claim", "test", "samples", "statistic", "p-value", "verdict"]
+  curve_header = [
+    "task",
+    "pair",
+    "steps tested",
+    "first higher (Holm)",
+    "first lower (Holm)",
+    "first higher (BH)",
+    "first lower (BH)",
+  ]
+  s = comparison["samples"]
+  return [
+    "",
+    "## Claims",
+    "",
+    *_rows(header, rows),
+    "",
+    f"Verdicts: {s['verdicts']}. Brown-Forsythe's statistic is its F (unsigned; the "
+    f"direction is the difference of mean absolute deviations from the median), the "
+    f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-).",
+    "",
+    "## Learning curves compared at each evaluation step",
+    "",
+    *_rows(curve_header, curve_rows),
+    "",
+    f"{s['curves']}; the steps where the adjusted p < 0.05, by the sign of the difference "
+    f"of means (count, first-last step).",
+  ]
 
 
 def paired_text(paired: dict) -> str:
@@ -272,7 +469,7 @@ def main(argv=None) -> int:
       raise ValueError(f"--out {out} is a file, not a directory")
     runs = results.load_runs(args.runs)
     comparison = compare(runs, args.final_window, args.samples, args.reference)
-    figs = figures(runs)
+    figs = figures(runs, comparison)
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR

@@ -1,4 +1,5 @@
-"""Figures from saved metrics only (matplotlib, Agg): learning curves, gradients, σ.
+"""Figures from saved metrics only (matplotlib, Agg): learning curves, gradients, σ, and the
+step-by-step comparison of learning curves.
 
 Each function takes loaded runs (`snac_jax.results.RunData`) and returns a
 `matplotlib.figure.Figure` drawn by the Agg canvas, not registered with pyplot (so
@@ -124,8 +125,9 @@ def _mean_std_band(ax, steps: np.ndarray, values: np.ndarray, colour: str, label
   ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.25, lw=0)
 
 
-def _finish(fig: Figure, axes: list, suptitle: str) -> Figure:
-  """Axis labels, one legend for the figure, and the title."""
+def _finish(fig: Figure, axes: list, suptitle: str, ncols: int | None = None) -> Figure:
+  """Axis labels, one legend for the figure (in `ncols` columns, default one row), and the
+  title."""
   for ax in axes:
     ax.set_xlabel("environment steps", fontsize=8)
     ax.tick_params(labelsize=7)
@@ -137,7 +139,7 @@ def _finish(fig: Figure, axes: list, suptitle: str) -> Figure:
       if l not in labels:
         handles.append(h)
         labels.append(l)
-  fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=8)
+  fig.legend(handles, labels, loc="outside lower center", ncols=ncols or len(labels), fontsize=8)
   fig.suptitle(suptitle, fontsize=10)
   return fig
 
@@ -233,6 +235,55 @@ def sigma_curves(runs: Sequence[RunData]) -> Figure:
   if not names:
     raise ValueError(f"no run of {task} has a spectrally normalised layer")
   return _layer_figure(runs, names, f"{task}: σ of each normalised layer, mean ± std over seeds")
+
+
+def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
+  """The learning curves compared step by step (`snac_jax.stats.curve_tests`).
+
+  Args:
+    task: the task, for the title.
+    tests: pair name ("snac vs sac") -> `stats.curve_tests` of that pair.
+
+  Returns:
+    A figure with two axes per pair, one column each: the difference of mean returns
+    (first minus second) at each common evaluation step, with the steps significant after
+    Holm's correction (filled) and Benjamini-Hochberg's (open) marked; and the p-values on
+    a log axis, raw and both adjusted, with the significance level.
+
+  Raises:
+    ValueError: for no pairs.
+  """
+  if not tests:
+    raise ValueError(f"{task} has no pair of runs to compare step by step")
+  fig = _figure(2, len(tests), _CURVE_SIZE)
+  grid = fig.add_gridspec(2, len(tests))
+  axes = []
+  for j, (pair, t) in enumerate(tests.items()):
+    steps, diff = np.array(t["steps"]), np.array(t["difference"])
+    ax = fig.add_subplot(grid[0, j])
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.plot(steps, diff, color="C0", lw=1.2, label="difference of means")
+    for method, style in (("bh", {"mfc": "none", "ms": 7}), ("holm", {"ms": 4})):
+      marked = np.isin(steps, t["significant"][method])
+      label = f"p < {t['alpha']} after {'Holm' if method == 'holm' else 'Benjamini-Hochberg'}"
+      ax.plot(steps[marked], diff[marked], "o", color="C3", ls="none", label=label, **style)
+    ax.set_title(f"{pair}: difference of means", fontsize=9)
+    ax.set_ylabel("evaluation return", fontsize=8)
+    ax_p = fig.add_subplot(grid[1, j])
+    for key, colour, label in (
+      ("pvalue", "C0", "Welch p"),
+      ("holm", "C3", "Holm-adjusted p"),
+      ("bh", "C2", "Benjamini-Hochberg-adjusted p"),
+    ):
+      p = np.array([np.nan if v is None else v for v in t[key]], dtype=float)
+      ax_p.plot(steps, p, color=colour, lw=1.0, label=label)
+    ax_p.axhline(t["alpha"], color="0.3", ls="--", lw=0.8, label=f"alpha {t['alpha']}")
+    if t["m"]:  # a log axis of no positive value would warn
+      ax_p.set_yscale("log")
+    ax_p.set_title(f"{pair}: p-values ({t['m']} steps tested)", fontsize=9)
+    ax_p.set_ylabel("p-value", fontsize=8)
+    axes += [ax, ax_p]
+  return _finish(fig, axes, f"{task}: Welch's test at each evaluation step, across seeds", 2)
 
 
 def save(fig: Figure, path) -> pathlib.Path:

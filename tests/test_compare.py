@@ -6,6 +6,7 @@ import math
 import pathlib
 import shutil
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -15,12 +16,14 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import compare  # noqa: E402
 import run  # noqa: E402
+from test_stats import write_run  # noqa: E402
 
 from snac_jax import plots, results  # noqa: E402
 
 TASK = "inverted_pendulum"
 FIGURES = [
   "returns.png",
+  f"curve_tests_{TASK}.png",
   f"gradients_mean_{TASK}.png",
   f"gradients_norm_{TASK}.png",
   f"sigma_{TASK}.png",
@@ -307,3 +310,135 @@ def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   assert "--reference td3: inverted_pendulum has no td3 run" in err
   err = run_compare_expecting_error(capsys, out, program, "--final-window", "3")
   assert "window 3 needs 1 to 2 evaluations" in err
+
+
+# Synthetic runs with known answers: 6 seeds, 50 evaluations 1000 steps apart, so the last
+# 10% of training is steps 46000-50000 (5 evaluations). snac is tight and higher from step
+# 30000; sac spreads widely, and one of its seeds collapses at the last evaluation.
+STEPS = np.arange(1, 51) * 1000
+
+
+def synthetic_returns():
+  rng = np.random.default_rng(5)
+  sac = rng.normal(1000.0, 300.0, size=(6, 50))
+  snac = rng.normal(1000.0, 30.0, size=(6, 50)) + np.where(STEPS >= 30000, 2000.0, 0.0)
+  sac[2, -1] = 50.0
+  return {"snac": snac, "sac": sac}
+
+
+def write_synthetic(root: pathlib.Path, returns: dict) -> list[pathlib.Path]:
+  """One run directory per algorithm of `returns` (seed x step), evaluations only."""
+  paths = []
+  for algo, r in returns.items():
+    lines = [
+      {"step": int(t), "seed": s, "eval/return": float(r[s, j])}
+      for j, t in enumerate(STEPS)
+      for s in range(r.shape[0])
+    ]
+    write_run(root / algo, lines, algo=algo, env="hopper")
+    paths.append(root / algo)
+  return paths
+
+
+def holm_reference(p):
+  """Holm's adjusted p-values by the definition, one at a time."""
+  order = sorted(range(len(p)), key=lambda i: p[i])
+  out, running = [0.0] * len(p), 0.0
+  for rank, i in enumerate(order):
+    running = max(running, min(1.0, (len(p) - rank) * p[i]))
+    out[i] = running
+  return out
+
+
+def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
+  returns = synthetic_returns()
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, write_synthetic(tmp_path, returns)), "--out", str(out)]) == 0
+  c = json.loads((out / "comparison.json").read_text())
+  t = c["tasks"]["hopper"]
+  last = {a: r[:, -1] for a, r in returns.items()}
+  tail = {a: r[:, -5:].mean(axis=1) for a, r in returns.items()}
+  for algo in returns:
+    a = t["algorithms"][algo]
+    assert a["returns"] == pytest.approx(last[algo]) and a["samples"]["steps"] == [50000]
+    assert a["tail"]["returns"] == pytest.approx(tail[algo])
+    assert a["tail"]["samples"]["steps"] == [46000, 47000, 48000, 49000, 50000]
+    assert a["tail"]["std"] == pytest.approx(np.std(tail[algo]))
+  pair = t["comparisons"]["snac vs sac"]
+  for key, x in (("welch", last), ("welch_tail", tail)):
+    expected = sps.ttest_ind(x["snac"], x["sac"], equal_var=False)
+    assert (pair[key]["statistic"], pair[key]["pvalue"]) == pytest.approx(
+      (expected.statistic, expected.pvalue)
+    )
+  for key, x in (("final", last), ("tail", tail)):
+    spread = pair["spread"][key]
+    bf = sps.levene(x["snac"], x["sac"], center="median")
+    assert spread["brown_forsythe"]["pvalue"] == pytest.approx(bf.pvalue)
+    perm = sps.permutation_test(
+      [v - np.median(v) for v in (x["snac"], x["sac"])],
+      lambda u, v, axis: np.log(np.var(u, axis=axis, ddof=1) / np.var(v, axis=axis, ddof=1)),
+      permutation_type="independent",
+      n_resamples=9999,
+      rng=np.random.default_rng(0),
+    )
+    assert spread["permutation"]["pvalue"] == pytest.approx(perm.pvalue)
+    assert spread["less_spread"] == "snac"
+
+  curves = pair["curves"]
+  p = sps.ttest_ind(returns["snac"], returns["sac"], axis=0, equal_var=False).pvalue
+  assert curves["steps"] == STEPS.tolist() and curves["pvalue"] == pytest.approx(p)
+  assert curves["holm"] == pytest.approx(holm_reference(p))
+  assert curves["bh"] == pytest.approx(sps.false_discovery_control(p, method="bh"))
+  assert curves["difference"] == pytest.approx(returns["snac"].mean(0) - returns["sac"].mean(0))
+  holm_steps = [int(s) for s, q in zip(STEPS, holm_reference(p)) if q < 0.05]
+  assert curves["significant"]["holm"] == holm_steps and min(holm_steps) >= 30000
+
+  verdicts = {
+    (r["claim"].split()[1], r["test"], r["samples"]): r["verdict"] for r in pair["claims"]
+  }
+  assert len(pair["claims"]) == 7
+  assert all(v == "confirmed" for (kind, test, _), v in verdicts.items() if kind == "final")
+  bf_rows = [r for r in pair["claims"] if r["test"].startswith("Brown-Forsythe")]
+  assert [r["verdict"] for r in bf_rows] == ["confirmed", "confirmed"]
+  assert [r["pvalue"] for r in bf_rows] == pytest.approx(
+    [sps.levene(x["snac"], x["sac"], center="median").pvalue for x in (last, tail)]
+  )
+
+  assert c["figures"]["curve_tests_hopper.png"] == [
+    "snac vs sac: difference of means",
+    "snac vs sac: p-values (50 steps tested)",
+  ]
+  assert (out / "curve_tests_hopper.png").read_bytes().startswith(b"\x89PNG")
+  table = (out / "table.md").read_text()
+  assert "## Final performance, two definitions" in table and "46000-50000 (5)" in table
+  assert "| hopper | snac's final return is higher than sac's | Welch's t-test |" in table
+  assert f"| hopper | snac vs sac | 50 of 50 | {len(holm_steps)} ({holm_steps[0]}-" in table
+
+
+def test_reversed_reference_reads_opposite(tmp_path):
+  out = tmp_path / "cmp"
+  paths = write_synthetic(tmp_path, synthetic_returns())
+  assert compare.main([*map(str, paths), "--out", str(out), "--reference", "snac"]) == 0
+  pair = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]["comparisons"]
+  claims = pair["sac vs snac"]["claims"]
+  assert claims[0]["claim"] == "sac's final return is higher than snac's"
+  assert [r["verdict"] for r in claims if r["test"] == "Welch's t-test"] == ["opposite"] * 2
+  assert "**opposite**" in (out / "table.md").read_text()
+
+
+def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):
+  # Every seed of both runs returns the task's cap at every evaluation: variance 0.
+  returns = {a: np.full((3, 50), 1000.0) for a in ("snac", "sac")}
+  out = tmp_path / "cmp"
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")
+    assert compare.main([*map(str, write_synthetic(tmp_path, returns)), "--out", str(out)]) == 0
+  pair = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]["comparisons"]
+  pair = pair["snac vs sac"]
+  assert pair["welch"]["pvalue"] is None and "variance 0" in pair["welch"]["note"]
+  assert pair["curves"]["m"] == 0 and len(pair["curves"]["untested"]) == 50
+  assert pair["spread"]["tail"]["brown_forsythe"]["pvalue"] is None
+  assert pair["wilcoxon"]["pvalue"] is None
+  assert {r["verdict"] for r in pair["claims"]} == {"not confirmed"}
+  assert all(r["pvalue"] is None and r["note"] for r in pair["claims"])
+  assert "| n/a | **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
