@@ -326,13 +326,15 @@ def synthetic_returns():
   return {"snac": snac, "sac": sac}
 
 
-def write_synthetic(root: pathlib.Path, returns: dict) -> list[pathlib.Path]:
-  """One run directory per algorithm of `returns` (seed x step), evaluations only."""
+def write_synthetic(root: pathlib.Path, returns: dict, every: int = 1) -> list[pathlib.Path]:
+  """One run directory per algorithm of `returns` (seed x step), evaluations only; the last
+  algorithm keeps every `every`-th evaluation."""
   paths = []
   for algo, r in returns.items():
+    keep = slice(every - 1, None, every) if algo == list(returns)[-1] else slice(None)
     lines = [
       {"step": int(t), "seed": s, "eval/return": float(r[s, j])}
-      for j, t in enumerate(STEPS)
+      for j, t in list(enumerate(STEPS))[keep]
       for s in range(r.shape[0])
     ]
     write_run(root / algo, lines, algo=algo, env="hopper")
@@ -442,3 +444,19 @@ def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):
   assert {r["verdict"] for r in pair["claims"]} == {"not confirmed"}
   assert all(r["pvalue"] is None and r["note"] for r in pair["claims"])
   assert "| n/a | **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
+
+
+def test_different_tails_leave_the_tail_tests_out(tmp_path):
+  # sac evaluated every 2000 steps: its last 10% holds 3 evaluations, snac's 5.
+  out = tmp_path / "cmp"
+  paths = write_synthetic(tmp_path, synthetic_returns(), every=2)
+  assert compare.main([*map(str, paths), "--out", str(out)]) == 0
+  c = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]
+  assert c["algorithms"]["sac"]["tail"]["samples"]["steps"] == [46000, 48000, 50000]
+  pair = c["comparisons"]["snac vs sac"]
+  assert "different numbers of evaluations" in pair["welch_tail"]["skipped"]
+  assert pair["spread"]["tail"] == {"skipped": pair["welch_tail"]["skipped"]}
+  assert pair["curves"]["steps"] == list(range(2000, 50001, 2000))
+  tail_rows = [r for r in pair["claims"] if r["note"] == pair["welch_tail"]["skipped"]]
+  assert len(tail_rows) == 3 and {r["verdict"] for r in tail_rows} == {"not confirmed"}
+  assert "| – | n/a | n/a | **not confirmed** (not run:" in (out / "table.md").read_text()
