@@ -3,6 +3,8 @@
 from snac_jax.agents import Agent, make_agent, param_count
 from snac_jax.agents.sac import AgentState
 from snac_jax.config import ENV_NAMES, AgentConfig, TrainConfig
+from snac_jax.policy import Policy
+from snac_jax.policy import load as load_policy
 from snac_jax.presets import PRESETS, preset
 from snac_jax.types import Metrics, Transition
 
@@ -13,10 +15,12 @@ __all__ = [
   "ENV_NAMES",
   "Metrics",
   "PRESETS",
+  "Policy",
   "TrainConfig",
   "Transition",
   "make_agent",
   "make_env",
+  "load_policy",
   "make_train",
   "param_count",
   "preset",

@@ -182,6 +182,15 @@ class RunLogger:
       )
       self.warned_remaining = remaining
 
+  def policies(self, step: int, policies: list) -> None:
+    """Writes each seed's `snac_jax.policy.Policy` at `step` to `policy/seed<N>.msgpack`
+    (atomically: a reader sees the previous file or this one)."""
+    from snac_jax import policy
+
+    for seed, p in zip(self.seeds, policies):
+      p = p.replace(info=tuple(sorted(dict(p.info, name=self.name).items())))
+      policy.save(p, self.dir / "policy" / f"seed{seed}.msgpack")
+
   def close(self) -> None:
     if self.metrics_file is None:
       return

@@ -10,16 +10,26 @@ import signal
 import threading
 import time
 from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 
+from snac_jax import policy
 from snac_jax.config import AgentConfig, TrainConfig, schedule, validate_train
 from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
 from snac_jax.trainer import Layout, compile_programs, own_metrics, seed_keys
 from snac_jax.types import Metrics
+
+
+class _ActorOnly(NamedTuple):
+  """What `policy.from_agent_state` reads of an agent state."""
+
+  actor: Any
+  hyper: Any
+  steps: Any
 
 
 class NonFiniteError(RuntimeError):
@@ -186,10 +196,42 @@ class Run:
     return self.host.wall_s + time.perf_counter() - self.start_time
 
   def save(self) -> None:
-    """Checkpoints the current step (once: an interrupt right after a save adds none)."""
+    """Checkpoints the current step (once: an interrupt right after a save adds none) and
+    hands each logger that takes them (`policies(step, policies)`) its seeds' policies."""
     if self.checkpointer is not None and self.checkpointer.latest_step() != self.host.step:
       host = dataclasses.replace(self.host, wall_s=self.elapsed)
       self.checkpointer.save(self.host.step, (self.state, self.last), dataclasses.asdict(host))
+    takers = [g for g, lg in enumerate(self.loggers) if hasattr(lg, "policies")]
+    if takers:
+      everyone = self.policies()
+      for g in takers:
+        self.loggers[g].policies(self.host.step, everyone[g])
+
+  def policies(self) -> list[list[policy.Policy]]:
+    """Per agent config, per seed: the policy of that run now (dropped seeds included)."""
+    agents = [(a.actor, a.hyper, a.steps) for a in self.state.agents]
+    agents = multihost_utils.process_allgather(agents, tiled=True)  # every process's runs
+    out = []
+    for g, config in enumerate(self.agent_configs):
+      k = next(k for k, group in enumerate(self.places.groups) if g in group)
+      params = agents[k][0].params
+      obs_size = params["layer0"]["kernel"].shape[-2]
+      action_size = params["mean"]["kernel"].shape[-1]
+      seeds = []
+      for s, i in enumerate(self.places.runs[g]):
+        row = self.places.group_runs[k].index(i)
+        actor, hyper, steps = jax.tree.map(lambda x, row=row: jnp.asarray(x[row]), agents[k])
+        state = _ActorOnly(actor, hyper, steps)
+        info = dict(
+          env=self.config.env,
+          episode_length=self.config.episode_length,
+          fast_solver=self.config.fast_solver,
+          seed=self.config.seed + s,
+          step=self.host.step,
+        )
+        seeds.append(policy.from_agent_state(state, config, obs_size, action_size, **info))
+      out.append(seeds)
+    return out
 
   def advance(self, until: int | None = None) -> None:
     """Trains to step `until` (default: the configured steps), chunk by chunk.

@@ -298,6 +298,12 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
   return Train(init=init, chunk=chunk, evaluate=evaluate, metrics_like=metrics_like, layout=places)
 
 
+def evaluation_key(seed_key: jax.Array, step) -> jax.Array:
+  """The key a run of seed key `seed_key` evaluates with at `step` (its resets): what
+  `init` keeps as `eval_key` (the fourth of the seed key's split), folded with the step."""
+  return jax.random.fold_in(jax.random.split(seed_key, 4)[3], step)
+
+
 def seed_keys(config: TrainConfig) -> jax.Array:
   """Key of each seed: seed i of a run is seed `config.seed + i` of any other run."""
   return jnp.stack([jax.random.PRNGKey(config.seed + i) for i in range(config.seeds)])

@@ -94,6 +94,25 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
   # Side by side in one program: the two algorithms' metrics differ, their seeds' keys not.
   last = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
   assert last[0]["loss/critic"] != last[1]["loss/critic"]
+  # Each seed's policy file, reloaded in a fresh process, plays the trainer's last
+  # evaluation again: the same returns to float rounding.
+  script = (
+    "import json, sys, snac_jax as sj\n"
+    "from snac_jax import policy\n"
+    "returns = [policy.evaluate(sj.load_policy(p), 2)['eval/return'] for p in sys.argv[1:]]\n"
+    "print(json.dumps(returns))"
+  )
+  for d in dirs:
+    files = sorted((d / "policy").iterdir())
+    assert [f.name for f in files] == ["seed0.msgpack", "seed1.msgpack"]
+    assert all(f.stat().st_size < 100_000 for f in files)
+    done = subprocess.run(
+      [sys.executable, "-c", script, *map(str, files)], capture_output=True, text=True, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stderr
+    replayed = json.loads(done.stdout.splitlines()[-1])
+    summary = json.loads((d / "summary.json").read_text())
+    np.testing.assert_allclose(replayed, summary["final_return"], rtol=1e-5, atol=1e-4)
 
   code = run.main(["--resume", str(program), "--no-progress"])  # finished: nothing to do
   assert code == 0

@@ -1,0 +1,162 @@
+"""A trained actor on its own: one small file per seed, loaded for acting in any JAX code.
+
+A policy file (flax msgpack, tens to hundreds of kB) holds the actor's parameters and
+power-iteration vectors, which layers it normalises and the Lipschitz constant c they
+acted with at that step, and what rebuilds the network: the agent config, observation and
+action sizes, and where it came from (task, seed, step, preset name). The trainer writes
+`<run dir>/policy/seed<N>.msgpack` at every checkpoint and at the end (`snac_jax.run`).
+
+    >>> import jax, jax.numpy as jnp, snac_jax as sj
+    >>> agent = sj.make_agent(sj.preset("snac", width=16), obs_size=3, action_size=2)
+    >>> policy = from_agent_state(agent.init(jax.random.key(0)), sj.preset("snac", width=16), 3, 2)
+    >>> jax.jit(policy.act)(jnp.zeros(3)).shape
+    (2,)
+"""
+
+import json
+import os
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization, struct
+
+from snac_jax import networks
+from snac_jax.agents import common
+from snac_jax.config import AgentConfig
+from snac_jax.networks import NetState
+
+FORMAT, VERSION = "snac_jax.policy", 1
+
+
+@struct.dataclass
+class Policy:
+  """The actor of one trained run; `act` is pure and jit-able, vmap it over observations."""
+
+  actor: NetState
+  lipschitz: jax.Array  # c of the normalised layers at the step it was taken
+  config: AgentConfig = struct.field(pytree_node=False)
+  obs_size: int = struct.field(pytree_node=False)
+  action_size: int = struct.field(pytree_node=False)
+  info: tuple = struct.field(pytree_node=False, default=())  # (key, value) pairs: task, seed...
+
+  @property
+  def module(self):
+    """The actor network, with power-iteration state where this actor keeps one."""
+    positions = frozenset(
+      self.config.hidden_layers + 1 if name in ("mean", "log_std") else int(name[len("layer") :])
+      for name in self.actor.spectral
+    )
+    trunk = dict(
+      hidden_layers=self.config.hidden_layers,
+      width=self.config.width,
+      sn_positions=positions,
+      power_steps=self.config.sn_power_steps,
+    )
+    if self.config.algo == "sac":
+      return networks.Actor(
+        action_size=self.action_size,
+        log_std_min=self.config.log_std_min,
+        log_std_max=self.config.log_std_max,
+        **trunk,
+      )
+    return networks.DeterministicActor(action_size=self.action_size, **trunk)
+
+  def act(self, obs: jax.Array, key: jax.Array | None = None, deterministic: bool = True):
+    """The action for `obs` (one observation or a batch): the mean action with
+    `deterministic` (as the trainer evaluates), else SAC's sample or TD3/DDPG's action
+    with its Gaussian exploration noise, drawn from `key`."""
+    out, _ = networks.apply(
+      self.module, self.actor, obs, update_stats=False, lipschitz=self.lipschitz
+    )
+    if self.config.algo == "sac":
+      mean, log_std = out
+      if deterministic:
+        return jnp.tanh(mean)
+      return networks.sample_tanh_gaussian(mean, log_std, key)[0]
+    if deterministic:
+      return out
+    noise = self.config.exploration_noise * jax.random.normal(key, out.shape, out.dtype)
+    return jnp.clip(out + noise, -1.0, 1.0)
+
+
+def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int, **info):
+  """The policy of one run's agent state (SAC's or TD3's, not vmapped); `info` (task,
+  seed, step, name, ...) is kept in the file."""
+  c = common.lipschitz(state.hyper, state.steps)
+  return Policy(state.actor, c, config, obs_size, action_size, tuple(sorted(info.items())))
+
+
+def evaluate(policy: Policy, episodes: int = 10, key: jax.Array | None = None) -> dict:
+  """`episodes` episodes of the deterministic policy on its task (as its info names it),
+  as the trainer evaluates: by default from the resets of the trainer's evaluation of
+  this seed at this step, else from `key`. Returns the return's mean and std over the
+  episodes and the mean length (floats)."""
+  from snac_jax import envs, trainer
+  from snac_jax.evaluation import make_evaluate
+
+  info = dict(policy.info)
+  env = envs.make_env(
+    info["env"], info["episode_length"], auto_reset=False, fast_solver=info["fast_solver"]
+  )
+  if key is None:
+    key = trainer.evaluation_key(jax.random.PRNGKey(info["seed"]), info["step"])
+  run = make_evaluate(env, lambda p, obs: jax.vmap(Policy.act)(p, obs), episodes)
+  stacked = jax.tree.map(lambda x: x[None], policy)
+  metrics = jax.jit(run)(stacked, key[None])
+  return {k: float(v[0]) for k, v in metrics.items()}
+
+
+def save(policy: Policy, path) -> pathlib.Path:
+  """Writes `policy` to `path` atomically (a temporary file, then a rename)."""
+  path = pathlib.Path(path)
+  record = {
+    "format": FORMAT,
+    "version": VERSION,
+    "config": json.dumps(policy.config.to_dict()),
+    "obs_size": policy.obs_size,
+    "action_size": policy.action_size,
+    "info": json.dumps(dict(policy.info)),
+    "lipschitz": np.asarray(policy.lipschitz),
+    "actor": serialization.to_state_dict(jax.device_get(policy.actor)),
+  }
+  path.parent.mkdir(parents=True, exist_ok=True)
+  tmp = path.with_name(path.name + ".tmp")
+  tmp.write_bytes(serialization.msgpack_serialize(record))
+  os.replace(tmp, path)
+  return path
+
+
+def load(path) -> Policy:
+  """The policy in `path`; a one-line ValueError naming the file if it is not one."""
+  path = pathlib.Path(path)
+  if not path.is_file():
+    raise ValueError(f"{path} does not exist")
+  damaged = ValueError(f"{path} is not a snac_jax policy file (damaged or truncated)")
+  try:
+    record = serialization.msgpack_restore(path.read_bytes())
+    if record.get("format") != FORMAT:
+      raise damaged
+  except Exception:
+    raise damaged from None
+  if record["version"] > VERSION:
+    raise ValueError(
+      f"{path} is a policy file of version {record['version']}; this snac_jax reads "
+      f"version {VERSION} and older"
+    )
+  try:
+    actor = record["actor"]
+    net = NetState(
+      params=actor["params"], spectral=actor.get("spectral") or {}, normalised=actor["normalised"]
+    )
+    return Policy(
+      jax.tree.map(jnp.asarray, net),
+      jnp.asarray(record["lipschitz"]),
+      AgentConfig.from_dict(json.loads(record["config"])),
+      int(record["obs_size"]),
+      int(record["action_size"]),
+      tuple(sorted(json.loads(record["info"]).items())),
+    )
+  except Exception:
+    raise damaged from None

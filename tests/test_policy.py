@@ -1,0 +1,57 @@
+"""snac_jax.policy: a run's actor on its own, saved, loaded and acting as the agent does."""
+
+import re
+
+import jax
+import pytest
+
+import snac_jax as sj
+from snac_jax import policy
+
+
+@pytest.mark.parametrize("name", ["snac", "sac", "sn_td3", "ddpg", "snac_2[-3,-2]"])
+def test_a_saved_policy_acts_as_its_agent(tmp_path, name):
+  # One agent of two configs, as the trainer groups them: the policy of the second member
+  # (which normalises no layer, or other layers) keeps the group's vectors.
+  config = sj.preset(name, width=16)
+  other = sj.preset(
+    "sac" if config.algo == "sac" else config.algo, width=16, hidden_layers=config.hidden_layers
+  )
+  agent = sj.make_agent([other, config], obs_size=3, action_size=2)
+  state = agent.init(jax.random.key(0), 1)
+  path = policy.save(
+    policy.from_agent_state(state, config, 3, 2, env="x", seed=4, step=7), tmp_path / "p.msgpack"
+  )
+  loaded = sj.load_policy(path)
+  assert loaded.config == config and (loaded.obs_size, loaded.action_size) == (3, 2)
+  assert dict(loaded.info) == {"env": "x", "seed": 4, "step": 7}
+  obs = jax.random.normal(jax.random.key(1), (5, 3))
+  key = jax.random.key(2)
+  for deterministic in (True, False):
+    want = jax.jit(lambda s, o, k, d=deterministic: agent.act(s, o, k, deterministic=d))
+    got = jax.jit(sj.Policy.act, static_argnums=3)
+    assert (want(state, obs, key) == got(loaded, obs, key, deterministic)).all()
+  assert not list(tmp_path.glob("*.tmp"))  # written atomically
+
+
+def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
+  agent = sj.make_agent(sj.preset("sac", width=8), obs_size=2, action_size=1)
+  good = policy.from_agent_state(agent.init(jax.random.key(0)), sj.preset("sac", width=8), 2, 1)
+  path = policy.save(good, tmp_path / "p.msgpack")
+  data = path.read_bytes()
+  (tmp_path / "cut.msgpack").write_bytes(data[: len(data) // 2])
+  (tmp_path / "other.msgpack").write_bytes(b"not a policy")
+  for name, message in [
+    ("cut.msgpack", "is not a snac_jax policy file (damaged or truncated)"),
+    ("other.msgpack", "is not a snac_jax policy file"),
+    ("none.msgpack", "does not exist"),
+  ]:
+    with pytest.raises(ValueError, match=re.escape(message)) as error:
+      sj.load_policy(tmp_path / name)
+    assert str(tmp_path / name) in str(error.value) and "\n" not in str(error.value)
+  from flax import serialization
+
+  record = serialization.msgpack_restore(data)
+  (tmp_path / "new.msgpack").write_bytes(serialization.msgpack_serialize(record | {"version": 99}))
+  with pytest.raises(ValueError, match="version 99; this snac_jax reads version 1"):
+    sj.load_policy(tmp_path / "new.msgpack")
