@@ -1,0 +1,84 @@
+"""experiments/render.py: a policy's episode drawn by MuJoCo (EGL, headless) into a video."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import imageio.v3 as iio
+import jax
+import numpy as np
+
+import snac_jax as sj
+from snac_jax import policy
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def _run_dir(tmp_path, episode_length=30):
+  """A run directory holding an (untrained) pendulum policy for seeds 0 and 1."""
+  run = tmp_path / "sac"
+  config = sj.preset("sac", width=16)
+  agent = sj.make_agent(config, obs_size=4, action_size=1)
+  for seed in (0, 1):
+    p = policy.from_agent_state(
+      agent.init(jax.random.key(seed)),
+      config,
+      4,
+      1,
+      env="inverted_pendulum",
+      episode_length=episode_length,
+      fast_solver=True,
+      seed=seed,
+      step=0,
+      name="sac",
+    )
+    policy.save(p, run / "policy" / f"seed{seed}.msgpack")
+  summary = {"seeds": [0, 1], "final_return": [3.0, 7.0]}
+  (run / "summary.json").write_text(json.dumps(summary))
+  return run
+
+
+def _render(*args, **env):
+  return subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "render.py"), *args, "--no-progress"],
+    capture_output=True,
+    text=True,
+    env=os.environ | env,
+  )
+
+
+def test_renders_an_episode_to_a_gif_headless(tmp_path):
+  run = _run_dir(tmp_path)
+  out = tmp_path / "best.gif"
+  done = _render(str(run), "--best", "--out", str(out), "--width", "96", "--height", "64")
+  assert done.returncode == 0, done.stderr
+  # --best is seed 1 (final return 7); the episode ends by its fall or the 30-step limit.
+  (line,) = done.stdout.splitlines()
+  assert "seed 1, step 0: return" in line
+  episode_return = float(line.rsplit("return ", 1)[1].replace(",", ""))
+  steps = round(episode_return)  # the pendulum's reward is 1 per step it stands
+  frames = iio.imread(out)
+  assert frames.shape == (steps + 1, 64, 96, 3)  # the reset and every step after it
+  assert 0 < steps <= 30
+  assert np.abs(frames[-1].astype(int) - frames[0]).mean() > 0.01  # the pole moved
+
+
+def test_errors_are_one_line(tmp_path):
+  run = _run_dir(tmp_path)
+  for args, env, message in [
+    ([str(tmp_path / "nothing")], {}, "does not exist"),
+    ([str(run), "--out", str(tmp_path / "a.avi")], {}, "must end in .gif or .mp4"),
+    ([str(run), "--seed", "5"], {}, "has policies of seeds [0, 1]"),
+    (
+      [str(run), "--out", str(tmp_path / "a.gif")],
+      {"MUJOCO_GL": "glfw", "DISPLAY": ""},
+      "cannot render here",
+    ),
+  ]:
+    done = _render(*args, **env)
+    assert done.returncode == 2, (args, done.stderr)
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith("error: ") and message in line, line
+  assert not (tmp_path / "a.gif").exists()
