@@ -54,6 +54,19 @@ from snac_jax.run import Run
 from snac_jax.trainer import make_train, seed_keys
 
 PARTS = ("update", "stages", "ours", "brax", "profile", "halfcheetah")
+# Speed levers measured before the agents adopt one (issue 24), applied before any agent
+# is built; the numbers stay equal to float rounding.
+LEVERS = {"flat-adam": "Adam over one flat vector per network (optax.flatten)"}
+
+
+def apply_lever(name: str) -> None:
+  """Builds every agent of this process with lever `name`."""
+  import optax
+
+  from snac_jax.agents import common
+
+  if name == "flat-adam":
+    common.adam = lambda lr: optax.flatten(optax.inject_hyperparams(optax.adam)(learning_rate=lr))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -818,8 +831,11 @@ def main(argv=None) -> dict:
     help="every row of the ours part gets 1e6-transition buffers (default: 5e5 above 10 runs)",
   )
   p.add_argument("--keep-trace", help="copy the profile part's trace (perfetto JSON) here")
+  p.add_argument("--lever", choices=LEVERS, help="measure with this speed lever applied")
   p.add_argument("--out", required=True, help="directory for the JSON files")
   args = p.parse_args(argv)
+  if args.lever:
+    apply_lever(args.lever)
   settings = QUICK if args.quick else Settings()
   if args.brax_envs:
     envs_ = tuple(int(x) for x in args.brax_envs.split(","))
@@ -858,6 +874,7 @@ def main(argv=None) -> dict:
     "date": datetime.date.today().isoformat(),
     "command": " ".join(sys.argv),
     "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    "lever": args.lever,
     "settings": dataclasses.asdict(settings),
   }
   for part in parts:
