@@ -22,6 +22,7 @@ import json
 import math
 import pathlib
 import sys
+import tempfile
 
 from snac_jax import plots, results, stats
 
@@ -460,13 +461,28 @@ def write_json(path: pathlib.Path, data: dict) -> None:
   path.write_text(json.dumps(_finite(data), indent=2, allow_nan=False) + "\n")
 
 
+def check_out(out: pathlib.Path) -> None:
+  """A one-line ValueError if `out` cannot become a directory to write in; leaves nothing
+  behind (it makes and removes a probe directory in `out`'s nearest existing ancestor)."""
+  if out.exists() and not out.is_dir():
+    raise ValueError(f"--out {out} is a file, not a directory")
+  parent = next(p for p in (out, *out.parents) if p.exists())
+  if not parent.is_dir():
+    raise ValueError(f"--out {out}: {parent} is a file, not a directory")
+  try:
+    tempfile.TemporaryDirectory(dir=parent).cleanup()
+  except OSError as e:
+    raise ValueError(
+      f"--out {out} cannot be written: no directory can be made in {parent} ({e.strerror})"
+    ) from None
+
+
 def main(argv=None) -> int:
   """`experiments/compare.py`: compare the runs given and write the outputs into --out."""
   args = parse(argv)
   out = pathlib.Path(args.out)
   try:
-    if out.exists() and not out.is_dir():
-      raise ValueError(f"--out {out} is a file, not a directory")
+    check_out(out)  # before any run is loaded
     runs = results.load_runs(args.runs)
     comparison = compare(runs, args.final_window, args.samples, args.reference)
     figs = figures(runs, comparison)

@@ -3,8 +3,10 @@ inputs failing before anything is written."""
 
 import json
 import math
+import os
 import pathlib
 import shutil
+import subprocess
 import sys
 import warnings
 
@@ -310,6 +312,27 @@ def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   assert "--reference td3: inverted_pendulum has no td3 run" in err
   err = run_compare_expecting_error(capsys, out, program, "--final-window", "3")
   assert "window 3 needs 1 to 2 evaluations" in err
+
+
+def test_unwritable_out_fails_in_one_line_before_loading(tmp_path, capsys):
+  # The run directory does not exist either: --out is checked before any run is loaded.
+  missing = tmp_path / "no_such_run"
+  proc = subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "compare.py"), str(missing), "--out", "/proc/x"],
+    capture_output=True,
+    text=True,
+    env=os.environ | {"PYTHONPATH": str(ROOT)},
+    timeout=300,
+  )
+  assert proc.returncode == 2 and proc.stdout == ""
+  assert proc.stderr.startswith("error: --out /proc/x cannot be written: ") and (
+    proc.stderr.count("\n") == 1
+  ), proc.stderr
+  assert not pathlib.Path("/proc/x").exists() and list(tmp_path.iterdir()) == []
+  (tmp_path / "file").write_text("")
+  err = run_compare_expecting_error(capsys, tmp_path / "file" / "cmp", missing)
+  assert f"--out {tmp_path / 'file' / 'cmp'}: {tmp_path / 'file'} is a file" in err
+  assert list(tmp_path.iterdir()) == [tmp_path / "file"]
 
 
 # Synthetic runs with known answers: 6 seeds, 50 evaluations 1000 steps apart, so the last
