@@ -226,6 +226,7 @@ def compare(
       r.algo: {
         "path": str(r.path),
         "dropped_seeds": list(r.dropped),
+        "notes": list(r.notes),
         **stats.final_performance(r, window, samples),
         "iqm": stats.iqm(r, window, samples),
         "tail": stats.final_performance(r, stats.tail_window(r, TAIL_FRACTION)),
@@ -333,6 +334,7 @@ def table(comparison: dict) -> str:
         f"Wilcoxon on {c['wilcoxon']['samples']['description']}; "
         f"{paired_text(c['paired'])}."
       ]
+    lines += [f"- {task}, {algo}: {n}." for algo, a in t["algorithms"].items() for n in a["notes"]]
   return "\n".join(lines + final_table(comparison) + claims_table(comparison)) + "\n"
 
 

@@ -1,9 +1,14 @@
 """Run directories -> arrays: evaluation returns (seed x evaluation step) and logged metrics.
 
 A run directory (`<program>/<algo>/`, written by `experiments/run.py`) holds `config.json`
-({"algo", "agent", "train"}) and `metrics.jsonl`, one line per seed per logging point.
-A seed dropped for a NaN stops appearing in `metrics.jsonl`; only the seeds that reached
-the run's last evaluation are loaded (the others are listed in `RunData.dropped`).
+({"algo", "agent", "train"}), `metrics.jsonl`, one line per seed per logging point, and,
+once the run has finished, `summary.json`. A seed dropped for a NaN stops appearing in
+`metrics.jsonl`; only the seeds that reached the run's last evaluation are loaded (the
+others are listed in `RunData.dropped`). A file that is not what it should be is a one-line
+ValueError naming it (and for `metrics.jsonl` the line), except a last line of
+`metrics.jsonl` without its newline: a write in progress, or a run killed mid-write, which
+is left out with a note (`RunData.notes`), as a missing `summary.json` (a run not finished)
+is noted.
 """
 
 import dataclasses
@@ -33,6 +38,8 @@ class RunData:
       (losses, `alpha`, `q/...`, `grad/...`, `sigma/...`, `train/episode_return`); NaN
       where a seed has no value (lines before learning starts lack the update metrics).
     dropped: seed numbers that stopped before the last evaluation (not in `seeds`).
+    summary: the run's `summary.json`; None if it has none (the run has not finished).
+    notes: what was noticed while loading: a last line left out, no `summary.json`.
   """
 
   path: pathlib.Path
@@ -45,20 +52,45 @@ class RunData:
   log_steps: np.ndarray
   metrics: dict[str, np.ndarray]
   dropped: tuple[int, ...] = ()
+  summary: dict | None = None
+  notes: tuple[str, ...] = ()
+
+
+def _read_json(file: pathlib.Path):
+  """The parsed JSON of `file`; a one-line ValueError naming it if it is not JSON."""
+  try:
+    return json.loads(file.read_text(errors="replace"))
+  except json.JSONDecodeError as e:
+    raise ValueError(f"{file} is not JSON (line {e.lineno}: {e.msg})") from None
 
 
 def _read_config(path: pathlib.Path) -> dict | None:
-  """The parsed `config.json` of `path`, or None if it is missing or not JSON."""
-  try:
-    return json.loads((path / "config.json").read_text())
-  except (OSError, json.JSONDecodeError):
-    return None
+  """The parsed `config.json` of `path`, or None if it has none."""
+  file = path / "config.json"
+  return _read_json(file) if file.is_file() else None
 
 
-def _read_lines(path: pathlib.Path) -> list[dict]:
-  """The complete lines of `metrics.jsonl` (a line still being written is left out)."""
-  text = (path / "metrics.jsonl").read_text()
-  return [json.loads(l) for l in text.splitlines(keepends=True) if l.endswith("\n")]
+def _read_lines(file: pathlib.Path) -> tuple[list[dict], str | None]:
+  """The lines of `metrics.jsonl` and a note if its last line lacks its newline (a write in
+  progress, or a run killed mid-write: that line is left out); a one-line ValueError naming
+  the line for any other line that is not a JSON object with integer step and seed."""
+  *complete, last = file.read_text(errors="replace").split("\n")
+  lines = []
+  for i, text in enumerate(complete, 1):
+    try:
+      line = json.loads(text)
+    except json.JSONDecodeError as e:
+      raise ValueError(f"{file} line {i} is not JSON ({e.msg}): {text[:60]!r}") from None
+    if not (isinstance(line, dict) and all(isinstance(line.get(k), int) for k in ("step", "seed"))):
+      raise ValueError(f"{file} line {i} is not a metrics line (no integer step and seed)")
+    lines.append(line)
+  note = (
+    f"{file} line {len(complete) + 1} has no newline (a write in progress, or a run killed "
+    f"mid-write): left out"
+    if last
+    else None
+  )
+  return lines, note
 
 
 def load_run(path) -> RunData:
@@ -71,16 +103,28 @@ def load_run(path) -> RunData:
     A `RunData`; seeds in increasing order.
 
   Raises:
-    ValueError: (one line, naming the path) if `path` is not a run directory or its
-      metrics hold no evaluation.
+    ValueError: (one line, naming the path, or the file and line) if `path` is not a run
+      directory, a file of it is not JSON (but for a last line of `metrics.jsonl` without
+      its newline, left out with a note) or its metrics hold no evaluation.
   """
   path = pathlib.Path(path)
   config = _read_config(path)
-  if not isinstance(config, dict) or "algo" not in config or "env" not in config.get("train", {}):
-    raise ValueError(f'{path} is not a run directory (no config.json with "algo" and train.env)')
+  if config is None:
+    raise ValueError(f"{path} is not a run directory (no config.json)")
+  train = config.get("train") if isinstance(config, dict) else None
+  if not isinstance(train, dict) or "algo" not in config or "env" not in train:
+    raise ValueError(f'{path / "config.json"} is not a run\'s config (no "algo" and train.env)')
   if not (path / "metrics.jsonl").is_file():
     raise ValueError(f"{path} is not a run directory (no metrics.jsonl)")
-  lines = _read_lines(path)
+  lines, note = _read_lines(path / "metrics.jsonl")
+  notes = [] if note is None else [note]
+  summary = None
+  if (path / "summary.json").is_file():
+    summary = _read_json(path / "summary.json")
+    if not isinstance(summary, dict):
+      raise ValueError(f"{path / 'summary.json'} is not a run's summary (not a JSON object)")
+  else:
+    notes.append(f"{path} has no summary.json: the run has not finished")
   evals = [l for l in lines if "eval/return" in l]
   if not evals:
     raise ValueError(f"{path} has no evaluation (no eval/return in metrics.jsonl)")
@@ -122,6 +166,8 @@ def load_run(path) -> RunData:
     log_steps=log_steps,
     metrics=metrics,
     dropped=dropped,
+    summary=summary,
+    notes=tuple(notes),
   )
 
 

@@ -375,6 +375,27 @@ def holm_reference(p):
   return out
 
 
+def test_damaged_metrics_name_the_file_and_line_and_a_line_in_progress_is_noted(tmp_path, capsys):
+  paths = write_synthetic(tmp_path, synthetic_returns())
+  metrics = paths[0] / "metrics.jsonl"
+  with metrics.open("a") as f:
+    f.write('{"step": 51000, "seed": 0, "eval/ret')  # a run killed mid-write
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, paths), "--out", str(out)]) == 0
+  c = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]["algorithms"]
+  note = f"{metrics} line 301 has no newline (a write in progress, or a run killed mid-write)"
+  assert c["snac"]["notes"][0].startswith(note) and c["sac"]["notes"] == [
+    f"{paths[1]} has no summary.json: the run has not finished"
+  ]
+  assert f"- hopper, snac: {note}: left out." in (out / "table.md").read_text()
+  capsys.readouterr()
+  shutil.rmtree(out)
+  with metrics.open("a") as f:
+    f.write('urn": 1.0}\n{oops\n')
+  err = run_compare_expecting_error(capsys, out, *paths)
+  assert f"error: {metrics} line 302 is not JSON (Expecting property name" in err
+
+
 def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
   returns = synthetic_returns()
   out = tmp_path / "cmp"

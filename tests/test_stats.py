@@ -66,6 +66,19 @@ def test_load_run_arrays(tmp_path):
   np.testing.assert_array_equal(
     run.metrics["grad/actor/layer0/norm"], [[np.nan, 1.5, np.nan], [np.nan, 1.7, np.nan]]
   )
+  # The unterminated last line (a write in progress) is left out, and said so.
+  assert run.summary is None and run.notes == (
+    f"{tmp_path / 'sac' / 'metrics.jsonl'} line 9 has no newline (a write in progress, or a "
+    f"run killed mid-write): left out",
+    f"{tmp_path / 'sac'} has no summary.json: the run has not finished",
+  )
+  (tmp_path / "sac" / "summary.json").write_text(json.dumps({"steps": 300}))
+  with (tmp_path / "sac" / "metrics.jsonl").open("a") as f:
+    f.write('urn": 13.0}\n')
+  run = results.load_run(tmp_path / "sac")
+  assert run.summary == {"steps": 300} and run.notes == ()
+  # The completed line is seed 0's evaluation at step 400: only seed 0 reached the end.
+  assert run.seeds.tolist() == [0] and run.eval_steps.tolist() == [100, 200, 300, 400]
 
 
 def test_load_runs_expands_program_directories_in_config_order(tmp_path):
@@ -88,6 +101,12 @@ def test_load_runs_expands_program_directories_in_config_order(tmp_path):
     ("program", "is not a run directory (no config.json"),
     ("no_metrics", "is not a run directory (no metrics.jsonl)"),
     ("no_eval", "has no evaluation"),
+    ("config_garbage", "config.json is not JSON (line 1: Expecting property name"),
+    ("config_fields", 'config.json is not a run\'s config (no "algo" and train.env)'),
+    ("metrics_garbage", "metrics.jsonl line 3 is not JSON (Expecting value): 'garbage'"),
+    ("metrics_fields", "metrics.jsonl line 2 is not a metrics line (no integer step and seed)"),
+    ("summary_garbage", "summary.json is not JSON (line 1: Expecting value)"),
+    ("summary_fields", "summary.json is not a run's summary (not a JSON object)"),
   ],
 )
 def test_load_run_rejects_what_is_not_a_run(tmp_path, case, message):
@@ -100,9 +119,20 @@ def test_load_run_rejects_what_is_not_a_run(tmp_path, case, message):
   elif case == "no_metrics":
     write_run(path, [])
     (path / "metrics.jsonl").unlink()
-  else:
+  elif case == "no_eval":
     write_run(path, [l for l in LINES if "eval/return" not in l])
-  with pytest.raises(ValueError, match="no config|no metrics|no evaluation") as e:
+  else:
+    write_run(path, LINES)
+    file, text = {
+      "config_garbage": ("config.json", '{algo: "sac"}'),
+      "config_fields": ("config.json", '{"algo": "sac", "train": []}'),
+      "metrics_garbage": ("metrics.jsonl", "".join(f"{json.dumps(LINES[0])}\n" * 2) + "garbage\n"),
+      "metrics_fields": ("metrics.jsonl", f'{json.dumps(LINES[0])}\n{{"step": "100"}}\n'),
+      "summary_garbage": ("summary.json", "\x00\xff"),
+      "summary_fields": ("summary.json", "[1, 2]"),
+    }[case]
+    (path / file).write_text(text)
+  with pytest.raises(ValueError) as e:
     results.load_runs([path])
   assert message in str(e.value) and str(path) in str(e.value) and "\n" not in str(e.value)
 
