@@ -5,24 +5,29 @@ r"""Compare runs: statistics, the paper's Table 1 and figures from saved metrics
       --final-window 10 --samples pooled
 
 Takes run directories and program directories (which stand for their algorithms' run
-directories), of one or several tasks, and writes into --out: comparison.json (per task
-and algorithm the final returns, mean, std and IQM, and the same over the last 10% of
-training; per algorithm against the reference Welch's test on both, the spread tests on one
-value per seed (Brown-Forsythe, a permutation test) beside the paper's Wilcoxon test paired
-by step, Welch's test at every evaluation step corrected for their number, paired tests,
-the probability of improvement and each claim's verdict, each with the samples it used),
-table.md (Table 1's layout, then both final-performance definitions, the claims and the
-step-by-step comparison), curves.json (per-seed evaluation curves) and PNG figures
-(returns.png, curve_tests_<task>.png, gradients_mean_<task>.png, gradients_norm_<task>.png,
-sigma_<task>.png).
+directories), of one or several tasks. The runs of a task are compared at the evaluation
+steps they all have, and only where their last evaluation steps agree (else an error; with
+--allow-different-steps at their common steps, said so in comparison.json and table.md).
+Writes into --out: comparison.json (per task and algorithm the final returns, mean, std and
+IQM, and the same over the last 10% of training; per algorithm against the reference Welch's
+test on both, the spread tests on one value per seed (Brown-Forsythe, a permutation test)
+beside the paper's Wilcoxon test paired by step, Welch's test at every evaluation step
+corrected for their number, paired tests, the probability of improvement and each claim's
+verdict, each with the samples it used), table.md (Table 1's layout, then both
+final-performance definitions, the claims and the step-by-step comparison), curves.json
+(per-seed evaluation curves) and PNG figures (returns.png, curve_tests_<task>.png,
+gradients_mean_<task>.png, gradients_norm_<task>.png, sigma_<task>.png).
 """
 
 import argparse
+import functools
 import json
 import math
 import pathlib
 import sys
 import tempfile
+
+import numpy as np
 
 from snac_jax import plots, results, stats
 
@@ -61,6 +66,12 @@ def parse(argv):
     metavar="ALGO",
     help="the algorithm every other one is tested against (default sac if a "
     "task has it, else the task's first run)",
+  )
+  p.add_argument(
+    "--allow-different-steps",
+    action="store_true",
+    help="compare runs of one task whose last evaluation steps differ, at the steps they "
+    "all have (said so in comparison.json and table.md); without it they are an error",
   )
   return p.parse_args(argv)
 
@@ -137,18 +148,6 @@ def selection_text(window: int, samples: str) -> dict:
   }
 
 
-def tail_tests(a: results.RunData, b: results.RunData) -> dict:
-  """Welch's test and the spread tests on the last 10% of training, or why not."""
-  k = stats.tail_window(a, TAIL_FRACTION)
-  if k != stats.tail_window(b, TAIL_FRACTION):
-    note = (
-      f"not run: {a.algo} and {b.algo} have different numbers of evaluations in their last "
-      f"{TAIL_FRACTION:.0%} of training"
-    )
-    return {"welch": {"skipped": note}, "spread": {"skipped": note}}
-  return {"welch": stats.welch(a, b, k), "spread": stats.seed_spread(a, b, k)}
-
-
 def claims(pair: dict) -> list[dict]:
   """The paper's two claims for a pair, first against second, under every test made.
 
@@ -164,17 +163,14 @@ def claims(pair: dict) -> list[dict]:
   tests = []  # (claim, test name, result, signed value, expected sign, samples, note)
   for key in ("welch", "welch_tail"):
     t = pair[key]
-    note = t.get("note") or t.get("skipped")
-    samples = t["samples"]["description"] if "samples" in t else None
-    tests.append((higher, "Welch's t-test", t, t.get("statistic"), +1, samples, note))
-  for spread in pair["spread"].values():
-    note = spread.get("note") or spread.get("skipped")
-    samples = spread["samples"]["description"] if "samples" in spread else None
-    bf, perm = spread.get("brown_forsythe", {}), spread.get("permutation", {})
-    tests.append((less, "Brown-Forsythe (primary)", bf, bf.get("difference"), -1, samples, note))
     tests.append(
-      (less, "permutation, variance ratio", perm, perm.get("statistic"), -1, samples, note)
+      (higher, "Welch's t-test", t, t["statistic"], +1, t["samples"]["description"], t["note"])
     )
+  for spread in pair["spread"].values():
+    note, samples = spread["note"], spread["samples"]["description"]
+    bf, perm = spread["brown_forsythe"], spread["permutation"]
+    tests.append((less, "Brown-Forsythe (primary)", bf, bf["difference"], -1, samples, note))
+    tests.append((less, "permutation, variance ratio", perm, perm["statistic"], -1, samples, note))
   w = pair["wilcoxon"]
   tests.append(
     (
@@ -212,16 +208,69 @@ def paired_or_note(a: results.RunData, b: results.RunData, window: int) -> dict:
   return stats.paired(a, b, window)
 
 
+def common_steps(
+  task: str, runs: list[results.RunData], base: results.RunData, allow_different: bool
+) -> tuple[list[results.RunData], dict]:
+  """The runs of `task` at the evaluation steps they all have, and those steps.
+
+  A one-line ValueError where they share no evaluation step or, unless `allow_different`,
+  where a run's last evaluation step is not the reference's (`base`).
+  """
+  steps = functools.reduce(np.intersect1d, [r.eval_steps for r in runs])
+  if steps.size == 0:
+    raise ValueError(
+      f"the runs of {task} share no evaluation step: {', '.join(str(r.path) for r in runs)}"
+    )
+  ends = {r.algo: int(r.eval_steps[-1]) for r in runs}
+  note = None
+  if len(set(ends.values())) > 1:
+    other = next(r for r in runs if ends[r.algo] != ends[base.algo])
+    if not allow_different:
+      raise ValueError(
+        f"{other.path} ends at step {ends[other.algo]} and {base.path} at step "
+        f"{ends[base.algo]}: runs of one task are compared at one final step "
+        f"(--allow-different-steps compares them at their common steps, up to "
+        f"{steps[-1]})"
+      )
+    note = (
+      f"runs of different lengths ({', '.join(f'{a} ends at step {t}' for a, t in ends.items())}) "
+      f"compared at their {steps.size} common evaluation steps, up to step {steps[-1]} "
+      f"(--allow-different-steps)"
+    )
+  info = {
+    "n": int(steps.size),
+    "first": int(steps[0]),
+    "last": int(steps[-1]),
+    "last_of_each_run": ends,
+    "note": note,
+  }
+  return [results.at_steps(r, steps) for r in runs], info
+
+
 def compare(
   runs: list[results.RunData],
   window: int = 1,
   samples: str = "per_seed",
   reference: str | None = None,
+  allow_different_steps: bool = False,
 ) -> dict:
-  """Everything comparison.json holds but the figures; one-line ValueError on bad input."""
+  """Everything comparison.json holds but the figures; one-line ValueError on bad input.
+
+  The runs of a task are compared at the evaluation steps they all have; their last
+  evaluation steps must agree unless `allow_different_steps`.
+  """
+  tasks = by_task(runs)
+  if all(len(task_runs) == 1 for task_runs in tasks.values()):
+    each = "; ".join(f"{task}: {r.algo}" for task, (r,) in tasks.items())
+    raise ValueError(
+      f"nothing to compare: every task has one run ({each}); a comparison needs two "
+      f"algorithms on one task"
+    )
   out = {"samples": selection_text(window, samples), "tasks": {}}
-  for task, task_runs in by_task(runs).items():
+  for task, task_runs in tasks.items():
     base = reference_run(task, task_runs, reference)
+    task_runs, steps = common_steps(task, task_runs, base, allow_different_steps)
+    base = next(r for r in task_runs if r.algo == base.algo)
     algorithms = {
       r.algo: {
         "path": str(r.path),
@@ -236,20 +285,28 @@ def compare(
     pairs = {}
     for r in task_runs:
       if r is not base:
-        tail = tail_tests(r, base)
+        k = stats.tail_window(r, TAIL_FRACTION)  # the same for both: they share their steps
         pair = {
           "first": r.algo,
           "second": base.algo,
           "welch": stats.welch(r, base, window, samples),
-          "welch_tail": tail["welch"],
-          "spread": {"final": stats.seed_spread(r, base, window), "tail": tail["spread"]},
+          "welch_tail": stats.welch(r, base, k),
+          "spread": {
+            "final": stats.seed_spread(r, base, window),
+            "tail": stats.seed_spread(r, base, k),
+          },
           "wilcoxon": stats.wilcoxon_spread(r, base),
           "curves": stats.curve_tests(r, base),
           "paired": paired_or_note(r, base, window),
           "probability_of_improvement": stats.probability_of_improvement(r, base, window, samples),
         }
         pairs[f"{r.algo} vs {base.algo}"] = pair | {"claims": claims(pair)}
-    out["tasks"][task] = {"reference": base.algo, "algorithms": algorithms, "comparisons": pairs}
+    out["tasks"][task] = {
+      "reference": base.algo,
+      "evaluation_steps": steps,
+      "algorithms": algorithms,
+      "comparisons": pairs,
+    }
   return out
 
 
@@ -335,6 +392,8 @@ def table(comparison: dict) -> str:
         f"{paired_text(c['paired'])}."
       ]
     lines += [f"- {task}, {algo}: {n}." for algo, a in t["algorithms"].items() for n in a["notes"]]
+    if t["evaluation_steps"]["note"]:
+      lines += [f"- {task}: {t['evaluation_steps']['note']}."]
   return "\n".join(lines + final_table(comparison) + claims_table(comparison)) + "\n"
 
 
@@ -486,7 +545,9 @@ def main(argv=None) -> int:
   try:
     check_out(out)  # before any run is loaded
     runs = results.load_runs(args.runs)
-    comparison = compare(runs, args.final_window, args.samples, args.reference)
+    comparison = compare(
+      runs, args.final_window, args.samples, args.reference, args.allow_different_steps
+    )
     figs = figures(runs, comparison)
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)

@@ -171,6 +171,14 @@ def load_run(path) -> RunData:
   )
 
 
+def at_steps(run: RunData, steps) -> RunData:
+  """`run` with only its evaluations at `steps` (eval_steps and eval_return)."""
+  keep = np.isin(run.eval_steps, steps)
+  return dataclasses.replace(
+    run, eval_steps=run.eval_steps[keep], eval_return=run.eval_return[:, keep]
+  )
+
+
 def run_paths(path) -> list[pathlib.Path]:
   """The run directories of `path`: itself, or a program directory's, in config order."""
   path = pathlib.Path(path)

@@ -350,14 +350,14 @@ def synthetic_returns():
 
 
 def write_synthetic(root: pathlib.Path, returns: dict, every: int = 1) -> list[pathlib.Path]:
-  """One run directory per algorithm of `returns` (seed x step), evaluations only; the last
-  algorithm keeps every `every`-th evaluation."""
+  """One run directory per algorithm of `returns` (seed x step, from the first of STEPS),
+  evaluations only; the last algorithm keeps every `every`-th evaluation."""
   paths = []
   for algo, r in returns.items():
     keep = slice(every - 1, None, every) if algo == list(returns)[-1] else slice(None)
     lines = [
       {"step": int(t), "seed": s, "eval/return": float(r[s, j])}
-      for j, t in list(enumerate(STEPS))[keep]
+      for j, t in list(enumerate(STEPS[: r.shape[1]]))[keep]
       for s in range(r.shape[0])
     ]
     write_run(root / algo, lines, algo=algo, env="hopper")
@@ -490,17 +490,62 @@ def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):
   assert "| n/a | **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
 
 
-def test_different_tails_leave_the_tail_tests_out(tmp_path):
-  # sac evaluated every 2000 steps: its last 10% holds 3 evaluations, snac's 5.
+def test_runs_are_compared_at_their_common_evaluation_steps(tmp_path):
+  # sac evaluated every 2000 steps: both are compared at steps 2000-50000, and their last 10%
+  # of training is steps 46000, 48000 and 50000 for both.
   out = tmp_path / "cmp"
-  paths = write_synthetic(tmp_path, synthetic_returns(), every=2)
+  returns = synthetic_returns()
+  paths = write_synthetic(tmp_path, returns, every=2)
   assert compare.main([*map(str, paths), "--out", str(out)]) == 0
   c = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]
-  assert c["algorithms"]["sac"]["tail"]["samples"]["steps"] == [46000, 48000, 50000]
+  assert c["evaluation_steps"] == {
+    "n": 25,
+    "first": 2000,
+    "last": 50000,
+    "last_of_each_run": {"snac": 50000, "sac": 50000},
+    "note": None,
+  }
+  for algo in ("snac", "sac"):
+    assert c["algorithms"][algo]["tail"]["samples"]["steps"] == [46000, 48000, 50000]
   pair = c["comparisons"]["snac vs sac"]
-  assert "different numbers of evaluations" in pair["welch_tail"]["skipped"]
-  assert pair["spread"]["tail"] == {"skipped": pair["welch_tail"]["skipped"]}
+  tail = {a: r[:, [45, 47, 49]].mean(axis=1) for a, r in returns.items()}
+  expected = sps.ttest_ind(tail["snac"], tail["sac"], equal_var=False)
+  assert pair["welch_tail"]["pvalue"] == pytest.approx(expected.pvalue)
   assert pair["curves"]["steps"] == list(range(2000, 50001, 2000))
-  tail_rows = [r for r in pair["claims"] if r["note"] == pair["welch_tail"]["skipped"]]
-  assert len(tail_rows) == 3 and {r["verdict"] for r in tail_rows} == {"not confirmed"}
-  assert "| – | n/a | n/a | **not confirmed** (not run:" in (out / "table.md").read_text()
+  assert pair["wilcoxon"]["samples"]["steps"] == pair["curves"]["steps"]
+
+
+def test_runs_of_different_lengths_need_the_flag(tmp_path, capsys):
+  # sac trained 20000 steps, snac 50000.
+  returns = synthetic_returns()
+  returns["sac"] = returns["sac"][:, :20]
+  paths = write_synthetic(tmp_path, returns)
+  out = tmp_path / "cmp"
+  err = run_compare_expecting_error(capsys, out, *paths)
+  assert err == (
+    f"error: {paths[0]} ends at step 50000 and {paths[1]} at step 20000: runs of one task "
+    f"are compared at one final step (--allow-different-steps compares them at their "
+    f"common steps, up to 20000)\n"
+  )
+  assert compare.main([*map(str, paths), "--out", str(out), "--allow-different-steps"]) == 0
+  c = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]
+  note = (
+    "runs of different lengths (snac ends at step 50000, sac ends at step 20000) compared "
+    "at their 20 common evaluation steps, up to step 20000 (--allow-different-steps)"
+  )
+  assert c["evaluation_steps"]["note"] == note
+  assert c["algorithms"]["snac"]["returns"] == pytest.approx(returns["snac"][:, 19])
+  assert c["comparisons"]["snac vs sac"]["curves"]["steps"] == list(range(1000, 20001, 1000))
+  assert f"- hopper: {note}." in (out / "table.md").read_text()
+
+
+def test_nothing_comparable_is_an_error(tmp_path, capsys):
+  returns = synthetic_returns()
+  snac = write_synthetic(tmp_path / "a", {"snac": returns["snac"]})[0]
+  (tmp_path / "b").mkdir()
+  write_run(tmp_path / "b" / "sac", [{"step": 1000, "seed": 0, "eval/return": 1.0}], env="ant")
+  err = run_compare_expecting_error(capsys, tmp_path / "cmp", snac, tmp_path / "b" / "sac")
+  assert err == (
+    "error: nothing to compare: every task has one run (hopper: snac; ant: sac); a "
+    "comparison needs two algorithms on one task\n"
+  )
