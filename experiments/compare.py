@@ -148,54 +148,94 @@ def selection_text(window: int, samples: str) -> dict:
   }
 
 
+def _found(pair: dict, values: list | None, higher: bool, what: str) -> str | None:
+  """'snac spreads less (mean std: snac 812.0, sac 851.0)': the algorithm of the pair that
+  `values` (first's, second's) favour; None without values."""
+  if values is None:
+    return None
+  first, second = pair["first"], pair["second"]
+  given = f"{what}: {first} {values[0]:.1f}, {second} {values[1]:.1f}"
+  if values[0] == values[1]:
+    return f"neither ({given})"
+  winner = first if (values[0] > values[1]) == higher else second
+  return f"{winner} {'higher' if higher else 'spreads less'} ({given})"
+
+
 def claims(pair: dict) -> list[dict]:
   """The paper's two claims for a pair, first against second, under every test made.
 
-  Each row: claim, test, samples, statistic, pvalue, signed (the value whose sign gives the
-  direction found), verdict and note. Higher final return: Welch's t. Smaller spread across
-  seeds: Brown-Forsythe (signed by the difference of mean absolute deviations from the
-  median) and the permutation test (by the log variance ratio) on one value per seed, then
-  the paper's Wilcoxon test paired by step (by the difference of mean spreads).
+  Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
+  steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
+  found), found (that direction in words), verdict and note. Higher final return: Welch's
+  t. Smaller spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
+  deviations from the median) and the permutation test (by the log variance ratio) on one
+  value per seed, then the paper's Wilcoxon test paired by step (by the difference of mean
+  spreads).
   """
   first, second = pair["first"], pair["second"]
   higher = f"{first}'s final return is higher than {second}'s"
   less = f"{first} spreads less across seeds than {second}"
-  tests = []  # (claim, test name, result, signed value, expected sign, samples, note)
-  for key in ("welch", "welch_tail"):
-    t = pair[key]
-    tests.append(
-      (higher, "Welch's t-test", t, t["statistic"], +1, t["samples"]["description"], t["note"])
+  rows = []
+
+  def row(claim, test, result, signed, sign, found, samples, seeds, steps, note):
+    rows.append(
+      {
+        "claim": claim,
+        "test": test,
+        "samples": samples,
+        "seeds": seeds,
+        "steps": _span_text(steps),
+        "statistic": result["statistic"],
+        "pvalue": result["pvalue"],
+        "signed": signed,
+        "found": found,
+        "verdict": stats.verdict(result["pvalue"], signed, sign),
+        "note": note,
+      }
+    )
+
+  for t in (pair["welch"], pair["welch_tail"]):
+    runs = t["samples"]["runs"]
+    row(
+      higher,
+      "Welch's t-test",
+      t,
+      t["statistic"],
+      +1,
+      _found(pair, t["mean"], True, "mean"),
+      t["samples"]["description"],
+      [len(r["seeds"]) for r in runs],
+      runs[0]["steps"],
+      t["note"],
     )
   for spread in pair["spread"].values():
-    note, samples = spread["note"], spread["samples"]["description"]
-    bf, perm = spread["brown_forsythe"], spread["permutation"]
-    tests.append((less, "Brown-Forsythe (primary)", bf, bf["difference"], -1, samples, note))
-    tests.append((less, "permutation, variance ratio", perm, perm["statistic"], -1, samples, note))
-  w = pair["wilcoxon"]
-  tests.append(
-    (
-      less,
-      "the paper's Wilcoxon, paired by step (anti-conservative)",
-      w,
-      w["mean_std"][0] - w["mean_std"][1],
-      -1,
-      w["samples"]["description"],
-      w["note"],
+    bf, perm, var = spread["brown_forsythe"], spread["permutation"], spread["variance"]
+    runs = spread["samples"]["runs"]
+    common = (
+      spread["samples"]["description"],
+      [len(r["seeds"]) for r in runs],
+      runs[0]["steps"],
+      spread["note"],
     )
+    mad = _found(pair, bf["mean_abs_deviation"], False, "mean abs. deviation from median")
+    row(less, "Brown-Forsythe (primary)", bf, bf["difference"], -1, mad, *common)
+    std = None if var is None else [math.sqrt(v) for v in var]
+    std = _found(pair, std, False, "std (ddof 1)")
+    row(less, "permutation, variance ratio", perm, perm["statistic"], -1, std, *common)
+  w = pair["wilcoxon"]
+  row(
+    less,
+    "the paper's Wilcoxon, paired by step (anti-conservative)",
+    w,
+    w["mean_std"][0] - w["mean_std"][1],
+    -1,
+    _found(pair, w["mean_std"], False, "mean std"),
+    w["samples"]["description"],
+    [len(w["samples"]["seeds"][k]) for k in ("first", "second")],
+    w["samples"]["steps"],
+    w["note"],
   )
-  return [
-    {
-      "claim": claim,
-      "test": test,
-      "samples": samples,
-      "statistic": result.get("statistic"),
-      "pvalue": result.get("pvalue"),
-      "signed": signed,
-      "verdict": stats.verdict(result.get("pvalue"), signed, sign),
-      "note": note,
-    }
-    for claim, test, result, signed, sign, samples, note in tests
-  ]
+  return rows
 
 
 def paired_or_note(a: results.RunData, b: results.RunData, window: int) -> dict:
@@ -355,25 +395,40 @@ def table(comparison: dict) -> str:
   tasks = comparison["tasks"]
   algos = list(dict.fromkeys(a for t in tasks.values() for a in t["algorithms"]))
   pairs = list(dict.fromkeys(p for t in tasks.values() for p in t["comparisons"]))
-  header = ["task", *algos]
+  header = ["task", *algos, "seeds", "final step"]
   for pair in pairs:
-    header += [f"Welch t ({pair})", "p-value", f"Wilcoxon ({pair})", "p-value"]
+    header += [
+      f"Welch t ({pair})",
+      "p-value",
+      f"Wilcoxon ({pair})",
+      "p-value",
+      "Wilcoxon steps",
+      "spreads less",
+    ]
   rows = [header, ["---"] * len(header)]
   for task, t in tasks.items():
     row = [task]
     for algo in algos:
       a = t["algorithms"].get(algo)
       row.append("–" if a is None else f"{a['mean']:.1f} ± {a['std']:.1f}")
+    first = next(iter(t["algorithms"].values()))
+    row += [
+      " / ".join(str(len(a["seeds"])) if a else "–" for a in map(t["algorithms"].get, algos)),
+      _span_text(first["samples"]["steps"]),
+    ]
     for pair in pairs:
       c = t["comparisons"].get(pair)
       if c is None:
-        row += ["–"] * 4
+        row += ["–"] * 6
       else:
+        w = c["wilcoxon"]
         row += [
           _num(c["welch"]["statistic"]),
           _num(c["welch"]["pvalue"], p=True),
-          _num(c["wilcoxon"]["statistic"]),
-          _num(c["wilcoxon"]["pvalue"], p=True),
+          _num(w["statistic"]),
+          _num(w["pvalue"], p=True),
+          _span_text(w["samples"]["steps"]),
+          _found(c, w["mean_std"], False, "mean std"),
         ]
     rows.append(row)
   lines = ["| " + " | ".join(r) + " |" for r in rows]
@@ -381,8 +436,11 @@ def table(comparison: dict) -> str:
   lines += [
     "",
     f"mean ± std: {s['final']}.",
+    "seeds: each algorithm's, in the order of its column; final step: the evaluation steps "
+    "of final performance (common to the task's runs).",
     f"Welch: {s['welch']}.",
-    f"Wilcoxon: {s['wilcoxon']}.",
+    f"Wilcoxon: {s['wilcoxon']}. Wilcoxon steps: the steps it pairs (count); spreads less: "
+    f"by the mean over those steps of the std across seeds.",
   ]
   for task, t in tasks.items():
     for pair, c in t["comparisons"].items():
@@ -450,9 +508,12 @@ def claims_table(comparison: dict) -> list[str]:
             task,
             r["claim"],
             r["test"],
-            r["samples"] or "–",
+            r["samples"],
+            " vs ".join(map(str, r["seeds"])),
+            r["steps"],
             _num(r["statistic"]),
             _num(r["pvalue"], p=True),
+            r["found"] or "–",
             f"**{r['verdict']}**" + (f" ({r['note']})" if r["note"] else ""),
           ]
         )
@@ -466,7 +527,18 @@ def claims_table(comparison: dict) -> list[str]:
           _steps([t for t in found if diff[t] < 0]),
         ]
       curve_rows.append([task, pair, f"{k['m']} of {len(k['steps'])}", *cells])
-  header = ["task", "claim", "test", "samples", "statistic", "p-value", "verdict"]
+  header = [
+    "task",
+    "claim",
+    "test",
+    "samples",
+    "seeds",
+    "steps",
+    "statistic",
+    "p-value",
+    "found",
+    "verdict",
+  ]
   curve_header = [
     "task",
     "pair",
@@ -483,9 +555,11 @@ def claims_table(comparison: dict) -> list[str]:
     "",
     *_rows(header, rows),
     "",
-    f"Verdicts: {s['verdicts']}. Brown-Forsythe's statistic is its F (unsigned; the "
-    f"direction is the difference of mean absolute deviations from the median), the "
-    f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-).",
+    f"Verdicts: {s['verdicts']}. seeds: first vs second; steps: the evaluation steps of "
+    f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
+    f"direction: each algorithm's mean absolute deviation from its median), the "
+    f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (found: "
+    f"each algorithm's mean std across seeds over the steps).",
     "",
     "## Learning curves compared at each evaluation step",
     "",

@@ -231,8 +231,8 @@ def welch(a: RunData, b: RunData, window: int = 1, samples: str = "per_seed") ->
 
   Returns:
     A dict: test, statistic, pvalue, df (each None if a sample has fewer than 2 values or
-    both have variance 0), note (None, or which sample has variance 0) and samples
-    (unpaired).
+    both have variance 0), note (None, or which sample has variance 0), mean (of each
+    sample) and samples (unpaired).
 
   Raises:
     ValueError: for runs of different tasks, or a window longer than a run's evaluations.
@@ -242,6 +242,7 @@ def welch(a: RunData, b: RunData, window: int = 1, samples: str = "per_seed") ->
   return {
     "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided",
     **_welch(x.ravel(), y.ravel(), (a.algo, b.algo)),
+    "mean": [float(np.mean(x)), float(np.mean(y))],
     "samples": _pair_samples(a, b, window, samples, False),
   }
 
@@ -450,7 +451,8 @@ def seed_spread(
   Returns:
     A dict: primary ("brown_forsythe"), brown_forsythe (test, statistic, pvalue,
     difference, mean_abs_deviation per run), permutation (test, statistic: the log variance
-    ratio, pvalue, permutations), variance_ratio (var(x) / var(y), ddof 1), less_spread
+    ratio, pvalue, permutations), variance (var(x) and var(y), ddof 1; None for fewer
+    than 2 seeds), variance_ratio (var(x) / var(y); None where var(y) is 0), less_spread
     (the algorithm with the smaller variance, None if equal), note (None, or which sample
     has variance 0 or too few seeds; p-values are then None) and samples (unpaired).
 
@@ -466,7 +468,7 @@ def seed_spread(
   note = None
   bf = {"statistic": None, "pvalue": None}
   perm = {"statistic": None, "pvalue": None, "permutations": None}
-  ratio, less = None, None
+  var, ratio, less = None, None, None
   if min(x.size, y.size) < 2:
     note = "not tested: a test of spread needs 2 or more seeds in each run"
   else:
@@ -512,6 +514,7 @@ def seed_spread(
       f"two-sided, rng seed {seed}",
       **perm,
     },
+    "variance": var,
     "variance_ratio": ratio,
     "less_spread": less,
     "note": note,

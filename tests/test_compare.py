@@ -164,7 +164,8 @@ def test_compare_writes_every_output(program, tmp_path):
 
   table = (out / "table.md").read_text().splitlines()
   assert table[0] == (
-    "| task | sac | snac | Welch t (snac vs sac) | p-value | Wilcoxon (snac vs sac) | p-value |"
+    "| task | sac | snac | seeds | final step | Welch t (snac vs sac) | p-value | "
+    "Wilcoxon (snac vs sac) | p-value | Wilcoxon steps | spreads less |"
   )
   row = table[2].split(" | ")
   assert (
@@ -226,7 +227,9 @@ def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
   assert c["figures"]["returns.png"] == [TASK, "hopper"]
   assert (out / "gradients_norm_hopper.png").is_file()
   table = (out / "table.md").read_text().splitlines()
-  assert table[3].startswith("| hopper | – |") and table[3].endswith("| – | – | – | – |")
+  assert table[3].startswith("| hopper | – |") and table[3].endswith(
+    " | – / 2 | 400" + " | –" * 6 + " |"
+  )
 
 
 @pytest.mark.slow
@@ -459,6 +462,22 @@ def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
   assert "## Final performance, two definitions" in table and "46000-50000 (5)" in table
   assert "| hopper | snac's final return is higher than sac's | Welch's t-test |" in table
   assert f"| hopper | snac vs sac | 50 of 50 | {len(holm_steps)} ({holm_steps[0]}-" in table
+  # Table 1 and the claims give the seeds, the steps and which algorithm spreads less.
+  std = {a: r.std(axis=0).mean() for a, r in returns.items()}
+  assert table.splitlines()[2].endswith(
+    f"| 6 / 6 | 50000 | {pair['welch']['statistic']:.2f} | < 0.001 | 0.00 | < 0.001 | "
+    f"1000-50000 (50) | snac spreads less (mean std: snac {std['snac']:.1f}, sac "
+    f"{std['sac']:.1f}) |"
+  )
+  bf = pair["spread"]["tail"]["brown_forsythe"]
+  mad = {a: np.mean(np.abs(x - np.median(x))) for a, x in tail.items()}
+  assert (
+    f"| 6 vs 6 | 46000-50000 (5) | {bf['statistic']:.2f} | 0.021 | snac spreads less (mean "
+    f"abs. deviation from median: snac {mad['snac']:.1f}, sac {mad['sac']:.1f}) | **confirmed** |"
+  ) in table
+  assert [r["found"].split(" (")[0] for r in pair["claims"]] == ["snac higher"] * 2 + [
+    "snac spreads less"
+  ] * 5
 
 
 def test_reversed_reference_reads_opposite(tmp_path):
@@ -487,7 +506,7 @@ def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):
   assert pair["wilcoxon"]["pvalue"] is None
   assert {r["verdict"] for r in pair["claims"]} == {"not confirmed"}
   assert all(r["pvalue"] is None and r["note"] for r in pair["claims"])
-  assert "| n/a | **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
+  assert "| **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
 
 
 def test_runs_are_compared_at_their_common_evaluation_steps(tmp_path):
