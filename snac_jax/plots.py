@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import EngFormatter, MaxNLocator
 
 from snac_jax.results import RunData
 
@@ -126,12 +127,14 @@ def _mean_std_band(ax, steps: np.ndarray, values: np.ndarray, colour: str, label
 
 
 def _finish(fig: Figure, axes: list, suptitle: str, ncols: int | None = None) -> Figure:
-  """Axis labels, one legend for the figure (in `ncols` columns, default one row), and the
-  title."""
+  """Axis labels, short step ticks, one legend for the figure (in `ncols` columns, default
+  one row), and the title."""
   for ax in axes:
     ax.set_xlabel("environment steps", fontsize=8)
+    # Short step labels ("250k", "1M"), few enough not to run together in a narrow panel.
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=4, steps=[1, 2, 2.5, 5, 10]))
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))
     ax.tick_params(labelsize=7)
-    ax.xaxis.get_offset_text().set_fontsize(7)
     ax.yaxis.get_offset_text().set_fontsize(7)
   handles, labels = axes[0].get_legend_handles_labels()
   for ax in axes[1:]:  # an algorithm missing from the first panel still gets an entry

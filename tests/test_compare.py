@@ -20,7 +20,7 @@ import compare  # noqa: E402
 import run  # noqa: E402
 from test_stats import write_run  # noqa: E402
 
-from snac_jax import plots, results  # noqa: E402
+from snac_jax import plots, results, stats  # noqa: E402
 
 TASK = "inverted_pendulum"
 FIGURES = [
@@ -289,6 +289,43 @@ def test_layer_figures_have_one_panel_per_logged_layer():
   ]
   with pytest.raises(ValueError, match="no grad/.../mean metrics"):
     plots.gradient_dynamics([r], "mean")
+
+
+@pytest.mark.parametrize("last, label", [(20_000, "20k"), (1_000_000, "1M")])
+def test_step_axes_have_few_short_tick_labels(last, label):
+  # Plain labels in narrow panels ran together ("1000012500150001750020000").
+  steps = np.arange(1, 101) * (last // 100)
+  names = [f"grad/critic0/layer{i}/norm" for i in range(4)] + ["sigma/critic0/layer1"]
+  runs = [
+    results.RunData(
+      path=pathlib.Path(f"/r/{algo}"),
+      algo=algo,
+      env="ant",
+      config={},
+      seeds=np.arange(3),
+      eval_steps=steps,
+      eval_return=np.random.default_rng(i).normal(size=(3, 100)),
+      log_steps=steps,
+      metrics={n: np.ones((3, 100)) for n in names},
+    )
+    for i, algo in enumerate(("sac", "snac"))
+  ]
+  figs = [
+    plots.learning_curves(runs),
+    plots.gradient_dynamics(runs, "norm"),
+    plots.sigma_curves(runs),
+    plots.curve_tests("ant", {"snac vs sac": stats.curve_tests(runs[1], runs[0])}),
+  ]
+  for fig in figs:
+    fig.canvas.draw()
+    for ax in fig.axes:
+      low, high = ax.get_xlim()
+      ticks = [t for t in ax.get_xticklabels() if low <= t.get_position()[0] <= high]
+      labels = [t.get_text() for t in ticks]
+      assert 2 <= len(labels) <= 8 and all(len(l) <= 5 for l in labels), labels
+      assert label in labels, labels
+      boxes = [t.get_window_extent() for t in ticks]
+      assert all(a.x1 < b.x0 for a, b in zip(boxes, boxes[1:])), labels  # none overlap
 
 
 def run_compare_expecting_error(capsys, out: pathlib.Path, *argv) -> str:
