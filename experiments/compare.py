@@ -526,7 +526,11 @@ def claims_table(comparison: dict) -> list[str]:
           _steps([t for t in found if diff[t] > 0]),
           _steps([t for t in found if diff[t] < 0]),
         ]
-      curve_rows.append([task, pair, f"{k['m']} of {len(k['steps'])}", *cells])
+      tested = f"{k['m']} of {len(k['steps'])}"
+      if k["untested"]:
+        why = "; ".join(dict.fromkeys(u["note"] for u in k["untested"]))  # "not tested: ..."
+        tested += f" ({len(k['untested'])} {why})"
+      curve_rows.append([task, pair, tested, *cells])
   header = [
     "task",
     "claim",
@@ -574,11 +578,11 @@ def paired_text(paired: dict) -> str:
   """The paired tests of a comparison in one clause."""
   if "skipped" in paired:
     return f"paired tests not run ({paired['skipped']})"
-  t, w = paired["ttest_rel"]["pvalue"], paired["wilcoxon"]["pvalue"]
-  return (
-    f"paired by seed: t-test p = {_num(t, p=True)}, signed-rank p = {_num(w, p=True)} "
-    f"({paired['note']})"
+  t, w = (
+    f"p = {_num(r['pvalue'], p=True)}" + (f" ({r['note']})" if r["note"] else "")
+    for r in (paired["ttest_rel"], paired["wilcoxon"])
   )
+  return f"paired by seed: t-test {t}, signed-rank {w} ({paired['note']})"
 
 
 def _finite(obj):

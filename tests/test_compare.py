@@ -546,6 +546,37 @@ def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):
   assert "| **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
 
 
+TIES = {
+  # Each run's seeds tie at every step, the runs apart: every test of spread, the paired
+  # t-test and every step's Welch test are undefined; the signed-rank test is not.
+  "seeds tie": (
+    {"snac": np.tile(STEPS / 10.0, (3, 1)), "sac": np.tile(STEPS / 20.0, (3, 1))},
+    [
+      "**not confirmed** (not tested: variance 0 (all values equal) in snac and sac)",
+      "t-test p = n/a (not tested: the differences are all equal), signed-rank p = 0.250",
+      "| 0 of 50 (50 not tested: variance 0 (all values equal) in snac and sac) |",
+    ],
+  ),
+  # snac at the cap on every seed, sac spread: the tests run, saying which sample is constant.
+  "one run at the cap": (
+    {"snac": np.full((3, 50), 1000.0), "sac": np.random.default_rng(0).normal(500, 50, (3, 50))},
+    ["**confirmed** (variance 0 (all values equal) in snac)"],
+  ),
+}
+
+
+@pytest.mark.parametrize("case", TIES)
+def test_tied_seeds_raise_no_warning_and_are_stated(tmp_path, case):
+  returns, stated = TIES[case]
+  out = tmp_path / "cmp"
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")  # SciPy's precision-loss and divide warnings included
+    assert compare.main([*map(str, write_synthetic(tmp_path, returns)), "--out", str(out)]) == 0
+  table = (out / "table.md").read_text()
+  for text in stated:
+    assert text in table
+
+
 def test_runs_are_compared_at_their_common_evaluation_steps(tmp_path):
   # sac evaluated every 2000 steps: both are compared at steps 2000-50000, and their last 10%
   # of training is steps 46000, 48000 and 50000 for both.
