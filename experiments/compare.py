@@ -5,23 +5,29 @@ r"""Compare runs: statistics, the paper's Table 1 and figures from saved metrics
       --final-window 10 --samples pooled
 
 Takes run directories and program directories (which stand for their algorithms' run
-directories), of one or several tasks, and writes into --out: comparison.json (per task
-and algorithm the final returns, mean, std and IQM, and the same over the last 10% of
-training; per algorithm against the reference Welch's test on both, the spread tests on one
-value per seed (Brown-Forsythe, a permutation test) beside the paper's Wilcoxon test paired
-by step, Welch's test at every evaluation step corrected for their number, paired tests,
-the probability of improvement and each claim's verdict, each with the samples it used),
-table.md (Table 1's layout, then both final-performance definitions, the claims and the
-step-by-step comparison), curves.json (per-seed evaluation curves) and PNG figures
-(returns.png, curve_tests_<task>.png, gradients_mean_<task>.png, gradients_norm_<task>.png,
-sigma_<task>.png).
+directories), of one or several tasks. The runs of a task are compared at the evaluation
+steps they all have, and only where their last evaluation steps agree (else an error; with
+--allow-different-steps at their common steps, said so in comparison.json and table.md).
+Writes into --out: comparison.json (per task and algorithm the final returns, mean, std and
+IQM, and the same over the last 10% of training; per algorithm against the reference Welch's
+test on both, the spread tests on one value per seed (Brown-Forsythe, a permutation test)
+beside the paper's Wilcoxon test paired by step, Welch's test at every evaluation step
+corrected for their number, paired tests, the probability of improvement and each claim's
+verdict, each with the samples it used), table.md (Table 1's layout, then both
+final-performance definitions, the claims and the step-by-step comparison), curves.json
+(per-seed evaluation curves) and PNG figures (returns.png, curve_tests_<task>.png,
+gradients_mean_<task>.png, gradients_norm_<task>.png, sigma_<task>.png).
 """
 
 import argparse
+import functools
 import json
 import math
 import pathlib
 import sys
+import tempfile
+
+import numpy as np
 
 from snac_jax import plots, results, stats
 
@@ -60,6 +66,12 @@ def parse(argv):
     metavar="ALGO",
     help="the algorithm every other one is tested against (default sac if a "
     "task has it, else the task's first run)",
+  )
+  p.add_argument(
+    "--allow-different-steps",
+    action="store_true",
+    help="compare runs of one task whose last evaluation steps differ, at the steps they "
+    "all have (said so in comparison.json and table.md); without it they are an error",
   )
   return p.parse_args(argv)
 
@@ -136,69 +148,94 @@ def selection_text(window: int, samples: str) -> dict:
   }
 
 
-def tail_tests(a: results.RunData, b: results.RunData) -> dict:
-  """Welch's test and the spread tests on the last 10% of training, or why not."""
-  k = stats.tail_window(a, TAIL_FRACTION)
-  if k != stats.tail_window(b, TAIL_FRACTION):
-    note = (
-      f"not run: {a.algo} and {b.algo} have different numbers of evaluations in their last "
-      f"{TAIL_FRACTION:.0%} of training"
-    )
-    return {"welch": {"skipped": note}, "spread": {"skipped": note}}
-  return {"welch": stats.welch(a, b, k), "spread": stats.seed_spread(a, b, k)}
+def _found(pair: dict, values: list | None, higher: bool, what: str) -> str | None:
+  """'snac spreads less (mean std: snac 812.0, sac 851.0)': the algorithm of the pair that
+  `values` (first's, second's) favour; None without values."""
+  if values is None:
+    return None
+  first, second = pair["first"], pair["second"]
+  given = f"{what}: {first} {values[0]:.1f}, {second} {values[1]:.1f}"
+  if values[0] == values[1]:
+    return f"neither ({given})"
+  winner = first if (values[0] > values[1]) == higher else second
+  return f"{winner} {'higher' if higher else 'spreads less'} ({given})"
 
 
 def claims(pair: dict) -> list[dict]:
   """The paper's two claims for a pair, first against second, under every test made.
 
-  Each row: claim, test, samples, statistic, pvalue, signed (the value whose sign gives the
-  direction found), verdict and note. Higher final return: Welch's t. Smaller spread across
-  seeds: Brown-Forsythe (signed by the difference of mean absolute deviations from the
-  median) and the permutation test (by the log variance ratio) on one value per seed, then
-  the paper's Wilcoxon test paired by step (by the difference of mean spreads).
+  Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
+  steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
+  found), found (that direction in words), verdict and note. Higher final return: Welch's
+  t. Smaller spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
+  deviations from the median) and the permutation test (by the log variance ratio) on one
+  value per seed, then the paper's Wilcoxon test paired by step (by the difference of mean
+  spreads).
   """
   first, second = pair["first"], pair["second"]
   higher = f"{first}'s final return is higher than {second}'s"
   less = f"{first} spreads less across seeds than {second}"
-  tests = []  # (claim, test name, result, signed value, expected sign, samples, note)
-  for key in ("welch", "welch_tail"):
-    t = pair[key]
-    note = t.get("note") or t.get("skipped")
-    samples = t["samples"]["description"] if "samples" in t else None
-    tests.append((higher, "Welch's t-test", t, t.get("statistic"), +1, samples, note))
+  rows = []
+
+  def row(claim, test, result, signed, sign, found, samples, seeds, steps, note):
+    rows.append(
+      {
+        "claim": claim,
+        "test": test,
+        "samples": samples,
+        "seeds": seeds,
+        "steps": _span_text(steps),
+        "statistic": result["statistic"],
+        "pvalue": result["pvalue"],
+        "signed": signed,
+        "found": found,
+        "verdict": stats.verdict(result["pvalue"], signed, sign),
+        "note": note,
+      }
+    )
+
+  for t in (pair["welch"], pair["welch_tail"]):
+    runs = t["samples"]["runs"]
+    row(
+      higher,
+      "Welch's t-test",
+      t,
+      t["statistic"],
+      +1,
+      _found(pair, t["mean"], True, "mean"),
+      t["samples"]["description"],
+      [len(r["seeds"]) for r in runs],
+      runs[0]["steps"],
+      t["note"],
+    )
   for spread in pair["spread"].values():
-    note = spread.get("note") or spread.get("skipped")
-    samples = spread["samples"]["description"] if "samples" in spread else None
-    bf, perm = spread.get("brown_forsythe", {}), spread.get("permutation", {})
-    tests.append((less, "Brown-Forsythe (primary)", bf, bf.get("difference"), -1, samples, note))
-    tests.append(
-      (less, "permutation, variance ratio", perm, perm.get("statistic"), -1, samples, note)
+    bf, perm, var = spread["brown_forsythe"], spread["permutation"], spread["variance"]
+    runs = spread["samples"]["runs"]
+    common = (
+      spread["samples"]["description"],
+      [len(r["seeds"]) for r in runs],
+      runs[0]["steps"],
+      spread["note"],
     )
+    mad = _found(pair, bf["mean_abs_deviation"], False, "mean abs. deviation from median")
+    row(less, "Brown-Forsythe (primary)", bf, bf["difference"], -1, mad, *common)
+    std = None if var is None else [math.sqrt(v) for v in var]
+    std = _found(pair, std, False, "std (ddof 1)")
+    row(less, "permutation, variance ratio", perm, perm["statistic"], -1, std, *common)
   w = pair["wilcoxon"]
-  tests.append(
-    (
-      less,
-      "the paper's Wilcoxon, paired by step (anti-conservative)",
-      w,
-      w["mean_std"][0] - w["mean_std"][1],
-      -1,
-      w["samples"]["description"],
-      w["note"],
-    )
+  row(
+    less,
+    "the paper's Wilcoxon, paired by step (anti-conservative)",
+    w,
+    w["mean_std"][0] - w["mean_std"][1],
+    -1,
+    _found(pair, w["mean_std"], False, "mean std"),
+    w["samples"]["description"],
+    [len(w["samples"]["seeds"][k]) for k in ("first", "second")],
+    w["samples"]["steps"],
+    w["note"],
   )
-  return [
-    {
-      "claim": claim,
-      "test": test,
-      "samples": samples,
-      "statistic": result.get("statistic"),
-      "pvalue": result.get("pvalue"),
-      "signed": signed,
-      "verdict": stats.verdict(result.get("pvalue"), signed, sign),
-      "note": note,
-    }
-    for claim, test, result, signed, sign, samples, note in tests
-  ]
+  return rows
 
 
 def paired_or_note(a: results.RunData, b: results.RunData, window: int) -> dict:
@@ -211,20 +248,74 @@ def paired_or_note(a: results.RunData, b: results.RunData, window: int) -> dict:
   return stats.paired(a, b, window)
 
 
+def common_steps(
+  task: str, runs: list[results.RunData], base: results.RunData, allow_different: bool
+) -> tuple[list[results.RunData], dict]:
+  """The runs of `task` at the evaluation steps they all have, and those steps.
+
+  A one-line ValueError where they share no evaluation step or, unless `allow_different`,
+  where a run's last evaluation step is not the reference's (`base`).
+  """
+  steps = functools.reduce(np.intersect1d, [r.eval_steps for r in runs])
+  if steps.size == 0:
+    raise ValueError(
+      f"the runs of {task} share no evaluation step: {', '.join(str(r.path) for r in runs)}"
+    )
+  ends = {r.algo: int(r.eval_steps[-1]) for r in runs}
+  note = None
+  if len(set(ends.values())) > 1:
+    other = next(r for r in runs if ends[r.algo] != ends[base.algo])
+    if not allow_different:
+      raise ValueError(
+        f"{other.path} ends at step {ends[other.algo]} and {base.path} at step "
+        f"{ends[base.algo]}: runs of one task are compared at one final step "
+        f"(--allow-different-steps compares them at their common steps, up to "
+        f"{steps[-1]})"
+      )
+    note = (
+      f"runs of different lengths ({', '.join(f'{a} ends at step {t}' for a, t in ends.items())}) "
+      f"compared at their {steps.size} common evaluation steps, up to step {steps[-1]} "
+      f"(--allow-different-steps)"
+    )
+  info = {
+    "n": int(steps.size),
+    "first": int(steps[0]),
+    "last": int(steps[-1]),
+    "last_of_each_run": ends,
+    "note": note,
+  }
+  return [results.at_steps(r, steps) for r in runs], info
+
+
 def compare(
   runs: list[results.RunData],
   window: int = 1,
   samples: str = "per_seed",
   reference: str | None = None,
+  allow_different_steps: bool = False,
 ) -> dict:
-  """Everything comparison.json holds but the figures; one-line ValueError on bad input."""
+  """Everything comparison.json holds but the figures; one-line ValueError on bad input.
+
+  The runs of a task are compared at the evaluation steps they all have; their last
+  evaluation steps must agree unless `allow_different_steps`.
+  """
+  tasks = by_task(runs)
+  if all(len(task_runs) == 1 for task_runs in tasks.values()):
+    each = "; ".join(f"{task}: {r.algo}" for task, (r,) in tasks.items())
+    raise ValueError(
+      f"nothing to compare: every task has one run ({each}); a comparison needs two "
+      f"algorithms on one task"
+    )
   out = {"samples": selection_text(window, samples), "tasks": {}}
-  for task, task_runs in by_task(runs).items():
+  for task, task_runs in tasks.items():
     base = reference_run(task, task_runs, reference)
+    task_runs, steps = common_steps(task, task_runs, base, allow_different_steps)
+    base = next(r for r in task_runs if r.algo == base.algo)
     algorithms = {
       r.algo: {
         "path": str(r.path),
         "dropped_seeds": list(r.dropped),
+        "notes": list(r.notes),
         **stats.final_performance(r, window, samples),
         "iqm": stats.iqm(r, window, samples),
         "tail": stats.final_performance(r, stats.tail_window(r, TAIL_FRACTION)),
@@ -234,20 +325,28 @@ def compare(
     pairs = {}
     for r in task_runs:
       if r is not base:
-        tail = tail_tests(r, base)
+        k = stats.tail_window(r, TAIL_FRACTION)  # the same for both: they share their steps
         pair = {
           "first": r.algo,
           "second": base.algo,
           "welch": stats.welch(r, base, window, samples),
-          "welch_tail": tail["welch"],
-          "spread": {"final": stats.seed_spread(r, base, window), "tail": tail["spread"]},
+          "welch_tail": stats.welch(r, base, k),
+          "spread": {
+            "final": stats.seed_spread(r, base, window),
+            "tail": stats.seed_spread(r, base, k),
+          },
           "wilcoxon": stats.wilcoxon_spread(r, base),
           "curves": stats.curve_tests(r, base),
           "paired": paired_or_note(r, base, window),
           "probability_of_improvement": stats.probability_of_improvement(r, base, window, samples),
         }
         pairs[f"{r.algo} vs {base.algo}"] = pair | {"claims": claims(pair)}
-    out["tasks"][task] = {"reference": base.algo, "algorithms": algorithms, "comparisons": pairs}
+    out["tasks"][task] = {
+      "reference": base.algo,
+      "evaluation_steps": steps,
+      "algorithms": algorithms,
+      "comparisons": pairs,
+    }
   return out
 
 
@@ -296,25 +395,40 @@ def table(comparison: dict) -> str:
   tasks = comparison["tasks"]
   algos = list(dict.fromkeys(a for t in tasks.values() for a in t["algorithms"]))
   pairs = list(dict.fromkeys(p for t in tasks.values() for p in t["comparisons"]))
-  header = ["task", *algos]
+  header = ["task", *algos, "seeds", "final step"]
   for pair in pairs:
-    header += [f"Welch t ({pair})", "p-value", f"Wilcoxon ({pair})", "p-value"]
+    header += [
+      f"Welch t ({pair})",
+      "p-value",
+      f"Wilcoxon ({pair})",
+      "p-value",
+      "Wilcoxon steps",
+      "spreads less",
+    ]
   rows = [header, ["---"] * len(header)]
   for task, t in tasks.items():
     row = [task]
     for algo in algos:
       a = t["algorithms"].get(algo)
       row.append("–" if a is None else f"{a['mean']:.1f} ± {a['std']:.1f}")
+    first = next(iter(t["algorithms"].values()))
+    row += [
+      " / ".join(str(len(a["seeds"])) if a else "–" for a in map(t["algorithms"].get, algos)),
+      _span_text(first["samples"]["steps"]),
+    ]
     for pair in pairs:
       c = t["comparisons"].get(pair)
       if c is None:
-        row += ["–"] * 4
+        row += ["–"] * 6
       else:
+        w = c["wilcoxon"]
         row += [
           _num(c["welch"]["statistic"]),
           _num(c["welch"]["pvalue"], p=True),
-          _num(c["wilcoxon"]["statistic"]),
-          _num(c["wilcoxon"]["pvalue"], p=True),
+          _num(w["statistic"]),
+          _num(w["pvalue"], p=True),
+          _span_text(w["samples"]["steps"]),
+          _found(c, w["mean_std"], False, "mean std"),
         ]
     rows.append(row)
   lines = ["| " + " | ".join(r) + " |" for r in rows]
@@ -322,8 +436,11 @@ def table(comparison: dict) -> str:
   lines += [
     "",
     f"mean ± std: {s['final']}.",
+    "seeds: each algorithm's, in the order of its column; final step: the evaluation steps "
+    "of final performance (common to the task's runs).",
     f"Welch: {s['welch']}.",
-    f"Wilcoxon: {s['wilcoxon']}.",
+    f"Wilcoxon: {s['wilcoxon']}. Wilcoxon steps: the steps it pairs (count); spreads less: "
+    f"by the mean over those steps of the std across seeds.",
   ]
   for task, t in tasks.items():
     for pair, c in t["comparisons"].items():
@@ -332,6 +449,9 @@ def table(comparison: dict) -> str:
         f"Wilcoxon on {c['wilcoxon']['samples']['description']}; "
         f"{paired_text(c['paired'])}."
       ]
+    lines += [f"- {task}, {algo}: {n}." for algo, a in t["algorithms"].items() for n in a["notes"]]
+    if t["evaluation_steps"]["note"]:
+      lines += [f"- {task}: {t['evaluation_steps']['note']}."]
   return "\n".join(lines + final_table(comparison) + claims_table(comparison)) + "\n"
 
 
@@ -388,9 +508,12 @@ def claims_table(comparison: dict) -> list[str]:
             task,
             r["claim"],
             r["test"],
-            r["samples"] or "–",
+            r["samples"],
+            " vs ".join(map(str, r["seeds"])),
+            r["steps"],
             _num(r["statistic"]),
             _num(r["pvalue"], p=True),
+            r["found"] or "–",
             f"**{r['verdict']}**" + (f" ({r['note']})" if r["note"] else ""),
           ]
         )
@@ -403,8 +526,23 @@ def claims_table(comparison: dict) -> list[str]:
           _steps([t for t in found if diff[t] > 0]),
           _steps([t for t in found if diff[t] < 0]),
         ]
-      curve_rows.append([task, pair, f"{k['m']} of {len(k['steps'])}", *cells])
-  header = ["task", "claim", "test", "samples", "statistic", "p-value", "verdict"]
+      tested = f"{k['m']} of {len(k['steps'])}"
+      if k["untested"]:
+        why = "; ".join(dict.fromkeys(u["note"] for u in k["untested"]))  # "not tested: ..."
+        tested += f" ({len(k['untested'])} {why})"
+      curve_rows.append([task, pair, tested, *cells])
+  header = [
+    "task",
+    "claim",
+    "test",
+    "samples",
+    "seeds",
+    "steps",
+    "statistic",
+    "p-value",
+    "found",
+    "verdict",
+  ]
   curve_header = [
     "task",
     "pair",
@@ -421,9 +559,11 @@ def claims_table(comparison: dict) -> list[str]:
     "",
     *_rows(header, rows),
     "",
-    f"Verdicts: {s['verdicts']}. Brown-Forsythe's statistic is its F (unsigned; the "
-    f"direction is the difference of mean absolute deviations from the median), the "
-    f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-).",
+    f"Verdicts: {s['verdicts']}. seeds: first vs second; steps: the evaluation steps of "
+    f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
+    f"direction: each algorithm's mean absolute deviation from its median), the "
+    f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (found: "
+    f"each algorithm's mean std across seeds over the steps).",
     "",
     "## Learning curves compared at each evaluation step",
     "",
@@ -438,11 +578,11 @@ def paired_text(paired: dict) -> str:
   """The paired tests of a comparison in one clause."""
   if "skipped" in paired:
     return f"paired tests not run ({paired['skipped']})"
-  t, w = paired["ttest_rel"]["pvalue"], paired["wilcoxon"]["pvalue"]
-  return (
-    f"paired by seed: t-test p = {_num(t, p=True)}, signed-rank p = {_num(w, p=True)} "
-    f"({paired['note']})"
+  t, w = (
+    f"p = {_num(r['pvalue'], p=True)}" + (f" ({r['note']})" if r["note"] else "")
+    for r in (paired["ttest_rel"], paired["wilcoxon"])
   )
+  return f"paired by seed: t-test {t}, signed-rank {w} ({paired['note']})"
 
 
 def _finite(obj):
@@ -460,15 +600,32 @@ def write_json(path: pathlib.Path, data: dict) -> None:
   path.write_text(json.dumps(_finite(data), indent=2, allow_nan=False) + "\n")
 
 
+def check_out(out: pathlib.Path) -> None:
+  """A one-line ValueError if `out` cannot become a directory to write in; leaves nothing
+  behind (it makes and removes a probe directory in `out`'s nearest existing ancestor)."""
+  if out.exists() and not out.is_dir():
+    raise ValueError(f"--out {out} is a file, not a directory")
+  parent = next(p for p in (out, *out.parents) if p.exists())
+  if not parent.is_dir():
+    raise ValueError(f"--out {out}: {parent} is a file, not a directory")
+  try:
+    tempfile.TemporaryDirectory(dir=parent).cleanup()
+  except OSError as e:
+    raise ValueError(
+      f"--out {out} cannot be written: no directory can be made in {parent} ({e.strerror})"
+    ) from None
+
+
 def main(argv=None) -> int:
   """`experiments/compare.py`: compare the runs given and write the outputs into --out."""
   args = parse(argv)
   out = pathlib.Path(args.out)
   try:
-    if out.exists() and not out.is_dir():
-      raise ValueError(f"--out {out} is a file, not a directory")
+    check_out(out)  # before any run is loaded
     runs = results.load_runs(args.runs)
-    comparison = compare(runs, args.final_window, args.samples, args.reference)
+    comparison = compare(
+      runs, args.final_window, args.samples, args.reference, args.allow_different_steps
+    )
     figs = figures(runs, comparison)
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)

@@ -3,8 +3,10 @@ inputs failing before anything is written."""
 
 import json
 import math
+import os
 import pathlib
 import shutil
+import subprocess
 import sys
 import warnings
 
@@ -18,7 +20,7 @@ import compare  # noqa: E402
 import run  # noqa: E402
 from test_stats import write_run  # noqa: E402
 
-from snac_jax import plots, results  # noqa: E402
+from snac_jax import plots, results, stats  # noqa: E402
 
 TASK = "inverted_pendulum"
 FIGURES = [
@@ -162,7 +164,8 @@ def test_compare_writes_every_output(program, tmp_path):
 
   table = (out / "table.md").read_text().splitlines()
   assert table[0] == (
-    "| task | sac | snac | Welch t (snac vs sac) | p-value | Wilcoxon (snac vs sac) | p-value |"
+    "| task | sac | snac | seeds | final step | Welch t (snac vs sac) | p-value | "
+    "Wilcoxon (snac vs sac) | p-value | Wilcoxon steps | spreads less |"
   )
   row = table[2].split(" | ")
   assert (
@@ -224,7 +227,9 @@ def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
   assert c["figures"]["returns.png"] == [TASK, "hopper"]
   assert (out / "gradients_norm_hopper.png").is_file()
   table = (out / "table.md").read_text().splitlines()
-  assert table[3].startswith("| hopper | – |") and table[3].endswith("| – | – | – | – |")
+  assert table[3].startswith("| hopper | – |") and table[3].endswith(
+    " | – / 2 | 400" + " | –" * 6 + " |"
+  )
 
 
 @pytest.mark.slow
@@ -286,6 +291,43 @@ def test_layer_figures_have_one_panel_per_logged_layer():
     plots.gradient_dynamics([r], "mean")
 
 
+@pytest.mark.parametrize("last, label", [(20_000, "20k"), (1_000_000, "1M")])
+def test_step_axes_have_few_short_tick_labels(last, label):
+  # Plain labels in narrow panels ran together ("1000012500150001750020000").
+  steps = np.arange(1, 101) * (last // 100)
+  names = [f"grad/critic0/layer{i}/norm" for i in range(4)] + ["sigma/critic0/layer1"]
+  runs = [
+    results.RunData(
+      path=pathlib.Path(f"/r/{algo}"),
+      algo=algo,
+      env="ant",
+      config={},
+      seeds=np.arange(3),
+      eval_steps=steps,
+      eval_return=np.random.default_rng(i).normal(size=(3, 100)),
+      log_steps=steps,
+      metrics={n: np.ones((3, 100)) for n in names},
+    )
+    for i, algo in enumerate(("sac", "snac"))
+  ]
+  figs = [
+    plots.learning_curves(runs),
+    plots.gradient_dynamics(runs, "norm"),
+    plots.sigma_curves(runs),
+    plots.curve_tests("ant", {"snac vs sac": stats.curve_tests(runs[1], runs[0])}),
+  ]
+  for fig in figs:
+    fig.canvas.draw()
+    for ax in fig.axes:
+      low, high = ax.get_xlim()
+      ticks = [t for t in ax.get_xticklabels() if low <= t.get_position()[0] <= high]
+      labels = [t.get_text() for t in ticks]
+      assert 2 <= len(labels) <= 8 and all(len(l) <= 5 for l in labels), labels
+      assert label in labels, labels
+      boxes = [t.get_window_extent() for t in ticks]
+      assert all(a.x1 < b.x0 for a, b in zip(boxes, boxes[1:])), labels  # none overlap
+
+
 def run_compare_expecting_error(capsys, out: pathlib.Path, *argv) -> str:
   """compare.main's one-line error; it exits 2 and writes nothing."""
   assert compare.main([*map(str, argv), "--out", str(out)]) == 2
@@ -312,6 +354,27 @@ def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   assert "window 3 needs 1 to 2 evaluations" in err
 
 
+def test_unwritable_out_fails_in_one_line_before_loading(tmp_path, capsys):
+  # The run directory does not exist either: --out is checked before any run is loaded.
+  missing = tmp_path / "no_such_run"
+  proc = subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "compare.py"), str(missing), "--out", "/proc/x"],
+    capture_output=True,
+    text=True,
+    env=os.environ | {"PYTHONPATH": str(ROOT)},
+    timeout=300,
+  )
+  assert proc.returncode == 2 and proc.stdout == ""
+  assert proc.stderr.startswith("error: --out /proc/x cannot be written: ") and (
+    proc.stderr.count("\n") == 1
+  ), proc.stderr
+  assert not pathlib.Path("/proc/x").exists() and list(tmp_path.iterdir()) == []
+  (tmp_path / "file").write_text("")
+  err = run_compare_expecting_error(capsys, tmp_path / "file" / "cmp", missing)
+  assert f"--out {tmp_path / 'file' / 'cmp'}: {tmp_path / 'file'} is a file" in err
+  assert list(tmp_path.iterdir()) == [tmp_path / "file"]
+
+
 # Synthetic runs with known answers: 6 seeds, 50 evaluations 1000 steps apart, so the last
 # 10% of training is steps 46000-50000 (5 evaluations). snac is tight and higher from step
 # 30000; sac spreads widely, and one of its seeds collapses at the last evaluation.
@@ -327,14 +390,14 @@ def synthetic_returns():
 
 
 def write_synthetic(root: pathlib.Path, returns: dict, every: int = 1) -> list[pathlib.Path]:
-  """One run directory per algorithm of `returns` (seed x step), evaluations only; the last
-  algorithm keeps every `every`-th evaluation."""
+  """One run directory per algorithm of `returns` (seed x step, from the first of STEPS),
+  evaluations only; the last algorithm keeps every `every`-th evaluation."""
   paths = []
   for algo, r in returns.items():
     keep = slice(every - 1, None, every) if algo == list(returns)[-1] else slice(None)
     lines = [
       {"step": int(t), "seed": s, "eval/return": float(r[s, j])}
-      for j, t in list(enumerate(STEPS))[keep]
+      for j, t in list(enumerate(STEPS[: r.shape[1]]))[keep]
       for s in range(r.shape[0])
     ]
     write_run(root / algo, lines, algo=algo, env="hopper")
@@ -350,6 +413,27 @@ def holm_reference(p):
     running = max(running, min(1.0, (len(p) - rank) * p[i]))
     out[i] = running
   return out
+
+
+def test_damaged_metrics_name_the_file_and_line_and_a_line_in_progress_is_noted(tmp_path, capsys):
+  paths = write_synthetic(tmp_path, synthetic_returns())
+  metrics = paths[0] / "metrics.jsonl"
+  with metrics.open("a") as f:
+    f.write('{"step": 51000, "seed": 0, "eval/ret')  # a run killed mid-write
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, paths), "--out", str(out)]) == 0
+  c = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]["algorithms"]
+  note = f"{metrics} line 301 has no newline (a write in progress, or a run killed mid-write)"
+  assert c["snac"]["notes"][0].startswith(note) and c["sac"]["notes"] == [
+    f"{paths[1]} has no summary.json: the run has not finished"
+  ]
+  assert f"- hopper, snac: {note}: left out." in (out / "table.md").read_text()
+  capsys.readouterr()
+  shutil.rmtree(out)
+  with metrics.open("a") as f:
+    f.write('urn": 1.0}\n{oops\n')
+  err = run_compare_expecting_error(capsys, out, *paths)
+  assert f"error: {metrics} line 302 is not JSON (Expecting property name" in err
 
 
 def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
@@ -415,6 +499,22 @@ def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
   assert "## Final performance, two definitions" in table and "46000-50000 (5)" in table
   assert "| hopper | snac's final return is higher than sac's | Welch's t-test |" in table
   assert f"| hopper | snac vs sac | 50 of 50 | {len(holm_steps)} ({holm_steps[0]}-" in table
+  # Table 1 and the claims give the seeds, the steps and which algorithm spreads less.
+  std = {a: r.std(axis=0).mean() for a, r in returns.items()}
+  assert table.splitlines()[2].endswith(
+    f"| 6 / 6 | 50000 | {pair['welch']['statistic']:.2f} | < 0.001 | 0.00 | < 0.001 | "
+    f"1000-50000 (50) | snac spreads less (mean std: snac {std['snac']:.1f}, sac "
+    f"{std['sac']:.1f}) |"
+  )
+  bf = pair["spread"]["tail"]["brown_forsythe"]
+  mad = {a: np.mean(np.abs(x - np.median(x))) for a, x in tail.items()}
+  assert (
+    f"| 6 vs 6 | 46000-50000 (5) | {bf['statistic']:.2f} | 0.021 | snac spreads less (mean "
+    f"abs. deviation from median: snac {mad['snac']:.1f}, sac {mad['sac']:.1f}) | **confirmed** |"
+  ) in table
+  assert [r["found"].split(" (")[0] for r in pair["claims"]] == ["snac higher"] * 2 + [
+    "snac spreads less"
+  ] * 5
 
 
 def test_reversed_reference_reads_opposite(tmp_path):
@@ -443,20 +543,96 @@ def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):
   assert pair["wilcoxon"]["pvalue"] is None
   assert {r["verdict"] for r in pair["claims"]} == {"not confirmed"}
   assert all(r["pvalue"] is None and r["note"] for r in pair["claims"])
-  assert "| n/a | **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
+  assert "| **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
 
 
-def test_different_tails_leave_the_tail_tests_out(tmp_path):
-  # sac evaluated every 2000 steps: its last 10% holds 3 evaluations, snac's 5.
+TIES = {
+  # Each run's seeds tie at every step, the runs apart: every test of spread, the paired
+  # t-test and every step's Welch test are undefined; the signed-rank test is not.
+  "seeds tie": (
+    {"snac": np.tile(STEPS / 10.0, (3, 1)), "sac": np.tile(STEPS / 20.0, (3, 1))},
+    [
+      "**not confirmed** (not tested: variance 0 (all values equal) in snac and sac)",
+      "t-test p = n/a (not tested: the differences are all equal), signed-rank p = 0.250",
+      "| 0 of 50 (50 not tested: variance 0 (all values equal) in snac and sac) |",
+    ],
+  ),
+  # snac at the cap on every seed, sac spread: the tests run, saying which sample is constant.
+  "one run at the cap": (
+    {"snac": np.full((3, 50), 1000.0), "sac": np.random.default_rng(0).normal(500, 50, (3, 50))},
+    ["**confirmed** (variance 0 (all values equal) in snac)"],
+  ),
+}
+
+
+@pytest.mark.parametrize("case", TIES)
+def test_tied_seeds_raise_no_warning_and_are_stated(tmp_path, case):
+  returns, stated = TIES[case]
   out = tmp_path / "cmp"
-  paths = write_synthetic(tmp_path, synthetic_returns(), every=2)
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")  # SciPy's precision-loss and divide warnings included
+    assert compare.main([*map(str, write_synthetic(tmp_path, returns)), "--out", str(out)]) == 0
+  table = (out / "table.md").read_text()
+  for text in stated:
+    assert text in table
+
+
+def test_runs_are_compared_at_their_common_evaluation_steps(tmp_path):
+  # sac evaluated every 2000 steps: both are compared at steps 2000-50000, and their last 10%
+  # of training is steps 46000, 48000 and 50000 for both.
+  out = tmp_path / "cmp"
+  returns = synthetic_returns()
+  paths = write_synthetic(tmp_path, returns, every=2)
   assert compare.main([*map(str, paths), "--out", str(out)]) == 0
   c = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]
-  assert c["algorithms"]["sac"]["tail"]["samples"]["steps"] == [46000, 48000, 50000]
+  assert c["evaluation_steps"] == {
+    "n": 25,
+    "first": 2000,
+    "last": 50000,
+    "last_of_each_run": {"snac": 50000, "sac": 50000},
+    "note": None,
+  }
+  for algo in ("snac", "sac"):
+    assert c["algorithms"][algo]["tail"]["samples"]["steps"] == [46000, 48000, 50000]
   pair = c["comparisons"]["snac vs sac"]
-  assert "different numbers of evaluations" in pair["welch_tail"]["skipped"]
-  assert pair["spread"]["tail"] == {"skipped": pair["welch_tail"]["skipped"]}
+  tail = {a: r[:, [45, 47, 49]].mean(axis=1) for a, r in returns.items()}
+  expected = sps.ttest_ind(tail["snac"], tail["sac"], equal_var=False)
+  assert pair["welch_tail"]["pvalue"] == pytest.approx(expected.pvalue)
   assert pair["curves"]["steps"] == list(range(2000, 50001, 2000))
-  tail_rows = [r for r in pair["claims"] if r["note"] == pair["welch_tail"]["skipped"]]
-  assert len(tail_rows) == 3 and {r["verdict"] for r in tail_rows} == {"not confirmed"}
-  assert "| – | n/a | n/a | **not confirmed** (not run:" in (out / "table.md").read_text()
+  assert pair["wilcoxon"]["samples"]["steps"] == pair["curves"]["steps"]
+
+
+def test_runs_of_different_lengths_need_the_flag(tmp_path, capsys):
+  # sac trained 20000 steps, snac 50000.
+  returns = synthetic_returns()
+  returns["sac"] = returns["sac"][:, :20]
+  paths = write_synthetic(tmp_path, returns)
+  out = tmp_path / "cmp"
+  err = run_compare_expecting_error(capsys, out, *paths)
+  assert err == (
+    f"error: {paths[0]} ends at step 50000 and {paths[1]} at step 20000: runs of one task "
+    f"are compared at one final step (--allow-different-steps compares them at their "
+    f"common steps, up to 20000)\n"
+  )
+  assert compare.main([*map(str, paths), "--out", str(out), "--allow-different-steps"]) == 0
+  c = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]
+  note = (
+    "runs of different lengths (snac ends at step 50000, sac ends at step 20000) compared "
+    "at their 20 common evaluation steps, up to step 20000 (--allow-different-steps)"
+  )
+  assert c["evaluation_steps"]["note"] == note
+  assert c["algorithms"]["snac"]["returns"] == pytest.approx(returns["snac"][:, 19])
+  assert c["comparisons"]["snac vs sac"]["curves"]["steps"] == list(range(1000, 20001, 1000))
+  assert f"- hopper: {note}." in (out / "table.md").read_text()
+
+
+def test_nothing_comparable_is_an_error(tmp_path, capsys):
+  returns = synthetic_returns()
+  snac = write_synthetic(tmp_path / "a", {"snac": returns["snac"]})[0]
+  (tmp_path / "b").mkdir()
+  write_run(tmp_path / "b" / "sac", [{"step": 1000, "seed": 0, "eval/return": 1.0}], env="ant")
+  err = run_compare_expecting_error(capsys, tmp_path / "cmp", snac, tmp_path / "b" / "sac")
+  assert err == (
+    "error: nothing to compare: every task has one run (hopper: snac; ant: sac); a "
+    "comparison needs two algorithms on one task\n"
+  )
