@@ -55,7 +55,7 @@ def parse(argv):
   )
   # A study trains on one host (--devices splits it over that host's devices).
   host = ("distributed", "coordinator", "num_processes", "process_id")
-  cli.add_run_flags(p, skip=("env", "algo", "steps", "seeds", "num_envs", *host))
+  cli.add_run_flags(p, skip=("env", "algo", "steps", "seeds", "num_envs", "sweep", *host))
   p.add_argument("--out", help=f"parent directory of the study directories (default {OUT})")
   p.add_argument(
     "--resume",

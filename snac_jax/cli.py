@@ -11,6 +11,7 @@ pieces.
 import argparse
 import dataclasses
 import datetime
+import itertools
 import json
 import math
 import os
@@ -232,6 +233,16 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
         "for ant and humanoid)",
       ),
     ),
+    (
+      "--sweep",
+      dict(
+        action="append",
+        metavar="FIELD=V1,V2,...",
+        help="train every preset of --algo at each of these values of a per-run field "
+        "(repeatable: the cartesian product), side by side in one program; each "
+        "combination is a run directory named like snac[lipschitz=2]",
+      ),
+    ),
     ("--no-progress", dict(action="store_true", help="no progress bar")),
   ]
   for flag, kwargs in flags:
@@ -270,6 +281,40 @@ def split_algos(text: str) -> list[str]:
   return [n.strip() for n in re.split(r",(?![^\[]*\])", text) if n.strip()]
 
 
+def parse_sweep(items: list[str] | None) -> dict[str, list[str]]:
+  """--sweep FIELD=V1,V2 (repeated): the grid, field by field in the order given, every
+  value checked (a one-line ValueError naming the flag)."""
+  from snac_jax.presets import setting
+
+  grid = {}
+  for item in items or ():
+    field, _, text = item.partition("=")
+    values = [v.strip() for v in text.split(",") if v.strip()]
+    if not field or not values:
+      raise ValueError(f"--sweep {item!r}: write FIELD=V1,V2,...")
+    if field in grid:
+      raise ValueError(f"--sweep {field} is given twice")
+    if len({setting(field, v) for v in values}) != len(values):
+      raise ValueError(f"--sweep {item}: the values must differ")
+    grid[field] = values
+  return grid
+
+
+def swept(algos: list[str], grid: dict[str, list[str]], agent: dict | None = None) -> list[str]:
+  """Every preset of `algos` at every combination of `grid`, preset by preset:
+  ["snac[lipschitz=1]", "snac[lipschitz=2]", ...]."""
+  from snac_jax.presets import split_settings, with_settings
+
+  for field in grid:
+    flag = "--" + field.replace("_", "-")
+    if (agent or {}).get(field) is not None:
+      raise ValueError(f"--sweep {field} conflicts with {flag}, which sets it for every preset")
+    if named := [a for a in algos if field in split_settings(a)[1]]:
+      raise ValueError(f"--sweep {field} conflicts with {named[0]}, which sets it")
+  combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
+  return [with_settings(a, combo) for a in algos for combo in combos]
+
+
 def derived(flags: dict) -> dict:
   """`flags` with the intervals left None set from --num-envs (no rounding needed)."""
   flags = dict(flags)
@@ -296,6 +341,7 @@ class Program:
   agents: tuple[AgentConfig, ...]
   train: "TrainConfig"  # noqa: F821 (snac_jax.trainer, imported late: it loads Brax)
   solver: dict | None = None  # the MJX solver options its config.json records, if any
+  sweep: dict = dataclasses.field(default_factory=dict)  # --sweep's grid: field -> values
 
   def run_dir(self, i: int) -> pathlib.Path:
     """Run directory of the i-th algorithm."""
@@ -313,6 +359,7 @@ class Program:
       "agents": [a.to_dict() for a in self.agents],
       "train": self.train.to_dict(),
       "solver": self.solver_now(),
+      "sweep": self.sweep,
     }
 
   def run_config(self, i: int) -> dict:
@@ -325,11 +372,17 @@ class Program:
 
 
 def make_program(
-  directory, algos: list[str], flags: dict, fast_solver: bool = True, agent: dict | None = None
+  directory,
+  algos: list[str],
+  flags: dict,
+  fast_solver: bool = True,
+  agent: dict | None = None,
+  sweep: dict[str, list[str]] | None = None,
 ) -> Program:
   """A new program of `algos` (preset names) with the training `flags` and the `agent`
-  fields (`AGENT_FLAGS`, None where not given) set for every preset; checks them all
-  (presets, settings, replay memory) and raises a one-line ValueError, creating nothing."""
+  fields (`AGENT_FLAGS`, None where not given) set for every preset, each at every
+  combination of the `sweep` grid (`parse_sweep`); checks them all (presets, settings,
+  replay memory) and raises a one-line ValueError, creating nothing."""
   from snac_jax.config import TrainConfig
   from snac_jax.presets import preset
   from snac_jax.trainer import preflight
@@ -339,6 +392,7 @@ def make_program(
   flags = derived(DEFAULTS | {k: v for k, v in flags.items() if v is not None})
   train = TrainConfig(**{k: flags[k] for k in TRAIN_FLAGS}, fast_solver=fast_solver)
   overrides = {k: v for k, v in (agent or {}).items() if v is not None}
+  algos = swept(list(algos), sweep or {}, agent)
   agents = tuple(preset(name, **overrides) for name in algos)
   directory = pathlib.Path(directory)
   if directory.exists() and not directory.is_dir():
@@ -349,7 +403,7 @@ def make_program(
   if (directory / "config.json").exists():
     raise ValueError(f"{directory} holds a program already")
   preflight(train, agent_configs=len(agents))
-  return Program(directory, tuple(algos), agents, train)
+  return Program(directory, tuple(algos), agents, train, sweep=dict(sweep or {}))
 
 
 def load_program(directory) -> Program:
@@ -376,6 +430,7 @@ def load_program(directory) -> Program:
       tuple(AgentConfig.from_dict(a) for a in config["agents"]),
       TrainConfig(**config["train"]),
       config.get("solver"),  # absent in programs written before it was recorded
+      config.get("sweep", {}),
     )
   except (KeyError, TypeError):
     raise ValueError(f"{path} is not a snac_jax program config") from None
@@ -387,12 +442,18 @@ def resumed_program(
   algos: list[str] | None = None,
   agent: dict | None = None,
   brax_solver: bool = False,
+  sweep: dict[str, list[str]] | None = None,
 ) -> Program:
   """The program of `directory` with the flags a resume may change applied; other flags
   must equal the program's (one-line ValueError otherwise)."""
   from snac_jax.trainer import preflight
 
   program = load_program(directory)
+  if sweep and sweep != program.sweep:
+    grid = " ".join(f"--sweep {k}={','.join(v)}" for k, v in program.sweep.items()) or "none"
+    raise ValueError(f"--sweep conflicts with the program's grid ({grid})")
+  if algos is not None and program.sweep:
+    algos = swept(algos, program.sweep)
   saved = program.train.to_dict()
   for name, value in flags.items():
     if value is not None and name not in RESUMABLE and value != saved.get(name):
@@ -553,8 +614,9 @@ def main(argv=None) -> int:
   agent = {k: getattr(args, k) for k in AGENT_FLAGS}
   algos = None if args.algo is None else split_algos(args.algo)
   try:
+    sweep = parse_sweep(args.sweep)
     if args.resume:
-      program = resumed_program(args.resume, flags, algos, agent, args.brax_solver)
+      program = resumed_program(args.resume, flags, algos, agent, args.brax_solver, sweep)
       if args.out is not None:
         raise ValueError("--out cannot be combined with --resume (the run stays where it is)")
     else:
@@ -566,6 +628,7 @@ def main(argv=None) -> int:
         flags,
         fast_solver=not args.brax_solver,
         agent=agent,
+        sweep=sweep,
       )
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)

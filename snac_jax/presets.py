@@ -3,7 +3,7 @@
 import dataclasses
 import re
 
-from snac_jax.config import AgentConfig, validate
+from snac_jax.config import _LAYER_LISTS, RUN_DATA, AgentConfig, validate
 
 # The paper's table (DESIGN.md), spectral norm on the actor or the critics alone, and TD3
 # and DDPG with and without it; the grammar below also accepts other depths and lists.
@@ -23,6 +23,7 @@ PRESETS = (
   "ddpg",
   "sn_ddpg",
 )
+_PER_RUN = tuple(f for f in RUN_DATA if f not in _LAYER_LISTS)
 
 _INDICES = r"(?:\[(-?\d+(?:,-?\d+)*)\])?"
 _SAC = re.compile(r"(sac|snac)(?:_(one|critic|actor|[1-9]\d*))?" + _INDICES)
@@ -34,6 +35,71 @@ _GRAMMAR = (
 # TD3 and DDPG as their papers set them (exploration noise 0.1 for both).
 _TD3 = dict(algo="td3", n_critics=2, policy_noise=0.2, noise_clip=0.5, policy_delay=2)
 _DDPG = dict(algo="ddpg", n_critics=1, policy_noise=0.0, noise_clip=0.0, policy_delay=1)
+
+
+# Per-run settings after a preset's name, "snac[lipschitz=2,tau=0.01]": fields of
+# `config.RUN_DATA` other than the layer lists (which the name itself sets).
+_SETTINGS = re.compile(r"(.+?)\[([a-z_]+=[^\[\]]*)\]")
+# Why a field cannot be a setting: it changes the agent's shapes (or its program).
+_SHAPE_REASONS = {
+  "hidden_layers": "the depth is the preset's (snac_2, snac_4, ...)",
+  "width": "the width is every preset's (--width)",
+  "n_critics": "one critic is a preset of its own (snac_one)",
+  "algo": "the algorithm is the preset's (sac, td3, ddpg, ...)",
+}
+
+
+def split_settings(name: str) -> tuple[str, dict[str, str]]:
+  """A preset name and its settings as written: "snac_2[-3,-2][tau=0.01,lipschitz=2]" ->
+  ("snac_2[-3,-2]", {"tau": "0.01", "lipschitz": "2"}); a name without them -> (name, {})."""
+  match = _SETTINGS.fullmatch(name.replace(" ", ""))
+  if match is None:
+    return name, {}
+  base, text = match.groups()
+  pairs = [item.split("=", 1) for item in text.split(",")]
+  if any(len(pair) != 2 or not pair[1] for pair in pairs):
+    raise ValueError(f"{name!r}: settings are written [field=value,...]")
+  settings = dict(pairs)
+  if len(settings) != len(pairs):
+    raise ValueError(f"{name!r} sets a field twice")
+  return base, settings
+
+
+def with_settings(base: str, settings: dict[str, str]) -> str:
+  """The name of preset `base` with `settings` (in their order): "snac[lipschitz=2]"."""
+  name, own = split_settings(base)
+  merged = own | settings
+  return f"{name}[{','.join(f'{k}={v}' for k, v in merged.items())}]" if merged else name
+
+
+def setting(field: str, text: str):
+  """The value of per-run field `field` written as `text` (a one-line ValueError saying
+  why a field cannot be set per run)."""
+  fields = {f.name: f for f in dataclasses.fields(AgentConfig)}
+  if field not in fields:
+    raise ValueError(f"unknown field {field!r}; per-run fields: {', '.join(_PER_RUN)}")
+  if field in _LAYER_LISTS:
+    raise ValueError(
+      f"{field}: which layers are normalised is the preset's name (snac_2[-3,-2]) or "
+      "--actor-sn-layers/--critic-sn-layers"
+    )
+  if field not in RUN_DATA:
+    why = _SHAPE_REASONS.get(field, "it is static in the compiled update")
+    raise ValueError(f"{field} is not per-run data: {why}")
+  default = fields[field].default
+  try:
+    if isinstance(default, bool):
+      if text not in ("true", "false"):
+        raise ValueError
+      return text == "true"
+    if isinstance(default, int):
+      return int(text)
+    if isinstance(default, str):
+      return text
+    return float(text)  # float fields, and those whose default is None
+  except ValueError:
+    kind = {bool: "true or false", int: "an integer"}.get(type(default), "a number")
+    raise ValueError(f"{field}={text}: {field} takes {kind}") from None
 
 
 def _all_hidden(hidden_layers: int) -> tuple[int, ...]:
@@ -83,7 +149,10 @@ def preset(name: str, **overrides) -> AgentConfig:
       `snac_actor` (SNAC's layer normalised in the critics / the actor only), `td3`,
       `ddpg` (`_N` for depth) and `sn_td3`, `sn_ddpg` (spectral norm on the layers SNAC
       normalises, or on `[i,j]`).
-    **overrides: AgentConfig fields to change, e.g. `width=64`.
+      Any of them may end in per-run settings, `snac[lipschitz=2,tau=0.01]`: fields of
+      `config.RUN_DATA` but the layer lists.
+    **overrides: AgentConfig fields to change, e.g. `width=64` (not those the name sets
+      in [...]).
 
   Returns:
     A validated AgentConfig.
@@ -95,10 +164,14 @@ def preset(name: str, **overrides) -> AgentConfig:
     >>> sj.preset("snac_critic").critic_sn_layers, sj.preset("sn_td3").algo
     ((-2,), 'td3')
   """
-  fields = _parse(name.replace(" ", "")) if isinstance(name, str) else None
+  base, settings = split_settings(name) if isinstance(name, str) else (name, {})
+  fields = _parse(base.replace(" ", "")) if isinstance(base, str) else None
   if fields is None:
     raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)} (grammar: {_GRAMMAR})")
   unknown = set(overrides) - {f.name for f in dataclasses.fields(AgentConfig)}
   if unknown:
     raise ValueError(f"unknown AgentConfig fields {sorted(unknown)}")
-  return validate(AgentConfig(**fields | overrides))
+  values = {k: setting(k, v) for k, v in settings.items()}
+  if twice := sorted(set(values) & {k for k, v in overrides.items() if v != values.get(k)}):
+    raise ValueError(f"{name!r} sets {', '.join(twice)}, which is also given for every preset")
+  return validate(AgentConfig(**fields | overrides | values))

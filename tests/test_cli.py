@@ -211,3 +211,61 @@ def test_agent_flags_set_every_preset(tmp_path):
     )
   with pytest.raises(SystemExit):
     cli.parse(["--actor-sn-layers", "top"])
+
+
+@pytest.mark.slow
+def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
+  flags = [*TINY_FLAGS, "--steps", "200", "--out", str(tmp_path), "--no-progress"]
+  assert run.main([*flags, "--algo", "snac", "--sweep", "lipschitz=1,2"]) == 0
+  (program,) = tmp_path.iterdir()
+  names = ["snac[lipschitz=1]", "snac[lipschitz=2]"]
+  assert sorted(p.name for p in program.iterdir()) == sorted(["checkpoints", "config.json", *names])
+  saved = json.loads((program / "config.json").read_text())
+  assert saved["sweep"] == {"lipschitz": ["1", "2"]} and saved["algos"] == names
+  assert [a["lipschitz"] for a in saved["agents"]] == [1.0, 2.0]
+  compiles = [l for l in capsys.readouterr().err.splitlines() if l.startswith("compiling")]
+  assert len(compiles) == 1 and "(4 runs, inverted_pendulum)" in compiles[0]  # one program
+  # Each combination equals that preset trained alone (one algorithm, the same seeds).
+  for name in names:
+    alone = tmp_path / "alone" / name
+    assert run.main([*flags[:-3], "--out", str(alone), "--no-progress", "--algo", name]) == 0
+    (single,) = alone.iterdir()
+    first = lambda d: [json.loads(l) for l in (d / "metrics.jsonl").read_text().splitlines()][:2]
+    for a, b in zip(first(program / name), first(single / name)):
+      assert a["step"] == b["step"] == 200 and a["seed"] == b["seed"]
+      assert a["eval/return"] == pytest.approx(b["eval/return"], rel=1e-4)
+      assert a["lipschitz"] == float(name[-2])
+  assert run.main(["--resume", str(program), "--no-progress", "--sweep", "lipschitz=1,2"]) == 0
+  assert run.main(["--resume", str(program), "--no-progress", "--sweep", "lipschitz=1,3"]) == 2
+  assert "conflicts with the program's grid (--sweep lipschitz=1,2)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+  "flags, message",
+  [
+    (["--sweep", "width=64,128"], "width is not per-run data: the width is every preset's"),
+    (["--sweep", "lipschitz=1,x"], "lipschitz=x: lipschitz takes a number"),
+    (["--sweep", "lipschitz=1,1.0"], "--sweep lipschitz=1,1.0: the values must differ"),
+    (["--sweep", "tau"], "--sweep 'tau': write FIELD=V1,V2,..."),
+    (
+      ["--sweep", "lipschitz=2", "--lipschitz", "2"],
+      "--sweep lipschitz conflicts with --lipschitz",
+    ),
+    (["--sweep", "tau=0.1", "--sweep", "tau=0.2"], "--sweep tau is given twice"),
+    (
+      ["--algo", "snac[tau=0.1]", "--sweep", "tau=0.2"],
+      "conflicts with snac[tau=0.1], which sets it",
+    ),
+    (["--algo", "snac[hidden_layers=2]"], "hidden_layers is not per-run data: the depth is"),
+  ],
+)
+def test_bad_sweeps_exit_fast_with_one_line(flags, message, tmp_path):
+  proc = subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "run.py"), *flags, "--out", str(tmp_path)],
+    capture_output=True,
+    text=True,
+  )
+  assert proc.returncode == 2
+  (line,) = proc.stderr.strip().splitlines()
+  assert line.startswith("error: ") and message in line, line
+  assert not list(tmp_path.iterdir())
