@@ -364,8 +364,8 @@ def curves(runs: list[results.RunData]) -> dict:
 
 
 def figures(runs: list[results.RunData], comparison: dict) -> dict:
-  """File name -> figure: the learning curves and, per task, the step-by-step comparison and
-  the layer figures it has data for."""
+  """File name -> figure: the learning curves and, per task, the step-by-step comparison,
+  the layer figures it has data for and the final return against each swept setting."""
   out = {"returns.png": plots.learning_curves(runs)}
   for task, task_runs in by_task(runs).items():
     pairs = comparison["tasks"][task]["comparisons"]
@@ -378,6 +378,8 @@ def figures(runs: list[results.RunData], comparison: dict) -> dict:
         out[f"gradients_{stat}_{task}.png"] = plots.gradient_dynamics(task_runs, stat)
     if plots.layer_metrics(task_runs, "sigma"):
       out[f"sigma_{task}.png"] = plots.sigma_curves(task_runs)
+    for field in plots.swept_fields(task_runs):
+      out[f"sweep_{field}_{task}.png"] = plots.sweep(task_runs, field)
   return out
 
 

@@ -289,6 +289,56 @@ def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
   return _finish(fig, axes, f"{task}: Welch's test at each evaluation step, across seeds", 2)
 
 
+def swept_fields(runs: Sequence[RunData]) -> list[str]:
+  """The per-run settings (`presets.split_settings`) that take two or more numeric values
+  among `runs`' names, in order of first appearance."""
+  from snac_jax.presets import split_settings
+
+  values = {}
+  for run in runs:
+    for field, text in split_settings(run.algo)[1].items():
+      values.setdefault(field, set()).add(text)
+  numeric = lambda texts: all(_number(t) is not None for t in texts)
+  return [f for f, texts in values.items() if len(texts) > 1 and numeric(texts)]
+
+
+def _number(text: str) -> float | None:
+  try:
+    return float(text)
+  except ValueError:
+    return None
+
+
+def sweep(runs: Sequence[RunData], field: str) -> Figure:
+  """Final return (each seed's last evaluation: mean ± std over seeds, and the seeds
+  themselves) against the value of `field`, one line per preset and other settings."""
+  from snac_jax.presets import split_settings, with_settings
+
+  task = _one_task(runs)
+  lines = {}
+  for run in runs:
+    base, settings = split_settings(run.algo)
+    if field in settings:
+      rest = with_settings(base, {k: v for k, v in settings.items() if k != field})
+      lines.setdefault(rest, []).append((float(settings[field]), run.eval_return[:, -1]))
+  fig = _figure(1, 1, _CURVE_SIZE)
+  ax = fig.add_subplot()
+  for i, (name, points) in enumerate(lines.items()):
+    points.sort(key=lambda p: p[0])
+    x = np.asarray([p[0] for p in points])
+    mean = np.asarray([np.mean(p[1]) for p in points])
+    std = np.asarray([np.std(p[1]) for p in points])
+    ax.errorbar(x, mean, yerr=std, color=f"C{i % 10}", label=name, capsize=3, lw=1.2)
+    for value, finals in points:
+      ax.scatter(np.full(len(finals), value), finals, color=f"C{i % 10}", s=8, alpha=0.5)
+  ax.set_xlabel(field, fontsize=8)
+  ax.set_ylabel("final return", fontsize=8)
+  ax.tick_params(labelsize=7)
+  ax.legend(fontsize=7)
+  fig.suptitle(f"{task}: final return (mean ± std over seeds) against {field}", fontsize=10)
+  return fig
+
+
 def save(fig: Figure, path) -> pathlib.Path:
   """Writes `fig` as a PNG at `DPI` dots per inch and returns the path."""
   path = pathlib.Path(path)

@@ -636,3 +636,25 @@ def test_nothing_comparable_is_an_error(tmp_path, capsys):
     "error: nothing to compare: every task has one run (hopper: snac; ant: sac); a "
     "comparison needs two algorithms on one task\n"
   )
+
+
+def test_a_sweep_gets_a_row_per_combination_and_a_figure_of_its_values(tmp_path):
+  rng = np.random.default_rng(0)
+  returns = {"sac": rng.normal(500.0, 50.0, size=(3, 10))}
+  for c in ("0.5", "1", "2"):
+    returns[f"snac[lipschitz={c}]"] = rng.normal(1000.0 * float(c), 10.0, size=(3, 10))
+  paths = write_synthetic(tmp_path / "runs", returns)
+  assert compare.main([*map(str, paths), "--out", str(tmp_path / "out")]) == 0
+  comparison = json.loads((tmp_path / "out" / "comparison.json").read_text())
+  assert sorted(comparison["tasks"]["hopper"]["algorithms"]) == sorted(returns)
+  table = (tmp_path / "out" / "table.md").read_text()
+  assert all(f"| {name} |" in table for name in returns)  # a row per combination
+  runs = results.load_runs(paths)
+  assert plots.swept_fields(runs) == ["lipschitz"]
+  fig = plots.sweep(runs, "lipschitz")
+  (bars,) = fig.axes[0].containers  # one preset swept: snac, at three values
+  line = bars.lines[0]
+  np.testing.assert_allclose(line.get_xdata(), [0.5, 1.0, 2.0])
+  finals = [returns[f"snac[lipschitz={c}]"][:, -1].mean() for c in ("0.5", "1", "2")]
+  np.testing.assert_allclose(line.get_ydata(), finals)
+  assert (tmp_path / "out" / "sweep_lipschitz_hopper.png").is_file()
