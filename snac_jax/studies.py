@@ -47,6 +47,21 @@ STUDIES = {
     ("humanoid",),
     "Figures 5-6: spectral norm on every hidden layer of deeper networks",
   ),
+  # Beyond the paper: its closing hypothesis, that a relaxed constraint (c above 1, or
+  # the actor or the critics left free) trades stability for performance better.
+  "lipschitz": Study(
+    (
+      "sac",
+      "snac[lipschitz=0.5]",
+      "snac[lipschitz=1]",
+      "snac[lipschitz=2]",
+      "snac[lipschitz=4]",
+      "snac_actor",
+      "snac_critic",
+    ),
+    ("humanoid",),
+    "beyond the paper: SNAC's Lipschitz constant c, and the actor or critics alone",
+  ),
 }
 # The paper's protocol where it differs from `cli.DEFAULTS`: 3M steps, one environment per
 # seed (logging and 10 evaluation episodes every 1000 steps), 5 seeds. The statistics need

@@ -84,11 +84,20 @@ PAPER_STUDIES = {
   "table3": (["sac", "snac", "snac_one"], ["walker2d", "humanoid"]),
   "depth": (["sac", "snac", "snac_2[-3,-2]", "snac_4"], ["humanoid"]),
 }
+# Beyond the paper: the Lipschitz constant and the relaxed variants (issue 25).
+OTHER_STUDIES = {
+  "lipschitz": (
+    ["sac"]
+    + [f"snac[lipschitz={c}]" for c in ("0.5", "1", "2", "4")]
+    + ["snac_actor", "snac_critic"],
+    ["humanoid"],
+  ),
+}
 
 
 def test_the_studies_and_defaults_are_the_papers():
   assert {name: (list(s.algos), list(s.tasks)) for name, s in studies.STUDIES.items()} == (
-    PAPER_STUDIES
+    PAPER_STUDIES | OTHER_STUDIES
   )
   defaults = studies.settings({})
   assert {
@@ -117,10 +126,10 @@ def test_the_studies_and_defaults_are_the_papers():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("study", list(PAPER_STUDIES))
+@pytest.mark.parametrize("study", list(PAPER_STUDIES | OTHER_STUDIES))
 def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
   directory = trained(study)
-  algos = PAPER_STUDIES[study][0]
+  algos = (PAPER_STUDIES | OTHER_STUDIES)[study][0]
   assert directory.name.startswith(f"{study}_")
   assert contents(directory) == ["comparison", "inverted_pendulum", "study.json"]
   record = json.loads((directory / "study.json").read_text())
@@ -250,8 +259,8 @@ def test_training_failure_stops_the_study_and_says_how_to_resume(
 @pytest.mark.parametrize(
   "flags, message",
   [
-    (["table9"], "unknown study 'table9'; valid: table1, table2, table3, depth"),
-    ([], "name a study (table1, table2, table3, depth) or --resume STUDY_DIR"),
+    (["table9"], "unknown study 'table9'; valid: table1, table2, table3, depth, lipschitz"),
+    ([], "name a study (table1, table2, table3, depth, lipschitz) or --resume STUDY_DIR"),
     (["table1", "--tasks", "inverted_pendulum,pong"], "unknown task 'pong'; valid: hopper"),
     (["table1", "--seeds", "0"], "seeds must be a positive integer, got 0"),
     (
@@ -285,5 +294,7 @@ def test_the_command_line_script_reports_a_bad_study(tmp_path):
   )
   assert proc.returncode == 2
   errors = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
-  assert errors == ["error: unknown study 'tabel1'; valid: table1, table2, table3, depth"]
+  assert errors == [
+    "error: unknown study 'tabel1'; valid: table1, table2, table3, depth, lipschitz"
+  ]
   assert not any(tmp_path.iterdir())
