@@ -26,7 +26,8 @@ def test_update_matches_numpy_reference(name):
   cfg = sj.preset(name, width=5)
   agent = sj.make_agent(cfg, OBS, ACT)
   state = agent.init(jax.random.key(0))
-  state = state.replace(  # targets unlike the networks
+  state = state.replace(  # targets unlike the networks; one update done, so this is the second
+    steps=jnp.ones((), jnp.int32),
     target_critic=jax.tree.map(lambda x: x * 0.9, state.target_critic),
     target_actor=jax.tree.map(lambda x: x * 1.1, state.target_actor),
   )
@@ -54,7 +55,8 @@ def test_update_matches_numpy_reference(name):
   action = ref_deterministic(state.actor, _np(batch.obs), h)
   q_pi = ref_critics(new.critic, _np(batch.obs), action, h, n)
   np.testing.assert_allclose(metrics["loss/actor"], -q_pi[0].mean(), rtol=1e-4, atol=1e-6)
-  # Step 0 is an actor step: both targets move by Polyak from their own parameters.
+  # The second update is an actor step (Fujimoto's TD3: total_it += 1, then the actor and
+  # the targets move if total_it % policy_freq == 0): both targets move by Polyak.
   for target_net, net, old in (
     (new.target_actor, new.actor, state.target_actor),
     (new.target_critic, new.critic, state.target_critic),
@@ -67,7 +69,7 @@ def test_update_matches_numpy_reference(name):
       net.params,
       old.params,
     )
-  assert int(new.steps) == 1 and "alpha" not in metrics
+  assert int(new.steps) == 2 and "alpha" not in metrics
 
 
 def test_td3_moves_actor_and_targets_every_second_update_and_critics_every_update():
@@ -75,8 +77,8 @@ def test_td3_moves_actor_and_targets_every_second_update_and_critics_every_updat
   state = agent.init(jax.random.key(0))
   update = jax.jit(agent.update)
   moved = []
-  for k in range(4):
-    new, _ = update(state, random_batch(jax.random.key(k + 1), 8))
+  for k in range(1, 5):  # the k-th update
+    new, metrics = update(state, random_batch(jax.random.key(k), 8))
     differs = lambda a, b: not all(jax.tree.leaves(jax.tree.map(np.array_equal, a, b)))
     moved.append(
       tuple(
@@ -86,8 +88,29 @@ def test_td3_moves_actor_and_targets_every_second_update_and_critics_every_updat
     )
     actor_u = lambda s: s.actor.spectral["layer1"]["u"]
     assert differs(actor_u(new), actor_u(state)) == (k % 2 == 0)  # its power step too
+    # The logged actor metrics are those of the step kept: its σ is the state's.
+    kept = float(metrics["sigma/actor/layer1"]) == float(new.actor.spectral["layer1"]["sigma"])
+    assert kept == (k % 2 == 0), k
     state = new
-  assert moved == [(True, True, True, True), (False, False, True, False)] * 2
+  assert moved == [(False, False, True, False), (True, True, True, True)] * 2
+
+
+def test_logged_td3_update_is_an_actor_step():
+  # A logging point logs its last update: TINY's first is the 100th, the CLI's defaults
+  # (warm-up 10,000, logging every 1000 or 2000 steps, utd 1) give another even one.
+  from snac_jax.config import schedule
+
+  config = TrainConfig(**TINY)
+  logged = (schedule(config).log_every - config.warmup) * config.utd
+  assert logged % 2 == 0
+  agent = sj.make_agent(sj.preset("sn_td3", width=8), OBS, ACT)
+  state = agent.init(jax.random.key(0))
+  state = state.replace(steps=jnp.asarray(logged - 1, jnp.int32))  # as before the logged one
+  new, metrics = jax.jit(agent.update)(state, random_batch(jax.random.key(1), 8))
+  assert not np.array_equal(
+    new.actor.params["mean"]["kernel"], state.actor.params["mean"]["kernel"]
+  )
+  assert float(metrics["sigma/actor/layer1"]) == float(new.actor.spectral["layer1"]["sigma"])
 
 
 @pytest.mark.slow
@@ -167,7 +190,7 @@ def test_schedule_gives_c_at_the_first_middle_and_last_update(schedule, middle, 
     "snac",
     width=8,
     lipschitz=4.0,
-    lipschitz_final=1.0,
+    lipschitz_final=None if schedule == "constant" else 1.0,
     lipschitz_schedule=schedule,
     lipschitz_steps=8,
   )

@@ -95,8 +95,9 @@ def make_td3(
       critics, critic_tx, state.critic, state.critic_opt, batch, target, c
     )
 
-    # Delayed: the actor and both targets move only every `policy_delay` updates.
-    delayed = state.steps % hyper.policy_delay == 0
+    # Delayed: the actor and both targets move on every `policy_delay`-th update, the 2nd,
+    # 4th, ... for a delay of 2 (Fujimoto's TD3 counts the update before testing it).
+    delayed = (state.steps + 1) % hyper.policy_delay == 0
     keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(delayed, n, o), new, old)
     actor_loss, actor_spectral, actor_grads, actor_params, actor_opt = common.gradient_step(
       actor_loss_fn, state.actor.params, state.actor_opt, actor_tx, state, critic_net, batch.obs, c
