@@ -178,6 +178,15 @@ def validate(cfg: AgentConfig) -> AgentConfig:
       f"unknown lipschitz_schedule {cfg.lipschitz_schedule!r}; valid: "
       f"{', '.join(LIPSCHITZ_SCHEDULES)}"
     )
+  if cfg.lipschitz_schedule == "constant" and cfg.lipschitz_final is not None:
+    raise ValueError(
+      f"lipschitz_final {cfg.lipschitz_final} needs lipschitz_schedule linear or cosine "
+      "(constant keeps c at lipschitz)"
+    )
+  if cfg.lipschitz_schedule != "constant" and cfg.lipschitz_final is None:
+    raise ValueError(
+      f"lipschitz_schedule {cfg.lipschitz_schedule} needs lipschitz_final (the c it moves to)"
+    )
   for name in ("policy_noise", "noise_clip", "exploration_noise"):
     if not getattr(cfg, name) >= 0:
       raise ValueError(f"{name} must be non-negative, got {getattr(cfg, name)!r}")
