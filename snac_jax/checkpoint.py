@@ -6,11 +6,41 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
+import tensorstore as ts
 
 
 def _nonempty(tree: Any) -> dict[str, Any]:
   """The leaves of `tree` by flat index, without zero-size ones (Orbax refuses those)."""
   return {str(i): x for i, x in enumerate(jax.tree.leaves(tree)) if x.size}
+
+
+class DamagedCheckpoint(ValueError):
+  """A checkpoint that cannot be read; the message names its file (or directory)."""
+
+  def __init__(self, step: int, message: str):
+    super().__init__(message)
+    self.step = step
+
+
+def _cause(error: BaseException) -> str:
+  """The first line of the innermost cause of `error`."""
+  while inner := error.__cause__ or (None if error.__suppress_context__ else error.__context__):
+    error = inner
+  lines = str(error).strip().splitlines()
+  return f"{type(error).__name__}: {lines[0] if lines else ''}"
+
+
+def _check_ocdbt(path: pathlib.Path) -> None:
+  """Reads the index and the last byte of every value of the OCDBT database at `path`, so
+  that a truncated file fails here, before Orbax's concurrent reads (which, failing, leave
+  reads in flight that print tracebacks as they finish)."""
+  store = ts.KvStore.open({"driver": "ocdbt", "base": f"file://{path}"}).result()
+  reads = [(key, store.read(key, byte_range=slice(-1, None))) for key in store.list().result()]
+  for key, read in reads:
+    try:
+      read.result()
+    except ValueError as e:
+      raise ValueError(f"value {key.decode()!r}: {e}") from None
 
 
 def latest_step(run_dir) -> int | None:
@@ -55,22 +85,58 @@ class Checkpointer:
     self.manager.wait_until_finished()
 
   def restore(self, like: Any, step: int | None = None) -> tuple[Any, dict]:
-    """(state structured like `like`, host dict) of `step`, by default the latest."""
+    """(state structured like `like`, host dict) of `step`, by default the latest.
+
+    Raises:
+      DamagedCheckpoint: a file of the checkpoint cannot be read (the message names it).
+    """
     step = self.latest_step() if step is None else step
     abstract = jax.tree.map(
       lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)),
       _nonempty(like),
     )
-    restored = self.manager.restore(
-      step,
-      args=ocp.args.Composite(
-        state=ocp.args.StandardRestore(abstract), host=ocp.args.JsonRestore()
-      ),
-    )
+    host = self._read(step, "host", ocp.args.JsonRestore())
+    state = self._read(step, "state", ocp.args.StandardRestore(abstract))
     leaves, treedef = jax.tree.flatten(like)
     empty = lambda x: jax.device_put(jnp.zeros(x.shape, x.dtype), getattr(x, "sharding", None))
-    leaves = [restored.state.get(str(i), empty(x)) for i, x in enumerate(leaves)]
-    return jax.tree.unflatten(treedef, leaves), restored.host
+    leaves = [state.get(str(i), empty(x)) for i, x in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, leaves), host
+
+  def restore_intact(self, like: Any) -> tuple[Any, dict, list[DamagedCheckpoint]]:
+    """`restore` of the newest checkpoint that can be read, and the newer ones that cannot
+    (`set_aside` moves them out of the way); with none intact, raises the newest one's
+    DamagedCheckpoint."""
+    damaged = []
+    for step in sorted(self.manager.all_steps(), reverse=True):
+      try:
+        return *self.restore(like, step), damaged
+      except DamagedCheckpoint as e:
+        damaged.append(e)
+    if not damaged:
+      raise ValueError(f"{self.directory} holds no checkpoint")
+    older = "".join(f"; so is step {e.step}" for e in damaged[1:])
+    raise DamagedCheckpoint(damaged[0].step, f"{damaged[0]}{older}; no intact one to resume from")
+
+  def set_aside(self, damaged: list[DamagedCheckpoint]) -> None:
+    """Renames damaged checkpoints to `checkpoints/<step>.damaged`, out of Orbax's sight."""
+    for e in damaged:
+      (self.directory / str(e.step)).rename(self.directory / f"{e.step}.damaged")
+    self.manager.reload()
+
+  def _read(self, step: int, item: str, args) -> Any:
+    """Item `item` of checkpoint `step`, or a DamagedCheckpoint naming what failed."""
+    path = self.directory / str(step) / item
+    try:
+      if (path / "manifest.ocdbt").is_file():
+        _check_ocdbt(path)
+      return getattr(self.manager.restore(step, args=ocp.args.Composite(**{item: args})), item)
+    except Exception as e:  # Orbax and TensorStore raise bare Exceptions too
+      error = _cause(e)
+    files = [f for f in path.iterdir() if f.name != "commit_success.txt"] if path.is_dir() else []
+    where = files[0] if len(files) == 1 else path
+    raise DamagedCheckpoint(
+      step, f"checkpoint {self.directory / str(step)} is damaged: {where} cannot be read ({error})"
+    )
 
   def close(self) -> None:
     self.manager.close()

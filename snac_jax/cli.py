@@ -438,7 +438,7 @@ def finished(program: Program) -> int | None:
 def train_program(
   program: Program, progress: bool = True, resume_command: str | None = None
 ) -> int:
-  """Trains (or continues, from its latest checkpoint) every algorithm of `program` in one
+  """Trains (or continues, from its newest intact checkpoint) every algorithm of `program` in one
   program; returns the command's exit status and prints what went wrong in one line.
 
   `resume_command` is what the messages tell a user to type to continue (default: this
@@ -472,8 +472,27 @@ def train_program(
 
   seeds = [program.train.seed + i for i in range(program.train.seeds)]
   primary = jax.process_index() == 0  # the process that writes (all checkpoint together)
+  say = (lambda line: print(line, file=sys.stderr, flush=True)) if primary else (lambda _: None)
   loggers, checkpointer = [], None
   display = ProgressDisplay(enabled=progress and primary)
+
+  def compiling(run: Run) -> None:
+    nonlocal kept
+    for damaged in run.damaged:
+      say(f"note: {damaged}; set aside as checkpoints/{damaged.step}.damaged")
+    if run.damaged:
+      say(f"note: resuming from step {run.host.step:,}, the newest intact checkpoint")
+    if kept is not None:
+      kept = run.host.step
+    runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
+    hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
+    programs = "training, evaluation and init" if kept is None else "training and evaluation"
+    say(
+      f"compiling the {programs} programs of {', '.join(program.algos)} "
+      f"({runs} runs, {program.train.env}) on "
+      f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind}{hosts} ..."
+    )
+
   try:
     for i in range(len(program.algos)):
       loggers.append(
@@ -483,26 +502,21 @@ def train_program(
         if primary
         else None
       )
-    if primary:
+    if primary and kept is None:  # a resume writes once its checkpoint is restored
       write_json(program.dir / "config.json", program.config())
     checkpointer = Checkpointer(program.dir, keep=program.train.keep)
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, abort) for s in _SIGNALS} if main_thread else {}
-    runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
-    say = (lambda line: print(line, file=sys.stderr, flush=True)) if primary else (lambda _: None)
-    hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
-    programs = "training, evaluation and init" if kept is None else "training and evaluation"
-    say(
-      f"compiling the {programs} programs of {', '.join(program.algos)} "
-      f"({runs} runs, {program.train.env}) on "
-      f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind}{hosts} ..."
-    )
     t = time.perf_counter()
     try:
-      run = Run(list(program.agents), program.train, loggers, checkpointer, kept is not None)
+      run = Run(
+        list(program.agents), program.train, loggers, checkpointer, kept is not None, compiling
+      )
     finally:
       for s, handler in previous.items():
         signal.signal(s, handler)
+    if primary and kept is not None:
+      write_json(program.dir / "config.json", program.config())
     say(f"compiled in {time.perf_counter() - t:.0f} s; training")
     run.advance()
     run.finish()

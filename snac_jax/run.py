@@ -9,7 +9,7 @@ import dataclasses
 import signal
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -125,7 +125,10 @@ class Run:
       `snac_jax.logging.RunLogger`. With several agent configs, one logger per config
       (or None).
     checkpointer: a `checkpoint.Checkpointer` of the whole program's state; with `resume`,
-      the run continues from its latest checkpoint.
+      the run continues from its newest intact checkpoint (`damaged` lists the newer ones,
+      which are set aside; with none intact, the newest one's `DamagedCheckpoint` is raised).
+    compiling: called with this Run once the state is restored (or the run is new), just
+      before the programs compile.
   """
 
   def __init__(
@@ -135,6 +138,7 @@ class Run:
     logger=None,
     checkpointer=None,
     resume: bool = False,
+    compiling: Callable[["Run"], None] | None = None,
   ):
     self.start_time = time.perf_counter()
     single = isinstance(agent_config, AgentConfig)
@@ -150,13 +154,13 @@ class Run:
       raise ValueError(f"{len(self.loggers)} loggers for {n} agent configs")
     self.checkpointer, self.runs = checkpointer, n * config.seeds
     self.last = sharded(self.fns.metrics_like(), self.mesh)
-    self.host = HostState.fresh(self.runs)
+    self.host, self.damaged = HostState.fresh(self.runs), []
     keys = sharded(seed_keys(config), self.mesh)
     like = sharded(jax.eval_shape(self.fns.init, keys), self.mesh)
     if resume:
       if checkpointer is None or checkpointer.latest_step() is None:
         raise ValueError("nothing to resume: the run directory has no checkpoint")
-      (self.state, self.last), host = checkpointer.restore((like, self.last))
+      (self.state, self.last), host, self.damaged = checkpointer.restore_intact((like, self.last))
       self.host = HostState.from_dict(host)
       if self.host.run_order != "seed" and n > 1:
         raise ValueError(
@@ -165,6 +169,9 @@ class Run:
         )
       if self.host.step > self.sched.steps:
         raise ValueError(f"the run is at step {self.host.step}, past --steps {self.sched.steps}")
+      checkpointer.set_aside(self.damaged)
+    if compiling is not None:
+      compiling(self)
     t = time.perf_counter()
     programs = compile_programs(
       self.fns, like, self.last, None if resume else keys, run_sharding(self.mesh)

@@ -1,7 +1,9 @@
 """Checkpoint and resume, faults (SIGINT, SIGKILL, NaN), memory and flag checks."""
 
 import json
+import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -152,9 +154,13 @@ def test_impossible_buffer_is_refused_at_once():
 
 
 def cli(*flags, wait=True):
-  """Runs experiments/run.py; it shares the session's compilation cache (conftest.py)."""
+  """Runs experiments/run.py of this checkout (not the installed package's); it shares the
+  session's compilation cache (conftest.py)."""
   cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), *flags]
-  proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+  env = os.environ | {
+    "PYTHONPATH": os.pathsep.join(filter(None, (str(ROOT), os.environ.get("PYTHONPATH"))))
+  }
+  proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
   if wait:
     out, err = proc.communicate(timeout=600)
     return proc.returncode, err
@@ -218,6 +224,74 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
   assert summary["steps"] == 4000
   assert json.loads((run_dir / "config.json").read_text())["train"]["steps"] == 4000
   assert json.loads((run_dir / "snac" / "config.json").read_text())["train"]["steps"] == 4000
+
+
+@pytest.fixture(scope="module")
+def checkpointed(tmp_path_factory):
+  """A finished TINY program (checkpoints at 200 and 400 steps), to be copied, not changed."""
+  out = tmp_path_factory.mktemp("checkpointed")
+  code, err = cli(*TINY_FLAGS, "--steps", "400", "--checkpoint-every", "200", "--out", str(out))
+  assert code == 0, err
+  (program,) = out.iterdir()
+  return program
+
+
+def damage(program, step, item):
+  """Truncates the data files of `item` of checkpoint `step` (state: the arrays' chunks, to
+  10 bytes; host: its JSON, to nothing); returns one of them."""
+  path = program / "checkpoints" / str(step) / item
+  files = [f for f in path.rglob("*") if f.parent.name == "d"] if item == "state" else []
+  for f in files or [path / "metadata"]:
+    f.write_bytes(f.read_bytes()[:10] if item == "state" else b"")
+  return f
+
+
+def snapshot(directory):
+  """Every path under `directory` with its bytes (files) and modification time."""
+  return {
+    p: (p.read_bytes() if p.is_file() else None, p.stat().st_mtime_ns)
+    for p in sorted(directory.rglob("*"))
+  }
+
+
+@pytest.mark.slow
+def test_damaged_checkpoints_are_named_in_one_line_and_change_nothing(checkpointed, tmp_path):
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  host = damage(program, 400, "host")
+  damage(program, 200, "state")
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  assert code == 2 and len(err.strip().splitlines()) == 1, err
+  assert err.startswith(
+    f"error: checkpoint {program / 'checkpoints' / '400'} is damaged: {host} "
+    "cannot be read (JSONDecodeError: Expecting value"
+  ), err
+  assert "so is step 200; no intact one to resume from" in err
+  assert snapshot(program) == before  # config.json still says 400 steps
+
+
+@pytest.mark.slow
+def test_damaged_newest_checkpoint_resumes_from_the_intact_one(checkpointed, tmp_path):
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  damage(program, 400, "state")
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  assert code == 0, err
+  damaged = f"note: checkpoint {program / 'checkpoints' / '400'} is damaged: "
+  assert err.startswith(damaged + f"{program / 'checkpoints' / '400' / 'state'} cannot be read")
+  assert "Traceback" not in err and "set aside as checkpoints/400.damaged\n" in err, err
+  assert "note: resuming from step 200, the newest intact checkpoint\n" in err
+  assert sorted(p.name for p in (program / "checkpoints").iterdir()) == [
+    "400",
+    "400.damaged",
+    "600",
+  ]
+  lines = [json.loads(l) for l in (program / "snac" / "metrics.jsonl").read_text().splitlines()]
+  assert [(l["step"], l["seed"]) for l in lines] == [
+    (s, seed) for s in (200, 400, 600) for seed in (0, 1)
+  ]
+  assert json.loads((program / "config.json").read_text())["train"]["steps"] == 600
 
 
 @pytest.mark.parametrize(
