@@ -224,7 +224,8 @@ class TrainConfig:
   batch_size: int = 256
   # Replay capacity per seed (transitions).
   buffer_size: int = 1_000_000
-  # Environment steps per seed of uniform random actions, before any update.
+  # Environment steps per seed of uniform random actions, before any update (for every
+  # algorithm; Fujimoto et al.'s TD3 code takes 25,000).
   warmup: int = 10_000
   # Environment steps per seed between evaluations, and episodes per evaluation.
   eval_every: int = 1000

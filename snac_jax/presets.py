@@ -31,7 +31,9 @@ _GRAMMAR = (
   "sac[_N], snac[_N][[i,j,...]], snac_one, snac_critic, snac_actor, "
   "td3[_N], sn_td3[_N][[i,j,...]], ddpg[_N], sn_ddpg[_N][[i,j,...]]"
 )
-# TD3 and DDPG as their papers set them (exploration noise 0.1 for both).
+# TD3 as Fujimoto et al. set it, and DDPG as their re-tuned one ("OurDDPG" in their code),
+# not Lillicrap et al.'s (400-300 layers, Ornstein-Uhlenbeck noise, weight decay): the
+# networks, Adam and τ of every preset, Gaussian exploration noise 0.1 for both.
 _TD3 = dict(algo="td3", n_critics=2, policy_noise=0.2, noise_clip=0.5, policy_delay=2)
 _DDPG = dict(algo="ddpg", n_critics=1, policy_noise=0.0, noise_clip=0.0, policy_delay=1)
 

@@ -1,7 +1,11 @@
 """TD3 and DDPG, with spectral norm on configured layers as SNAC does for SAC: their state,
 losses and acting rule (the shared pieces are in `agents.common`).
 
-DDPG is this agent with one critic, no target smoothing and no delay (`preset("ddpg")`).
+DDPG is this agent with one critic, no target smoothing and no delay (`preset("ddpg")`):
+Fujimoto et al.'s re-tuned DDPG ("OurDDPG"), not Lillicrap et al.'s. Unlike Fujimoto's
+code, the kernels start Xavier-uniform (with zero biases, as in every network here) rather
+than PyTorch's default, and learning starts after `TrainConfig.warmup` (10,000) random
+steps rather than 25,000.
 """
 
 from collections.abc import Sequence
