@@ -18,6 +18,7 @@ import pathlib
 import re
 import signal
 import sys
+import tempfile
 import threading
 import time
 
@@ -270,6 +271,37 @@ def split_algos(text: str) -> list[str]:
   return [n.strip() for n in re.split(r",(?![^\[]*\])", text) if n.strip()]
 
 
+def creatable(directory: pathlib.Path, flag: str = "--out") -> None:
+  """Raises a one-line ValueError naming `flag` and `directory.parent` (the path given)
+  unless `directory` can be created: a directory may be made in its nearest existing
+  ancestor (tried and removed at once)."""
+  given = directory.parent
+  existing = next(p for p in (directory, *directory.parents) if p.exists())
+  if not existing.is_dir():
+    raise ValueError(f"{flag}: {existing} is a file, not a directory")
+  try:
+    os.rmdir(tempfile.mkdtemp(dir=existing))
+  except OSError as e:
+    raise ValueError(
+      f"{flag} {given}: cannot create directories in {existing} ({e.strerror})"
+    ) from None
+
+
+# Single-word fields are flags only where a message starts with them ("seeds must be ...").
+_FIELD = re.compile(
+  r"\b("
+  + "|".join(f for f in sorted((*TRAIN_FLAGS, *AGENT_FLAGS), key=len, reverse=True) if "_" in f)
+  + r")\b"
+  r"|^(" + "|".join(f for f in (*TRAIN_FLAGS, *AGENT_FLAGS) if "_" not in f) + r")\b"
+)
+
+
+def flag_names(message: str) -> str:
+  """`message` with the fields that flags set written as those flags (`num_envs` ->
+  `--num-envs`), for errors from `validate` and `validate_train`."""
+  return _FIELD.sub(lambda m: "--" + m.group().replace("_", "-"), message)
+
+
 def derived(flags: dict) -> dict:
   """`flags` with the intervals left None set from --num-envs (no rounding needed)."""
   flags = dict(flags)
@@ -343,11 +375,9 @@ def make_program(
   directory = pathlib.Path(directory)
   if directory.exists() and not directory.is_dir():
     raise ValueError(f"{directory} is a file, not a directory")
-  for parent in directory.parents:
-    if parent.exists() and not parent.is_dir():
-      raise ValueError(f"--out: {parent} is a file, not a directory")
   if (directory / "config.json").exists():
     raise ValueError(f"{directory} holds a program already")
+  creatable(directory)
   preflight(train, agent_configs=len(agents))
   return Program(directory, tuple(algos), agents, train)
 
@@ -358,6 +388,8 @@ def load_program(directory) -> Program:
 
   directory = pathlib.Path(directory)
   path = directory / "config.json"
+  if not directory.exists():
+    raise ValueError(f"{directory} does not exist")
   if not path.is_file():
     raise ValueError(f"{directory} is not a program directory (no config.json)")
   try:
@@ -582,6 +614,6 @@ def main(argv=None) -> int:
         agent=agent,
       )
   except ValueError as e:
-    print(f"error: {e}", file=sys.stderr)
+    print(f"error: {flag_names(str(e))}", file=sys.stderr)
     return EXIT_ERROR
   return train_program(program, progress=not args.no_progress)

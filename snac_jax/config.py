@@ -181,7 +181,7 @@ def validate(cfg: AgentConfig) -> AgentConfig:
   if cfg.lipschitz_schedule == "constant" and cfg.lipschitz_final is not None:
     raise ValueError(
       f"lipschitz_final {cfg.lipschitz_final} needs lipschitz_schedule linear or cosine "
-      "(constant keeps c at lipschitz)"
+      "(constant never moves c)"
     )
   if cfg.lipschitz_schedule != "constant" and cfg.lipschitz_final is None:
     raise ValueError(

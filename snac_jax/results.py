@@ -71,10 +71,12 @@ def load_run(path) -> RunData:
     A `RunData`; seeds in increasing order.
 
   Raises:
-    ValueError: (one line, naming the path) if `path` is not a run directory or its
-      metrics hold no evaluation.
+    ValueError: (one line, naming the path) if `path` does not exist, is not a run
+      directory or its metrics hold no evaluation.
   """
   path = pathlib.Path(path)
+  if not path.exists():
+    raise ValueError(f"{path} does not exist")
   config = _read_config(path)
   if not isinstance(config, dict) or "algo" not in config or "env" not in config.get("train", {}):
     raise ValueError(f'{path} is not a run directory (no config.json with "algo" and train.env)')

@@ -102,7 +102,7 @@ def _program(directory: pathlib.Path, record: dict, task: str) -> cli.Program:
       agent=s["agent"],
     )
   except ValueError as e:
-    raise ValueError(f"{task}: {e}") from None
+    raise ValueError(f"{task}: {cli.flag_names(str(e))}") from None
 
 
 def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
@@ -116,6 +116,7 @@ def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
   directory = pathlib.Path(out) / f"{name}_{stamp}"
   if (directory / "study.json").exists():
     raise ValueError(f"{directory} holds a study already")
+  cli.creatable(directory)
   given = {k: v for k, v in flags.items() if v is not None}
   record = {"study": name, "algos": list(STUDIES[name].algos), "tasks": list(tasks), "flags": given}
   return Plan(directory, record, tuple(_program(directory, record, t) for t in tasks))
@@ -124,6 +125,8 @@ def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
 def load_record(directory) -> dict:
   """The study.json of a study directory; a one-line ValueError if it holds none."""
   path = pathlib.Path(directory) / "study.json"
+  if not path.parent.exists():
+    raise ValueError(f"{directory} does not exist")
   if not path.is_file():
     raise ValueError(f"{directory} is not a study directory (no study.json)")
   try:

@@ -1,5 +1,8 @@
 """Shared by the trainer tests: one tiny run (so the compilation cache serves it) and a logger."""
 
+import os
+import pathlib
+
 import jax
 import numpy as np
 
@@ -48,6 +51,15 @@ TINY_FLAGS = [
   "--width",
   "16",
 ]
+
+
+def checkout_env() -> dict:
+  """The environment for a subprocess that runs this checkout's package (not whichever
+  one is installed)."""
+  root = str(pathlib.Path(__file__).resolve().parent.parent)
+  return os.environ | {
+    "PYTHONPATH": os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH"))))
+  }
 
 
 class Recorder:

@@ -1,7 +1,6 @@
 """Checkpoint and resume, faults (SIGINT, SIGKILL, NaN), memory and flag checks."""
 
 import json
-import os
 import pathlib
 import shutil
 import signal
@@ -13,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import TINY, TINY_AGENT, TINY_FLAGS, Recorder
+from helpers import TINY, TINY_AGENT, TINY_FLAGS, Recorder, checkout_env
 
 import snac_jax as sj
 from snac_jax.checkpoint import Checkpointer
@@ -157,10 +156,9 @@ def cli(*flags, wait=True):
   """Runs experiments/run.py of this checkout (not the installed package's); it shares the
   session's compilation cache (conftest.py)."""
   cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), *flags]
-  env = os.environ | {
-    "PYTHONPATH": os.pathsep.join(filter(None, (str(ROOT), os.environ.get("PYTHONPATH"))))
-  }
-  proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+  proc = subprocess.Popen(
+    cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=checkout_env()
+  )
   if wait:
     out, err = proc.communicate(timeout=600)
     return proc.returncode, err
@@ -297,9 +295,9 @@ def test_damaged_newest_checkpoint_resumes_from_the_intact_one(checkpointed, tmp
 @pytest.mark.parametrize(
   "flags, message",
   [
-    (["--resume", "/nonexistent/run"], "is not a program directory"),
-    (["--checkpoint-every", "-1"], "checkpoint_every must be a non-negative integer"),
-    (["--keep", "0"], "keep must be a positive integer"),
+    (["--resume", "/nonexistent/run"], "error: /nonexistent/run does not exist"),
+    (["--checkpoint-every", "-1"], "error: --checkpoint-every must be a non-negative integer"),
+    (["--keep", "0"], "error: --keep must be a positive integer"),
     (["--env", "humanoid", "--buffer-size", "100000000000"], "replay buffers need"),
   ],
 )

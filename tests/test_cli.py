@@ -12,7 +12,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import run  # noqa: E402
-from helpers import TINY_FLAGS  # noqa: E402
+from helpers import TINY_FLAGS, checkout_env  # noqa: E402
 
 from snac_jax import cli, envs  # noqa: E402
 
@@ -114,14 +114,18 @@ def test_default_intervals_need_no_rounding():
   "flags, message",
   [
     (["--env", "pong"], "unknown env 'pong'; valid: hopper"),
-    (["--seeds", "0"], "seeds must be a positive integer"),
-    (["--steps", "-1"], "steps must be a positive integer"),
+    (["--seeds", "0"], "error: --seeds must be a positive integer"),
+    (["--steps", "-1"], "error: --steps must be a positive integer"),
+    (["--num-envs", "0"], "error: --num-envs must be a positive integer"),
+    (["--width", "0"], "error: --width must be a positive integer"),
+    (["--lipschitz-final", "2"], "--lipschitz-final 2.0 needs --lipschitz-schedule linear or"),
+    (["--lipschitz-schedule", "cosine"], "--lipschitz-schedule cosine needs --lipschitz-final"),
     (["--algo", "snac_9[-12]"], "outside the network"),
     (["--algo", "td9"], "unknown preset 'td9'"),
     (["--algo", "sac,sac"], "--algo must name distinct presets"),
-    (["--buffer-size", "16", "--batch-size", "32"], "buffer_size (16) is smaller than batch_size"),
-    (["--devices", "2"], "devices is 2, but JAX sees 1 here"),
-    (["--devices", "0"], "devices must be a positive integer"),
+    (["--buffer-size", "16", "--batch-size", "32"], "--buffer-size (16) is smaller than --batch"),
+    (["--devices", "2"], "error: --devices is 2, but JAX sees 1 here"),
+    (["--devices", "0"], "error: --devices must be a positive integer"),
   ],
 )
 def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):
@@ -131,6 +135,7 @@ def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):
     capture_output=True,
     text=True,
     timeout=60,
+    env=checkout_env(),
   )
   assert proc.returncode != 0
   errors = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
@@ -150,6 +155,21 @@ def test_out_naming_a_file_is_one_line(tmp_path):
   assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1] == (
     f"error: --out: {tmp_path / 'file'} is a file, not a directory"
   ), proc.stderr
+
+
+def test_out_that_cannot_be_created_is_one_line_before_compiling():
+  start = time.perf_counter()
+  proc = subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "run.py"), "--out", "/proc/x"],
+    capture_output=True,
+    text=True,
+    timeout=60,
+    env=checkout_env(),
+  )
+  assert proc.returncode == 2 and proc.stderr == (
+    "error: --out /proc/x: cannot create directories in /proc (No such file or directory)\n"
+  ), proc.stderr
+  assert time.perf_counter() - start < 30 and not pathlib.Path("/proc/x").exists()
 
 
 def test_agent_flags_set_every_preset(tmp_path):

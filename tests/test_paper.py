@@ -11,6 +11,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import paper  # noqa: E402
+from helpers import checkout_env  # noqa: E402
 
 from snac_jax import cli, studies  # noqa: E402
 from snac_jax.presets import preset  # noqa: E402
@@ -253,10 +254,10 @@ def test_training_failure_stops_the_study_and_says_how_to_resume(
     (["table9"], "unknown study 'table9'; valid: table1, table2, table3, depth"),
     ([], "name a study (table1, table2, table3, depth) or --resume STUDY_DIR"),
     (["table1", "--tasks", "inverted_pendulum,pong"], "unknown task 'pong'; valid: hopper"),
-    (["table1", "--seeds", "0"], "seeds must be a positive integer, got 0"),
+    (["table1", "--seeds", "0"], "--seeds must be a positive integer, got 0"),
     (
       ["table2", "--tasks", "inverted_pendulum", "--buffer-size", "16"],
-      "inverted_pendulum: buffer_size (16) is smaller than batch_size (256)",
+      "inverted_pendulum: --buffer-size (16) is smaller than --batch-size (256)",
     ),
   ],
 )
@@ -274,6 +275,25 @@ def test_resume_of_a_directory_that_is_not_a_study(tmp_path, capsys):
     f"error: {tmp_path} is not a study directory (no study.json)"
   )
   assert not any(tmp_path.iterdir())
+
+
+def test_resume_of_a_path_that_does_not_exist(tmp_path, capsys):
+  assert paper.main(["--resume", str(tmp_path / "gone")]) == 2
+  assert capsys.readouterr().err == f"error: {tmp_path / 'gone'} does not exist\n"
+
+
+def test_out_that_cannot_be_created_is_one_line():
+  proc = subprocess.run(
+    [sys.executable, str(ROOT / "experiments" / "paper.py"), "table1", "--out", "/proc/x"],
+    capture_output=True,
+    text=True,
+    timeout=60,
+    env=checkout_env(),
+  )
+  assert proc.returncode == 2 and proc.stderr == (
+    "error: --out /proc/x: cannot create directories in /proc (No such file or directory)\n"
+  ), proc.stderr
+  assert not pathlib.Path("/proc/x").exists()
 
 
 def test_the_command_line_script_reports_a_bad_study(tmp_path):

@@ -84,7 +84,7 @@ def test_load_runs_expands_program_directories_in_config_order(tmp_path):
   "case, message",
   [
     ("empty", "is not a run directory (no config.json"),
-    ("program", "is not a run directory (no config.json"),
+    ("program", "program/sac does not exist"),  # a program directory without its run
     ("no_metrics", "is not a run directory (no metrics.jsonl)"),
     ("no_eval", "has no evaluation"),
   ],
@@ -101,9 +101,14 @@ def test_load_run_rejects_what_is_not_a_run(tmp_path, case, message):
     (path / "metrics.jsonl").unlink()
   else:
     write_run(path, [l for l in LINES if "eval/return" not in l])
-  with pytest.raises(ValueError, match="no config|no metrics|no evaluation") as e:
+  with pytest.raises(ValueError, match="no config|no metrics|no evaluation|does not") as e:
     results.load_runs([path])
   assert message in str(e.value) and str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_load_runs_says_a_missing_path_does_not_exist(tmp_path):
+  with pytest.raises(ValueError, match=f"^{tmp_path / 'gone'} does not exist$"):
+    results.load_runs([tmp_path / "gone"])
 
 
 RETURNS_A = [[1.0, 2.0, 4.0, 8.0], [3.0, 1.0, 5.0, 9.0], [2.0, 6.0, 3.0, 13.0]]
