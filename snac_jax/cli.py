@@ -98,6 +98,12 @@ Writes runs/<env>_<date-time>/: config.json, checkpoints/ and one run directory 
 algorithm (config.json, metrics.jsonl, summary.json, tb/)."""
 
 
+CPU_EXAMPLE = (
+  "python experiments/run.py --env inverted_pendulum --algo sac,snac --seeds 2 --steps 20000 "
+  "--num-envs 4 --warmup 1000 --eval-every 2000 --width 64 --checkpoint-every 5000"
+)
+
+
 def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
   """The training flags (all default None: unset flags are told apart from given ones)."""
   from snac_jax.envs import ENV_NAMES
@@ -524,6 +530,7 @@ def train_program(
       f"({runs} runs, {program.train.env}) on "
       f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind}{hosts} ..."
     )
+    display.compiling()
 
   try:
     for i in range(len(program.algos)):
@@ -545,6 +552,7 @@ def train_program(
         list(program.agents), program.train, loggers, checkpointer, kept is not None, compiling
       )
     finally:
+      display.compiled()
       for s, handler in previous.items():
         signal.signal(s, handler)
     if primary and kept is not None:
@@ -616,4 +624,25 @@ def main(argv=None) -> int:
   except ValueError as e:
     print(f"error: {flag_names(str(e))}", file=sys.stderr)
     return EXIT_ERROR
+  if args.env is None and not args.resume and (note := cpu_note(program)):
+    print(note, file=sys.stderr)
   return train_program(program, progress=not args.no_progress)
+
+
+def cpu_note(program: Program) -> str | None:
+  """On a CPU, what `program` (the defaults, sized for a GPU) costs, and the CPU example
+  to run instead; None elsewhere."""
+  import jax
+
+  from snac_jax.trainer import device_memory_bytes, replay_bytes
+
+  if jax.default_backend() != "cpu":
+    return None
+  runs = len(program.algos) * program.train.seeds
+  need = runs * replay_bytes(program.train) / 1e9
+  return (
+    f"note: the defaults are sized for a GPU: here they train {program.train.env} on the CPU, "
+    f"{runs} runs x {program.train.steps:,} steps with {need:.1f} GB of replay buffers (of "
+    f"{device_memory_bytes() / 1e9:.0f} GB free; the time left shows after the first "
+    f"chunk); a CPU example (README.md): {CPU_EXAMPLE}"
+  )

@@ -8,10 +8,23 @@ import time
 import jax
 import numpy as np
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+  BarColumn,
+  MofNCompleteColumn,
+  Progress,
+  SpinnerColumn,
+  TextColumn,
+  TimeElapsedColumn,
+)
 from tensorboardX import SummaryWriter
 
 _CPU_WARN_S = 600  # a CPU run expected to last longer than this says so
+
+
+def hms(seconds: float) -> str:
+  """`seconds` as h:mm:ss."""
+  minutes, secs = divmod(round(seconds), 60)
+  return f"{minutes // 60}:{minutes % 60:02d}:{secs:02d}"
 
 
 def write_json(path: pathlib.Path, data: dict) -> None:
@@ -25,14 +38,15 @@ class ProgressDisplay:
   """One progress line per algorithm of a program, shared by its loggers.
 
   On a terminal a rich bar per algorithm: steps done, environment steps/s per seed (since
-  learning began), elapsed time and the last evaluation return (mean over seeds); on
-  anything else (a file, nohup) a plain line at each logging point.
+  learning began), elapsed time, the estimated time left and the last evaluation return
+  (mean over seeds); on anything else (a file, nohup) a plain line at each logging point.
+  While the programs compile, a terminal shows the seconds elapsed.
   """
 
   def __init__(self, console: Console | None = None, enabled: bool = True):
     self.console = console or Console(stderr=True)
     self.enabled = enabled
-    self.bar = None
+    self.bar = self.clock = None
     self.tasks = {}
     if enabled and self.console.is_terminal:
       self.bar = Progress(
@@ -41,9 +55,28 @@ class ProgressDisplay:
         MofNCompleteColumn(),
         TextColumn("{task.fields[rate]} steps/s per seed"),
         TimeElapsedColumn(),
+        TextColumn("ETA {task.fields[eta]}"),
         TextColumn("eval (mean over seeds) {task.fields[ret]}"),
         console=self.console,
       )
+
+  def compiling(self) -> None:
+    """Shows the seconds elapsed (on a terminal) until `compiled`."""
+    if self.bar is not None:
+      self.clock = Progress(
+        SpinnerColumn(),
+        TextColumn("compiling"),
+        TimeElapsedColumn(),
+        console=self.console,
+        transient=True,
+      )
+      self.clock.add_task("compiling", total=None)
+      self.clock.start()
+
+  def compiled(self) -> None:
+    if self.clock is not None:
+      self.clock.stop()
+      self.clock = None
 
   def add(self, name: str, total: int, first_step: int) -> None:
     """A line for algorithm `name`, at `first_step` of `total`."""
@@ -51,28 +84,42 @@ class ProgressDisplay:
       if not self.tasks:
         self.bar.start()
       self.tasks[name] = self.bar.add_task(
-        name, total=total, completed=first_step, rate="-", ret="-"
+        name, total=total, completed=first_step, rate="-", eta="-", ret="-"
       )
     else:
       self.tasks[name] = total
 
-  def update(self, name: str, step: int, rate: float | None, eval_return: float | None):
+  def update(
+    self,
+    name: str,
+    step: int,
+    rate: float | None,
+    eval_return: float | None,
+    remaining_s: float | None = None,
+  ):
+    """Shows `step`, the `rate` (steps/s per seed), the last `eval_return` and the
+    estimated seconds left, each where known."""
     if not self.enabled:
       return
     fields = {} if rate is None else {"rate": f"{rate:,.0f}"}
     if eval_return is not None:
       fields["ret"] = f"{eval_return:.1f}"
+    if remaining_s is not None:
+      fields["eta"] = hms(remaining_s)
     if self.bar is not None:
       self.bar.update(self.tasks[name], completed=step, **fields)
       return
     parts = [f"{name}: step {step:,}/{self.tasks[name]:,}"]
     if rate is not None:
       parts.append(f"{rate:,.0f} steps/s per seed")
+    if remaining_s is not None:
+      parts.append(f"ETA {hms(remaining_s)}")
     if eval_return is not None:
       parts.append(f"eval {eval_return:.1f} (mean over seeds)")
     self.console.print(", ".join(parts), highlight=False, soft_wrap=True)
 
   def stop(self) -> None:
+    self.compiled()
     if self.bar is not None and self.tasks:
       self.bar.stop()
     self.tasks = {}
@@ -140,6 +187,7 @@ class RunLogger:
       SummaryWriter(str(self.dir / "tb" / f"seed{s}"), purge_step=purge) for s in self.seeds
     ]
     self.progress.add(self.name, self.total, first_step)
+    self.started, self.first_step = time.perf_counter(), first_step
     self.t0 = None
     self.warned_remaining = None
 
@@ -160,15 +208,20 @@ class RunLogger:
     self.metrics_file.flush()
     for writer in self.writers:  # what a checkpoint covers must be on disk before it
       writer.flush()
-    rate = None
+    # The time left at the rate since learning began, or before that since this session's
+    # first step (warm-up steps are cheaper: an estimate that grows once learning starts).
+    rate = remaining = None
     if self.t0 is not None and step > self.step0:
       rate = (step - self.step0) / (now - self.t0)
+      remaining = (self.total - step) / rate
       self._warn_if_slow_on_cpu(rate, step)
+    elif step > self.first_step:
+      remaining = (self.total - step) * (now - self.started) / (step - self.first_step)
     eval_return = None
     if "eval/return" in metrics:
       returns = np.asarray(metrics["eval/return"])
       eval_return = float(np.mean(returns if active is None else returns[active]))
-    self.progress.update(self.name, step, rate, eval_return)
+    self.progress.update(self.name, step, rate, eval_return, remaining)
 
   def _warn_if_slow_on_cpu(self, rate: float, step: int) -> None:
     """Says how long a long CPU run needs, and again when that estimate doubles or halves."""

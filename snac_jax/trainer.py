@@ -339,6 +339,18 @@ def device_memory_bytes() -> int:
   return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
 
 
+def replay_bytes(config: TrainConfig, env: envs.EpisodeEnv | None = None) -> int:
+  """Bytes of one seed's replay buffer."""
+  env = env or envs.make_env(config.env, config.episode_length)
+  return replay.nbytes(
+    config.buffer_size,
+    env.observation_size,
+    env.action_size,
+    config.num_envs,
+    config.episode_length,
+  )
+
+
 def preflight(
   config: TrainConfig, env: envs.EpisodeEnv | None = None, agent_configs: int = 1
 ) -> None:
@@ -348,14 +360,7 @@ def preflight(
   `agent_configs` is how many agent configs train `config.seeds` seeds each.
   """
   validate(config)
-  env = env or envs.make_env(config.env, config.episode_length)
-  per_seed = replay.nbytes(
-    config.buffer_size,
-    env.observation_size,
-    env.action_size,
-    config.num_envs,
-    config.episode_length,
-  )
+  per_seed = replay_bytes(config, env)
   devices = device_count(config)
   runs = config.seeds // devices * agent_configs  # per device
   need, have = per_seed * runs, device_memory_bytes()

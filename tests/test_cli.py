@@ -172,6 +172,23 @@ def test_out_that_cannot_be_created_is_one_line_before_compiling():
   assert time.perf_counter() - start < 30 and not pathlib.Path("/proc/x").exists()
 
 
+def test_plain_command_on_a_cpu_says_what_it_costs_and_points_to_the_example(
+  tmp_path, monkeypatch, capsys
+):
+  monkeypatch.setattr(cli, "train_program", lambda *a, **k: 0)
+  assert run.main(["--out", str(tmp_path)]) == 0
+  (note,) = capsys.readouterr().err.splitlines()
+  assert note.startswith(
+    "note: the defaults are sized for a GPU: here they train humanoid on the CPU, 10 runs x "
+    "1,000,000 steps with 10.6 GB of replay buffers (of "
+  ), note
+  assert note.endswith(f"a CPU example (README.md): {cli.CPU_EXAMPLE}")
+  assert " ".join(cli.CPU_EXAMPLE.split()) in " ".join(
+    (ROOT / "README.md").read_text().replace("\\\n", " ").split()
+  )
+  assert not any(tmp_path.iterdir())
+
+
 def test_agent_flags_set_every_preset(tmp_path):
   args = cli.parse(
     [

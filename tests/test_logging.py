@@ -2,6 +2,8 @@
 
 import io
 import json
+import re
+import time
 
 import numpy as np
 import pytest
@@ -42,10 +44,11 @@ def test_lines_per_active_seed_then_summary(tmp_path):
   ]
   assert json.loads((tmp_path / "run" / "summary.json").read_text())["return_mean"] == 5.0
   printed = out.getvalue().splitlines()
-  assert printed[0] == "snac: step 100/300"
-  assert printed[1].startswith("snac: step 200/300, ") and printed[1].endswith(
-    "steps/s per seed, eval 5.0 (mean over seeds)"
-  )  # only the active seed's return
+  assert re.fullmatch(r"snac: step 100/300, ETA 0:00:\d\d", printed[0]), printed[0]
+  assert re.fullmatch(
+    r"snac: step 200/300, [\d,]+ steps/s per seed, ETA 0:00:\d\d, eval 5.0 \(mean over seeds\)",
+    printed[1],
+  ), printed[1]  # only the active seed's return
   with pytest.raises(ValueError, match="already holds a run"):
     RunLogger(tmp_path / "run", CONFIG, seeds=[3, 4], progress=False)
 
@@ -66,3 +69,16 @@ def test_resume_drops_lines_past_the_checkpoint_and_keeps_the_rest(tmp_path):
   lines = [json.loads(l) for l in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
   assert [(l["step"], l["loss/critic"]) for l in lines] == [(100, 100.0), (200, 200.0), (300, -1.0)]
   assert json.loads((tmp_path / "run" / "config.json").read_text()) == changed
+
+
+def test_terminal_shows_the_compile_clock_then_the_time_left():
+  out = io.StringIO()
+  display = ProgressDisplay(Console(file=out, width=200, force_terminal=True, color_system=None))
+  display.compiling()
+  time.sleep(1.2)
+  display.compiled()
+  assert re.search(r"compiling 0:00:01", out.getvalue()), out.getvalue()
+  display.add("snac", 300, 0)
+  display.update("snac", 100, 50.0, None, remaining_s=3725)
+  display.stop()
+  assert "ETA 1:02:05" in out.getvalue()
