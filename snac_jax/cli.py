@@ -476,8 +476,8 @@ def finished(program: Program) -> int | None:
 def train_program(
   program: Program, progress: bool = True, resume_command: str | None = None
 ) -> int:
-  """Trains (or continues, from its newest intact checkpoint) every algorithm of `program` in one
-  program; returns the command's exit status and prints what went wrong in one line.
+  """Trains (or continues, from its newest intact checkpoint) every algorithm of `program`
+  in one program; returns the command's exit status and prints what went wrong in one line.
 
   `resume_command` is what the messages tell a user to type to continue (default: this
   command's `--resume`). Ctrl-C (or SIGTERM) while the programs compile exits at once:
