@@ -19,6 +19,7 @@ import pathlib
 import re
 import signal
 import sys
+import tempfile
 import threading
 import time
 
@@ -96,6 +97,12 @@ USAGE = """Train one or more agents (presets) side by side, all their seeds in o
 
 Writes runs/<env>_<date-time>/: config.json, checkpoints/ and one run directory per
 algorithm (config.json, metrics.jsonl, summary.json, tb/)."""
+
+
+CPU_EXAMPLE = (
+  "python experiments/run.py --env inverted_pendulum --algo sac,snac --seeds 2 --steps 20000 "
+  "--num-envs 4 --warmup 1000 --eval-every 2000 --width 64 --checkpoint-every 5000"
+)
 
 
 def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
@@ -294,7 +301,11 @@ def parse_sweep(items: list[str] | None) -> dict[str, list[str]]:
       raise ValueError(f"--sweep {item!r}: write FIELD=V1,V2,...")
     if field in grid:
       raise ValueError(f"--sweep {field} is given twice")
-    if len({setting(field, v) for v in values}) != len(values):
+    try:
+      parsed = {setting(field, v) for v in values}
+    except ValueError as e:
+      raise ValueError(f"--sweep {e}") from None
+    if len(parsed) != len(values):
       raise ValueError(f"--sweep {item}: the values must differ")
     grid[field] = values
   return grid
@@ -313,6 +324,37 @@ def swept(algos: list[str], grid: dict[str, list[str]], agent: dict | None = Non
       raise ValueError(f"--sweep {field} conflicts with {named[0]}, which sets it")
   combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
   return [with_settings(a, combo) for a in algos for combo in combos]
+
+
+def creatable(directory: pathlib.Path, flag: str = "--out") -> None:
+  """Raises a one-line ValueError naming `flag` and `directory.parent` (the path given)
+  unless `directory` can be created: a directory may be made in its nearest existing
+  ancestor (tried and removed at once)."""
+  given = directory.parent
+  existing = next(p for p in (directory, *directory.parents) if p.exists())
+  if not existing.is_dir():
+    raise ValueError(f"{flag}: {existing} is a file, not a directory")
+  try:
+    os.rmdir(tempfile.mkdtemp(dir=existing))
+  except OSError as e:
+    raise ValueError(
+      f"{flag} {given}: cannot create directories in {existing} ({e.strerror})"
+    ) from None
+
+
+# Single-word fields are flags only where a message starts with them ("seeds must be ...").
+_FIELD = re.compile(
+  r"\b("
+  + "|".join(f for f in sorted((*TRAIN_FLAGS, *AGENT_FLAGS), key=len, reverse=True) if "_" in f)
+  + r")\b"
+  r"|^(" + "|".join(f for f in (*TRAIN_FLAGS, *AGENT_FLAGS) if "_" not in f) + r")\b"
+)
+
+
+def flag_names(message: str) -> str:
+  """`message` with the fields that flags set written as those flags (`num_envs` ->
+  `--num-envs`), for errors from `validate` and `validate_train`."""
+  return _FIELD.sub(lambda m: "--" + m.group().replace("_", "-"), message)
 
 
 def derived(flags: dict) -> dict:
@@ -397,11 +439,9 @@ def make_program(
   directory = pathlib.Path(directory)
   if directory.exists() and not directory.is_dir():
     raise ValueError(f"{directory} is a file, not a directory")
-  for parent in directory.parents:
-    if parent.exists() and not parent.is_dir():
-      raise ValueError(f"--out: {parent} is a file, not a directory")
   if (directory / "config.json").exists():
     raise ValueError(f"{directory} holds a program already")
+  creatable(directory)
   preflight(train, agent_configs=len(agents))
   return Program(directory, tuple(algos), agents, train, sweep=dict(sweep or {}))
 
@@ -412,6 +452,8 @@ def load_program(directory) -> Program:
 
   directory = pathlib.Path(directory)
   path = directory / "config.json"
+  if not directory.exists():
+    raise ValueError(f"{directory} does not exist")
   if not path.is_file():
     raise ValueError(f"{directory} is not a program directory (no config.json)")
   try:
@@ -499,8 +541,8 @@ def finished(program: Program) -> int | None:
 def train_program(
   program: Program, progress: bool = True, resume_command: str | None = None
 ) -> int:
-  """Trains (or continues, from its latest checkpoint) every algorithm of `program` in one
-  program; returns the command's exit status and prints what went wrong in one line.
+  """Trains (or continues, from its newest intact checkpoint) every algorithm of `program`
+  in one program; returns the command's exit status and prints what went wrong in one line.
 
   `resume_command` is what the messages tell a user to type to continue (default: this
   command's `--resume`). Ctrl-C (or SIGTERM) while the programs compile exits at once:
@@ -533,8 +575,28 @@ def train_program(
 
   seeds = [program.train.seed + i for i in range(program.train.seeds)]
   primary = jax.process_index() == 0  # the process that writes (all checkpoint together)
+  say = (lambda line: print(line, file=sys.stderr, flush=True)) if primary else (lambda _: None)
   loggers, checkpointer = [], None
   display = ProgressDisplay(enabled=progress and primary)
+
+  def compiling(run: Run) -> None:
+    nonlocal kept
+    for damaged in run.damaged:
+      say(f"note: {damaged}; set aside as checkpoints/{damaged.step}.damaged")
+    if run.damaged:
+      say(f"note: resuming from step {run.host.step:,}, the newest intact checkpoint")
+    if kept is not None:
+      kept = run.host.step
+    runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
+    hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
+    programs = "training, evaluation and init" if kept is None else "training and evaluation"
+    say(
+      f"compiling the {programs} programs of {', '.join(program.algos)} "
+      f"({runs} runs, {program.train.env}) on "
+      f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind}{hosts} ..."
+    )
+    display.compiling()
+
   try:
     for i in range(len(program.algos)):
       loggers.append(
@@ -544,26 +606,22 @@ def train_program(
         if primary
         else None
       )
-    if primary:
+    if primary and kept is None:  # a resume writes once its checkpoint is restored
       write_json(program.dir / "config.json", program.config())
     checkpointer = Checkpointer(program.dir, keep=program.train.keep)
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, abort) for s in _SIGNALS} if main_thread else {}
-    runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
-    say = (lambda line: print(line, file=sys.stderr, flush=True)) if primary else (lambda _: None)
-    hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
-    programs = "training, evaluation and init" if kept is None else "training and evaluation"
-    say(
-      f"compiling the {programs} programs of {', '.join(program.algos)} "
-      f"({runs} runs, {program.train.env}) on "
-      f"{'' if devices == 1 else f'{devices} x '}{jax.devices()[0].device_kind}{hosts} ..."
-    )
     t = time.perf_counter()
     try:
-      run = Run(list(program.agents), program.train, loggers, checkpointer, kept is not None)
+      run = Run(
+        list(program.agents), program.train, loggers, checkpointer, kept is not None, compiling
+      )
     finally:
+      display.compiled()
       for s, handler in previous.items():
         signal.signal(s, handler)
+    if primary and kept is not None:
+      write_json(program.dir / "config.json", program.config())
     say(f"compiled in {time.perf_counter() - t:.0f} s; training")
     run.advance()
     run.finish()
@@ -631,6 +689,27 @@ def main(argv=None) -> int:
         sweep=sweep,
       )
   except ValueError as e:
-    print(f"error: {e}", file=sys.stderr)
+    print(f"error: {flag_names(str(e))}", file=sys.stderr)
     return EXIT_ERROR
+  if args.env is None and not args.resume and (note := cpu_note(program)):
+    print(note, file=sys.stderr)
   return train_program(program, progress=not args.no_progress)
+
+
+def cpu_note(program: Program) -> str | None:
+  """On a CPU, what `program` (the defaults, sized for a GPU) costs, and the CPU example
+  to run instead; None elsewhere."""
+  import jax
+
+  from snac_jax.trainer import device_memory_bytes, replay_bytes
+
+  if jax.default_backend() != "cpu":
+    return None
+  runs = len(program.algos) * program.train.seeds
+  need = runs * replay_bytes(program.train) / 1e9
+  return (
+    f"note: the defaults are sized for a GPU: here they train {program.train.env} on the CPU, "
+    f"{runs} runs x {program.train.steps:,} steps with {need:.1f} GB of replay buffers (of "
+    f"{device_memory_bytes() / 1e9:.0f} GB free; the time left shows after the first "
+    f"chunk); a CPU example (README.md): {CPU_EXAMPLE}"
+  )

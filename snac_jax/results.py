@@ -103,11 +103,14 @@ def load_run(path) -> RunData:
     A `RunData`; seeds in increasing order.
 
   Raises:
-    ValueError: (one line, naming the path, or the file and line) if `path` is not a run
-      directory, a file of it is not JSON (but for a last line of `metrics.jsonl` without
-      its newline, left out with a note) or its metrics hold no evaluation.
+    ValueError: (one line, naming the path, or the file and line) if `path` does not
+      exist, is not a run directory, a file of it is not JSON (but for a last line of
+      `metrics.jsonl` without its newline, left out with a note) or its metrics hold no
+      evaluation.
   """
   path = pathlib.Path(path)
+  if not path.exists():
+    raise ValueError(f"{path} does not exist")
   config = _read_config(path)
   if config is None:
     raise ValueError(f"{path} is not a run directory (no config.json)")

@@ -1,7 +1,11 @@
 """TD3 and DDPG, with spectral norm on configured layers as SNAC does for SAC: their state,
 losses and acting rule (the shared pieces are in `agents.common`).
 
-DDPG is this agent with one critic, no target smoothing and no delay (`preset("ddpg")`).
+DDPG is this agent with one critic, no target smoothing and no delay (`preset("ddpg")`):
+Fujimoto et al.'s re-tuned DDPG ("OurDDPG"), not Lillicrap et al.'s. Unlike Fujimoto's
+code, the kernels start Xavier-uniform (with zero biases, as in every network here) rather
+than PyTorch's default, and learning starts after `TrainConfig.warmup` (10,000) random
+steps rather than 25,000.
 """
 
 from collections.abc import Sequence
@@ -95,8 +99,9 @@ def make_td3(
       critics, critic_tx, state.critic, state.critic_opt, batch, target, c
     )
 
-    # Delayed: the actor and both targets move only every `policy_delay` updates.
-    delayed = state.steps % hyper.policy_delay == 0
+    # Delayed: the actor and both targets move on every `policy_delay`-th update, the 2nd,
+    # 4th, ... for a delay of 2 (Fujimoto's TD3 counts the update before testing it).
+    delayed = (state.steps + 1) % hyper.policy_delay == 0
     keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(delayed, n, o), new, old)
     actor_loss, actor_spectral, actor_grads, actor_params, actor_opt = common.gradient_step(
       actor_loss_fn, state.actor.params, state.actor_opt, actor_tx, state, critic_net, batch.obs, c
