@@ -180,8 +180,25 @@ def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
   )
 
 
-def agent_presets(runs: int) -> tuple[list[str], int]:
-  """Presets and seeds each: sac alone for 1 or 5 runs, else half sac, half snac."""
+# Every config the paper's humanoid studies train, in one program (issue 24's "whole-paper"
+# row, `--ours 16xpaper`): 8 presets in 4 shape groups, 5 seeds each.
+WHOLE_PAPER = (
+  "sac",
+  "snac",
+  "snac_2[-1]",
+  "snac_2[-2]",
+  "snac_2[-3]",
+  "snac_2[-3,-2]",
+  "snac_one",
+  "snac_4",
+)
+
+
+def agent_presets(runs: int | str) -> tuple[list[str], int]:
+  """Presets and seeds each: sac alone for 1 or 5 runs, else half sac, half snac; "paper":
+  `WHOLE_PAPER` at 5 seeds."""
+  if runs == "paper":
+    return list(WHOLE_PAPER), 5
   if runs > 1 and runs % 2 == 0:
     return ["sac", "snac"], runs // 2
   return ["sac"], runs
@@ -432,10 +449,11 @@ def part_stages(s: Settings) -> Iterator[dict]:
 # --- ours ---------------------------------------------------------------------------------
 
 
-def _train_config(s: Settings, num_envs: int, runs: int) -> tuple[list, TrainConfig]:
+def _train_config(s: Settings, num_envs: int, runs: int | str) -> tuple[list, TrainConfig]:
   names, seeds = agent_presets(runs)
   chunk = -(-s.chunk_steps // num_envs) * num_envs
-  buffer_size = s.buffer_size if runs <= s.big_buffer_runs else s.small_buffer_size
+  big = len(names) * seeds <= s.big_buffer_runs
+  buffer_size = s.buffer_size if big else s.small_buffer_size
   cfg = TrainConfig(
     env=s.env,
     seeds=seeds,
@@ -816,7 +834,11 @@ def main(argv=None) -> dict:
     default=[],
     help="JSON of an earlier call on the same card whose parts join the tables",
   )
-  p.add_argument("--ours", help="only these (num_envs x runs) of the ours part, e.g. 1x10,16x10")
+  p.add_argument(
+    "--ours",
+    help="only these (num_envs x runs) of the ours part, e.g. 1x10,16x10; runs 'paper' is "
+    "the whole-paper humanoid program (WHOLE_PAPER, 5 seeds each: 40 runs)",
+  )
   p.add_argument("--update-runs", help="only these vmapped runs of the update part, e.g. 10,32")
   p.add_argument(
     "--stage",
@@ -845,7 +867,10 @@ def main(argv=None) -> dict:
   if args.keep_trace:
     settings = dataclasses.replace(settings, profile_keep=args.keep_trace)
   if args.ours:
-    chosen = tuple(tuple(int(x) for x in item.split("x")) for item in args.ours.split(","))
+    chosen = tuple(
+      (int(envs_), runs if runs == "paper" else int(runs))
+      for envs_, runs in (item.split("x") for item in args.ours.split(","))
+    )
     settings = dataclasses.replace(settings, ours=chosen)
   if args.update_runs:
     settings = dataclasses.replace(
