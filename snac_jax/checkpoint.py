@@ -1,6 +1,7 @@
 """Checkpoints of a whole run through Orbax's CheckpointManager (atomic, last `keep` kept)."""
 
 import pathlib
+import shutil
 from typing import Any
 
 import jax
@@ -74,15 +75,26 @@ class Checkpointer:
     return self.manager.latest_step()
 
   def save(self, step: int, state: Any, host: dict) -> None:
-    """Writes step `step`; returns when it is on disk."""
-    self.manager.save(
-      step,
-      args=ocp.args.Composite(
-        state=ocp.args.StandardSave(_nonempty(state)), host=ocp.args.JsonSave(host)
-      ),
-      force=True,
-    )
-    self.manager.wait_until_finished()
+    """Writes step `step`; returns when it is on disk.
+
+    Raises:
+      OSError: the write failed (ENOSPC: the disk is full); the error names the step's
+        directory, whose half-written temporary directory is removed, so the checkpoints
+        before it are all there is.
+    """
+    try:
+      self.manager.save(
+        step,
+        args=ocp.args.Composite(
+          state=ocp.args.StandardSave(_nonempty(state)), host=ocp.args.JsonSave(host)
+        ),
+        force=True,
+      )
+      self.manager.wait_until_finished()
+    except OSError as e:
+      for tmp in self.directory.glob(f"{step}.orbax-checkpoint-tmp*"):
+        shutil.rmtree(tmp, ignore_errors=True)
+      raise OSError(e.errno, e.strerror, str(self.directory / str(step))) from None
 
   def restore(self, like: Any, step: int | None = None) -> tuple[Any, dict]:
     """(state structured like `like`, host dict) of `step`, by default the latest.

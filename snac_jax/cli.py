@@ -11,6 +11,7 @@ pieces.
 import argparse
 import dataclasses
 import datetime
+import errno
 import itertools
 import json
 import math
@@ -21,7 +22,6 @@ import signal
 import sys
 import tempfile
 import threading
-import time
 
 import numpy as np
 
@@ -576,11 +576,12 @@ def train_program(
   seeds = [program.train.seed + i for i in range(program.train.seeds)]
   primary = jax.process_index() == 0  # the process that writes (all checkpoint together)
   say = (lambda line: print(line, file=sys.stderr, flush=True)) if primary else (lambda _: None)
-  loggers, checkpointer = [], None
+  loggers, checkpointer, compiled_before = [], None, 0.0
   display = ProgressDisplay(enabled=progress and primary)
 
   def compiling(run: Run) -> None:
-    nonlocal kept
+    nonlocal kept, compiled_before
+    compiled_before = run.host.compile_s  # the sessions before this one
     for damaged in run.damaged:
       say(f"note: {damaged}; set aside as checkpoints/{damaged.step}.damaged")
     if run.damaged:
@@ -598,6 +599,9 @@ def train_program(
     display.compiling()
 
   try:
+    if primary and kept is None:  # a resume writes once its checkpoint is restored
+      program.dir.mkdir(parents=True, exist_ok=True)  # first: a killed start is resumable
+      write_json(program.dir / "config.json", program.config())
     for i in range(len(program.algos)):
       loggers.append(
         RunLogger(
@@ -606,12 +610,9 @@ def train_program(
         if primary
         else None
       )
-    if primary and kept is None:  # a resume writes once its checkpoint is restored
-      write_json(program.dir / "config.json", program.config())
     checkpointer = Checkpointer(program.dir, keep=program.train.keep)
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, abort) for s in _SIGNALS} if main_thread else {}
-    t = time.perf_counter()
     try:
       run = Run(
         list(program.agents), program.train, loggers, checkpointer, kept is not None, compiling
@@ -622,24 +623,53 @@ def train_program(
         signal.signal(s, handler)
     if primary and kept is not None:
       write_json(program.dir / "config.json", program.config())
-    say(f"compiled in {time.perf_counter() - t:.0f} s; training")
+    total = f"{run.host.compile_s:.1f} s over every session: " if compiled_before else ""
+    session = run.host.compile_s - compiled_before
+    say(f"compiled in {session:.1f} s ({total}summary.json's compile_s); training")
     run.advance()
-    run.finish()
+    run.finish()  # the loggers stop the progress bars before their last lines
   except (ValueError, NotADirectoryError, FileExistsError) as e:
-    print(f"error: {e}", file=sys.stderr)
-    return EXIT_ERROR
+    return stopped(display, f"error: {e}", EXIT_ERROR)
   except NonFiniteError as e:
-    print(f"error: {e}", file=sys.stderr)
-    return EXIT_NONFINITE
+    return stopped(display, f"error: {e}", EXIT_NONFINITE)
   except Interrupted as e:
-    print(f"interrupted: {e}; checkpoint written; continue with {how}", file=sys.stderr)
-    return 128 + e.signum
+    message = f"interrupted: {e}; checkpoint written; continue with {how}"
+    return stopped(display, message, 128 + e.signum)
+  except OSError as e:
+    if e.errno != errno.ENOSPC:
+      raise
+    return stopped(display, no_space(program, e.filename, how), EXIT_ERROR)
   finally:
     for sink in (*loggers, checkpointer):
       if sink is not None:
         sink.close()
     display.stop()
   return 0
+
+
+def no_space(program: Program, filename: str | None, how: str) -> str:
+  """The line a run stopped by a full disk prints: the file it could not write, what is
+  intact (each write is whole or absent) and how to go on once space is freed."""
+  from snac_jax.checkpoint import latest_step
+
+  step = latest_step(program.dir)
+  if not (program.dir / "config.json").is_file():
+    return f"error: no space left on device writing {filename}; free space and run it again"
+  if step is None:
+    kept = "no checkpoint yet: the run starts again"
+  else:
+    kept = f"the checkpoint of step {step:,} and the metrics up to it are intact"
+  return (
+    f"error: no space left on device writing {filename}; {kept}; free space and continue with {how}"
+  )
+
+
+def stopped(display, line: str, code: int) -> int:
+  """Stops the progress bars, then prints `line` below their last frame (on the display's
+  console, stderr); returns `code`."""
+  display.stop()
+  display.console.print(line, markup=False, highlight=False, soft_wrap=True)
+  return code
 
 
 def program_stamp() -> str:

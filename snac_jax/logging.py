@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 import pathlib
 import time
 
@@ -28,10 +29,34 @@ def hms(seconds: float) -> str:
 
 
 def write_json(path: pathlib.Path, data: dict) -> None:
-  """Writes `data` atomically (temporary file, then rename)."""
+  """Writes `data` atomically (see `replace_text`)."""
+  replace_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def replace_text(path: pathlib.Path, text: str) -> None:
+  """Replaces `path` by `text` atomically (a temporary file, then a rename); on an OSError
+  (a full disk) the temporary file is removed, `path` is as it was and the error names it."""
   tmp = path.with_suffix(path.suffix + ".tmp")
-  tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+  try:
+    tmp.write_text(text)
+  except OSError as e:
+    tmp.unlink(missing_ok=True)
+    raise OSError(e.errno, e.strerror, str(path)) from None
   tmp.replace(path)
+
+
+def append_whole(file, data: bytes, path: pathlib.Path) -> None:
+  """Appends `data` to the unbuffered binary `file` (of `path`) entirely or, on an OSError
+  (a full disk), not at all: the file is cut back to its previous end and the error names
+  `path`."""
+  end = file.seek(0, os.SEEK_END)
+  view = memoryview(data)
+  try:
+    while view:
+      view = view[file.write(view) :]
+  except OSError as e:
+    file.truncate(end)
+    raise OSError(e.errno, e.strerror, str(path)) from None
 
 
 class ProgressDisplay:
@@ -155,8 +180,8 @@ class RunLogger:
       self.dir.mkdir(parents=True, exist_ok=True)
       write_json(self.dir / "config.json", config)
     self.seeds = seeds
-    self.own_progress = not isinstance(progress, ProgressDisplay)
-    self.progress = ProgressDisplay(enabled=progress) if self.own_progress else progress
+    shared = isinstance(progress, ProgressDisplay)
+    self.progress = progress if shared else ProgressDisplay(enabled=progress)
     self.console = self.progress.console
     self.name = config.get("algo", self.dir.name)
     self.warmup = config.get("train", {}).get("warmup", 0)
@@ -169,19 +194,19 @@ class RunLogger:
     for note in schedule.notes:
       self.note(note)
     if self.resume:  # a new --steps or checkpoint setting is the run's from now on
+      self.dir.mkdir(parents=True, exist_ok=True)  # absent if its start was killed early
       write_json(self.dir / "config.json", self.config)
     self.total = schedule.steps
-    path = self.dir / "metrics.jsonl"
-    if self.resume and path.exists():
+    path = self.metrics_path = self.dir / "metrics.jsonl"
+    if self.resume and path.exists():  # a line cut short (by a kill) is dropped too
       kept = [
         l
         for l in path.read_text().splitlines(keepends=True)
         if l.endswith("\n") and json.loads(l)["step"] <= first_step
       ]
-      tmp = path.with_suffix(".jsonl.tmp")
-      tmp.write_text("".join(kept))
-      tmp.replace(path)
-    self.metrics_file = open(path, "a" if self.resume else "w")
+      replace_text(path, "".join(kept))
+    # unbuffered: a logging point's lines are written whole or not at all (`append_whole`)
+    self.metrics_file = open(path, "ab" if self.resume else "wb", buffering=0)
     purge = first_step + 1 if self.resume else None  # TensorBoard drops events past it
     self.writers = [
       SummaryWriter(str(self.dir / "tb" / f"seed{s}"), purge_step=purge) for s in self.seeds
@@ -196,16 +221,17 @@ class RunLogger:
     now = time.perf_counter()
     if self.t0 is None and step >= self.warmup:  # the rate counts learning iterations only
       self.t0, self.step0 = now, step
+    lines = {}
     for i, seed in enumerate(self.seeds):
-      if active is not None and i not in active:
-        continue
-      line = {"step": step, "seed": seed}
-      line |= {k: float(np.asarray(v)[i]) for k, v in sorted(metrics.items())}
-      self.metrics_file.write(json.dumps(line) + "\n")
+      if active is None or i in active:
+        lines[i] = {"step": step, "seed": seed}
+        lines[i] |= {k: float(np.asarray(v)[i]) for k, v in sorted(metrics.items())}
+    text = "".join(json.dumps(line) + "\n" for line in lines.values())
+    append_whole(self.metrics_file, text.encode(), self.metrics_path)
+    for i, line in lines.items():
       for k, v in line.items():
         if k not in ("step", "seed") and math.isfinite(v):
           self.writers[i].add_scalar(k, v, step)
-    self.metrics_file.flush()
     for writer in self.writers:  # what a checkpoint covers must be on disk before it
       writer.flush()
     # The time left at the rate since learning began, or before that since this session's
@@ -245,10 +271,10 @@ class RunLogger:
       policy.save(p, self.dir / "policy" / f"seed{seed}.msgpack")
 
   def close(self) -> None:
+    """Stops the progress display (a shared one too: the run is over) and the sinks."""
     if self.metrics_file is None:
       return
-    if self.own_progress:
-      self.progress.stop()
+    self.progress.stop()
     self.metrics_file.close()
     self.metrics_file = None
     for writer in self.writers:

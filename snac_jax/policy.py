@@ -109,7 +109,8 @@ def evaluate(policy: Policy, episodes: int = 10, key: jax.Array | None = None) -
 
 
 def save(policy: Policy, path) -> pathlib.Path:
-  """Writes `policy` to `path` atomically (a temporary file, then a rename)."""
+  """Writes `policy` to `path` atomically (a temporary file, then a rename); on an OSError
+  (a full disk) the temporary file is removed and the error names `path`."""
   path = pathlib.Path(path)
   record = {
     "format": FORMAT,
@@ -123,7 +124,11 @@ def save(policy: Policy, path) -> pathlib.Path:
   }
   path.parent.mkdir(parents=True, exist_ok=True)
   tmp = path.with_name(path.name + ".tmp")
-  tmp.write_bytes(serialization.msgpack_serialize(record))
+  try:
+    tmp.write_bytes(serialization.msgpack_serialize(record))
+  except OSError as e:
+    tmp.unlink(missing_ok=True)
+    raise OSError(e.errno, e.strerror, str(path)) from None
   os.replace(tmp, path)
   return path
 

@@ -1,7 +1,9 @@
 """Checkpoint and resume, faults (SIGINT, SIGKILL, NaN), memory and flag checks."""
 
+import errno
 import json
 import pathlib
+import re
 import shutil
 import signal
 import subprocess
@@ -363,3 +365,103 @@ def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   assert code == 0, err
   assert "evaluation and init programs" in err  # no checkpoint: it starts again
   assert (program / "snac" / "summary.json").is_file()
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+  """A 8 MiB tmpfs (mounted: the tests run as root, here and in CI), to be filled."""
+  disk = tmp_path / "disk"
+  disk.mkdir()
+  subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(disk)], check=True)
+  yield disk
+  subprocess.run(["umount", str(disk)], check=True)
+
+
+def fill(disk, leave: int = 0) -> pathlib.Path:
+  """Fills `disk` with a file, then frees `leave` bytes of it; returns the file."""
+  filler = disk / "filler"
+  with open(filler, "wb", buffering=0) as f:
+    try:
+      while True:
+        f.write(b"\0" * 65536)
+    except OSError as e:
+      assert e.errno == errno.ENOSPC
+    f.truncate(max(f.tell() - leave, 0))
+  return filler
+
+
+def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(small_disk):
+  state = {"a": jnp.arange(50_000.0)}
+  checkpointer = Checkpointer(small_disk / "run")
+  checkpointer.save(10, state, {"step": 10})
+  filler = fill(small_disk, leave=8192)  # room for part of the next one
+  with pytest.raises(OSError) as error:
+    checkpointer.save(20, jax.tree.map(lambda x: x + 1, state), {"step": 20})
+  assert error.value.errno == errno.ENOSPC
+  assert error.value.filename == str(small_disk / "run" / "checkpoints" / "20")
+  # the half-written step is gone (Orbax wrote it into a temporary directory)
+  assert [p.name for p in (small_disk / "run" / "checkpoints").iterdir()] == ["10"]
+  restored, host = Checkpointer(small_disk / "run").restore_intact(state)[:2]
+  assert host == {"step": 10} and float(restored["a"][1]) == 1.0
+  filler.unlink()
+  checkpointer.save(20, jax.tree.map(lambda x: x + 1, state), {"step": 20})
+  assert sorted(p.name for p in (small_disk / "run" / "checkpoints").iterdir()) == ["10", "20"]
+  checkpointer.close()
+
+
+def test_full_disk_while_logging_leaves_only_whole_lines(small_disk):
+  from snac_jax.config import schedule
+  from snac_jax.logging import RunLogger
+
+  sched = schedule(TrainConfig(env="inverted_pendulum", steps=300, log_every=100, num_envs=1))
+  logger = RunLogger(small_disk / "run", {"algo": "snac"}, seeds=[0, 1], progress=False)
+  logger.start(sched)
+  wide = {f"k{i:04d}": np.asarray([0.5, 1.5]) for i in range(400)}  # 2 lines of ~7 kB
+  logger.log(100, wide)
+  path = small_disk / "run" / "metrics.jsonl"
+  before = path.read_bytes()
+  filler = fill(small_disk, leave=4096)  # the next lines fit in part only
+  with pytest.raises(OSError) as error:
+    logger.log(200, wide)
+  assert error.value.errno == errno.ENOSPC and error.value.filename == str(path)
+  assert path.read_bytes() == before  # cut back to the whole lines of step 100
+  filler.unlink()
+  logger.log(200, wide)
+  logger.close()
+  lines = [json.loads(l) for l in path.read_text().splitlines()]
+  assert [(l["step"], l["seed"]) for l in lines] == [(100, 0), (100, 1), (200, 0), (200, 1)]
+
+
+@pytest.mark.slow
+def test_full_disk_stops_the_run_in_one_line_and_it_resumes(small_disk):
+  flags = [*TINY_FLAGS, "--steps", "8000", "--checkpoint-every", "200", "--no-progress"]
+  proc = cli(*flags, "--out", str(small_disk), wait=False)
+  deadline = time.perf_counter() + 300
+  while not (programs := [p for p in small_disk.iterdir() if (p / "config.json").is_file()]):
+    assert time.perf_counter() < deadline and proc.poll() is None
+    time.sleep(0.2)
+  (program,) = programs
+  wait_for_checkpoint(program, 0, proc)
+  filler = fill(small_disk)
+  _, err = proc.communicate(timeout=120)
+  last = err.strip().splitlines()[-1]
+  match = re.fullmatch(
+    r"error: no space left on device writing (\S+); the checkpoint of step (\d+) and the "
+    r"metrics up to it are intact; free space and continue with "
+    rf"python experiments/run\.py --resume {re.escape(str(program))}",
+    last,
+  )
+  assert proc.returncode == 2 and match, err
+  assert "Traceback" not in err and "WARNING" not in err, err
+  assert pathlib.Path(match[1]).is_relative_to(program)
+  step = int(match[2])
+  checkpoints = sorted(p.name for p in (program / "checkpoints").iterdir())
+  assert str(step) in checkpoints and all(name.isdigit() for name in checkpoints), checkpoints
+  text = (program / "snac" / "metrics.jsonl").read_text()
+  assert text.endswith("\n") and all(json.loads(l) for l in text.splitlines())
+  filler.unlink()
+  code, err = cli("--resume", str(program), "--steps", str(step + 400), "--no-progress")
+  assert code == 0, err
+  lines = [json.loads(l) for l in (program / "snac" / "metrics.jsonl").read_text().splitlines()]
+  keys = [(l["step"], l["seed"]) for l in lines]
+  assert keys == [(s, seed) for s in range(200, step + 401, 200) for seed in (0, 1)]

@@ -82,3 +82,35 @@ def test_terminal_shows_the_compile_clock_then_the_time_left():
   display.update("snac", 100, 50.0, None, remaining_s=3725)
   display.stop()
   assert "ETA 1:02:05" in out.getvalue()
+
+
+def terminal():
+  """A progress display on a (pretend) terminal, writing into a buffer."""
+  out = io.StringIO()
+  return ProgressDisplay(Console(file=out, width=200, force_terminal=True, color_system=None)), out
+
+
+def test_final_and_interrupted_lines_print_below_the_bars_last_frame(tmp_path):
+  from snac_jax.cli import stopped
+
+  display, out = terminal()  # shared by two loggers, as experiments/run.py does
+  loggers = [
+    RunLogger(tmp_path / name, CONFIG | {"algo": name}, seeds=[0], progress=display)
+    for name in ("sac", "snac")
+  ]
+  for logger in loggers:
+    logger.start(SCHED)
+    logger.log(300, {"eval/return": np.asarray([5.0])})
+  for logger in loggers:
+    logger.finish({"return_mean": 5.0, "return_std": 0.0})
+  text = out.getvalue()
+  assert text.rindex("steps/s per seed") < text.index("sac: final return 5.0"), text
+  assert text.rstrip().endswith(f"snac: final return 5.0 ± 0.0 over 1 seeds -> {tmp_path / 'snac'}")
+
+  display, out = terminal()
+  display.add("snac", 300, 0)
+  display.update("snac", 100, 50.0, None, remaining_s=10)
+  assert stopped(display, "interrupted: SIGINT at step 100; [snac] kept", 130) == 130
+  text = out.getvalue()
+  assert text.rindex("ETA 0:00:10") < text.index("interrupted: SIGINT at step 100; [snac] kept")
+  assert text.rstrip().endswith("[snac] kept")  # the line as given: no markup
