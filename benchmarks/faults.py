@@ -6,11 +6,12 @@ The reference is the tiny pendulum run of the tests (tests/helpers.py TINY_FLAGS
 steps, checkpointed at every logging point (200 steps), trained twice uninterrupted: the
 first fills the persistent compilation cache, the second (which must equal the first) is
 the reference and times a run. Each trial starts the same run, kills it with SIGKILL after a
-delay drawn with a fixed seed (a quarter of the draws before the reference finished
-compiling, the rest over its whole duration), once or twice, and then resumes it with
-`--resume` until it finishes. A trial passes when its metrics.jsonl (parsed, every key,
-float equality) and summary.json's final_return equal the reference's and it holds one line
-per seed per logging point. Writes `faults.json` under --out.
+delay drawn with a fixed seed (a quarter of the draws within the reference's time to the
+end of compiling, the rest within its training time after the run says it compiled), once
+or twice, and then resumes it with `--resume` until it finishes. A trial passes when its
+metrics.jsonl (parsed, every key, float equality) and summary.json's final_return equal the
+reference's and it holds one line per seed per logging point. Writes `faults.json` under
+--out, with the moment each kill hit (starting, compiling, or training after which step).
 """
 
 import argparse
@@ -137,14 +138,19 @@ def one_line_each(lines: list[dict]) -> bool:
 
 
 def trial(i: int, rng: random.Random, parent: pathlib.Path, env: dict, t_compiled, t_run):
-  """Kills the run once or twice at random moments, resumes it to the end."""
+  """Kills the run once or twice, resumes it to the end: a quarter of the kills `t_compiled`
+  or less after the start, the others up to `t_run - t_compiled` after the run says it
+  compiled (on a loaded machine a start takes longer than the reference's)."""
   kills = []
   parent.mkdir(parents=True, exist_ok=True)
   for _ in range(rng.choice((1, 2))):
-    delay = rng.uniform(0, t_compiled) if rng.random() < 0.25 else rng.uniform(0, t_run)
+    early = rng.random() < 0.25
+    delay = rng.uniform(0, t_compiled) if early else rng.uniform(0, t_run - t_compiled)
     log_path = parent / f"attempt{len(kills)}.log"
     with open(log_path, "w") as log:
       proc = launch(parent, env, log)
+      while not early and proc.poll() is None and "compiled in" not in log_path.read_text():
+        time.sleep(0.05)
       try:
         proc.wait(delay)
         kills.append(dict(delay_s=delay, moment=f"finished before the kill (rc {proc.returncode})"))
