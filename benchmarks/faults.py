@@ -72,8 +72,10 @@ def launch(parent: pathlib.Path, env: dict, log) -> subprocess.Popen:
   return subprocess.Popen(command(*args), env=env, stdout=log, stderr=log, cwd=ROOT)
 
 
-def timed(parent: pathlib.Path, env: dict, log_path: pathlib.Path) -> tuple[float, float]:
-  """Trains a new run under `parent` to the end: (seconds to the "compiled" line, seconds)."""
+def to_end(parent: pathlib.Path, env: dict, log_path: pathlib.Path) -> tuple[int, float, float]:
+  """Starts or resumes the run under `parent` and waits for its end: (the step it started
+  from, seconds to its "compiled" line, seconds)."""
+  start = checkpoint_step(parent)
   t = time.perf_counter()
   with open(log_path, "w") as log:
     proc = launch(parent, env, log)
@@ -83,8 +85,15 @@ def timed(parent: pathlib.Path, env: dict, log_path: pathlib.Path) -> tuple[floa
         compiled = time.perf_counter() - t
       time.sleep(0.05)
   if proc.returncode:
-    raise RuntimeError(f"the reference run failed ({proc.returncode}): {log_path.read_text()}")
-  return compiled or 0.0, time.perf_counter() - t
+    raise RuntimeError(f"{parent}: the run exited {proc.returncode}: {log_path.read_text()}")
+  return start, compiled or 0.0, time.perf_counter() - t
+
+
+def checkpoint_step(parent: pathlib.Path) -> int:
+  """The step the run under `parent` would resume from (0 for none)."""
+  directory = program_dir(parent)
+  names = [p.name for p in (directory / "checkpoints").glob("*")] if directory else []
+  return max((int(name) for name in names if name.isdigit()), default=0)
 
 
 def moment(parent: pathlib.Path, log_text: str) -> str:
@@ -137,15 +146,15 @@ def one_line_each(lines: list[dict]) -> bool:
   return [(l["step"], l["seed"]) for l in lines] == [(s, seed) for s in points for seed in SEEDS]
 
 
-def trial(i: int, rng: random.Random, parent: pathlib.Path, env: dict, t_compiled, t_run):
+def trial(i: int, rng: random.Random, parent: pathlib.Path, env: dict, t_compiled, pace):
   """Kills the run once or twice, resumes it to the end: a quarter of the kills `t_compiled`
-  or less after the start, the others up to `t_run - t_compiled` after the run says it
-  compiled (on a loaded machine a start takes longer than the reference's)."""
+  or less after the start, the others after the run says it compiled, within the time its
+  steps left take at `pace["s_per_step"]` (the latest run's: the machine's load varies)."""
   kills = []
   parent.mkdir(parents=True, exist_ok=True)
   for _ in range(rng.choice((1, 2))):
-    early = rng.random() < 0.25
-    delay = rng.uniform(0, t_compiled) if early else rng.uniform(0, t_run - t_compiled)
+    early, left = rng.random() < 0.25, STEPS - checkpoint_step(parent)
+    delay = rng.uniform(0, t_compiled) if early else rng.uniform(0, left * pace["s_per_step"])
     log_path = parent / f"attempt{len(kills)}.log"
     with open(log_path, "w") as log:
       proc = launch(parent, env, log)
@@ -161,11 +170,10 @@ def trial(i: int, rng: random.Random, parent: pathlib.Path, env: dict, t_compile
     kills.append(dict(delay_s=delay, moment=moment(parent, log_path.read_text())))
   resumes = 0
   while not (p := program_dir(parent)) or not (p / "snac" / "summary.json").exists():
-    with open(parent / f"resume{resumes}.log", "w") as log:
-      rc = launch(parent, env, log).wait()
+    start, compiled, total = to_end(parent, env, parent / f"resume{resumes}.log")
+    if start < STEPS:
+      pace["s_per_step"] = (total - compiled) / (STEPS - start)
     resumes += 1
-    if rc or resumes > 3:
-      return dict(trial=i, kills=kills, resumes=resumes, error=f"resume exited {rc}")
   return dict(trial=i, kills=kills, resumes=resumes)
 
 
@@ -179,21 +187,21 @@ def main(argv=None) -> dict:
   n, out = 2 if args.quick else args.n, pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   env, rng, start = environment(out / "xla_cache"), random.Random(args.seed), time.perf_counter()
-  timed(out / "cold", env, out / "cold.log")
-  t_compiled, t_run = timed(out / "reference", env, out / "reference.log")
+  to_end(out / "cold", env, out / "cold.log")
+  _, t_compiled, t_run = to_end(out / "reference", env, out / "reference.log")
+  pace = {"s_per_step": (t_run - t_compiled) / STEPS}
   reference = outcome(out / "reference")
   if not same(outcome(out / "cold"), reference) or not one_line_each(reference[0]):
     raise RuntimeError("two uninterrupted runs differ, or the reference misses lines")
   trials = []
   for i in range(1, n + 1):
     parent = out / f"trial{i}"
-    result = trial(i, rng, parent, env, t_compiled, t_run)
-    if "error" not in result:
-      lines, final = outcome(parent)
-      result |= dict(equal=same((lines, final), reference), one_line_each=one_line_each(lines))
+    result = trial(i, rng, parent, env, t_compiled, pace)
+    lines, final = outcome(parent)
+    result |= dict(equal=same((lines, final), reference), one_line_each=one_line_each(lines))
     trials.append(result)
     print(json.dumps(result), flush=True)
-  passed = sum(t.get("equal", False) and t["one_line_each"] for t in trials)
+  passed = sum(t["equal"] and t["one_line_each"] for t in trials)
   summary = dict(
     result=f"{passed} of {n} resumed runs equal the uninterrupted run bitwise, "
     f"metrics.jsonl one line per seed per point",
