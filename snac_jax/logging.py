@@ -9,6 +9,7 @@ import time
 import jax
 import numpy as np
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
   BarColumn,
   MofNCompleteColumn,
@@ -109,7 +110,7 @@ class ProgressDisplay:
       if not self.tasks:
         self.bar.start()
       self.tasks[name] = self.bar.add_task(
-        name, total=total, completed=first_step, rate="-", eta="-", ret="-"
+        escape(name), total=total, completed=first_step, rate="-", eta="-", ret="-"
       )
     else:
       self.tasks[name] = total
@@ -141,7 +142,7 @@ class ProgressDisplay:
       parts.append(f"ETA {hms(remaining_s)}")
     if eval_return is not None:
       parts.append(f"eval {eval_return:.1f} (mean over seeds)")
-    self.console.print(", ".join(parts), highlight=False, soft_wrap=True)
+    self.console.print(", ".join(parts), markup=False, highlight=False, soft_wrap=True)
 
   def stop(self) -> None:
     self.compiled()
@@ -187,7 +188,7 @@ class RunLogger:
     self.warmup = config.get("train", {}).get("warmup", 0)
 
   def note(self, message: str) -> None:
-    self.console.print(f"[yellow]note:[/] {message}")
+    self.console.print(f"[yellow]note:[/] {escape(message)}")
 
   def start(self, schedule, first_step: int = 0) -> None:
     """Opens the sinks; a resumed run keeps what was logged up to `first_step`."""
@@ -256,7 +257,7 @@ class RunLogger:
       return
     if self.warned_remaining is None or not 0.5 < remaining / self.warned_remaining < 2:
       self.console.print(
-        f"[yellow]CPU only:[/] {self.name} learns at {rate:,.0f} steps/s "
+        f"[yellow]CPU only:[/] {escape(self.name)} learns at {rate:,.0f} steps/s "
         f"per seed; about {remaining / 3600:.1f} h more"
       )
       self.warned_remaining = remaining
@@ -286,5 +287,6 @@ class RunLogger:
     self.console.print(
       f"{self.name}: final return {summary['return_mean']:.1f} ± "
       f"{summary['return_std']:.1f} over {len(self.seeds)} seeds -> {self.dir}",
+      markup=False,
       soft_wrap=True,
     )

@@ -114,3 +114,21 @@ def test_final_and_interrupted_lines_print_below_the_bars_last_frame(tmp_path):
   text = out.getvalue()
   assert text.rindex("ETA 0:00:10") < text.index("interrupted: SIGINT at step 100; [snac] kept")
   assert text.rstrip().endswith("[snac] kept")  # the line as given: no markup
+
+
+def test_names_with_brackets_print_whole(tmp_path):
+  name = "snac[lipschitz=2]"  # a sweep's run: rich would take [lipschitz=2] for markup
+  display, out = plain()
+  logger = RunLogger(tmp_path / name, {"algo": name}, seeds=[0], progress=display)
+  logger.start(SCHED)
+  logger.note(f"seed 0 of {name} dropped")
+  logger.log(100, {"loss/critic": np.asarray([1.0])})
+  logger.finish({"return_mean": 5.0, "return_std": 0.0})
+  printed = out.getvalue().splitlines()
+  assert printed[0] == f"note: seed 0 of {name} dropped"
+  assert printed[1].startswith(f"{name}: step 100/300")
+  assert printed[2] == f"{name}: final return 5.0 ± 0.0 over 1 seeds -> {tmp_path / name}"
+  display, out = terminal()
+  display.add(name, 300, 0)
+  display.stop()
+  assert name in out.getvalue()
