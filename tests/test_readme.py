@@ -1,9 +1,12 @@
-"""The README's example runs as written."""
+"""The README's examples run as written."""
 
+import json
 import pathlib
 import re
 
 import pytest
+
+from snac_jax import results
 
 README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
 
@@ -18,3 +21,20 @@ def test_readme_scan_vmap_example_runs():
   loss = namespace["critic_loss"]
   assert float(loss[:, -20:].mean()) < float(loss[:, :20].mean())
   assert namespace["action"].shape == (1,)
+
+
+@pytest.mark.slow
+def test_readme_several_agents_example_writes_a_run_directory_per_agent(tmp_path, monkeypatch):
+  blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+  example = next(b for b in blocks if "RunLogger(" in b)
+  monkeypatch.chdir(tmp_path)
+  namespace = {}
+  exec(compile(example, str(README), "exec"), namespace)
+  assert [len(s["final_return"]) for s in namespace["summaries"]] == [2, 2]
+  for name in ("snac", "sac"):
+    run = tmp_path / "runs" / "pendulum" / name
+    assert json.loads((run / "config.json").read_text())["algo"] == name
+    lines = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [(l["step"], l["seed"]) for l in lines] == [(200, 0), (200, 1), (400, 0), (400, 1)]
+    assert (run / "summary.json").is_file() and (run / "policy" / "seed1.msgpack").is_file()
+    assert results.load_run(run).algo == name  # what experiments/compare.py reads
