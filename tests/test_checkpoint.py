@@ -222,6 +222,9 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
   assert killed_after > reached
   summary = json.loads((run_dir / "snac" / "summary.json").read_text())
   assert summary["steps"] == 4000
+  # this session's compile time, and summary.json's: the total over the three sessions
+  total = f"{summary['compile_s']:.1f} s over every session: summary.json's compile_s"
+  assert re.search(rf"\ncompiled in \d+\.\d s \({re.escape(total)}\); training\n", err), err
   assert json.loads((run_dir / "config.json").read_text())["train"]["steps"] == 4000
   assert json.loads((run_dir / "snac" / "config.json").read_text())["train"]["steps"] == 4000
 

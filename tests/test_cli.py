@@ -18,7 +18,7 @@ from snac_jax import cli, envs  # noqa: E402
 
 
 @pytest.mark.slow
-def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
+def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path, capsys):
   # The snac run is the program of test_trainer's and test_checkpoint's TINY runs, so the
   # session's compilation cache serves it.
   code = run.main(
@@ -36,6 +36,7 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
     ]
   )
   assert code == 0
+  err = capsys.readouterr().err
   (program,) = tmp_path.iterdir()  # one program: inverted_pendulum_<date-time>
   assert program.name.startswith("inverted_pendulum_")
   assert sorted(p.name for p in program.iterdir()) == ["checkpoints", "config.json", "sac", "snac"]
@@ -81,6 +82,7 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path):
     assert summary["return_mean"] == pytest.approx(final.mean())
     assert summary["return_std"] == pytest.approx(final.std())  # ddof 0
     assert summary["wall_clock_s"] > summary["compile_s"] > 0
+    assert f"\ncompiled in {summary['compile_s']:.1f} s (summary.json's compile_s); " in err
     assert summary["train_s"] > 0 and summary["eval_s"] > 0
     # Throughput counts every run of the program: 2 algorithms x 2 seeds.
     assert summary["env_steps_per_s_total"] == pytest.approx(
