@@ -7,11 +7,13 @@ steps, checkpointed at every logging point (200 steps), trained twice uninterrup
 first fills the persistent compilation cache, the second (which must equal the first) is
 the reference and times a run. Each trial starts the same run, kills it with SIGKILL after a
 delay drawn with a fixed seed (a quarter of the draws within the reference's time to the
-end of compiling, the rest within its training time after the run says it compiled), once
-or twice, and then resumes it with `--resume` until it finishes. A trial passes when its
-metrics.jsonl (parsed, every key, float equality) and summary.json's final_return equal the
-reference's and it holds one line per seed per logging point. Writes `faults.json` under
---out, with the moment each kill hit (starting, compiling, or training after which step).
+end of compiling, the rest within its training time after the run says it compiled; a
+trial whose first draw outlasts the run, or lands once its summary is written, starts
+again), once or twice, and then resumes it with `--resume` until it finishes. A trial
+passes when its metrics.jsonl (parsed, every key, float equality) and summary.json's
+final_return equal the reference's and it holds one line per seed per logging point. Writes
+`faults.json` under --out, with the moment each kill hit (starting, compiling, or training
+after which step).
 """
 
 import argparse
@@ -20,6 +22,7 @@ import math
 import os
 import pathlib
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -149,32 +152,39 @@ def one_line_each(lines: list[dict]) -> bool:
 def trial(i: int, rng: random.Random, parent: pathlib.Path, env: dict, t_compiled, pace):
   """Kills the run once or twice, resumes it to the end: a quarter of the kills `t_compiled`
   or less after the start, the others after the run says it compiled, within the time its
-  steps left take at `pace["s_per_step"]` (the latest run's: the machine's load varies)."""
-  kills = []
-  parent.mkdir(parents=True, exist_ok=True)
-  for _ in range(rng.choice((1, 2))):
-    early, left = rng.random() < 0.25, STEPS - checkpoint_step(parent)
-    delay = rng.uniform(0, t_compiled) if early else rng.uniform(0, left * pace["s_per_step"])
-    log_path = parent / f"attempt{len(kills)}.log"
-    with open(log_path, "w") as log:
-      proc = launch(parent, env, log)
-      while not early and proc.poll() is None and "compiled in" not in log_path.read_text():
-        time.sleep(0.05)
-      try:
-        proc.wait(delay)
-        kills.append(dict(delay_s=delay, moment=f"finished before the kill (rc {proc.returncode})"))
+  steps left take at `pace["s_per_step"]` (the latest run's: the machine's load varies).
+  Draws that outlast the run (or kill it once its summary is written) are `missed`."""
+  kills, missed = [], []
+  while not kills:  # a trial whose first draw outlasts the run starts again
+    shutil.rmtree(parent, ignore_errors=True)
+    parent.mkdir(parents=True)
+    for _ in range(rng.choice((1, 2))):
+      early, left = rng.random() < 0.25, STEPS - checkpoint_step(parent)
+      delay = rng.uniform(0, t_compiled) if early else rng.uniform(0, left * pace["s_per_step"])
+      log_path = parent / f"attempt{len(kills)}.log"
+      with open(log_path, "w") as log:
+        proc = launch(parent, env, log)
+        while not early and proc.poll() is None and "compiled in" not in log_path.read_text():
+          time.sleep(0.05)
+        try:
+          proc.wait(delay)
+          missed.append(dict(delay_s=delay, rc=proc.returncode))  # it finished first
+          break
+        except subprocess.TimeoutExpired:
+          os.kill(proc.pid, signal.SIGKILL)
+          proc.wait()
+      hit = moment(parent, log_path.read_text())
+      if "finishing" in hit:  # its summary.json is written: nothing left to resume
+        missed.append(dict(delay_s=delay, moment=hit))
         break
-      except subprocess.TimeoutExpired:
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-    kills.append(dict(delay_s=delay, moment=moment(parent, log_path.read_text())))
+      kills.append(dict(delay_s=delay, moment=hit))
   resumes = 0
   while not (p := program_dir(parent)) or not (p / "snac" / "summary.json").exists():
     start, compiled, total = to_end(parent, env, parent / f"resume{resumes}.log")
     if start < STEPS:
       pace["s_per_step"] = (total - compiled) / (STEPS - start)
     resumes += 1
-  return dict(trial=i, kills=kills, resumes=resumes)
+  return dict(trial=i, kills=kills, resumes=resumes, missed=missed)
 
 
 def main(argv=None) -> dict:

@@ -157,3 +157,24 @@ def test_one_agent_starts_equal_and_stays_within_rounding(tmp_path):
   for row in out["rows"]:
     for part in ("state", "metrics"):
       assert row.get(part, {"max_scaled_diff": 0})["max_scaled_diff"] < 1e-3, row
+
+
+@pytest.mark.slow
+def test_faults_quick_resumes_each_killed_run_to_the_uninterrupted_numbers(tmp_path):
+  # The run is the tests' TINY program (any --steps), so the session's cache serves it.
+  faults = _script("faults")
+  summary = faults.main(["--quick", "--out", str(tmp_path)])
+  assert summary["result"] == (
+    "2 of 2 resumed runs equal the uninterrupted run bitwise, metrics.jsonl one line per seed "
+    "per point"
+  )
+  assert json.loads((tmp_path / "faults.json").read_text())["passed"] == 2
+  kills = [k for t in summary["trials"] for k in t["kills"]]
+  assert len(kills) == summary["kills"] >= 2 and all(k["moment"] for k in kills)
+  # The comparison sees a difference in the last bit of one value.
+  lines, final = faults.outcome(tmp_path / "reference")
+  changed = [dict(l) for l in lines]
+  changed[-1]["eval/return"] = math.nextafter(changed[-1]["eval/return"], math.inf)
+  assert faults.same((lines, final), (lines, final))
+  assert not faults.same((changed, final), (lines, final))
+  assert not faults.one_line_each(lines[:-1]) and faults.one_line_each(lines)
