@@ -209,7 +209,7 @@ class Run:
       host = dataclasses.replace(self.host, wall_s=self.elapsed)
       self.checkpointer.save(self.host.step, (self.state, self.last), dataclasses.asdict(host))
     takers = [g for g, lg in enumerate(self.loggers) if hasattr(lg, "policies")]
-    if takers:
+    if takers or jax.process_count() > 1:  # gathering them is collective: every process
       everyone = self.policies()
       for g in takers:
         self.loggers[g].policies(self.host.step, everyone[g])
