@@ -170,3 +170,8 @@ def test_two_processes_train_one_program_and_write_one_directory(tmp_path):
   (one,) = alone.iterdir()
   assert lines == (one / "snac" / "metrics.jsonl").read_text().splitlines()
   assert (program / "checkpoints" / "400").is_dir()
+  # Each process gathered the policies (a collective); process 0 wrote both seeds'.
+  assert sorted(p.name for p in (program / "snac" / "policy").iterdir()) == [
+    "seed0.msgpack",
+    "seed1.msgpack",
+  ]
