@@ -1,5 +1,7 @@
 """Checkpoints of a whole run through Orbax's CheckpointManager (atomic, last `keep` kept)."""
 
+import errno
+import os
 import pathlib
 import shutil
 from typing import Any
@@ -91,10 +93,16 @@ class Checkpointer:
         force=True,
       )
       self.manager.wait_until_finished()
-    except OSError as e:
+    except (OSError, ValueError) as e:
+      # TensorStore reports a full disk as a ValueError ("RESOURCE_EXHAUSTED: ...
+      # [os_error_code='28']"), Python's writes as OSError.
+      full = isinstance(e, ValueError) and "os_error_code='28'" in str(e)
+      if not (isinstance(e, OSError) or full):
+        raise
       for tmp in self.directory.glob(f"{step}.orbax-checkpoint-tmp*"):
         shutil.rmtree(tmp, ignore_errors=True)
-      raise OSError(e.errno, e.strerror, str(self.directory / str(step))) from None
+      code, text = (errno.ENOSPC, os.strerror(errno.ENOSPC)) if full else (e.errno, e.strerror)
+      raise OSError(code, text, str(self.directory / str(step))) from None
 
   def restore(self, like: Any, step: int | None = None) -> tuple[Any, dict]:
     """(state structured like `like`, host dict) of `step`, by default the latest.
