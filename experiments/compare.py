@@ -25,11 +25,10 @@ import json
 import math
 import pathlib
 import sys
-import tempfile
 
 import numpy as np
 
-from snac_jax import plots, results, stats
+from snac_jax import cli, plots, results, stats
 
 EXIT_ERROR = 2
 TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 10% of training
@@ -602,28 +601,12 @@ def write_json(path: pathlib.Path, data: dict) -> None:
   path.write_text(json.dumps(_finite(data), indent=2, allow_nan=False) + "\n")
 
 
-def check_out(out: pathlib.Path) -> None:
-  """A one-line ValueError if `out` cannot become a directory to write in; leaves nothing
-  behind (it makes and removes a probe directory in `out`'s nearest existing ancestor)."""
-  if out.exists() and not out.is_dir():
-    raise ValueError(f"--out {out} is a file, not a directory")
-  parent = next(p for p in (out, *out.parents) if p.exists())
-  if not parent.is_dir():
-    raise ValueError(f"--out {out}: {parent} is a file, not a directory")
-  try:
-    tempfile.TemporaryDirectory(dir=parent).cleanup()
-  except OSError as e:
-    raise ValueError(
-      f"--out {out} cannot be written: no directory can be made in {parent} ({e.strerror})"
-    ) from None
-
-
 def main(argv=None) -> int:
   """`experiments/compare.py`: compare the runs given and write the outputs into --out."""
   args = parse(argv)
   out = pathlib.Path(args.out)
   try:
-    check_out(out)  # before any run is loaded
+    cli.creatable(out)  # before any run is loaded
     runs = results.load_runs(args.runs)
     comparison = compare(
       runs, args.final_window, args.samples, args.reference, args.allow_different_steps

@@ -326,12 +326,11 @@ def swept(algos: list[str], grid: dict[str, list[str]], agent: dict | None = Non
   return [with_settings(a, combo) for a in algos for combo in combos]
 
 
-def creatable(directory: pathlib.Path, flag: str = "--out") -> None:
-  """Raises a one-line ValueError naming `flag` and `directory.parent` (the path given)
-  unless `directory` can be created: a directory may be made in its nearest existing
+def creatable(given: pathlib.Path, flag: str = "--out") -> None:
+  """Raises a one-line ValueError naming `flag` and `given` unless `given` is a directory
+  or can become one, with directories below it: one may be made in its nearest existing
   ancestor (tried and removed at once)."""
-  given = directory.parent
-  existing = next(p for p in (directory, *directory.parents) if p.exists())
+  existing = next(p for p in (given, *given.parents) if p.exists())
   if not existing.is_dir():
     raise ValueError(f"{flag}: {existing} is a file, not a directory")
   try:
@@ -441,7 +440,7 @@ def make_program(
     raise ValueError(f"{directory} is a file, not a directory")
   if (directory / "config.json").exists():
     raise ValueError(f"{directory} holds a program already")
-  creatable(directory)
+  creatable(directory.parent)
   preflight(train, agent_configs=len(agents))
   return Program(directory, tuple(algos), agents, train, sweep=dict(sweep or {}))
 

@@ -365,13 +365,13 @@ def test_unwritable_out_fails_in_one_line_before_loading(tmp_path, capsys):
     timeout=300,
   )
   assert proc.returncode == 2 and proc.stdout == ""
-  assert proc.stderr.startswith("error: --out /proc/x cannot be written: ") and (
+  assert proc.stderr.startswith("error: --out /proc/x: cannot create directories in /proc") and (
     proc.stderr.count("\n") == 1
   ), proc.stderr
   assert not pathlib.Path("/proc/x").exists() and list(tmp_path.iterdir()) == []
   (tmp_path / "file").write_text("")
   err = run_compare_expecting_error(capsys, tmp_path / "file" / "cmp", missing)
-  assert f"--out {tmp_path / 'file' / 'cmp'}: {tmp_path / 'file'} is a file" in err
+  assert f"--out: {tmp_path / 'file'} is a file" in err
   assert list(tmp_path.iterdir()) == [tmp_path / "file"]
 
 
