@@ -22,6 +22,7 @@ import signal
 import sys
 import tempfile
 import threading
+from collections.abc import Callable
 
 import numpy as np
 
@@ -538,14 +539,19 @@ def finished(program: Program) -> int | None:
 
 
 def train_program(
-  program: Program, progress: bool = True, resume_command: str | None = None
+  program: Program,
+  progress: bool = True,
+  resume_command: str | None = None,
+  configured: Callable[[], None] | None = None,
 ) -> int:
   """Trains (or continues, from its newest intact checkpoint) every algorithm of `program`
   in one program; returns the command's exit status and prints what went wrong in one line.
 
   `resume_command` is what the messages tell a user to type to continue (default: this
-  command's `--resume`). Ctrl-C (or SIGTERM) while the programs compile exits at once:
-  there is nothing to save yet, and XLA's compile threads cannot be stopped.
+  command's `--resume`). `configured` is called once the program's config.json holds this
+  command's settings: before training starts, after the restore on a resume (process 0
+  only). Ctrl-C (or SIGTERM) while the programs compile exits at once: there is nothing to
+  save yet, and XLA's compile threads cannot be stopped.
   """
   import jax
 
@@ -601,6 +607,8 @@ def train_program(
     if primary and kept is None:  # a resume writes once its checkpoint is restored
       program.dir.mkdir(parents=True, exist_ok=True)  # first: a killed start is resumable
       write_json(program.dir / "config.json", program.config())
+      if configured:
+        configured()
     for i in range(len(program.algos)):
       loggers.append(
         RunLogger(
@@ -622,6 +630,8 @@ def train_program(
         signal.signal(s, handler)
     if primary and kept is not None:
       write_json(program.dir / "config.json", program.config())
+      if configured:
+        configured()
     total = f"{run.host.compile_s:.1f} s over every session: " if compiled_before else ""
     session = run.host.compile_s - compiled_before
     say(f"compiled in {session:.1f} s ({total}summary.json's compile_s); training")

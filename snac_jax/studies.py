@@ -181,12 +181,18 @@ def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) ->
 
 
 def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) -> int:
-  """Writes study.json, trains each task's program in turn (skipping finished ones), then
-  calls `compare` (`experiments/compare.py`'s main) on them all; returns the exit status."""
+  """Trains each task's program in turn (skipping finished ones), then calls `compare`
+  (`experiments/compare.py`'s main) on them all; returns the exit status.
+
+  A new study writes study.json first; a resumed one writes its changed flags only once a
+  program has taken them (its restore succeeded), so a resume that fails changes nothing.
+  """
   from snac_jax.logging import write_json
 
-  plan.dir.mkdir(parents=True, exist_ok=True)
-  write_json(plan.dir / "study.json", plan.record)
+  record = lambda: write_json(plan.dir / "study.json", plan.record)
+  if not (plan.dir / "study.json").exists():
+    plan.dir.mkdir(parents=True, exist_ok=True)
+    record()
   name, n = plan.record["study"], len(plan.programs)
   for i, program in enumerate(plan.programs):
     task = program.train.env
@@ -197,7 +203,9 @@ def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) 
       f"{name} {i + 1}/{n} {task}: {', '.join(program.algos)} -> {program.dir}", file=sys.stderr
     )
     resume = f"python experiments/paper.py --resume {plan.dir}"
-    if code := cli.train_program(program, progress=progress, resume_command=resume):
+    if code := cli.train_program(
+      program, progress=progress, resume_command=resume, configured=record
+    ):
       print(
         f"{name} stopped at {task} (exit status {code}); continue with {resume}", file=sys.stderr
       )

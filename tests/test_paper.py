@@ -183,10 +183,21 @@ def metrics_steps(run_dir):
 def test_resume_continues_a_started_program_to_more_steps(
   trained, compare_calls, monkeypatch, tmp_path
 ):
-  # How a program continues from its checkpoint is cli's (tested there); here, that it does.
+  # How a program continues from its checkpoint is cli's (tested there); here, that it does,
+  # and that study.json takes the new --steps only once a program has (after its restore).
   directory = shutil.copytree(trained("table1"), tmp_path / "study")
+  record = (directory / "study.json").read_bytes()
+  monkeypatch.setattr(cli, "train_program", lambda p, **k: 1)  # its restore failed
+  assert paper.main(["--resume", str(directory), "--steps", "600", "--no-progress"]) == 1
+  assert (directory / "study.json").read_bytes() == record
   continued = []
-  monkeypatch.setattr(cli, "train_program", lambda p, **k: continued.append(p) or 0)
+
+  def train_program(program, configured, **kwargs):
+    continued.append(program)
+    configured()  # as cli.train_program calls it, once config.json holds the new steps
+    return 0
+
+  monkeypatch.setattr(cli, "train_program", train_program)
   assert paper.main(["--resume", str(directory), "--steps", "600", "--no-progress"]) == 0
   (program,) = continued
   assert program.dir == directory / "inverted_pendulum" and program.algos == ("snac", "sac")
