@@ -3,6 +3,7 @@
 import errno
 import os
 import pathlib
+import re
 import shutil
 from typing import Any
 
@@ -10,6 +11,9 @@ import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
 import tensorstore as ts
+
+# The errors of a write that found no room: a full disk, or the user's disk quota reached.
+NO_ROOM = (errno.ENOSPC, errno.EDQUOT)
 
 
 def _nonempty(tree: Any) -> dict[str, Any]:
@@ -80,9 +84,9 @@ class Checkpointer:
     """Writes step `step`; returns when it is on disk.
 
     Raises:
-      OSError: the write failed (ENOSPC: the disk is full); the error names the step's
-        directory, whose half-written temporary directory is removed, so the checkpoints
-        before it are all there is.
+      OSError: the write failed (ENOSPC or EDQUOT: no room, `NO_ROOM`); the error names the
+        step's directory, whose half-written temporary directory is removed, so the
+        checkpoints before it are all there is.
     """
     try:
       self.manager.save(
@@ -96,12 +100,13 @@ class Checkpointer:
     except (OSError, ValueError) as e:
       # TensorStore reports a full disk as a ValueError ("RESOURCE_EXHAUSTED: ...
       # [os_error_code='28']"), Python's writes as OSError.
-      full = isinstance(e, ValueError) and "os_error_code='28'" in str(e)
-      if not (isinstance(e, OSError) or full):
+      found = re.search(r"os_error_code='(\d+)'", str(e)) if isinstance(e, ValueError) else None
+      code = int(found[1]) if found else None
+      if not (isinstance(e, OSError) or code in NO_ROOM):
         raise
       for tmp in self.directory.glob(f"{step}.orbax-checkpoint-tmp*"):
         shutil.rmtree(tmp, ignore_errors=True)
-      code, text = (errno.ENOSPC, os.strerror(errno.ENOSPC)) if full else (e.errno, e.strerror)
+      code, text = (e.errno, e.strerror) if isinstance(e, OSError) else (code, os.strerror(code))
       raise OSError(code, text, str(self.directory / str(step))) from None
 
   def restore(self, like: Any, step: int | None = None) -> tuple[Any, dict]:

@@ -11,7 +11,6 @@ pieces.
 import argparse
 import dataclasses
 import datetime
-import errno
 import itertools
 import json
 import math
@@ -555,7 +554,7 @@ def train_program(
   """
   import jax
 
-  from snac_jax.checkpoint import Checkpointer, latest_step
+  from snac_jax.checkpoint import NO_ROOM, Checkpointer, latest_step
   from snac_jax.logging import ProgressDisplay, RunLogger, write_json
   from snac_jax.run import Interrupted, NonFiniteError, Run
   from snac_jax.trainer import device_count
@@ -645,9 +644,9 @@ def train_program(
     message = f"interrupted: {e}; checkpoint written; continue with {how}"
     return stopped(display, message, 128 + e.signum)
   except OSError as e:
-    if e.errno != errno.ENOSPC:
+    if e.errno not in NO_ROOM:
       raise
-    return stopped(display, no_space(program, e.filename, how), EXIT_ERROR)
+    return stopped(display, no_room(program, e, how), EXIT_ERROR)
   finally:
     for sink in (*loggers, checkpointer):
       if sink is not None:
@@ -656,21 +655,21 @@ def train_program(
   return 0
 
 
-def no_space(program: Program, filename: str | None, how: str) -> str:
-  """The line a run stopped by a full disk prints: the file it could not write, what is
-  intact (each write is whole or absent) and how to go on once space is freed."""
+def no_room(program: Program, error: OSError, how: str) -> str:
+  """The line a run stopped by a full disk or quota (`error`) prints: the file it could
+  not write, what is intact (each write is whole or absent) and how to go on once space is
+  freed."""
   from snac_jax.checkpoint import latest_step
 
   step = latest_step(program.dir)
+  what = f"error: {os.strerror(error.errno).lower()} writing {error.filename}"
   if not (program.dir / "config.json").is_file():
-    return f"error: no space left on device writing {filename}; free space and run it again"
+    return f"{what}; free space and run it again"
   if step is None:
     kept = "no checkpoint yet: the run starts again"
   else:
     kept = f"the checkpoint of step {step:,} and the metrics up to it are intact"
-  return (
-    f"error: no space left on device writing {filename}; {kept}; free space and continue with {how}"
-  )
+  return f"{what}; {kept}; free space and continue with {how}"
 
 
 def stopped(display, line: str, code: int) -> int:

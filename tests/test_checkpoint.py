@@ -435,6 +435,35 @@ def test_full_disk_while_logging_leaves_only_whole_lines(small_disk):
   assert [(l["step"], l["seed"]) for l in lines] == [(100, 0), (100, 1), (200, 0), (200, 1)]
 
 
+def test_a_quota_reached_while_checkpointing_is_no_room_like_a_full_disk(tmp_path, monkeypatch):
+  """TensorStore's EDQUOT (a ValueError naming os_error_code 122) becomes the OSError a full
+  disk gives, naming the step; other ValueErrors pass as they are."""
+  from types import SimpleNamespace
+
+  from snac_jax.cli import no_room
+
+  checkpointer = Checkpointer(tmp_path / "run")
+  errors = iter([ValueError("RESOURCE_EXHAUSTED: ... [os_error_code='122']"), ValueError("x")])
+
+  def save(*args, **kwargs):
+    raise next(errors)
+
+  monkeypatch.setattr(checkpointer.manager, "save", save)
+  with pytest.raises(OSError) as error:
+    checkpointer.save(20, {"a": jnp.ones(3)}, {"step": 20})
+  assert error.value.errno == errno.EDQUOT
+  assert error.value.filename == str(tmp_path / "run" / "checkpoints" / "20")
+  with pytest.raises(ValueError, match="^x$"):
+    checkpointer.save(20, {"a": jnp.ones(3)}, {"step": 20})
+  checkpointer.close()
+  (tmp_path / "run" / "config.json").write_text("{}")
+  line = no_room(SimpleNamespace(dir=tmp_path / "run"), error.value, "HOW")
+  assert line == (
+    f"error: disk quota exceeded writing {error.value.filename}; no checkpoint yet: the run "
+    "starts again; free space and continue with HOW"
+  )
+
+
 @pytest.mark.slow
 def test_full_disk_stops_the_run_in_one_line_and_it_resumes(small_disk):
   flags = [*TINY_FLAGS, "--steps", "8000", "--checkpoint-every", "200", "--no-progress"]
