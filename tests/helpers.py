@@ -62,6 +62,17 @@ def checkout_env() -> dict:
   }
 
 
+def with_xla_flags(env: dict, *flags: str) -> dict:
+  """`env` with `flags` added to its XLA_FLAGS (so the suite's optimisation level stays)."""
+  return env | {"XLA_FLAGS": " ".join(filter(None, (env.get("XLA_FLAGS"), *flags)))}
+
+
+def default_optimisation(env: dict) -> dict:
+  """`env` with XLA's default optimisation level (conftest.py lowers it for the suite)."""
+  kept = [f for f in env.get("XLA_FLAGS", "").split() if "xla_backend_optimization_level" not in f]
+  return env | {"XLA_FLAGS": " ".join(kept)}
+
+
 class Recorder:
   """A logger that keeps what it is given."""
 

@@ -4,7 +4,6 @@ import json
 import pathlib
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -149,20 +148,23 @@ def test_default_intervals_need_no_rounding():
     (["--devices", "0"], "error: --devices must be a positive integer"),
   ],
 )
-def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path):
-  start = time.perf_counter()
-  proc = subprocess.run(
-    [sys.executable, str(ROOT / "experiments" / "run.py"), *flags, "--out", str(tmp_path)],
-    capture_output=True,
-    text=True,
-    timeout=60,
-    env=checkout_env(),
-  )
-  assert proc.returncode != 0
-  errors = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
-  assert len(errors) == 1 and message in errors[0], proc.stderr
-  assert time.perf_counter() - start < 30
+def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path, monkeypatch, capsys):
+  code, err = refused(flags, tmp_path, monkeypatch, capsys)
+  assert code != 0
+  errors = [l for l in err.splitlines() if l.startswith("error:")]
+  assert len(errors) == 1 and message in errors[0], err
   assert not any(tmp_path.iterdir())
+
+
+def refused(flags, tmp_path, monkeypatch, capsys) -> tuple[int, str]:
+  """run.py's main on `flags` (in this process; the subprocess tests below run the script):
+  its exit status and stderr. It must stop before anything is compiled or trained."""
+  monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("it went on to train"))
+  try:
+    code = run.main([*flags, "--out", str(tmp_path)])
+  except SystemExit as e:  # argparse's own errors
+    code = e.code
+  return code, capsys.readouterr().err
 
 
 def test_out_naming_a_file_is_one_line(tmp_path):
@@ -179,7 +181,6 @@ def test_out_naming_a_file_is_one_line(tmp_path):
 
 
 def test_out_that_cannot_be_created_is_one_line_before_compiling():
-  start = time.perf_counter()
   proc = subprocess.run(
     [sys.executable, str(ROOT / "experiments" / "run.py"), "--out", "/proc/x"],
     capture_output=True,
@@ -190,7 +191,7 @@ def test_out_that_cannot_be_created_is_one_line_before_compiling():
   assert proc.returncode == 2 and proc.stderr == (
     "error: --out /proc/x: cannot create directories in /proc (No such file or directory)\n"
   ), proc.stderr
-  assert time.perf_counter() - start < 30 and not pathlib.Path("/proc/x").exists()
+  assert not pathlib.Path("/proc/x").exists()  # and it did not say "compiling" (above)
 
 
 def test_plain_command_on_a_cpu_says_what_it_costs_and_points_to_the_example(
@@ -298,13 +299,9 @@ def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
     (["--algo", "snac[hidden_layers=2]"], "hidden_layers is not per-run data: the depth is"),
   ],
 )
-def test_bad_sweeps_exit_fast_with_one_line(flags, message, tmp_path):
-  proc = subprocess.run(
-    [sys.executable, str(ROOT / "experiments" / "run.py"), *flags, "--out", str(tmp_path)],
-    capture_output=True,
-    text=True,
-  )
-  assert proc.returncode == 2
-  (line,) = proc.stderr.strip().splitlines()
+def test_bad_sweeps_exit_fast_with_one_line(flags, message, tmp_path, monkeypatch, capsys):
+  code, err = refused(flags, tmp_path, monkeypatch, capsys)
+  assert code == 2
+  (line,) = err.strip().splitlines()
   assert line.startswith("error: ") and message in line, line
   assert not list(tmp_path.iterdir())

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+from helpers import with_xla_flags
 
 from snac_jax.config import TrainConfig
 from snac_jax.trainer import device_count
@@ -54,7 +55,7 @@ print("RESULT" + json.dumps(out))
 @pytest.fixture(scope="module")
 def four_devices(tmp_path_factory):
   tmp = tmp_path_factory.mktemp("sharding")
-  env = os.environ | {"XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+  env = with_xla_flags(dict(os.environ), "--xla_force_host_platform_device_count=4")
   proc = subprocess.run(
     [sys.executable, "-c", SCRIPT, str(tmp), str(ROOT / "tests")],
     capture_output=True,
@@ -147,7 +148,7 @@ def test_two_processes_train_one_program_and_write_one_directory(tmp_path):
       stdout=subprocess.PIPE,
       stderr=subprocess.PIPE,
       text=True,
-      env=os.environ | {"XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"},
+      env=with_xla_flags(dict(os.environ), f"--xla_force_host_platform_device_count={devices}"),
     )
     for command, devices in commands
   ]
