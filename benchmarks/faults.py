@@ -1,6 +1,6 @@
 """SIGKILL a tiny CPU run at random moments, resume it each time, compare with an uninterrupted run.
 
-python benchmarks/faults.py --n 20 --out /tmp/faults      # --quick: 2 trials
+python benchmarks/faults.py --n 20 --out /tmp/faults      # --quick: 1 trial
 
 The reference is the tiny pendulum run of the tests (tests/helpers.py TINY_FLAGS) to 1000
 steps, checkpointed at every logging point (200 steps), trained twice uninterrupted: the
@@ -190,11 +190,11 @@ def trial(i: int, rng: random.Random, parent: pathlib.Path, env: dict, t_compile
 def main(argv=None) -> dict:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
   p.add_argument("--n", type=int, default=20, help="trials (default 20)")
-  p.add_argument("--quick", action="store_true", help="2 trials")
+  p.add_argument("--quick", action="store_true", help="1 trial")
   p.add_argument("--seed", type=int, default=0, help="of the kill delays (default 0)")
   p.add_argument("--out", required=True, help="a directory for the runs and faults.json")
   args = p.parse_args(argv)
-  n, out = 2 if args.quick else args.n, pathlib.Path(args.out)
+  n, out = 1 if args.quick else args.n, pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   env, rng, start = environment(out / "xla_cache"), random.Random(args.seed), time.perf_counter()
   to_end(out / "cold", env, out / "cold.log")

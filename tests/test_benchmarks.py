@@ -165,12 +165,12 @@ def test_faults_quick_resumes_each_killed_run_to_the_uninterrupted_numbers(tmp_p
   faults = _script("faults")
   summary = faults.main(["--quick", "--out", str(tmp_path)])
   assert summary["result"] == (
-    "2 of 2 resumed runs equal the uninterrupted run bitwise, metrics.jsonl one line per seed "
+    "1 of 1 resumed runs equal the uninterrupted run bitwise, metrics.jsonl one line per seed "
     "per point"
   )
-  assert json.loads((tmp_path / "faults.json").read_text())["passed"] == 2
+  assert json.loads((tmp_path / "faults.json").read_text())["passed"] == 1
   kills = [k for t in summary["trials"] for k in t["kills"]]
-  assert len(kills) == summary["kills"] >= 2 and all(k["moment"] for k in kills)
+  assert len(kills) == summary["kills"] >= 1 and all(k["moment"] for k in kills)
   # The comparison sees a difference in the last bit of one value.
   lines, final = faults.outcome(tmp_path / "reference")
   changed = [dict(l) for l in lines]

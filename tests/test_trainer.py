@@ -1,14 +1,10 @@
-"""The trainer: truncation in the buffer, seeds vmapped = seeds alone, learning on MJX."""
-
-import json
-import subprocess
-import sys
+"""The trainer: truncation in the buffer, seeds vmapped = seeds alone (learning: test_learning)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import TINY, TINY_AGENT, Recorder, checkout_env, default_optimisation
+from helpers import TINY, TINY_AGENT, Recorder
 
 import snac_jax as sj
 from snac_jax import replay
@@ -164,49 +160,3 @@ def test_schedule_rounds_to_whole_iterations_and_says_so():
 def test_bad_train_config(field, value, message):
   with pytest.raises(ValueError, match=message):
     make_train(sj.preset("sac"), TrainConfig(**{field: value}))
-
-
-# The learning runs: execution-bound, so in their own process at XLA's default optimisation.
-LEARN = r"""
-import json, sys
-import snac_jax as sj
-from snac_jax.config import TrainConfig
-from snac_jax.run import train
-
-names, steps = sys.argv[1].split(","), int(sys.argv[2])
-config = TrainConfig(
-  env="inverted_pendulum", steps=steps, seeds=2, num_envs=4, utd=1, warmup=1000,
-  eval_every=5000, log_every=5000, buffer_size=steps,
-)
-# Adam at 1e-3 (not 3e-4) lets a 64-wide net on a CPU solve the task in this budget.
-agents = [sj.preset(name, width=64, actor_lr=1e-3, critic_lr=1e-3) for name in names]
-print("RESULT" + json.dumps(train(agents, config)))
-"""
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(
-  "names, steps",
-  [(("sac", "snac"), 20_000), (("td3", "sn_td3"), 40_000)],
-  ids=["sac-snac", "td3-sn_td3"],
-)
-def test_learns_inverted_pendulum(names, steps):
-  """sac and snac (20k steps), td3 and sn_td3 (40k), two seeds each, each pair one program:
-  every seed's final deterministic return reaches 900 (of 1000). The TD3 pair is given more
-  steps: at 20k sn_td3's seeds 0 and 1 stood at 139 and 120 in the CI run of 2026-12-17, and
-  in a four-seed run of the pair on a 2-core CPU the last seed reached 1000 at 35k."""
-  proc = subprocess.run(
-    [sys.executable, "-c", LEARN, ",".join(names), str(steps)],
-    capture_output=True,
-    text=True,
-    timeout=1200,
-    env=default_optimisation(checkout_env()),
-  )
-  assert proc.returncode == 0, proc.stderr[-3000:]
-  (line,) = [l for l in proc.stdout.splitlines() if l.startswith("RESULT")]
-  summaries = json.loads(line.removeprefix("RESULT"))
-  assert len(summaries) == len(names)
-  for name, summary in zip(names, summaries):
-    print(name, summary)
-    assert summary["steps"] == steps and len(summary["final_return"]) == 2
-    assert min(summary["final_return"]) >= 900, (name, summary["final_return"])
