@@ -174,6 +174,7 @@ def test_out_naming_a_file_is_one_line(tmp_path):
     capture_output=True,
     text=True,
     timeout=60,
+    env=checkout_env(),
   )
   assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1] == (
     f"error: --out: {tmp_path / 'file'} is a file, not a directory"

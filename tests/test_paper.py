@@ -322,6 +322,7 @@ def test_the_command_line_script_reports_a_bad_study(tmp_path):
     capture_output=True,
     text=True,
     timeout=60,
+    env=checkout_env(),
   )
   assert proc.returncode == 2
   errors = [l for l in proc.stderr.splitlines() if l.startswith("error:")]

@@ -1,7 +1,6 @@
 """experiments/render.py: a policy's episode drawn by MuJoCo (EGL, headless) into a video."""
 
 import json
-import os
 import pathlib
 import subprocess
 import sys
@@ -9,6 +8,7 @@ import sys
 import imageio.v3 as iio
 import jax
 import numpy as np
+from helpers import checkout_env
 
 import snac_jax as sj
 from snac_jax import policy
@@ -45,7 +45,7 @@ def _render(*args, **env):
     [sys.executable, str(ROOT / "experiments" / "render.py"), *args, "--no-progress"],
     capture_output=True,
     text=True,
-    env=os.environ | env,
+    env=checkout_env() | env,
   )
 
 

@@ -2,13 +2,12 @@
 that move between device counts, and the device counts a run accepts."""
 
 import json
-import os
 import pathlib
 import subprocess
 import sys
 
 import pytest
-from helpers import with_xla_flags
+from helpers import checkout_env, with_xla_flags
 
 from snac_jax.config import TrainConfig
 from snac_jax.trainer import device_count
@@ -55,7 +54,7 @@ print("RESULT" + json.dumps(out))
 @pytest.fixture(scope="module")
 def four_devices(tmp_path_factory):
   tmp = tmp_path_factory.mktemp("sharding")
-  env = with_xla_flags(dict(os.environ), "--xla_force_host_platform_device_count=4")
+  env = with_xla_flags(checkout_env(), "--xla_force_host_platform_device_count=4")
   proc = subprocess.run(
     [sys.executable, "-c", SCRIPT, str(tmp), str(ROOT / "tests")],
     capture_output=True,
@@ -148,7 +147,7 @@ def test_two_processes_train_one_program_and_write_one_directory(tmp_path):
       stdout=subprocess.PIPE,
       stderr=subprocess.PIPE,
       text=True,
-      env=with_xla_flags(dict(os.environ), f"--xla_force_host_platform_device_count={devices}"),
+      env=with_xla_flags(checkout_env(), f"--xla_force_host_platform_device_count={devices}"),
     )
     for command, devices in commands
   ]
