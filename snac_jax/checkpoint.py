@@ -1,10 +1,13 @@
-"""Checkpoints of a whole run through Orbax's CheckpointManager (atomic, last `keep` kept)."""
+"""Checkpoints of a whole run through Orbax's CheckpointManager (atomic, last `keep` kept),
+each with a CRC-32 of every file it wrote, checked before it is read."""
 
 import errno
+import json
 import os
 import pathlib
 import re
 import shutil
+import zlib
 from typing import Any
 
 import jax
@@ -14,6 +17,25 @@ import tensorstore as ts
 
 # The errors of a write that found no room: a full disk, or the user's disk quota reached.
 NO_ROOM = (errno.ENOSPC, errno.EDQUOT)
+# In each step's directory: {path relative to it: CRC-32 of the file's bytes}.
+CHECKSUMS = "checksums.json"
+
+
+def _crc32(path: pathlib.Path) -> int:
+  crc = 0
+  with path.open("rb") as f:
+    while block := f.read(1 << 24):
+      crc = zlib.crc32(block, crc)
+  return crc
+
+
+def _files(step_dir: pathlib.Path) -> dict[str, int]:
+  """CRC-32 of every file under `step_dir` but the checksums themselves."""
+  return {
+    str(f.relative_to(step_dir)): _crc32(f)
+    for f in sorted(step_dir.rglob("*"))
+    if f.is_file() and f.name != CHECKSUMS
+  }
 
 
 def _nonempty(tree: Any) -> dict[str, Any]:
@@ -63,7 +85,11 @@ class Checkpointer:
   """Saves and restores (device state pytree, host JSON) pairs under `run_dir/checkpoints`.
 
   Orbax writes each step into a temporary directory and renames it when complete, so a
-  process killed mid-write leaves the previous checkpoints as they were.
+  process killed mid-write leaves the previous checkpoints as they were. Then the first
+  process writes `CHECKSUMS` into it; a restore compares every file with it first, so a
+  file changed on disk (a flipped bit that Orbax would read as a changed number) is a
+  `DamagedCheckpoint`. A step without `CHECKSUMS` (killed between the two writes, or
+  written before they existed) is read unchecked.
   """
 
   def __init__(self, run_dir, keep: int = 2):
@@ -97,6 +123,11 @@ class Checkpointer:
         force=True,
       )
       self.manager.wait_until_finished()
+      if jax.process_index() == 0:
+        step_dir = self.directory / str(step)
+        tmp = step_dir / f"{CHECKSUMS}.tmp"
+        tmp.write_text(json.dumps(_files(step_dir), indent=1))
+        tmp.replace(step_dir / CHECKSUMS)
     except (OSError, ValueError) as e:
       # TensorStore reports a full disk as a ValueError ("RESOURCE_EXHAUSTED: ...
       # [os_error_code='28']"), Python's writes as OSError.
@@ -106,6 +137,9 @@ class Checkpointer:
         raise
       for tmp in self.directory.glob(f"{step}.orbax-checkpoint-tmp*"):
         shutil.rmtree(tmp, ignore_errors=True)
+      if (self.directory / str(step)).is_dir():  # written, but its checksums could not be
+        shutil.rmtree(self.directory / str(step), ignore_errors=True)
+        self.manager.reload()
       code, text = (e.errno, e.strerror) if isinstance(e, OSError) else (code, os.strerror(code))
       raise OSError(code, text, str(self.directory / str(step))) from None
 
@@ -113,9 +147,11 @@ class Checkpointer:
     """(state structured like `like`, host dict) of `step`, by default the latest.
 
     Raises:
-      DamagedCheckpoint: a file of the checkpoint cannot be read (the message names it).
+      DamagedCheckpoint: a file of the checkpoint differs from its checksum or cannot be
+        read (the message names it).
     """
     step = self.latest_step() if step is None else step
+    self._verify(step)
     abstract = jax.tree.map(
       lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)),
       _nonempty(like),
@@ -147,6 +183,26 @@ class Checkpointer:
     for e in damaged:
       (self.directory / str(e.step)).rename(self.directory / f"{e.step}.damaged")
     self.manager.reload()
+
+  def _verify(self, step: int) -> None:
+    """Raises a DamagedCheckpoint naming the first file of step `step` that is missing or
+    differs from `CHECKSUMS` (nothing to check without it)."""
+    step_dir = self.directory / str(step)
+    damaged = lambda what: DamagedCheckpoint(step, f"checkpoint {step_dir} is damaged: {what}")
+    listed = step_dir / CHECKSUMS
+    if not listed.is_file():
+      return
+    try:
+      expected = json.loads(listed.read_text())
+      assert isinstance(expected, dict) and all(isinstance(v, int) for v in expected.values())
+    except (ValueError, UnicodeDecodeError, AssertionError):
+      raise damaged(f"{listed} cannot be read") from None
+    for name, crc in expected.items():
+      path = step_dir / name
+      if not path.is_file():
+        raise damaged(f"{path} is missing")
+      if _crc32(path) != crc:
+        raise damaged(f"{path} is not the file written (its CRC-32 differs from {CHECKSUMS}'s)")
 
   def _read(self, step: int, item: str, args) -> Any:
     """Item `item` of checkpoint `step`, or a DamagedCheckpoint naming what failed."""

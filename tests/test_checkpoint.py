@@ -54,6 +54,40 @@ def test_checkpointer_round_trip_keeps_the_last_ones(tmp_path):
   checkpointer.close()
 
 
+def _largest_file(step_dir: pathlib.Path) -> pathlib.Path:
+  return max((f for f in step_dir.rglob("*") if f.is_file()), key=lambda f: f.stat().st_size)
+
+
+def test_a_changed_byte_is_named_and_the_older_checkpoint_restores(tmp_path):
+  from snac_jax.checkpoint import CHECKSUMS, DamagedCheckpoint
+
+  state = {"a": jnp.arange(50_000.0), "b": jnp.ones(3)}
+  checkpointer = Checkpointer(tmp_path, keep=2)
+  for step in (10, 20, 30):  # saving 30 deletes 10; 20's checksums still hold
+    checkpointer.save(step, jax.tree.map(lambda x: x + step, state), {"step": step})
+  step_dir = tmp_path / "checkpoints" / "30"
+  target = _largest_file(step_dir)
+  data = bytearray(target.read_bytes())
+  data[len(data) // 2] ^= 0x10  # one bit: Orbax alone reads it back as a changed number
+  target.write_bytes(bytes(data))
+  with pytest.raises(DamagedCheckpoint) as raised:
+    checkpointer.restore(state)
+  assert str(raised.value) == (
+    f"checkpoint {step_dir} is damaged: {target} is not the file written (its CRC-32 differs "
+    f"from {CHECKSUMS}'s)"
+  )
+  restored, host, damaged = checkpointer.restore_intact(state)
+  assert host == {"step": 20} and [e.step for e in damaged] == [30]
+  np.testing.assert_array_equal(restored["a"], np.arange(50_000.0) + 20)
+  # The checksums' own file, damaged, is named; without it the step is read unchecked.
+  (tmp_path / "checkpoints" / "20" / CHECKSUMS).write_text("{")
+  with pytest.raises(DamagedCheckpoint, match=rf"20/{CHECKSUMS} cannot be read$"):
+    checkpointer.restore(state, step=20)
+  (tmp_path / "checkpoints" / "20" / CHECKSUMS).unlink()
+  assert checkpointer.restore(state, step=20)[1] == {"step": 20}
+  checkpointer.close()
+
+
 @pytest.mark.slow
 def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
   whole = Recorder()
@@ -268,7 +302,7 @@ def test_damaged_checkpoints_are_named_in_one_line_and_change_nothing(checkpoint
   assert code == 2 and len(err.strip().splitlines()) == 1, err
   assert err.startswith(
     f"error: checkpoint {program / 'checkpoints' / '400'} is damaged: {host} "
-    "cannot be read (JSONDecodeError: Expecting value"
+    "is not the file written (its CRC-32 differs from checksums.json's)"
   ), err
   assert "so is step 200; no intact one to resume from" in err
   assert snapshot(program) == before  # config.json still says 400 steps
@@ -282,7 +316,8 @@ def test_damaged_newest_checkpoint_resumes_from_the_intact_one(checkpointed, tmp
   code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
   assert code == 0, err
   damaged = f"note: checkpoint {program / 'checkpoints' / '400'} is damaged: "
-  assert err.startswith(damaged + f"{program / 'checkpoints' / '400' / 'state'} cannot be read")
+  state = program / "checkpoints" / "400" / "state"
+  assert re.match(rf"{re.escape(damaged)}{re.escape(str(state))}/\S+ is not the file written", err)
   assert "Traceback" not in err and "set aside as checkpoints/400.damaged\n" in err, err
   assert "note: resuming from step 200, the newest intact checkpoint\n" in err
   assert sorted(p.name for p in (program / "checkpoints").iterdir()) == [
