@@ -16,6 +16,7 @@ action sizes, and where it came from (task, seed, step, preset name). The traine
 import json
 import os
 import pathlib
+import zlib
 
 import jax
 import jax.numpy as jnp
@@ -27,7 +28,8 @@ from snac_jax.agents import common
 from snac_jax.config import AgentConfig
 from snac_jax.networks import NetState
 
-FORMAT, VERSION = "snac_jax.policy", 1
+# Version 2 wraps the version-1 record's fields as msgpack bytes with their CRC-32.
+FORMAT, VERSION = "snac_jax.policy", 2
 
 
 @struct.dataclass
@@ -113,8 +115,6 @@ def save(policy: Policy, path) -> pathlib.Path:
   (a full disk) the temporary file is removed and the error names `path`."""
   path = pathlib.Path(path)
   record = {
-    "format": FORMAT,
-    "version": VERSION,
     "config": json.dumps(policy.config.to_dict()),
     "obs_size": policy.obs_size,
     "action_size": policy.action_size,
@@ -122,10 +122,12 @@ def save(policy: Policy, path) -> pathlib.Path:
     "lipschitz": np.asarray(policy.lipschitz),
     "actor": serialization.to_state_dict(jax.device_get(policy.actor)),
   }
+  body = serialization.msgpack_serialize(record)
+  wrapped = {"format": FORMAT, "version": VERSION, "crc32": zlib.crc32(body), "record": body}
   path.parent.mkdir(parents=True, exist_ok=True)
   tmp = path.with_name(path.name + ".tmp")
   try:
-    tmp.write_bytes(serialization.msgpack_serialize(record))
+    tmp.write_bytes(serialization.msgpack_serialize(wrapped))
   except OSError as e:
     tmp.unlink(missing_ok=True)
     raise OSError(e.errno, e.strerror, str(path)) from None
@@ -134,7 +136,8 @@ def save(policy: Policy, path) -> pathlib.Path:
 
 
 def load(path) -> Policy:
-  """The policy in `path`; a one-line ValueError naming the file if it is not one."""
+  """The policy in `path`; a one-line ValueError naming the file if it is not one (or if
+  its record differs from the CRC-32 written with it)."""
   path = pathlib.Path(path)
   if not path.is_file():
     raise ValueError(f"{path} does not exist")
@@ -150,6 +153,14 @@ def load(path) -> Policy:
       f"{path} is a policy file of version {record['version']}; this snac_jax reads "
       f"version {VERSION} and older"
     )
+  if record["version"] >= 2:
+    body = record.get("record")
+    if not isinstance(body, bytes) or zlib.crc32(body) != record.get("crc32"):
+      raise ValueError(f"{path} is damaged: its record differs from the CRC-32 written with it")
+    try:
+      record = serialization.msgpack_restore(body)
+    except Exception:
+      raise damaged from None
   try:
     actor = record["actor"]
     net = NetState(

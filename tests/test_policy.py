@@ -53,5 +53,19 @@ def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
 
   record = serialization.msgpack_restore(data)
   (tmp_path / "new.msgpack").write_bytes(serialization.msgpack_serialize(record | {"version": 99}))
-  with pytest.raises(ValueError, match="version 99; this snac_jax reads version 1"):
+  with pytest.raises(ValueError, match="version 99; this snac_jax reads version 2 and older"):
     sj.load_policy(tmp_path / "new.msgpack")
+  # One flipped bit in the record (msgpack would read it back as a changed number).
+  body = bytearray(record["record"])
+  body[len(body) // 2] ^= 0x01
+  flipped = serialization.msgpack_serialize(record | {"record": bytes(body)})
+  (tmp_path / "flip.msgpack").write_bytes(flipped)
+  with pytest.raises(ValueError) as error:
+    sj.load_policy(tmp_path / "flip.msgpack")
+  assert str(error.value) == (
+    f"{tmp_path / 'flip.msgpack'} is damaged: its record differs from the CRC-32 written with it"
+  )
+  # A version-1 file (the record's fields at the top, no CRC-32) still loads.
+  old = serialization.msgpack_restore(record["record"]) | {"format": "snac_jax.policy"}
+  (tmp_path / "v1.msgpack").write_bytes(serialization.msgpack_serialize(old | {"version": 1}))
+  assert sj.load_policy(tmp_path / "v1.msgpack").config == good.config
