@@ -194,9 +194,10 @@ class Checkpointer:
       return
     try:
       expected = json.loads(listed.read_text())
-      assert isinstance(expected, dict) and all(isinstance(v, int) for v in expected.values())
-    except (ValueError, UnicodeDecodeError, AssertionError):
-      raise damaged(f"{listed} cannot be read") from None
+    except ValueError:  # UnicodeDecodeError included
+      expected = None
+    if not isinstance(expected, dict) or not all(isinstance(v, int) for v in expected.values()):
+      raise damaged(f"{listed} cannot be read")
     for name, crc in expected.items():
       path = step_dir / name
       if not path.is_file():
