@@ -35,24 +35,3 @@ def compilation_cache(tmp_path_factory):
     jax.config.update(name, value)
     os.environ[name.upper()] = str(value)  # for the CLI tests' subprocesses
   yield
-
-
-# The longest scopes, started first (pytest-xdist hands out scopes in collection order, see
-# --no-loadscope-reorder in pyproject.toml), so that no long one is left for the end.
-FIRST = (
-  "tests/test_learning.py::TestTd3Pair",
-  "tests/test_learning.py::TestSacPair",
-  "tests/test_sharding.py",
-  "tests/test_benchmarks.py",
-  "tests/test_checkpoint.py",
-  "tests/test_paper.py",
-  "tests/test_cli.py",
-)
-
-
-def pytest_collection_modifyitems(config, items):
-  del config
-  rank = lambda item: next(
-    (i for i, scope in enumerate(FIRST) if item.nodeid.startswith(scope)), len(FIRST)
-  )
-  items.sort(key=rank)  # stable: the order within a scope stays

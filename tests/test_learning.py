@@ -1,8 +1,8 @@
 """Learning on MJX: sac and snac, td3 and sn_td3 solve the CPU pendulum.
 
-Each pair is its own class, so pytest-xdist gives each a worker (conftest.py schedules them
-first: they are the suite's longest tests). The runs are execution-bound, so each trains in
-its own process at XLA's default optimisation (the suite compiles at level 0).
+Each pair is its own class, so pytest-xdist (--dist loadscope) may give each a worker. The
+runs are execution-bound, so each trains in its own process at XLA's default optimisation
+(the suite compiles at level 0).
 """
 
 import json
