@@ -24,12 +24,15 @@ case $cmd in
     fi
     mkdir -p "$dir"
     cp "$plan" "$dir/plan"
+    # The steps run from a copy of the tree as it was now: later calls refresh the tree.
+    mkdir -p "$dir/src" && tar cf - --exclude=./.whl --exclude=./.git . | tar xf - -C "$dir/src"
     { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
       git rev-parse HEAD 2>/dev/null; python3 -c "import jax; print('jax', jax.__version__)"
       date -u; } > "$dir/machine.txt"
     setsid nohup bash "$0" steps "$dir" > "$dir/steps.log" 2>&1 < /dev/null &
     sleep 2; cat "$dir/machine.txt";;
   steps)
+    cd "$dir/src" && export PYTHONPATH=$PWD:$site
     grep -v '^\s*\(#\|$\)' "$dir/plan" | while read -r name command; do
       export STEP="$dir/$name"
       mkdir -p "$STEP"
@@ -44,6 +47,6 @@ case $cmd in
       sleep 5
     done
     cp "$dir/progress" "$dir/machine.txt" "$OUT/"
-    (cd "$dir" && tar czf "$OUT/lease.tgz" --exclude=checkpoints --exclude=tb .)
+    (cd "$dir" && tar czf "$OUT/lease.tgz" --exclude=checkpoints --exclude=tb --exclude=./src .)
     cat "$dir/progress"; ls -la "$OUT"; tail -n 4 "$dir"/*.log;;
 esac
