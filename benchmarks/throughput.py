@@ -76,6 +76,10 @@ class Settings:
   batch_size: int = 256
   buffer_size: int = 1_000_000
   update_runs: tuple = (1, 5, 10, 32)
+  # Agents of the update part ("+" joins presets into one agent, runs split evenly), and
+  # whether it times only updates without logged metrics (at every runs count).
+  update_algos: tuple = ("sac", "snac", "sac+snac")
+  update_unlogged_only: bool = False
   iterations: int = 200  # scan length of each stage and update timing
   stage_runs: int = 10
   solver_envs: tuple = ("humanoid", "halfcheetah", "hopper", "walker2d")
@@ -181,7 +185,8 @@ def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
 
 
 # Every config the paper's humanoid studies train, in one program (issue 24's "whole-paper"
-# row, `--ours 16xpaper`): 8 presets in 4 shape groups, 5 seeds each.
+# row, `--ours 16xpaper`): 8 presets in 3 shape groups (snac_one pads into sac and
+# snac's), 5 seeds each.
 WHOLE_PAPER = (
   "sac",
   "snac",
@@ -260,23 +265,23 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
 
 def part_update(s: Settings) -> Iterator[dict]:
   """sac and snac each as their own agent, and both as one agent (half the runs each, the
-  trainer's grouping), with the diagnostics the trainer logs at a logging point and without
-  (every other update)."""
+  trainer's grouping), or `s.update_algos`, with the diagnostics the trainer logs at a
+  logging point and without (every other update; without, at 10 and the most runs only)."""
   obs_size, action_size = sizes(s.env)
   stages = []
   agents = {
     algo: (
       sj.make_agent([sj.preset(a, width=s.width) for a in algo.split("+")], obs_size, action_size)
     )
-    for algo in ("sac", "snac", "sac+snac")
+    for algo in s.update_algos
   }
   for algo, agent in agents.items():
     members = len(algo.split("+"))
     for runs in s.update_runs:
       if runs % members:
         continue
-      for keep_metrics in (True, False):
-        if not keep_metrics and runs != 10 and runs != max(s.update_runs):
+      for keep_metrics in (False,) if s.update_unlogged_only else (True, False):
+        if not (keep_metrics or s.update_unlogged_only or runs in (10, max(s.update_runs))):
           continue
 
         def many(states, batch, agent=agent, keep_metrics=keep_metrics):
@@ -841,6 +846,16 @@ def main(argv=None) -> dict:
   )
   p.add_argument("--update-runs", help="only these vmapped runs of the update part, e.g. 10,32")
   p.add_argument(
+    "--update-algos",
+    help="the update part's agents, e.g. sac+snac,snac_one,sac+snac+snac_one ('+' joins "
+    "presets into one agent whose runs split evenly)",
+  )
+  p.add_argument(
+    "--update-without-metrics",
+    action="store_true",
+    help="the update part times only updates without logged metrics, at every --update-runs",
+  )
+  p.add_argument(
     "--stage",
     action="append",
     default=[],
@@ -876,6 +891,17 @@ def main(argv=None) -> dict:
     settings = dataclasses.replace(
       settings, update_runs=tuple(int(x) for x in args.update_runs.split(","))
     )
+  if args.update_algos:
+    algos = tuple(args.update_algos.split(","))
+    for algo in algos:
+      for name in algo.split("+"):
+        try:
+          sj.preset(name)
+        except ValueError as e:
+          p.error(f"--update-algos: {e}")
+    settings = dataclasses.replace(settings, update_algos=algos)
+  if args.update_without_metrics:
+    settings = dataclasses.replace(settings, update_unlogged_only=True)
   if args.stage:
     settings = dataclasses.replace(settings, stage_filter=tuple(args.stage))
   parts = args.part or [part for part in PARTS if part not in ("halfcheetah", "profile")]

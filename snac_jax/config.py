@@ -28,8 +28,10 @@ class AgentConfig:
   The fields of `RUN_DATA` are per-run data in the agent state (which layers are
   normalised and their Lipschitz constant, learning rates, γ, τ, α and its tuning, TD3's
   noises and delay): configs that differ only in them are one agent with one compiled
-  update, vmapped over all their runs. The others are static shape (`pytree_node=False`
-  for sizes and switches): configs that differ there are separate agents (`shape_key`).
+  update, vmapped over all their runs; so are configs that differ in those of `PADDED`
+  (held at the largest value, the rest masked). The others are static shape
+  (`pytree_node=False` for sizes and switches): configs that differ there are separate
+  agents (`shape_key`).
   """
 
   # Loss family, one of `ALGOS`: "sac" (SAC, SNAC), "td3" or "ddpg".
@@ -120,10 +122,19 @@ RUN_DATA = (
 )
 
 
+# Shape fields in which the configs of one agent may differ all the same: the agent is
+# built at their largest value and each config's state masks what it lacks (snac_one's
+# absent second critic), so its numbers are those of the config trained alone.
+PADDED = ("n_critics",)
+
+
 def shape_key(cfg: AgentConfig) -> tuple:
-  """What configs trained as one agent must share: every field but those of `RUN_DATA`."""
+  """What configs trained as one agent must share: every field but those of `RUN_DATA`
+  and `PADDED`."""
   return tuple(
-    (f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name not in RUN_DATA
+    (f.name, getattr(cfg, f.name))
+    for f in dataclasses.fields(cfg)
+    if f.name not in RUN_DATA + PADDED
   )
 
 

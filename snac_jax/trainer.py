@@ -34,9 +34,10 @@ from snac_jax.types import Metrics
 class Layout(NamedTuple):
   """Where each agent config's runs are among all runs of a program.
 
-  Configs that differ only in which layers they normalise (sac, snac, snac_2[-1], ... of
-  one depth) are one agent, a group, whose update is vmapped over all their runs; configs
-  of other shapes (depth, width, critic count, hyperparameters) form groups of their own.
+  Configs that differ only in per-run data and critic count (`shape_key`: sac, snac and
+  snac_one, or the snac_2 variants) are one agent, a group, whose update is vmapped over
+  all their runs; configs of other shapes (depth, width, static settings) form groups of
+  their own.
   Runs are ordered seed by seed: for each seed, one run of every config, group by group
   (and within a group in given order); a group's states order its runs the same way. So
   the runs of any block of seeds are contiguous in every array: the block a device holds
@@ -64,15 +65,19 @@ def layout(configs: Sequence[AgentConfig], seeds: int) -> Layout:
 
 
 def own_metrics(metrics: Metrics, config: AgentConfig) -> Metrics:
-  """`metrics` without what `config` does not have: the σ of layers it does not normalise,
-  the Lipschitz constant when it normalises none and the α loss when it does not tune α
-  (its group's agent reports them for every run where some config of the group has them)."""
+  """`metrics` without what `config` does not have: the gradients and σ of critics past
+  its `n_critics`, the σ of layers it does not normalise, the Lipschitz constant when it
+  normalises none and the α loss when it does not tune α (its group's agent reports them
+  for every run where some config of the group has them)."""
   actor, critic, out = actor_positions(config), critic_positions(config), config.hidden_layers + 1
 
   def position(layer):
     return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
 
   def own(name):
+    network = name.split("/")[1] if name.startswith(("grad/", "sigma/")) else ""
+    if network.startswith("critic") and int(network.removeprefix("critic")) >= config.n_critics:
+      return False
     if name.startswith("sigma/"):
       _, network, layer = name.split("/")
       return position(layer) in (actor if network == "actor" else critic)

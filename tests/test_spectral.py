@@ -9,6 +9,7 @@ from test_agent import ACT, OBS, random_batch
 
 import snac_jax as sj
 from snac_jax.spectral import Linear
+from snac_jax.trainer import own_metrics
 
 
 @pytest.mark.parametrize("steps", [1, 3])
@@ -121,6 +122,53 @@ def test_configs_that_differ_in_run_data_as_one_agent_equal_each_alone():
   assert not bool(states.actor.normalised[0].any()) and bool(states.actor.normalised[1, 1])
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("two, one", [("snac", "snac_one"), ("sn_td3", "sn_td3")])
+def test_configs_with_fewer_critics_in_one_agent_equal_each_alone(two, one):
+  """snac_one beside snac (and TD3 with one critic beside two): the one-critic config's
+  second critic is masked; it never moves, and the rest equals the config alone."""
+  configs = [sj.preset(two, width=16), sj.preset(one, width=16, n_critics=1)]
+  together = sj.make_agent(configs, OBS, ACT)
+  keys = jax.random.split(jax.random.key(0), 2)
+  states = jax.vmap(together.init)(keys, jnp.arange(2))
+  batches = jax.vmap(lambda k: random_batch(k, 8))(jax.random.split(jax.random.key(1), 2))
+  update = jax.jit(jax.vmap(together.update))
+  new, metrics = states, None
+  for _ in range(4):  # TD3's actor moves on the 2nd and 4th
+    new, metrics = update(new, batches)
+  pick = lambda tree, member, n=2: jax.tree.map(lambda x: x[member, :n], tree)
+  # The absent critic is the initial one, exactly (its gradient and Adam step are 0).
+  absent = lambda tree: jax.tree.map(lambda x: x[1, 1], tree)
+  jax.tree.map(
+    np.testing.assert_array_equal, absent(new.critic.params), absent(states.critic.params)
+  )
+  for member, cfg in enumerate(configs):
+    alone = sj.make_agent(cfg, OBS, ACT)
+    state = alone.init(keys[member])
+    n = cfg.n_critics
+    jax.tree.map(
+      np.testing.assert_array_equal, state.critic.params, pick(states.critic.params, member, n)
+    )
+    batch = jax.tree.map(lambda x: x[member], batches)
+    step = jax.jit(alone.update)
+    for _ in range(4):
+      state, metrics_alone = step(state, batch)
+    own = own_metrics({k: v[member] for k, v in metrics.items()}, cfg)
+    assert set(own) == set(metrics_alone), member
+    for k, v in metrics_alone.items():
+      np.testing.assert_allclose(own[k], v, rtol=1e-5, atol=1e-6, err_msg=k)
+    for tree, tree_alone in (
+      (pick(new.critic.params, member, n), state.critic.params),
+      (pick(new.target_critic.params, member, n), state.target_critic.params),
+      (jax.tree.map(lambda x: x[member], new.actor.params), state.actor.params),
+    ):
+      jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6), tree, tree_alone
+      )
+
+
 def test_configs_of_different_shapes_are_not_one_agent():
-  with pytest.raises(ValueError, match="differ only in sn_layers, .*; these differ in n_critics"):
-    sj.make_agent([sj.preset("snac"), sj.preset("snac_one")], OBS, ACT)
+  with pytest.raises(
+    ValueError, match="differ only in sn_layers, .*; these differ in hidden_layers"
+  ):
+    sj.make_agent([sj.preset("snac"), sj.preset("snac_2")], OBS, ACT)

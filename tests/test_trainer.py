@@ -68,31 +68,38 @@ def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
   assert not any(k.startswith("sigma/") for k in last[0])
 
 
-def test_layout_groups_configs_that_differ_only_in_sn_layers():
+def test_layout_groups_configs_that_differ_only_in_run_data_and_critic_count():
   from snac_jax.trainer import layout, own_metrics
 
-  configs = [sj.preset(n) for n in ("snac", "snac_one", "sac", "snac_2[-1]", "snac_2[-3,-2]")]
+  names = ("snac", "snac_2[-1]", "sac", "snac_one", "snac_2[-3,-2]")
+  configs = [sj.preset(n) for n in names]
   places = layout(configs, seeds=3)
-  assert places.groups == ((0, 2), (1,), (3, 4))
-  # Seed by seed: each seed's five runs are snac, sac | snac_one | snac_2[-1], snac_2[-3,-2].
-  assert places.runs == tuple(range(p, 15, 5) for p in (0, 2, 1, 3, 4))
-  assert places.group_runs == ((0, 1, 5, 6, 10, 11), (2, 7, 12), (3, 4, 8, 9, 13, 14))
-  assert places.slots == (range(0, 2), range(2, 3), range(3, 5))
+  assert places.groups == ((0, 2, 3), (1, 4))
+  # Seed by seed: each seed's five runs are snac, sac, snac_one | snac_2[-1], snac_2[-3,-2].
+  assert places.runs == tuple(range(p, 15, 5) for p in (0, 3, 1, 2, 4))
+  assert places.group_runs == ((0, 1, 2, 5, 6, 7, 10, 11, 12), (3, 4, 8, 9, 13, 14))
+  assert places.slots == (range(0, 3), range(3, 5))
   metrics = {
     "sigma/actor/layer1": 1,
     "sigma/actor/mean": 2,
     "sigma/critic0/layer3": 3,
     "loss/critic": 4,
     "loss/alpha": 5,
+    "grad/critic0/layer0/norm": 6,
+    "grad/critic1/layer0/norm": 7,
+    "sigma/critic1/layer1": 8,
   }
-  assert own_metrics(metrics, configs[2]) == {"loss/critic": 4}
+  common = {"loss/critic": 4, "grad/critic0/layer0/norm": 6}
+  assert own_metrics(metrics, configs[2]) == common | {"grad/critic1/layer0/norm": 7}
+  # snac_one: its group's second critic is not its own.
+  assert own_metrics(metrics, configs[3]) == common | {"sigma/actor/layer1": 1}
   tuned = sj.preset("sac", autotune_alpha=True)
-  assert own_metrics(metrics, tuned) == {"loss/critic": 4, "loss/alpha": 5}
+  assert own_metrics(metrics, tuned) == own_metrics(metrics, configs[2]) | {"loss/alpha": 5}
   assert layout([configs[0], tuned, sj.preset("sac", actor_lr=1e-3)], 1).groups == ((0, 1, 2),)
-  assert own_metrics(metrics, configs[3]) == {
+  assert own_metrics(metrics, configs[1]) == common | {
     "sigma/actor/mean": 2,
     "sigma/critic0/layer3": 3,
-    "loss/critic": 4,
+    "grad/critic1/layer0/norm": 7,
   }
 
 

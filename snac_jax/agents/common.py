@@ -13,6 +13,7 @@ from flax import struct
 from snac_jax import diagnostics, networks
 from snac_jax.config import (
   LIPSCHITZ_SCHEDULES,
+  PADDED,
   RUN_DATA,
   AgentConfig,
   actor_positions,
@@ -57,6 +58,9 @@ class Hyper:
   noise_clip: jax.Array
   policy_delay: jax.Array
   exploration_noise: jax.Array
+  # int: the critics this config has, where the agent's configs differ in it (the stack
+  # holds the most; `present` masks the rest); None, and no leaf, where they do not.
+  n_critics: jax.Array | None = None
 
 
 class Members(NamedTuple):
@@ -68,7 +72,7 @@ class Members(NamedTuple):
 
   def hyper(self, member) -> Hyper:
     """Hyper of config `member` (an int, traced or not)."""
-    names = [f.name for f in Hyper.__dataclass_fields__.values()]
+    names = [name for name in Hyper.__dataclass_fields__ if name in self.data]
     return Hyper(**{name: jnp.asarray(self.data[name])[member] for name in names})
 
   def value(self, name: str, member) -> jax.Array:
@@ -77,6 +81,15 @@ class Members(NamedTuple):
   def normalised(self, network: str, member) -> jax.Array:
     """Which layers of the "actor" or of each "critic" config `member` normalises."""
     return jnp.asarray(getattr(self, f"{network}_normalised"))[member]
+
+  @property
+  def counts(self) -> tuple[int, ...]:
+    """The critic counts of the configs, where they differ (else empty)."""
+    return tuple(sorted(set(self.data["n_critics"].tolist()))) if "n_critics" in self.data else ()
+
+  def count(self, member):
+    """The critic count of config `member` where the configs differ in it, else None."""
+    return self.value("n_critics", member) if "n_critics" in self.data else None
 
   @property
   def any_normalised(self) -> bool:
@@ -95,18 +108,19 @@ class Members(NamedTuple):
 def members(
   config: AgentConfig | Sequence[AgentConfig], obs_size: int, action_size: int
 ) -> tuple[AgentConfig, Members]:
-  """Validates the configs of one agent (they may differ only in `RUN_DATA`) and the sizes;
-  returns the first config (its static shape) and every config's data."""
+  """Validates the configs of one agent (they may differ only in `RUN_DATA` and `PADDED`)
+  and the sizes; returns the config of the agent's static shape (the first with the most
+  critics) and every config's data."""
   configs = (config,) if isinstance(config, AgentConfig) else tuple(config)
   if not configs:
     raise ValueError("make_agent needs at least one config")
+  differ_in = ", ".join(RUN_DATA + PADDED)
   for c in configs:
     validate(c)
     if shape_key(c) != shape_key(configs[0]):
       differ = [a for (a, x), (_, y) in zip(shape_key(c), shape_key(configs[0])) if x != y]
       raise ValueError(
-        f"configs of one agent may differ only in {', '.join(RUN_DATA)}; these differ in "
-        f"{', '.join(differ)}"
+        f"configs of one agent may differ only in {differ_in}; these differ in {', '.join(differ)}"
       )
   for name, size in (("obs_size", obs_size), ("action_size", action_size)):
     if not isinstance(size, int) or isinstance(size, bool) or size <= 0:
@@ -131,9 +145,12 @@ def members(
       lambda c: -float(action_size) if c.target_entropy is None else c.target_entropy
     ),
   }
+  if len({c.n_critics for c in configs}) > 1:
+    data["n_critics"] = column(lambda c: c.n_critics, np.int32)
   layers = range(num_linear_layers(configs[0]))
   mask = lambda positions: np.asarray([[i in positions(c) for i in layers] for c in configs])
-  return configs[0], Members(data, mask(actor_positions), mask(critic_positions))
+  largest = max(configs, key=lambda c: c.n_critics)
+  return largest, Members(data, mask(actor_positions), mask(critic_positions))
 
 
 def adam(learning_rate) -> optax.GradientTransformation:
@@ -154,17 +171,27 @@ def lipschitz(hyper: Hyper, updates: jax.Array) -> jax.Array:
   )
 
 
-def make_critics(critic: networks.Critic, n_critics: int):
+def make_critics(critic: networks.Critic, n_critics: int, counts: Sequence[int] = ()):
   """(init, apply) of an ensemble of `n_critics` critics stacked on a leading axis.
 
-  `init(key, normalised, obs, action) -> NetState`;
+  `init(key, normalised, obs, action, count=None) -> NetState`: with `count` (traced or
+  not; one of `counts`) the stack is the `count` critics a config of that many draws from
+  `key`, its first critic repeated after them (`present` masks them in the losses, so
+  they never move);
   `apply(net, obs, action, update_stats, c) -> (q of shape (n_critics, batch), net)`.
   """
 
-  def init(key, normalised, obs, action):
-    return jax.vmap(lambda k: networks.init(critic, k, normalised, obs, action))(
-      jax.random.split(key, n_critics)
+  def stack(key, normalised, obs, action, count):
+    nets = jax.vmap(lambda k: networks.init(critic, k, normalised, obs, action))(
+      jax.random.split(key, count)
     )
+    return jax.tree.map(lambda x: jnp.concatenate([x] + [x[:1]] * (n_critics - count)), nets)
+
+  def init(key, normalised, obs, action, count=None):
+    if count is None:
+      return stack(key, normalised, obs, action, n_critics)
+    nets = [stack(key, normalised, obs, action, k) for k in counts]
+    return jax.tree.map(lambda *xs: jnp.select([count == k for k in counts], xs, xs[-1]), *nets)
 
   def apply(net, obs, action, update_stats, c):
     return jax.vmap(
@@ -172,6 +199,24 @@ def make_critics(critic: networks.Critic, n_critics: int):
     )(net)
 
   return init, apply
+
+
+def present(hyper: Hyper, n_critics: int) -> jax.Array | None:
+  """(n_critics, 1) bool: which critics of the stack a config has (None: all of them)."""
+  return None if hyper.n_critics is None else (jnp.arange(n_critics) < hyper.n_critics)[:, None]
+
+
+def masked(q: jax.Array, present: jax.Array | None, fill) -> jax.Array:
+  """q of shape (n_critics, batch) with `fill` for the critics a config lacks, so that a
+  minimum or a squared error against `fill` ignores them and they get zero gradient."""
+  return q if present is None else jnp.where(present, q, fill)
+
+
+def q_mean(q: jax.Array, present: jax.Array | None) -> jax.Array:
+  """The mean of the values of the critics a config has."""
+  if present is None:
+    return jnp.mean(q)
+  return jnp.sum(masked(q, present, 0.0)) / (jnp.sum(present) * q.shape[-1])
 
 
 def gradient_step(loss_fn, params, opt_state, tx, *args):
@@ -185,13 +230,14 @@ def gradient_step(loss_fn, params, opt_state, tx, *args):
   return loss, aux, grads, optax.apply_updates(params, updates), opt_state
 
 
-def critic_step(critics, tx, net: NetState, opt_state, batch: Transition, target, c):
+def critic_step(critics, tx, net: NetState, opt_state, batch: Transition, target, c, present):
   """One gradient step of the critic ensemble on ½(Q(s, a) − y)² (each critic takes its
-  power step in this pass): (loss, q, grads, new net, new opt_state)."""
+  power step in this pass; the critics not `present` add 0): (loss, q, grads, new net,
+  new opt_state)."""
 
   def loss_fn(params):
     q, new = critics(net.replace(params=params), batch.obs, batch.action, True, c)
-    return critic_loss(q, target), (q, new.spectral)
+    return critic_loss(masked(q, present, target), target), (q, new.spectral)
 
   loss, (q, spectral), grads, params, opt_state = gradient_step(loss_fn, net.params, opt_state, tx)
   return loss, q, grads, net.replace(params=params, spectral=spectral), opt_state
@@ -210,7 +256,8 @@ def network_metrics(actor_grads, actor_spectral, critic_grads, critic_spectral) 
 
 
 def param_count(state) -> dict[str, int]:
-  """Trainable parameters of the actor and of all critics (targets not counted)."""
+  """Trainable parameters of the actor and of all critics of the stack (targets not
+  counted; a config with fewer critics than its agent's stack counts the stack)."""
   count = lambda tree: sum(x.size for x in jax.tree.leaves(tree))
   return {"actor": count(state.actor.params), "critics": count(state.critic.params)}
 

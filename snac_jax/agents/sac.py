@@ -44,8 +44,9 @@ def make_sac(
     log_std_max=config.log_std_max,
     **members.trunk(config, members.actor_normalised),
   )
+  n_critics, counts = config.n_critics, members.counts
   init_critics, critics = common.make_critics(
-    networks.Critic(**members.trunk(config, members.critic_normalised)), config.n_critics
+    networks.Critic(**members.trunk(config, members.critic_normalised)), n_critics, counts
   )
   may_autotune = bool(members.data["autotune_alpha"].any())
   actor_tx = critic_tx = alpha_tx = common.adam(0.0)  # the rates are in the states
@@ -54,7 +55,9 @@ def make_sac(
     key_actor, key_critic, key_state = jax.random.split(key, 3)
     obs, action = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
     actor_net = networks.init(actor, key_actor, members.normalised("actor", member), obs)
-    critic_net = init_critics(key_critic, members.normalised("critic", member), obs, action)
+    critic_net = init_critics(
+      key_critic, members.normalised("critic", member), obs, action, members.count(member)
+    )
     log_alpha = jnp.log(members.value("init_alpha", member))
     return AgentState(
       actor=actor_net,
@@ -69,16 +72,18 @@ def make_sac(
       steps=jnp.zeros((), jnp.int32),
     )
 
-  def actor_loss_fn(params, state, critic_net, obs, alpha, key, c):
+  def actor_loss_fn(params, state, critic_net, obs, alpha, key, c, present):
     net = state.actor.replace(params=params)
     (mean, log_std), net = networks.apply(actor, net, obs, update_stats=True, lipschitz=c)
     action, log_prob = networks.sample_tanh_gaussian(mean, log_std, key)
     q, _ = critics(critic_net, obs, action, False, c)
+    q = common.masked(q, present, jnp.inf)
     return losses.actor_loss(q, log_prob, alpha), (log_prob, net.spectral)
 
   def update(state, batch):
     key, key_next, key_actor = jax.random.split(state.key, 3)
     alpha, c = jnp.exp(state.log_alpha), common.lipschitz(state.hyper, state.steps)
+    present = common.present(state.hyper, n_critics)
 
     # Target: a' from the current actor (no power step), Q̄ with the targets' own step.
     (mean, log_std), _ = networks.apply(
@@ -87,11 +92,16 @@ def make_sac(
     next_action, next_log_prob = networks.sample_tanh_gaussian(mean, log_std, key_next)
     next_q, target_net = critics(state.target_critic, batch.next_obs, next_action, True, c)
     target = losses.soft_target(
-      batch.reward, batch.done, next_q, next_log_prob, alpha, state.hyper.gamma
+      batch.reward,
+      batch.done,
+      common.masked(next_q, present, jnp.inf),
+      next_log_prob,
+      alpha,
+      state.hyper.gamma,
     )
 
     critic_loss, q, critic_grads, critic_net, critic_opt = common.critic_step(
-      critics, critic_tx, state.critic, state.critic_opt, batch, target, c
+      critics, critic_tx, state.critic, state.critic_opt, batch, target, c, present
     )
 
     # The actor improves against the critics just updated (as in the reference PyTorch SAC).
@@ -107,13 +117,14 @@ def make_sac(
         alpha,
         key_actor,
         c,
+        present,
       )
     )
     metrics = {
       "loss/critic": critic_loss,
       "loss/actor": actor_loss,
       "alpha": alpha,
-      "q/mean": jnp.mean(q),
+      "q/mean": common.q_mean(q, present),
       "q/target": jnp.mean(target),
       "entropy": -jnp.mean(log_prob),
     }

@@ -55,8 +55,9 @@ def make_td3(
   actor = networks.DeterministicActor(
     action_size=action_size, **members.trunk(config, members.actor_normalised)
   )
+  n_critics = config.n_critics
   init_critics, critics = common.make_critics(
-    networks.Critic(**members.trunk(config, members.critic_normalised)), config.n_critics
+    networks.Critic(**members.trunk(config, members.critic_normalised)), n_critics, members.counts
   )
   actor_tx = critic_tx = common.adam(0.0)  # the rates are in the states
 
@@ -64,7 +65,9 @@ def make_td3(
     key_actor, key_critic, key_state = jax.random.split(key, 3)
     obs, action = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
     actor_net = networks.init(actor, key_actor, members.normalised("actor", member), obs)
-    critic_net = init_critics(key_critic, members.normalised("critic", member), obs, action)
+    critic_net = init_critics(
+      key_critic, members.normalised("critic", member), obs, action, members.count(member)
+    )
     return TD3State(
       actor=actor_net,
       target_actor=actor_net,
@@ -87,16 +90,19 @@ def make_td3(
   def update(state, batch):
     key, key_noise = jax.random.split(state.key)
     hyper, c = state.hyper, common.lipschitz(state.hyper, state.steps)
+    present = common.present(hyper, n_critics)
 
     next_action, target_actor = networks.apply(
       actor, state.target_actor, batch.next_obs, update_stats=True, lipschitz=c
     )
     next_action = losses.smoothed(next_action, key_noise, hyper.policy_noise, hyper.noise_clip)
     next_q, target_critic = critics(state.target_critic, batch.next_obs, next_action, True, c)
-    target = losses.target(batch.reward, batch.done, next_q, hyper.gamma)
+    target = losses.target(
+      batch.reward, batch.done, common.masked(next_q, present, jnp.inf), hyper.gamma
+    )
 
     critic_loss, q, critic_grads, critic_net, critic_opt = common.critic_step(
-      critics, critic_tx, state.critic, state.critic_opt, batch, target, c
+      critics, critic_tx, state.critic, state.critic_opt, batch, target, c, present
     )
 
     # Delayed: the actor and both targets move on every `policy_delay`-th update, the 2nd,
@@ -117,7 +123,7 @@ def make_td3(
     metrics = {
       "loss/critic": critic_loss,
       "loss/actor": actor_loss,
-      "q/mean": jnp.mean(q),
+      "q/mean": common.q_mean(q, present),
       "q/target": jnp.mean(target),
     }
     if members.any_normalised:
