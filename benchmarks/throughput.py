@@ -35,6 +35,7 @@ import gzip
 import json
 import os
 import pathlib
+import re
 import shutil
 import statistics
 import sys
@@ -76,8 +77,9 @@ class Settings:
   batch_size: int = 256
   buffer_size: int = 1_000_000
   update_runs: tuple = (1, 5, 10, 32)
-  # Agents of the update part ("+" joins presets into one agent, runs split evenly), and
-  # whether it times only updates without logged metrics (at every runs count).
+  # Agents of the update part ("+" joins presets into one agent, runs split evenly; "@N"
+  # times it at N runs only, else at every `update_runs`), and whether it times only
+  # updates without logged metrics (at every runs count).
   update_algos: tuple = ("sac", "snac", "sac+snac")
   update_unlogged_only: bool = False
   iterations: int = 200  # scan length of each stage and update timing
@@ -185,8 +187,8 @@ def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
 
 
 # Every config the paper's humanoid studies train, in one program (issue 24's "whole-paper"
-# row, `--ours 16xpaper`): 8 presets in 3 shape groups (snac_one pads into sac and
-# snac's), 5 seeds each.
+# row, `--ours 16xpaper`): 8 presets, 5 seeds each, one agent since critic count and depth
+# are padded (`config.PADDED`).
 WHOLE_PAPER = (
   "sac",
   "snac",
@@ -269,15 +271,11 @@ def part_update(s: Settings) -> Iterator[dict]:
   logging point and without (every other update; without, at 10 and the most runs only)."""
   obs_size, action_size = sizes(s.env)
   stages = []
-  agents = {
-    algo: (
-      sj.make_agent([sj.preset(a, width=s.width) for a in algo.split("+")], obs_size, action_size)
-    )
-    for algo in s.update_algos
-  }
-  for algo, agent in agents.items():
-    members = len(algo.split("+"))
-    for runs in s.update_runs:
+  for entry in s.update_algos:
+    algo, _, pinned = entry.partition("@")
+    presets = [sj.preset(a, width=s.width) for a in algo.split("+")]
+    agent, members = sj.make_agent(presets, obs_size, action_size), len(presets)
+    for runs in (int(pinned),) if pinned else s.update_runs:
       if runs % members:
         continue
       for keep_metrics in (False,) if s.update_unlogged_only else (True, False):
@@ -847,8 +845,8 @@ def main(argv=None) -> dict:
   p.add_argument("--update-runs", help="only these vmapped runs of the update part, e.g. 10,32")
   p.add_argument(
     "--update-algos",
-    help="the update part's agents, e.g. sac+snac,snac_one,sac+snac+snac_one ('+' joins "
-    "presets into one agent whose runs split evenly)",
+    help="the update part's agents, e.g. sac+snac,snac_one@5,sac+snac+snac_one@15 ('+' joins "
+    "presets into one agent whose runs split evenly; '@N': at N runs only)",
   )
   p.add_argument(
     "--update-without-metrics",
@@ -892,8 +890,11 @@ def main(argv=None) -> dict:
       settings, update_runs=tuple(int(x) for x in args.update_runs.split(","))
     )
   if args.update_algos:
-    algos = tuple(args.update_algos.split(","))
-    for algo in algos:
+    algos = tuple(re.split(r",(?![^\[]*\])", args.update_algos))  # not snac_2[-3,-2]'s
+    for entry in algos:
+      algo, _, pinned = entry.partition("@")
+      if pinned and not pinned.isdigit():
+        p.error(f"--update-algos: {entry!r}: runs after '@' are a number")
       for name in algo.split("+"):
         try:
           sj.preset(name)

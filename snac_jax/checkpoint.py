@@ -163,6 +163,12 @@ class Checkpointer:
     leaves = [state.get(str(i), empty(x)) for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, leaves), host
 
+  def read_host(self, step: int | None = None) -> dict:
+    """The host dict of `step` (default: the latest) alone, unchecked by `CHECKSUMS`; a
+    DamagedCheckpoint if unreadable."""
+    step = self.latest_step() if step is None else step
+    return self._read(step, "host", ocp.args.JsonRestore())
+
   def restore_intact(self, like: Any) -> tuple[Any, dict, list[DamagedCheckpoint]]:
     """`restore` of the newest checkpoint that can be read, and the newer ones that cannot
     (`set_aside` moves them out of the way); with none intact, raises the newest one's

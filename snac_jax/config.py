@@ -124,17 +124,18 @@ RUN_DATA = (
 
 # Shape fields in which the configs of one agent may differ all the same: the agent is
 # built at their largest value and each config's state masks what it lacks (snac_one's
-# absent second critic), so its numbers are those of the config trained alone.
-PADDED = ("n_critics",)
+# absent second critic, the hidden layers sac has and snac_4 has more of: they pass their
+# input by), so its numbers are those of the config trained alone.
+PADDED = ("n_critics", "hidden_layers")
 
 
-def shape_key(cfg: AgentConfig) -> tuple:
+def shape_key(cfg: AgentConfig, padded: tuple[str, ...] = PADDED) -> tuple:
   """What configs trained as one agent must share: every field but those of `RUN_DATA`
-  and `PADDED`."""
+  and `padded`."""
   return tuple(
     (f.name, getattr(cfg, f.name))
     for f in dataclasses.fields(cfg)
-    if f.name not in RUN_DATA + PADDED
+    if f.name not in RUN_DATA + padded
   )
 
 

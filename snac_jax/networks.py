@@ -24,6 +24,9 @@ class NetState:
   params: Any
   spectral: Any  # the `batch_stats` collection: u and σ per layer that keeps them; {} if none
   normalised: jax.Array  # bool per linear-layer position: which layers use c·W/σ(W)
+  # int: the hidden layers this run uses, where the configs of its agent differ in depth
+  # (the trunk holds the most and passes h past the rest); None, and no leaf, where not.
+  depth: jax.Array | None = None
 
 
 class _Trunk(nn.Module):
@@ -31,7 +34,8 @@ class _Trunk(nn.Module):
 
   `sn_positions` are the linear-layer positions that may be normalised (they keep power
   iteration state); the `normalised` argument says, per position, which are, and
-  `lipschitz` is their constant c.
+  `lipschitz` is their constant c. With `depth` (traced) hidden layers past it pass their
+  input through unchanged (a select, so their parameters get zero gradient).
   """
 
   hidden_layers: int
@@ -47,9 +51,10 @@ class _Trunk(nn.Module):
       name=name,
     )(x, normalised[position], lipschitz, update_stats=update_stats)
 
-  def trunk(self, x, normalised, lipschitz, update_stats):
+  def trunk(self, x, normalised, lipschitz, update_stats, depth):
     for i in range(self.hidden_layers + 1):
-      x = nn.relu(self.layer(x, i, self.width, f"layer{i}", normalised, lipschitz, update_stats))
+      h = nn.relu(self.layer(x, i, self.width, f"layer{i}", normalised, lipschitz, update_stats))
+      x = h if depth is None or i == 0 else jnp.where(i <= depth, h, x)
     return x
 
 
@@ -61,8 +66,8 @@ class Actor(_Trunk):
   log_std_max: float = 2.0
 
   @nn.compact
-  def __call__(self, obs, normalised, lipschitz=1.0, *, update_stats: bool):
-    x = self.trunk(obs, normalised, lipschitz, update_stats)
+  def __call__(self, obs, normalised, lipschitz=1.0, *, update_stats: bool, depth=None):
+    x = self.trunk(obs, normalised, lipschitz, update_stats, depth)
     out = self.hidden_layers + 1
     mean = self.layer(x, out, self.action_size, "mean", normalised, lipschitz, update_stats)
     log_std = self.layer(x, out, self.action_size, "log_std", normalised, lipschitz, update_stats)
@@ -75,8 +80,8 @@ class DeterministicActor(_Trunk):
   action_size: int = 1
 
   @nn.compact
-  def __call__(self, obs, normalised, lipschitz=1.0, *, update_stats: bool):
-    x = self.trunk(obs, normalised, lipschitz, update_stats)
+  def __call__(self, obs, normalised, lipschitz=1.0, *, update_stats: bool, depth=None):
+    x = self.trunk(obs, normalised, lipschitz, update_stats, depth)
     out = self.hidden_layers + 1
     return jnp.tanh(
       self.layer(x, out, self.action_size, "mean", normalised, lipschitz, update_stats)
@@ -87,8 +92,9 @@ class Critic(_Trunk):
   """Q(s, a) of one critic: returns shape `obs.shape[:-1]`."""
 
   @nn.compact
-  def __call__(self, obs, action, normalised, lipschitz=1.0, *, update_stats: bool):
-    x = self.trunk(jnp.concatenate([obs, action], axis=-1), normalised, lipschitz, update_stats)
+  def __call__(self, obs, action, normalised, lipschitz=1.0, *, update_stats: bool, depth=None):
+    inputs = jnp.concatenate([obs, action], axis=-1)
+    x = self.trunk(inputs, normalised, lipschitz, update_stats, depth)
     out = self.hidden_layers + 1
     return self.layer(x, out, 1, f"layer{out}", normalised, lipschitz, update_stats)[..., 0]
 
@@ -114,9 +120,54 @@ def apply(module: nn.Module, net: NetState, *inputs, update_stats: bool, lipschi
   variables = {"params": net.params, "batch_stats": net.spectral}
   args = (*inputs, net.normalised, lipschitz)
   if not update_stats:
-    return module.apply(variables, *args, update_stats=False), net
-  out, new = module.apply(variables, *args, update_stats=True, mutable=["batch_stats"])
+    return module.apply(variables, *args, update_stats=False, depth=net.depth), net
+  out, new = module.apply(
+    variables, *args, update_stats=True, depth=net.depth, mutable=["batch_stats"]
+  )
   return out, net.replace(spectral=new.get("batch_stats", net.spectral))
+
+
+def own_layer(name: str, depth: int, hidden_layers: int) -> str | None:
+  """The name in a network of `depth` hidden layers of layer `name` of one of
+  `hidden_layers` that holds it (None: a hidden layer it passes by); the output layer
+  `layer{hidden_layers+1}` is its `layer{depth+1}`, the heads keep their names."""
+  if not name.startswith("layer"):
+    return name
+  i = int(name.removeprefix("layer"))
+  if i <= depth:
+    return name
+  return f"layer{depth + 1}" if i == hidden_layers + 1 else None
+
+
+def pad(own: NetState, deeper: NetState, depth: int) -> NetState:
+  """The network `own` (of `depth` hidden layers) in the shape of `deeper`, whose
+  `normalised` it takes (in `deeper`'s positions), with `deeper`'s own arrays for the
+  hidden layers it passes by."""
+  hidden_layers = deeper.normalised.shape[-1] - 2
+  place = lambda tree, mine: {
+    name: mine[own_layer(name, depth, hidden_layers)]
+    if own_layer(name, depth, hidden_layers) in mine
+    else value
+    for name, value in tree.items()
+  }
+  return deeper.replace(
+    params=place(deeper.params, own.params),
+    spectral=place(deeper.spectral, own.spectral),
+    depth=jnp.asarray(depth, jnp.int32),
+  )
+
+
+def unpad(net: NetState, depth: int) -> NetState:
+  """The network of `depth` hidden layers that `net` (a deeper trunk's, not stacked)
+  holds: the inverse of `pad`."""
+  hidden_layers = net.normalised.shape[-1] - 2
+  keep = lambda tree: {
+    own_layer(name, depth, hidden_layers): value
+    for name, value in tree.items()
+    if own_layer(name, depth, hidden_layers) is not None
+  }
+  normalised = jnp.concatenate([net.normalised[: depth + 1], net.normalised[hidden_layers + 1 :]])
+  return NetState(keep(net.params), keep(net.spectral), normalised)
 
 
 def sample_tanh_gaussian(mean: jax.Array, log_std: jax.Array, key: jax.Array):

@@ -84,10 +84,14 @@ class Policy:
 
 
 def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int, **info):
-  """The policy of one run's agent state (SAC's or TD3's, not vmapped); `info` (task,
-  seed, step, name, ...) is kept in the file."""
+  """The policy of one run's agent state (SAC's or TD3's, not vmapped; of an agent deeper
+  than `config`, its own layers only); `info` (task, seed, step, name, ...) is kept in the
+  file."""
   c = common.lipschitz(state.hyper, state.steps)
-  return Policy(state.actor, c, config, obs_size, action_size, tuple(sorted(info.items())))
+  actor = state.actor
+  if actor.depth is not None:
+    actor = networks.unpad(actor, config.hidden_layers)
+  return Policy(actor, c, config, obs_size, action_size, tuple(sorted(info.items())))
 
 
 def evaluate(policy: Policy, episodes: int = 10, key: jax.Array | None = None) -> dict:

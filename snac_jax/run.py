@@ -58,10 +58,14 @@ class HostState:
   compile_s: float = 0.0
   wall_s: float = 0.0  # sessions before this one (this one's: `Run.elapsed`)
   run_order: str = "seed"  # `trainer.Layout`'s; checkpoints before it ordered by "config"
+  # `trainer.Layout.groups`; None in checkpoints from before configs of other critic counts
+  # and depths joined one agent (2026-12-18), whose groups `layout(..., padded=())` gives
+  groups: list[list[int]] | None = None
 
   @classmethod
-  def fresh(cls, runs: int) -> "HostState":
-    return cls(step=0, episode_sum=[0.0] * runs, episode_count=[0] * runs)
+  def fresh(cls, runs: int, places: Layout) -> "HostState":
+    groups = [list(g) for g in places.groups]
+    return cls(step=0, episode_sum=[0.0] * runs, episode_count=[0] * runs, groups=groups)
 
   @classmethod
   def from_dict(cls, d: dict) -> "HostState":
@@ -81,7 +85,8 @@ def config_updates(last: tuple[Metrics, ...], places: Layout, configs) -> list[M
   for g, config in enumerate(configs):
     k = next(k for k, group in enumerate(places.groups) if g in group)
     rows = slice(places.groups[k].index(g), None, len(places.groups[k]))  # seed by seed
-    out.append(own_metrics({name: v[rows] for name, v in last[k].items()}, config))
+    depth = max(configs[i].hidden_layers for i in places.groups[k])
+    out.append(own_metrics({name: v[rows] for name, v in last[k].items()}, config, depth))
   return out
 
 
@@ -164,12 +169,13 @@ class Run:
       raise ValueError(f"{len(self.loggers)} loggers for {n} agent configs")
     self.checkpointer, self.runs = checkpointer, n * config.seeds
     self.last = sharded(self.fns.metrics_like(), self.mesh)
-    self.host, self.damaged = HostState.fresh(self.runs), []
+    self.host, self.damaged = HostState.fresh(self.runs, self.places), []
     keys = sharded(seed_keys(config), self.mesh)
     like = sharded(jax.eval_shape(self.fns.init, keys), self.mesh)
     if resume:
       if checkpointer is None or checkpointer.latest_step() is None:
         raise ValueError("nothing to resume: the run directory has no checkpoint")
+      self._check_groups(checkpointer)
       (self.state, self.last), host, self.damaged = checkpointer.restore_intact((like, self.last))
       self.host = HostState.from_dict(host)
       if self.host.run_order != "seed" and n > 1:
@@ -191,6 +197,26 @@ class Run:
     self.host.compile_s += time.perf_counter() - t
     for lg in {id(lg): lg for lg in self.loggers if lg is not None}.values():
       lg.start(self.sched, self.host.step)
+
+  def _check_groups(self, checkpointer) -> None:
+    """A one-line ValueError where the newest checkpoint groups the agent configs into
+    agents otherwise than this version does (its state has another structure)."""
+    from snac_jax.checkpoint import DamagedCheckpoint
+    from snac_jax.trainer import layout
+
+    try:
+      written = HostState.from_dict(checkpointer.read_host()).groups
+    except DamagedCheckpoint:
+      return  # `restore_intact` names it and falls back
+    if written is None:
+      written = [list(g) for g in layout(self.agent_configs, 1, padded=()).groups]
+    now = [list(g) for g in self.places.groups]
+    if written != now:
+      raise ValueError(
+        f"this checkpoint's program trains its agent configs as the agents {written}, this "
+        f"version as {now} (since 2026-12-18 other critic counts and depths join one "
+        "agent): resume it with the version that wrote it"
+      )
 
   @property
   def active(self) -> list[int]:

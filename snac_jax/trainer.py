@@ -15,9 +15,10 @@ import jax.numpy as jnp
 from flax import struct
 from jax.sharding import NamedSharding, PartitionSpec
 
-from snac_jax import envs, replay
+from snac_jax import envs, networks, replay
 from snac_jax.agents import make_agent
 from snac_jax.config import (
+  PADDED,
   AgentConfig,
   TrainConfig,
   actor_positions,
@@ -34,10 +35,10 @@ from snac_jax.types import Metrics
 class Layout(NamedTuple):
   """Where each agent config's runs are among all runs of a program.
 
-  Configs that differ only in per-run data and critic count (`shape_key`: sac, snac and
-  snac_one, or the snac_2 variants) are one agent, a group, whose update is vmapped over
-  all their runs; configs of other shapes (depth, width, static settings) form groups of
-  their own.
+  Configs that differ only in per-run data, critic count and depth (`shape_key`: sac,
+  snac, snac_one, the snac_2 variants and snac_4) are one agent, a group, whose update is
+  vmapped over all their runs; configs of other shapes (algorithm, width, static
+  settings) form groups of their own.
   Runs are ordered seed by seed: for each seed, one run of every config, group by group
   (and within a group in given order); a group's states order its runs the same way. So
   the runs of any block of seeds are contiguous in every array: the block a device holds
@@ -50,10 +51,12 @@ class Layout(NamedTuple):
   slots: tuple[range, ...]  # per group: the positions of its configs within each seed's runs
 
 
-def layout(configs: Sequence[AgentConfig], seeds: int) -> Layout:
-  """Groups `configs` by shape (in order of first appearance) and places their runs."""
-  keys = list(dict.fromkeys(shape_key(c) for c in configs))
-  groups = tuple(tuple(i for i, c in enumerate(configs) if shape_key(c) == key) for key in keys)
+def layout(configs: Sequence[AgentConfig], seeds: int, padded: tuple[str, ...] = PADDED) -> Layout:
+  """Groups `configs` by shape (in order of first appearance; `padded`: the shape fields
+  in which one agent's configs may differ) and places their runs."""
+  key_of = lambda c: shape_key(c, padded)
+  keys = list(dict.fromkeys(key_of(c) for c in configs))
+  groups = tuple(tuple(i for i, c in enumerate(configs) if key_of(c) == key) for key in keys)
   order, n = [i for group in groups for i in group], len(configs)
   runs = tuple(range(order.index(i), seeds * n, n) for i in range(len(configs)))
   slots, start = [], 0
@@ -64,28 +67,35 @@ def layout(configs: Sequence[AgentConfig], seeds: int) -> Layout:
   return Layout(groups, runs, group_runs, tuple(slots))
 
 
-def own_metrics(metrics: Metrics, config: AgentConfig) -> Metrics:
-  """`metrics` without what `config` does not have: the gradients and σ of critics past
-  its `n_critics`, the σ of layers it does not normalise, the Lipschitz constant when it
-  normalises none and the α loss when it does not tune α (its group's agent reports them
-  for every run where some config of the group has them)."""
+def own_metrics(metrics: Metrics, config: AgentConfig, hidden_layers: int | None = None) -> Metrics:
+  """`metrics` of a run of `config` in an agent of `hidden_layers` (default: its own) in
+  its own names, without what `config` does not have: the hidden layers it passes by,
+  the critics past its `n_critics`, the σ of layers it does not normalise, the Lipschitz
+  constant when it normalises none and the α loss when it does not tune α (its group's
+  agent reports them for every run where some config of the group has them)."""
   actor, critic, out = actor_positions(config), critic_positions(config), config.hidden_layers + 1
+  deeper = config.hidden_layers if hidden_layers is None else hidden_layers
 
   def position(layer):
     return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
 
   def own(name):
-    network = name.split("/")[1] if name.startswith(("grad/", "sigma/")) else ""
+    """`name` as `config` alone names it, or None where it has no such metric."""
+    if not name.startswith(("grad/", "sigma/")):
+      if name == "lipschitz" and not (actor or critic):
+        return None
+      return None if name == "loss/alpha" and not config.autotune_alpha else name
+    kind, network, layer, *rest = name.split("/")
+    layer = networks.own_layer(layer, config.hidden_layers, deeper)
+    if layer is None:
+      return None
     if network.startswith("critic") and int(network.removeprefix("critic")) >= config.n_critics:
-      return False
-    if name.startswith("sigma/"):
-      _, network, layer = name.split("/")
-      return position(layer) in (actor if network == "actor" else critic)
-    if name == "lipschitz":
-      return bool(actor or critic)
-    return name != "loss/alpha" or config.autotune_alpha
+      return None
+    if kind == "sigma" and position(layer) not in (actor if network == "actor" else critic):
+      return None
+    return "/".join([kind, network, layer, *rest])
 
-  return {k: v for k, v in metrics.items() if own(k)}
+  return {own(k): v for k, v in metrics.items() if own(k) is not None}
 
 
 @struct.dataclass

@@ -130,6 +130,21 @@ def test_resumed_side_by_side_run_is_identical_to_uninterrupted(tmp_path):
         np.testing.assert_array_equal(x[k], y[k], err_msg=k)
 
 
+def test_a_checkpoint_grouped_otherwise_is_named_before_it_is_read():
+  """One written before snac_one joined sac's agent (no groups in its host dict) resumes
+  only with the version that wrote it: a one-line error, before anything is restored."""
+
+  class Written:  # the newest checkpoint of that version: sac and snac_one apart
+    latest_step = lambda self: 200
+    read_host = lambda self: dict(step=200, episode_sum=[0.0] * 4, episode_count=[0] * 4)
+    restore_intact = lambda self, like: pytest.fail("restored")
+
+  agents = [sj.preset("sac", width=16), sj.preset("snac_one", width=16)]
+  message = r"as the agents \[\[0\], \[1\]\], this version as \[\[0, 1\]\] .* with the version that"
+  with pytest.raises(ValueError, match=message):
+    Run(agents, TrainConfig(**TINY), checkpointer=Written(), resume=True)
+
+
 @pytest.mark.slow
 def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
   run = Run(AGENT, TrainConfig(**TINY), Recorder(), Checkpointer(tmp_path))

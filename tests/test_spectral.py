@@ -8,6 +8,8 @@ import pytest
 from test_agent import ACT, OBS, random_batch
 
 import snac_jax as sj
+from snac_jax import policy
+from snac_jax.networks import unpad
 from snac_jax.spectral import Linear
 from snac_jax.trainer import own_metrics
 
@@ -167,8 +169,54 @@ def test_configs_with_fewer_critics_in_one_agent_equal_each_alone(two, one):
       )
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_configs_of_other_depths_in_one_agent_equal_each_alone(algo):
+  """sac, snac_one, snac_2[-3,-2] and snac_4 as one agent of four hidden layers (and TD3 of
+  one and three): a shallower config passes its input by the layers it lacks, which never
+  move; its metrics, parameters and policy equal the config's alone."""
+  names = ("sac", "snac_one", "snac_2[-3,-2]", "snac_4") if algo == "sac" else ("td3", "sn_td3_3")
+  configs = [sj.preset(n, width=16) for n in names]
+  deepest = max(c.hidden_layers for c in configs)
+  together = sj.make_agent(configs, OBS, ACT)
+  keys = jax.random.split(jax.random.key(0), len(configs))
+  states = jax.vmap(together.init)(keys, jnp.arange(len(configs)))
+  batch_keys = jax.random.split(jax.random.key(1), len(configs))
+  batches = jax.vmap(lambda k: random_batch(k, 8))(batch_keys)
+  update = jax.jit(jax.vmap(together.update))
+  new = states
+  for _ in range(4):  # TD3's actor moves on the 2nd and 4th
+    new, metrics = update(new, batches)
+  # The first config's layers past its one hidden layer are the initial ones, exactly.
+  for net in ("actor", "critic"):
+    for layer in [f"layer{i}" for i in range(2, deepest + 1)]:
+      before, after = (getattr(s, net).params[layer] for s in (states, new))
+      jax.tree.map(lambda a, b: np.testing.assert_array_equal(a[0], b[0]), after, before)
+  obs = jax.random.normal(jax.random.key(2), (5, OBS))
+  for member, cfg in enumerate(configs):
+    alone = sj.make_agent(cfg, OBS, ACT)
+    state = alone.init(keys[member])
+    mine = jax.tree.map(lambda x, member=member: x[member], new)
+    batch = jax.tree.map(lambda x, member=member: x[member], batches)
+    step = jax.jit(alone.update)
+    for _ in range(4):
+      state, metrics_alone = step(state, batch)
+    own = own_metrics({k: v[member] for k, v in metrics.items()}, cfg, deepest)
+    assert set(own) == set(metrics_alone), cfg
+    for k, v in metrics_alone.items():
+      np.testing.assert_allclose(own[k], v, rtol=1e-5, atol=1e-6, err_msg=k)
+    critic = jax.vmap(lambda net, cfg=cfg: unpad(net, cfg.hidden_layers))(mine.critic)
+    jax.tree.map(
+      lambda a, b, n=cfg.n_critics: np.testing.assert_allclose(a[:n], b, rtol=1e-5, atol=1e-6),
+      critic.params,
+      state.critic.params,
+    )
+    policies = [policy.from_agent_state(s, cfg, OBS, ACT) for s in (mine, state)]
+    shapes = [jax.tree.map(jnp.shape, p.actor.params) for p in policies]
+    assert shapes[0] == shapes[1], cfg
+    np.testing.assert_allclose(policies[0].act(obs), policies[1].act(obs), rtol=1e-5, atol=1e-6)
+
+
 def test_configs_of_different_shapes_are_not_one_agent():
-  with pytest.raises(
-    ValueError, match="differ only in sn_layers, .*; these differ in hidden_layers"
-  ):
-    sj.make_agent([sj.preset("snac"), sj.preset("snac_2")], OBS, ACT)
+  with pytest.raises(ValueError, match="differ only in sn_layers, .*; these differ in width"):
+    sj.make_agent([sj.preset("snac"), sj.preset("snac", width=64)], OBS, ACT)

@@ -68,18 +68,18 @@ def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
   assert not any(k.startswith("sigma/") for k in last[0])
 
 
-def test_layout_groups_configs_that_differ_only_in_run_data_and_critic_count():
+def test_layout_groups_configs_that_differ_only_in_run_data_critics_and_depth():
   from snac_jax.trainer import layout, own_metrics
 
-  names = ("snac", "snac_2[-1]", "sac", "snac_one", "snac_2[-3,-2]")
+  names = ("snac", "td3", "sac", "snac_one", "snac_2[-1]")
   configs = [sj.preset(n) for n in names]
   places = layout(configs, seeds=3)
-  assert places.groups == ((0, 2, 3), (1, 4))
-  # Seed by seed: each seed's five runs are snac, sac, snac_one | snac_2[-1], snac_2[-3,-2].
-  assert places.runs == tuple(range(p, 15, 5) for p in (0, 3, 1, 2, 4))
-  assert places.group_runs == ((0, 1, 2, 5, 6, 7, 10, 11, 12), (3, 4, 8, 9, 13, 14))
-  assert places.slots == (range(0, 3), range(3, 5))
-  metrics = {
+  assert places.groups == ((0, 2, 3, 4), (1,))
+  # Seed by seed: each seed's five runs are snac, sac, snac_one, snac_2[-1] | td3.
+  assert places.runs == tuple(range(p, 15, 5) for p in (0, 4, 1, 2, 3))
+  assert places.group_runs == ((0, 1, 2, 3, 5, 6, 7, 8, 10, 11, 12, 13), (4, 9, 14))
+  assert places.slots == (range(0, 4), range(4, 5))
+  metrics = {  # as an agent of two hidden layers names them
     "sigma/actor/layer1": 1,
     "sigma/actor/mean": 2,
     "sigma/critic0/layer3": 3,
@@ -88,18 +88,27 @@ def test_layout_groups_configs_that_differ_only_in_run_data_and_critic_count():
     "grad/critic0/layer0/norm": 6,
     "grad/critic1/layer0/norm": 7,
     "sigma/critic1/layer1": 8,
+    "grad/actor/layer2/norm": 9,
+    "grad/critic0/layer3/norm": 10,
   }
   common = {"loss/critic": 4, "grad/critic0/layer0/norm": 6}
-  assert own_metrics(metrics, configs[2]) == common | {"grad/critic1/layer0/norm": 7}
-  # snac_one: its group's second critic is not its own.
-  assert own_metrics(metrics, configs[3]) == common | {"sigma/actor/layer1": 1}
+  # sac has one hidden layer: the agent's layer2 it passes by, its layer3 is its layer2.
+  sac = common | {"grad/critic1/layer0/norm": 7, "grad/critic0/layer2/norm": 10}
+  assert own_metrics(metrics, configs[2], 2) == sac
+  # snac_one: nor is the second critic its own.
+  assert own_metrics(metrics, configs[3], 2) == common | {
+    "sigma/actor/layer1": 1,
+    "grad/critic0/layer2/norm": 10,
+  }
   tuned = sj.preset("sac", autotune_alpha=True)
-  assert own_metrics(metrics, tuned) == own_metrics(metrics, configs[2]) | {"loss/alpha": 5}
+  assert own_metrics(metrics, tuned, 2) == sac | {"loss/alpha": 5}
   assert layout([configs[0], tuned, sj.preset("sac", actor_lr=1e-3)], 1).groups == ((0, 1, 2),)
-  assert own_metrics(metrics, configs[1]) == common | {
+  assert own_metrics(metrics, configs[4]) == common | {
     "sigma/actor/mean": 2,
     "sigma/critic0/layer3": 3,
     "grad/critic1/layer0/norm": 7,
+    "grad/actor/layer2/norm": 9,
+    "grad/critic0/layer3/norm": 10,
   }
 
 

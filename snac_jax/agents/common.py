@@ -1,6 +1,7 @@
 """What the agents share: the agent contract, per-run data, the critic ensemble, one
 gradient step, the Lipschitz schedule and the per-network diagnostics."""
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -82,14 +83,13 @@ class Members(NamedTuple):
     """Which layers of the "actor" or of each "critic" config `member` normalises."""
     return jnp.asarray(getattr(self, f"{network}_normalised"))[member]
 
-  @property
-  def counts(self) -> tuple[int, ...]:
-    """The critic counts of the configs, where they differ (else empty)."""
-    return tuple(sorted(set(self.data["n_critics"].tolist()))) if "n_critics" in self.data else ()
+  def choices(self, name: str) -> tuple[int, ...]:
+    """The values of field `name` of `PADDED` among the configs where they differ, else ()."""
+    return tuple(sorted(set(self.data[name].tolist()))) if name in self.data else ()
 
-  def count(self, member):
-    """The critic count of config `member` where the configs differ in it, else None."""
-    return self.value("n_critics", member) if "n_critics" in self.data else None
+  def choice(self, name: str, member):
+    """Config `member`'s value of field `name` of `PADDED` where they differ, else None."""
+    return self.value(name, member) if name in self.data else None
 
   @property
   def any_normalised(self) -> bool:
@@ -109,8 +109,8 @@ def members(
   config: AgentConfig | Sequence[AgentConfig], obs_size: int, action_size: int
 ) -> tuple[AgentConfig, Members]:
   """Validates the configs of one agent (they may differ only in `RUN_DATA` and `PADDED`)
-  and the sizes; returns the config of the agent's static shape (the first with the most
-  critics) and every config's data."""
+  and the sizes; returns the config of the agent's static shape (the first, with the
+  largest values of `PADDED`) and every config's data (layer positions in that shape)."""
   configs = (config,) if isinstance(config, AgentConfig) else tuple(config)
   if not configs:
     raise ValueError("make_agent needs at least one config")
@@ -145,11 +145,18 @@ def members(
       lambda c: -float(action_size) if c.target_entropy is None else c.target_entropy
     ),
   }
-  if len({c.n_critics for c in configs}) > 1:
-    data["n_critics"] = column(lambda c: c.n_critics, np.int32)
-  layers = range(num_linear_layers(configs[0]))
-  mask = lambda positions: np.asarray([[i in positions(c) for i in layers] for c in configs])
-  largest = max(configs, key=lambda c: c.n_critics)
+  for name in PADDED:
+    if len({getattr(c, name) for c in configs}) > 1:
+      data[name] = column(lambda c, name=name: getattr(c, name), np.int32)
+  largest = dataclasses.replace(
+    configs[0], **{name: max(getattr(c, name) for c in configs) for name in PADDED}
+  )
+  # Positions in the deepest trunk: a shallower config's output layer is its last.
+  layers, out = range(num_linear_layers(largest)), largest.hidden_layers + 1
+  place = lambda c, i: out if i == c.hidden_layers + 1 else i
+  mask = lambda positions: np.asarray(
+    [[i in {place(c, p) for p in positions(c)} for i in layers] for c in configs]
+  )
   return largest, Members(data, mask(actor_positions), mask(critic_positions))
 
 
@@ -171,27 +178,71 @@ def lipschitz(hyper: Hyper, updates: jax.Array) -> jax.Array:
   )
 
 
-def make_critics(critic: networks.Critic, n_critics: int, counts: Sequence[int] = ()):
+def choose(value, choices: Sequence[int], make: Callable[[int], Any]):
+  """`make(value)`, for `value` traced or not: `make(c)` of every c of `choices`, selected."""
+  if not isinstance(value, jax.Array) or not choices:
+    return make(value)
+  trees = [make(c) for c in choices]
+  return jax.tree.map(lambda *xs: jnp.select([value == c for c in choices], xs, xs[-1]), *trees)
+
+
+def init_net(module, key, normalised, *inputs, depth=None, depths: Sequence[int] = ()):
+  """`networks.init` of `module`; with `depth` (traced or not; one of `depths`) the network
+  a config of `depth` hidden layers draws from `key`, padded into `module`'s deeper trunk
+  (`networks.pad`; `normalised` in the deeper trunk's positions)."""
+  deeper = networks.init(module, key, normalised, *inputs)
+  if depth is None:
+    return deeper
+  out = module.hidden_layers + 1
+
+  def shallower(d):
+    own = lambda p: d + 1 if p == out else p
+    positions = frozenset(own(p) for p in module.sn_positions if p <= d or p == out)
+    net = networks.init(
+      module.clone(hidden_layers=d, sn_positions=positions),
+      key,
+      jnp.concatenate([normalised[: d + 1], normalised[out:]]),
+      *inputs,
+    )
+    return networks.pad(net, deeper, d)
+
+  return choose(depth, depths, shallower)
+
+
+def init_actor(actor, members: "Members", key, member, obs) -> NetState:
+  """The actor config `member` (traced or not) draws from `key` (padded as `init_net` pads)."""
+  return init_net(
+    actor,
+    key,
+    members.normalised("actor", member),
+    obs,
+    depth=members.choice("hidden_layers", member),
+    depths=members.choices("hidden_layers"),
+  )
+
+
+def make_critics(critic: networks.Critic, n_critics: int, members: "Members"):
   """(init, apply) of an ensemble of `n_critics` critics stacked on a leading axis.
 
-  `init(key, normalised, obs, action, count=None) -> NetState`: with `count` (traced or
-  not; one of `counts`) the stack is the `count` critics a config of that many draws from
-  `key`, its first critic repeated after them (`present` masks them in the losses, so
-  they never move);
+  `init(key, normalised, obs, action, member) -> NetState`: the critics config `member`
+  (traced or not) draws from `key`; with fewer than `n_critics`, its first critic repeated
+  after them (`present` masks them in the losses, so they never move); with fewer hidden
+  layers, padded as `init_net` pads;
   `apply(net, obs, action, update_stats, c) -> (q of shape (n_critics, batch), net)`.
   """
+  depths = members.choices("hidden_layers")
 
-  def stack(key, normalised, obs, action, count):
-    nets = jax.vmap(lambda k: networks.init(critic, k, normalised, obs, action))(
-      jax.random.split(key, count)
-    )
+  def stack(key, normalised, obs, action, depth, count):
+    nets = jax.vmap(
+      lambda k: init_net(critic, k, normalised, obs, action, depth=depth, depths=depths)
+    )(jax.random.split(key, count))
     return jax.tree.map(lambda x: jnp.concatenate([x] + [x[:1]] * (n_critics - count)), nets)
 
-  def init(key, normalised, obs, action, count=None):
-    if count is None:
-      return stack(key, normalised, obs, action, n_critics)
-    nets = [stack(key, normalised, obs, action, k) for k in counts]
-    return jax.tree.map(lambda *xs: jnp.select([count == k for k in counts], xs, xs[-1]), *nets)
+  def init(key, normalised, obs, action, member):
+    depth = members.choice("hidden_layers", member)
+    count = members.choice("n_critics", member)
+    make = lambda k: stack(key, normalised, obs, action, depth, k)
+    return choose(n_critics if count is None else count, members.choices("n_critics"), make)
 
   def apply(net, obs, action, update_stats, c):
     return jax.vmap(

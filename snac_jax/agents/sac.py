@@ -44,9 +44,9 @@ def make_sac(
     log_std_max=config.log_std_max,
     **members.trunk(config, members.actor_normalised),
   )
-  n_critics, counts = config.n_critics, members.counts
+  n_critics = config.n_critics
   init_critics, critics = common.make_critics(
-    networks.Critic(**members.trunk(config, members.critic_normalised)), n_critics, counts
+    networks.Critic(**members.trunk(config, members.critic_normalised)), n_critics, members
   )
   may_autotune = bool(members.data["autotune_alpha"].any())
   actor_tx = critic_tx = alpha_tx = common.adam(0.0)  # the rates are in the states
@@ -54,10 +54,8 @@ def make_sac(
   def init(key, member=0):
     key_actor, key_critic, key_state = jax.random.split(key, 3)
     obs, action = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
-    actor_net = networks.init(actor, key_actor, members.normalised("actor", member), obs)
-    critic_net = init_critics(
-      key_critic, members.normalised("critic", member), obs, action, members.count(member)
-    )
+    actor_net = common.init_actor(actor, members, key_actor, member, obs)
+    critic_net = init_critics(key_critic, members.normalised("critic", member), obs, action, member)
     log_alpha = jnp.log(members.value("init_alpha", member))
     return AgentState(
       actor=actor_net,

@@ -57,17 +57,15 @@ def make_td3(
   )
   n_critics = config.n_critics
   init_critics, critics = common.make_critics(
-    networks.Critic(**members.trunk(config, members.critic_normalised)), n_critics, members.counts
+    networks.Critic(**members.trunk(config, members.critic_normalised)), n_critics, members
   )
   actor_tx = critic_tx = common.adam(0.0)  # the rates are in the states
 
   def init(key, member=0):
     key_actor, key_critic, key_state = jax.random.split(key, 3)
     obs, action = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
-    actor_net = networks.init(actor, key_actor, members.normalised("actor", member), obs)
-    critic_net = init_critics(
-      key_critic, members.normalised("critic", member), obs, action, members.count(member)
-    )
+    actor_net = common.init_actor(actor, members, key_actor, member, obs)
+    critic_net = init_critics(key_critic, members.normalised("critic", member), obs, action, member)
     return TD3State(
       actor=actor_net,
       target_actor=actor_net,
