@@ -308,7 +308,7 @@ def network_metrics(actor_grads, actor_spectral, critic_grads, critic_spectral) 
 
 def param_count(state) -> dict[str, int]:
   """Trainable parameters of the actor and of all critics of the stack (targets not
-  counted; a config with fewer critics than its agent's stack counts the stack)."""
+  counted; the state of a config padded into a larger agent counts the agent's shape)."""
   count = lambda tree: sum(x.size for x in jax.tree.leaves(tree))
   return {"actor": count(state.actor.params), "critics": count(state.critic.params)}
 
