@@ -42,7 +42,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -82,6 +82,7 @@ class Settings:
   # updates without logged metrics (at every runs count).
   update_algos: tuple = ("sac", "snac", "sac+snac")
   update_unlogged_only: bool = False
+  count_kernels: bool = False  # trace each timed program once more: kernels per step (GPU)
   iterations: int = 200  # scan length of each stage and update timing
   stage_runs: int = 10
   solver_envs: tuple = ("humanoid", "halfcheetah", "hopper", "walker2d")
@@ -253,10 +254,14 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
       "compiled_with": len(stages),
       "checksum": float(out[1]),
     }
+    if s.count_kernels and not stage.donate:  # one more call, traced: kernels per step
+      events, _ = device_trace(lambda a=args: jax.block_until_ready(program(*a)))
+      row["kernels_per_step"] = len(events) / s.iterations if events else None
     del args, out
+    kernels = row.get("kernels_per_step")
     print(
       f"{row['label']:62s} runs {row['runs']:3d} x {row['num_envs']:2d}: "
-      f"{row['us_per_step']:9.1f} µs",
+      f"{row['us_per_step']:9.1f} µs" + (f", {kernels:.0f} kernels" if kernels else ""),
       flush=True,
     )
     yield row
@@ -582,6 +587,17 @@ def _device_events(trace: dict) -> list[dict]:
   return [e for e in trace["traceEvents"] if e.get("ph") == "X" and e.get("pid") in devices]
 
 
+def device_trace(fn: Callable[[], Any]) -> tuple[list[dict], pathlib.Path]:
+  """The device's kernel events while `fn()` runs under `jax.profiler`, and the trace."""
+  trace_dir = pathlib.Path(tempfile.mkdtemp())
+  options = jax.profiler.ProfileOptions()
+  options.python_tracer_level = options.host_tracer_level = 0  # the device's kernels only
+  with jax.profiler.trace(trace_dir, create_perfetto_trace=True, profiler_options=options):
+    fn()
+  (path,) = trace_dir.glob("**/perfetto_trace.json.gz")
+  return _device_events(json.loads(gzip.decompress(path.read_bytes()))), path
+
+
 def busy_us(events: list[dict]) -> float:
   """µs during which at least one of `events` ran (the union of their intervals)."""
   total, end = 0.0, -float("inf")
@@ -603,16 +619,15 @@ def part_profile(s: Settings) -> Iterator[dict]:
     state, last, out = run.chunk(state, last, jnp.asarray(k * chunk, jnp.int32), log)
     jax.device_get(out)
   untraced_us = 1e6 * (time.perf_counter() - t)  # XLA runs op by op while it is traced
-  trace_dir = pathlib.Path(tempfile.mkdtemp())
-  options = jax.profiler.ProfileOptions()
-  options.python_tracer_level = options.host_tracer_level = 0  # the device's kernels only
-  with jax.profiler.trace(trace_dir, create_perfetto_trace=True, profiler_options=options):
+  timed = {}
+
+  def traced():
     t = time.perf_counter()
-    state, last, out = run.chunk(state, last, jnp.asarray(2 * chunk, jnp.int32), log)
-    jax.device_get(out)
-    wall_us = 1e6 * (time.perf_counter() - t)
-  (path,) = trace_dir.glob("**/perfetto_trace.json.gz")
-  events = _device_events(json.loads(gzip.decompress(path.read_bytes())))
+    jax.device_get(run.chunk(state, last, jnp.asarray(2 * chunk, jnp.int32), log)[2])
+    timed["wall_us"] = 1e6 * (time.perf_counter() - t)
+
+  events, path = device_trace(traced)
+  wall_us = timed["wall_us"]
   iterations = chunk // cfg.num_envs
   kernels = collections.defaultdict(lambda: [0.0, 0])
   for e in events:
@@ -865,6 +880,12 @@ def main(argv=None) -> dict:
     action="store_true",
     help="every row of the ours part gets 1e6-transition buffers (default: 5e5 above 10 runs)",
   )
+  p.add_argument(
+    "--count-kernels",
+    action="store_true",
+    help="trace each timed update and stage program once more for its kernels per step "
+    "(a GPU's; none on a CPU)",
+  )
   p.add_argument("--keep-trace", help="copy the profile part's trace (perfetto JSON) here")
   p.add_argument("--lever", choices=LEVERS, help="measure with this speed lever applied")
   p.add_argument("--out", required=True, help="directory for the JSON files")
@@ -879,6 +900,8 @@ def main(argv=None) -> dict:
     settings = dataclasses.replace(settings, big_buffer_runs=10**9)
   if args.keep_trace:
     settings = dataclasses.replace(settings, profile_keep=args.keep_trace)
+  if args.count_kernels:
+    settings = dataclasses.replace(settings, count_kernels=True)
   if args.ours:
     chosen = tuple(
       (int(envs_), runs if runs == "paper" else int(runs))
