@@ -23,6 +23,9 @@ class Study(NamedTuple):
   algos: tuple[str, ...]  # presets, trained side by side on each task
   tasks: tuple[str, ...]  # the paper's tasks (Brax's, on MJX)
   about: str  # what the study reproduces, in one line
+  # Studies whose algorithms this one trains together: it compares each of them apart
+  # (`comparison/<study>/`, on every task) instead of all its algorithms at once.
+  parts: tuple[str, ...] = ()
 
 
 # Algorithms in the order of the paper's tables (Table 1 has SNAC first).
@@ -46,6 +49,23 @@ STUDIES = {
     ("sac", "snac", "snac_2[-3,-2]", "snac_4"),
     ("humanoid",),
     "Figures 5-6: spectral norm on every hidden layer of deeper networks",
+  ),
+  # Tables 2 and 3 and the depth study in one program per task: every config is one agent
+  # (`config.PADDED`), so a task's whole study costs about one program's time.
+  "paper": Study(
+    (
+      "sac",
+      "snac",
+      "snac_2[-1]",
+      "snac_2[-2]",
+      "snac_2[-3]",
+      "snac_2[-3,-2]",
+      "snac_one",
+      "snac_4",
+    ),
+    ("humanoid", "walker2d"),
+    "Tables 2 and 3 and the depth study in one program per task, each compared apart",
+    ("table2", "table3", "depth"),
   ),
   # Beyond the paper: its closing hypothesis, that a relaxed constraint (c above 1, or
   # the actor or the critics left free) trades stability for performance better.
@@ -182,7 +202,8 @@ def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) ->
 
 def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) -> int:
   """Trains each task's program in turn (skipping finished ones), then calls `compare`
-  (`experiments/compare.py`'s main) on them all; returns the exit status.
+  (`experiments/compare.py`'s main) on them all, or on each of the study's `parts` apart
+  (their algorithms' runs); returns the exit status.
 
   A new study writes study.json first; a resumed one writes its changed flags only once a
   program has taken them (its restore succeeded), so a resume that fails changes nothing.
@@ -210,4 +231,11 @@ def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) 
         f"{name} stopped at {task} (exit status {code}); continue with {resume}", file=sys.stderr
       )
       return code
-  return compare([*(str(p.dir) for p in plan.programs), "--out", str(plan.dir / "comparison")])
+  parts = STUDIES[name].parts
+  if not parts:
+    return compare([*(str(p.dir) for p in plan.programs), "--out", str(plan.dir / "comparison")])
+  for part in parts:
+    runs = [str(p.dir / algo) for p in plan.programs for algo in STUDIES[part].algos]
+    if code := compare([*runs, "--out", str(plan.dir / "comparison" / part)]):
+      return code
+  return 0

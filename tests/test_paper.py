@@ -85,6 +85,12 @@ PAPER_STUDIES = {
   "table3": (["sac", "snac", "snac_one"], ["walker2d", "humanoid"]),
   "depth": (["sac", "snac", "snac_2[-3,-2]", "snac_4"], ["humanoid"]),
 }
+# Tables 2 and 3 and the depth study in one program per task, compared apart.
+PARTS = {"paper": ("table2", "table3", "depth")}
+PAPER_STUDIES["paper"] = (
+  ["sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]", "snac_one", "snac_4"],
+  ["humanoid", "walker2d"],
+)
 # Beyond the paper: the Lipschitz constant and the relaxed variants (issue 25).
 OTHER_STUDIES = {
   "lipschitz": (
@@ -160,7 +166,10 @@ def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
     assert layers("actor") == {*hidden, "mean", "log_std"}, algo
     assert layers("critic0") == {*hidden, f"layer{agent.hidden_layers + 1}"}, algo
     assert bool(layers("critic1")) == (agent.n_critics == 2), algo
-  assert (directory / "comparison" / "table.md").is_file()
+  for part in PARTS.get(study, [""]):
+    comparison = json.loads((directory / "comparison" / part / "comparison.json").read_text())
+    compared = comparison["tasks"]["inverted_pendulum"]["algorithms"]
+    assert sorted(compared) == sorted(PAPER_STUDIES[part][0] if part else algos)
 
 
 @pytest.mark.slow
