@@ -49,7 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import snac_jax as sj
-from snac_jax import envs, replay
+from snac_jax import envs, replay, studies
 from snac_jax.config import TrainConfig
 from snac_jax.run import Run
 from snac_jax.trainer import make_train, seed_keys
@@ -188,18 +188,9 @@ def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
 
 
 # Every config the paper's humanoid studies train, in one program (issue 24's "whole-paper"
-# row, `--ours 16xpaper`): 8 presets, 5 seeds each, one agent since critic count and depth
-# are padded (`config.PADDED`).
-WHOLE_PAPER = (
-  "sac",
-  "snac",
-  "snac_2[-1]",
-  "snac_2[-2]",
-  "snac_2[-3]",
-  "snac_2[-3,-2]",
-  "snac_one",
-  "snac_4",
-)
+# row, `--ours 16xpaper`; the `paper` study's): 8 presets, 5 seeds each, one agent since
+# critic count and depth are padded (`config.PADDED`).
+WHOLE_PAPER = studies.STUDIES["paper"].algos
 
 
 def agent_presets(runs: int | str) -> tuple[list[str], int]:
