@@ -124,7 +124,11 @@ def save(policy: Policy, path) -> pathlib.Path:
     "action_size": policy.action_size,
     "info": json.dumps(dict(policy.info)),
     "lipschitz": np.asarray(policy.lipschitz),
-    "actor": serialization.to_state_dict(jax.device_get(policy.actor)),
+    "actor": {  # a policy's actor is never padded: no depth
+      k: v
+      for k, v in serialization.to_state_dict(jax.device_get(policy.actor)).items()
+      if k != "depth"
+    },
   }
   body = serialization.msgpack_serialize(record)
   wrapped = {"format": FORMAT, "version": VERSION, "crc32": zlib.crc32(body), "record": body}
