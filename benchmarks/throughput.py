@@ -52,7 +52,7 @@ import snac_jax as sj
 from snac_jax import envs, replay, studies
 from snac_jax.config import TrainConfig
 from snac_jax.run import Run
-from snac_jax.trainer import make_train, seed_keys
+from snac_jax.trainer import layout, make_train, seed_keys
 
 PARTS = ("update", "stages", "ours", "brax", "profile", "halfcheetah")
 # Speed levers measured before the agents adopt one (issue 24), applied before any agent
@@ -491,6 +491,8 @@ def _run_chunks(
       "num_envs": cfg.num_envs,
       "utd": 1,
       "agents": names,
+      # updates per step: one per agent group (since 2026-12-18 critic count and depth pad)
+      "groups": len(layout([sj.preset(n) for n in names], 1).groups),
       "seeds_per_agent": cfg.seeds,
       "buffer_size": cfg.buffer_size,
       "chunk_steps": chunk,

@@ -199,15 +199,20 @@ class Run:
       lg.start(self.sched, self.host.step)
 
   def _check_groups(self, checkpointer) -> None:
-    """A one-line ValueError where the newest checkpoint groups the agent configs into
-    agents otherwise than this version does (its state has another structure)."""
+    """A one-line ValueError where the newest checkpoint whose host dict reads groups the
+    agent configs into agents otherwise than this version does (its state has another
+    structure)."""
     from snac_jax.checkpoint import DamagedCheckpoint
     from snac_jax.trainer import layout
 
-    try:
-      written = HostState.from_dict(checkpointer.read_host()).groups
-    except DamagedCheckpoint:
-      return  # `restore_intact` names it and falls back
+    for step in sorted(checkpointer.manager.all_steps(), reverse=True):  # as restore_intact
+      try:
+        written = HostState.from_dict(checkpointer.read_host(step)).groups
+        break
+      except DamagedCheckpoint:
+        continue
+    else:
+      return  # none readable: `restore_intact` names them
     if written is None:
       written = [list(g) for g in layout(self.agent_configs, 1, padded=()).groups]
     now = [list(g) for g in self.places.groups]

@@ -67,14 +67,14 @@ def layout(configs: Sequence[AgentConfig], seeds: int, padded: tuple[str, ...] =
   return Layout(groups, runs, group_runs, tuple(slots))
 
 
-def own_metrics(metrics: Metrics, config: AgentConfig, hidden_layers: int | None = None) -> Metrics:
-  """`metrics` of a run of `config` in an agent of `hidden_layers` (default: its own) in
-  its own names, without what `config` does not have: the hidden layers it passes by,
-  the critics past its `n_critics`, the σ of layers it does not normalise, the Lipschitz
-  constant when it normalises none and the α loss when it does not tune α (its group's
-  agent reports them for every run where some config of the group has them)."""
+def own_metrics(metrics: Metrics, config: AgentConfig, hidden_layers: int) -> Metrics:
+  """`metrics` of a run of `config` in an agent of `hidden_layers` (the deepest of its
+  configs', `config.PADDED`) in its own names, without what `config` does not have: the
+  hidden layers it passes by, the critics past its `n_critics`, the σ of layers it does
+  not normalise, the Lipschitz constant when it normalises none and the α loss when it
+  does not tune α (its group's agent reports them for every run where some config of the
+  group has them)."""
   actor, critic, out = actor_positions(config), critic_positions(config), config.hidden_layers + 1
-  deeper = config.hidden_layers if hidden_layers is None else hidden_layers
 
   def position(layer):
     return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
@@ -86,7 +86,7 @@ def own_metrics(metrics: Metrics, config: AgentConfig, hidden_layers: int | None
         return None
       return None if name == "loss/alpha" and not config.autotune_alpha else name
     kind, network, layer, *rest = name.split("/")
-    layer = networks.own_layer(layer, config.hidden_layers, deeper)
+    layer = networks.own_layer(layer, config.hidden_layers, hidden_layers)
     if layer is None:
       return None
     if network.startswith("critic") and int(network.removeprefix("critic")) >= config.n_critics:

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 
 import jax
 import jax.numpy as jnp
@@ -132,12 +133,19 @@ def test_resumed_side_by_side_run_is_identical_to_uninterrupted(tmp_path):
 
 def test_a_checkpoint_grouped_otherwise_is_named_before_it_is_read():
   """One written before snac_one joined sac's agent (no groups in its host dict) resumes
-  only with the version that wrote it: a one-line error, before anything is restored."""
+  only with the version that wrote it: a one-line error, before anything is restored, from
+  the newest checkpoint whose host dict reads."""
+  from snac_jax.checkpoint import DamagedCheckpoint
 
-  class Written:  # the newest checkpoint of that version: sac and snac_one apart
+  class Written:  # the checkpoints of that version (sac and snac_one apart), the newest damaged
     latest_step = lambda self: 200
-    read_host = lambda self: dict(step=200, episode_sum=[0.0] * 4, episode_count=[0] * 4)
+    manager = types.SimpleNamespace(all_steps=lambda: [100, 200])
     restore_intact = lambda self, like: pytest.fail("restored")
+
+    def read_host(self, step):
+      if step == 200:
+        raise DamagedCheckpoint(200, "damaged")
+      return dict(step=100, episode_sum=[0.0] * 4, episode_count=[0] * 4)
 
   agents = [sj.preset("sac", width=16), sj.preset("snac_one", width=16)]
   message = r"as the agents \[\[0\], \[1\]\], this version as \[\[0, 1\]\] .* with the version that"

@@ -155,7 +155,7 @@ def test_configs_with_fewer_critics_in_one_agent_equal_each_alone(two, one):
     step = jax.jit(alone.update)
     for _ in range(4):
       state, metrics_alone = step(state, batch)
-    own = own_metrics({k: v[member] for k, v in metrics.items()}, cfg)
+    own = own_metrics({k: v[member] for k, v in metrics.items()}, cfg, cfg.hidden_layers)
     assert set(own) == set(metrics_alone), member
     for k, v in metrics_alone.items():
       np.testing.assert_allclose(own[k], v, rtol=1e-5, atol=1e-6, err_msg=k)
