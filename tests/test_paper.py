@@ -287,8 +287,8 @@ def test_training_failure_stops_the_study_and_says_how_to_resume(
 @pytest.mark.parametrize(
   "flags, message",
   [
-    (["table9"], "unknown study 'table9'; valid: table1, table2, table3, depth, lipschitz"),
-    ([], "name a study (table1, table2, table3, depth, lipschitz) or --resume STUDY_DIR"),
+    (["table9"], "unknown study 'table9'; valid: table1, table2, table3, depth, paper, lipschitz"),
+    ([], "name a study (table1, table2, table3, depth, paper, lipschitz) or --resume STUDY_DIR"),
     (["table1", "--tasks", "inverted_pendulum,pong"], "unknown task 'pong'; valid: hopper"),
     (["table1", "--seeds", "0"], "--seeds must be a positive integer, got 0"),
     (
@@ -343,6 +343,6 @@ def test_the_command_line_script_reports_a_bad_study(tmp_path):
   assert proc.returncode == 2
   errors = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
   assert errors == [
-    "error: unknown study 'tabel1'; valid: table1, table2, table3, depth, lipschitz"
+    "error: unknown study 'tabel1'; valid: table1, table2, table3, depth, paper, lipschitz"
   ]
   assert not any(tmp_path.iterdir())
