@@ -163,10 +163,9 @@ class Checkpointer:
     leaves = [state.get(str(i), empty(x)) for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, leaves), host
 
-  def read_host(self, step: int | None = None) -> dict:
-    """The host dict of `step` (default: the latest) alone, unchecked by `CHECKSUMS`; a
-    DamagedCheckpoint if unreadable."""
-    step = self.latest_step() if step is None else step
+  def read_host(self, step: int) -> dict:
+    """The host dict of `step` alone, unchecked by `CHECKSUMS`; a DamagedCheckpoint if
+    unreadable."""
     return self._read(step, "host", ocp.args.JsonRestore())
 
   def restore_intact(self, like: Any) -> tuple[Any, dict, list[DamagedCheckpoint]]:

@@ -95,7 +95,7 @@ def own_metrics(metrics: Metrics, config: AgentConfig, hidden_layers: int) -> Me
       return None
     return "/".join([kind, network, layer, *rest])
 
-  return {own(k): v for k, v in metrics.items() if own(k) is not None}
+  return {name: v for k, v in metrics.items() if (name := own(k)) is not None}
 
 
 @struct.dataclass
