@@ -422,20 +422,16 @@ def compile_programs(
   out = {} if runs is None else {"out_shardings": runs}
   chunk_out = {} if runs is None else {"out_shardings": (runs, runs, replicated(runs))}
   eval_out = {} if runs is None else {"out_shardings": replicated(runs)}
+  lowered = [
+    jax.jit(fns.chunk, donate_argnums=(0, 1), **chunk_out).lower(state, last, step, log),
+    jax.jit(fns.evaluate, **eval_out).lower(state, step),
+  ]
+  if keys is not None:
+    lowered.append(jax.jit(fns.init, **out).lower(keys))
   pool = concurrent.futures.ThreadPoolExecutor(3)
   try:
-    chunk = pool.submit(
-      lambda: (
-        jax.jit(fns.chunk, donate_argnums=(0, 1), **chunk_out)
-        .lower(state, last, step, log)
-        .compile()
-      )
-    )
-    evaluate = pool.submit(lambda: jax.jit(fns.evaluate, **eval_out).lower(state, step).compile())
-    init = (
-      None if keys is None else pool.submit(lambda: jax.jit(fns.init, **out).lower(keys).compile())
-    )
-    return Programs(chunk.result(), evaluate.result(), None if init is None else init.result())
+    chunk, evaluate, *init = [f.result() for f in [pool.submit(l.compile) for l in lowered]]
+    return Programs(chunk, evaluate, init[0] if init else None)
   finally:  # an interrupt (Ctrl-C) returns at once; the compiles it abandons run out
     pool.shutdown(wait=False, cancel_futures=True)
 
