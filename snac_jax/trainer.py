@@ -412,8 +412,9 @@ def compile_programs(
   """Compiles the chunk, the evaluation and, given the seeds' keys, the init program.
 
   `state` may be abstract (`jax.eval_shape(fns.init, keys)`), so that nothing waits for
-  the init. XLA compiles the programs at the same time, in threads (compilation releases
-  the GIL): all hold the MJX physics, and the smaller compiles hide behind the chunk's.
+  the init. The programs are traced one after another (tracing holds the GIL, and the
+  later ones reuse the MJX functions' traces), then XLA compiles them at the same time, in
+  threads (compilation releases the GIL): the smaller compiles hide behind the chunk's.
   `runs`, the sharding of the run axis (`snac_jax.sharding`), pins every state array to it
   (XLA would replicate the zero-size ones) and replicates the small per-run outputs of the
   chunk and the evaluation (so every process can read them).
