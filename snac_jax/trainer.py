@@ -452,9 +452,8 @@ def compile_programs(
   """Compiles the chunk, the evaluation and, given the seeds' keys, the init program.
 
   `state` may be abstract (`jax.eval_shape(fns.init, keys)`), so that nothing waits for
-  the init. The programs are traced one after another (tracing holds the GIL, and the
-  later ones reuse the MJX functions' traces), then XLA compiles them at the same time, in
-  threads (compilation releases the GIL): the smaller compiles hide behind the chunk's.
+  the init. XLA compiles the programs at the same time, in threads (compilation releases
+  the GIL): all hold the MJX physics, and the smaller compiles hide behind the chunk's.
   `runs`, the sharding of the run axis (`snac_jax.sharding`), pins every state array to it
   (XLA would replicate the zero-size ones) and replicates the small per-run outputs of the
   chunk and the evaluation (so every process can read them).
@@ -463,16 +462,20 @@ def compile_programs(
   out = {} if runs is None else {"out_shardings": runs}
   chunk_out = {} if runs is None else {"out_shardings": (runs, runs, replicated(runs))}
   eval_out = {} if runs is None else {"out_shardings": replicated(runs)}
-  lowered = [
-    jax.jit(fns.chunk, donate_argnums=(0, 1), **chunk_out).lower(state, last, step, log),
-    jax.jit(fns.evaluate, **eval_out).lower(state, step),
-  ]
-  if keys is not None:
-    lowered.append(jax.jit(fns.init, **out).lower(keys))
   pool = concurrent.futures.ThreadPoolExecutor(3)
   try:
-    chunk, evaluate, *init = [f.result() for f in [pool.submit(l.compile) for l in lowered]]
-    return Programs(chunk, evaluate, init[0] if init else None)
+    chunk = pool.submit(
+      lambda: (
+        jax.jit(fns.chunk, donate_argnums=(0, 1), **chunk_out)
+        .lower(state, last, step, log)
+        .compile()
+      )
+    )
+    evaluate = pool.submit(lambda: jax.jit(fns.evaluate, **eval_out).lower(state, step).compile())
+    init = (
+      None if keys is None else pool.submit(lambda: jax.jit(fns.init, **out).lower(keys).compile())
+    )
+    return Programs(chunk.result(), evaluate.result(), None if init is None else init.result())
   finally:  # an interrupt (Ctrl-C) returns at once; the compiles it abandons run out
     pool.shutdown(wait=False, cancel_futures=True)
 
