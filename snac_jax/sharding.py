@@ -10,7 +10,6 @@ devices restores onto any count that divides the seeds.
 """
 
 import dataclasses
-import functools
 from collections.abc import Sequence
 
 import jax
@@ -19,14 +18,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from snac_jax.config import AgentConfig, TrainConfig
-from snac_jax.trainer import (
-  Train,
-  device_count,
-  layout,
-  make_train,
-  memoised,
-  multi_host_message,
-)
+from snac_jax.trainer import Train, device_count, layout, make_train, multi_host_message
 
 AXIS = "runs"
 __all__ = [
@@ -81,13 +73,6 @@ def make_sharded_train(
   if config.seeds % devices:
     raise ValueError(f"{config.seeds} seeds do not divide over {devices} devices")
   local = make_train(configs, dataclasses.replace(config, seeds=config.seeds // devices, devices=1))
-  return memoised(_over_devices, local, mesh, configs, config.seeds)
-
-
-@functools.lru_cache(maxsize=16)
-def _over_devices(local: Train, mesh: Mesh, configs: tuple[AgentConfig, ...], seeds: int) -> Train:
-  """`local`'s functions over `mesh`; the same for the same arguments (as `make_train`)."""
-  devices = mesh.devices.size
   runs, same = PartitionSpec(AXIS), PartitionSpec()
   # check_vma=False: MJX's solver has branches whose outputs JAX's per-device type check
   # cannot match up; every array is per device here, nothing is reduced over devices.
@@ -102,5 +87,5 @@ def _over_devices(local: Train, mesh: Mesh, configs: tuple[AgentConfig, ...], se
     metrics_like=lambda: jax.tree.map(
       lambda x: jnp.concatenate([x] * devices), local.metrics_like()
     ),
-    layout=layout(configs, seeds),
+    layout=layout(configs, config.seeds),
   )

@@ -6,7 +6,6 @@ the host loop around them, which sees only chunk boundaries.
 """
 
 import concurrent.futures
-import functools
 import os
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
@@ -132,37 +131,13 @@ def _as_tuple(agent_config: AgentConfig | Sequence[AgentConfig]) -> tuple[AgentC
   return (agent_config,) if isinstance(agent_config, AgentConfig) else tuple(agent_config)
 
 
-class Program(NamedTuple):
-  """The fields of a `TrainConfig` that `make_train`'s functions read: runs whose configs
-  differ elsewhere (steps, seed, checkpointing, logging points within the chunk size) run
-  the same program."""
-
-  env: str
-  episode_length: int
-  fast_solver: bool
-  seeds: int
-  num_envs: int
-  utd: int
-  warmup: int
-  buffer_size: int
-  batch_size: int
-  eval_episodes: int
-  chunk_iterations: int
-
-  @classmethod
-  def of(cls, config: TrainConfig) -> "Program":
-    fields = {name: getattr(config, name) for name in cls._fields if name != "chunk_iterations"}
-    return cls(**fields, chunk_iterations=schedule(config).chunk_iterations)
-
-
 def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainConfig) -> Train:
   """Builds the training functions of a run (validating both configs).
 
   With several agent configs (e.g. sac and snac) every one trains `config.seeds` seeds in
   the same program, from the same seed keys as when trained alone; the environments of all
   runs step as one batch, and the updates of each group of configs (`Layout`) are one
-  vmapped update over all its runs. Equal configs and `Program`s give the same functions,
-  so that a process traces and compiles each program once (JAX caches by function).
+  vmapped update over all its runs.
   """
   validate(config)
   configs = _as_tuple(agent_config)
@@ -170,22 +145,7 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
     raise ValueError("make_train needs at least one agent config")
   env = envs.make_env(config.env, config.episode_length, fast_solver=config.fast_solver)
   preflight(config, env, len(configs))
-  return memoised(_make_train, configs, Program.of(config))
-
-
-def memoised(fn: Callable, *args):
-  """`fn(*args)` through its `functools.lru_cache`, or around it where an argument is not
-  hashable (e.g. a config holding a list where a tuple is declared)."""
-  try:
-    hash(args)
-  except TypeError:
-    return fn.__wrapped__(*args)
-  return fn(*args)
-
-
-@functools.lru_cache(maxsize=16)
-def _make_train(configs: tuple[AgentConfig, ...], config: Program) -> Train:
-  env = envs.make_env(config.env, config.episode_length, fast_solver=config.fast_solver)
+  sched = schedule(config)
   eval_env = envs.make_env(
     config.env, config.episode_length, auto_reset=False, fast_solver=config.fast_solver
   )
@@ -318,8 +278,8 @@ def _make_train(configs: tuple[AgentConfig, ...], config: Program) -> Train:
     }
 
   def chunk(state, last, first_step, log):
-    steps = first_step + n * jnp.arange(config.chunk_iterations, dtype=jnp.int32)
-    logs = log & (jnp.arange(config.chunk_iterations) == config.chunk_iterations - 1)
+    steps = first_step + n * jnp.arange(sched.chunk_iterations, dtype=jnp.int32)
+    logs = log & (jnp.arange(sched.chunk_iterations) == sched.chunk_iterations - 1)
     (state, last), (returns, counts) = jax.lax.scan(iteration, (state, last), (steps, logs))
     states = [healthy(agent_state) for agent_state in state.agents]
     health = per_run(states, sorted(set().union(*states)))

@@ -7,7 +7,7 @@ import pytest
 from helpers import TINY, TINY_AGENT, Recorder
 
 import snac_jax as sj
-from snac_jax import replay, sharding
+from snac_jax import replay
 from snac_jax.config import TrainConfig, schedule
 from snac_jax.run import train
 from snac_jax.trainer import make_train, seed_keys
@@ -131,29 +131,6 @@ def test_a_run_traces_its_chunk_once(monkeypatch):
   run.advance()
   assert run.host.step == 800 and schedule(config).chunk_steps == 200  # four chunks
   assert len(traces) == 1
-
-
-def test_equal_programs_share_their_functions_and_so_their_traces():
-  """Configs that differ only where the program does not read (steps, seed, checkpoints,
-  logging points of the same chunk size) get the same functions, so JAX's caches give a
-  second run its compiled programs; any field the program reads gives new ones."""
-  import dataclasses
-
-  config = TrainConfig(**TINY)
-  fns = make_train(TINY_AGENT, config)
-  elsewhere = dict(steps=1000, seed=9, checkpoint_every=400, keep=3, nan_policy="drop")
-  same = dataclasses.replace(config, eval_every=400, **elsewhere)
-  assert make_train([TINY_AGENT], same) is fns
-  mesh = sharding.make_mesh(1)  # and so do the functions over devices that the run loop uses
-  over = sharding.make_sharded_train(TINY_AGENT, config, mesh)
-  assert sharding.make_sharded_train(TINY_AGENT, same, mesh) is over
-  for field, value in [("num_envs", 4), ("log_every", 100), ("eval_episodes", 3), ("utd", 2)]:
-    assert make_train(TINY_AGENT, dataclasses.replace(config, **{field: value})) is not fns
-  assert make_train([TINY_AGENT, sj.preset("sac", width=16)], config) is not fns
-  # A list where a tuple is declared cannot be a cache key: built anew, as before.
-  listed = TINY_AGENT.replace(sn_layers=list(TINY_AGENT.sn_layers))
-  assert make_train(listed, config) is not make_train(listed, config)
-  assert make_train(listed, config).layout == fns.layout
 
 
 @pytest.mark.slow
