@@ -1,20 +1,38 @@
-"""Test session set-up: XLA's CPU backend at optimisation level 0, and a persistent XLA
-compilation cache shared by the tests (and by the pytest-xdist workers).
+"""Test session set-up: XLA's CPU backend at optimisation level 0 without its fusion
+emitters, and a persistent XLA compilation cache shared by the tests (and by the
+pytest-xdist workers).
 
-The suite is compile-bound: at level 0 XLA compiles about twice as fast (the tiny
+The suite is compile-bound. At level 0 XLA compiles about twice as fast (the tiny
 sac+snac training program: 44 s against 24 s on a 2-core CPU) and the programs run about
-3.5 times slower, which only the learning tests feel; they run in their own process at the
-default level (`helpers.default_optimisation`). Several tests build identical programs
+3.5 times slower, which only the learning tests feel; they run in their own process with
+XLA's defaults (`helpers.default_optimisation`). Without the fusion emitters (the older
+loop emitters) the tests' snac program's three compiles take about half as long again
+(chunk 12.9 → 6.8 s, evaluation 6.4 → 3.8 s, init 5.4 → 2.2 s) and run as fast at
+level 0. Several tests build identical programs
 (same agent, same shapes, fresh closures); the cache turns their second compilation into
 a load, in subprocesses too.
 """
 
 import os
+import subprocess
+import sys
 
-OPTIMISATION = "--xla_backend_optimization_level=0"
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-  # Before JAX starts its backend; subprocesses inherit it.
-  os.environ["XLA_FLAGS"] = " ".join(filter(None, (os.environ.get("XLA_FLAGS"), OPTIMISATION)))
+SUITE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
+
+
+def known(flag: str) -> bool:
+  """Whether this jaxlib's XLA knows `flag` (it aborts on an unknown one)."""
+  probe = [sys.executable, "-c", "import jax; jax.devices()"]
+  return (
+    subprocess.run(probe, env=os.environ | {"XLA_FLAGS": flag}, capture_output=True).returncode == 0
+  )
+
+
+# Before JAX starts its backend; the pytest-xdist workers and the tests' subprocesses
+# inherit them. A flag the user gave stays as given.
+given = os.environ.get("XLA_FLAGS", "")
+added = [f for f in SUITE_FLAGS if f.split("=")[0] not in given and known(f)]
+os.environ["XLA_FLAGS"] = " ".join(filter(None, (given, *added)))
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -68,8 +68,10 @@ def with_xla_flags(env: dict, *flags: str) -> dict:
 
 
 def default_optimisation(env: dict) -> dict:
-  """`env` with XLA's default optimisation level (conftest.py lowers it for the suite)."""
-  kept = [f for f in env.get("XLA_FLAGS", "").split() if "xla_backend_optimization_level" not in f]
+  """`env` with XLA's default optimisation level and fusion emitters (conftest.py turns
+  both down for the suite)."""
+  suite = ("xla_backend_optimization_level", "xla_cpu_use_fusion_emitters")
+  kept = [f for f in env.get("XLA_FLAGS", "").split() if not f.lstrip("-").startswith(suite)]
   return env | {"XLA_FLAGS": " ".join(kept)}
 
 
