@@ -132,8 +132,13 @@ def test_the_studies_and_defaults_are_the_papers():
   assert defaults["agent"] == dict.fromkeys(cli.AGENT_FLAGS)  # each preset's own settings
 
 
+# Tables 2 and 3 and the depth study train end to end as the parts of "paper"; alone, each
+# is planned and compared below without training.
+TRAINED = [s for s in PAPER_STUDIES | OTHER_STUDIES if s not in PARTS["paper"]]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("study", list(PAPER_STUDIES | OTHER_STUDIES))
+@pytest.mark.parametrize("study", TRAINED)
 def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
   directory = trained(study)
   algos = (PAPER_STUDIES | OTHER_STUDIES)[study][0]
@@ -170,6 +175,28 @@ def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
     comparison = json.loads((directory / "comparison" / part / "comparison.json").read_text())
     compared = comparison["tasks"]["inverted_pendulum"]["algorithms"]
     assert sorted(compared) == sorted(PAPER_STUDIES[part][0] if part else algos)
+
+
+@pytest.mark.parametrize("study", PARTS["paper"])
+def test_a_part_of_the_paper_study_alone_is_one_program_of_its_algorithms(
+  study, monkeypatch, tmp_path
+):
+  programs, compared = [], []
+  monkeypatch.setattr(cli, "train_program", lambda program, **k: programs.append(program) or 0)
+  monkeypatch.setattr(paper.compare, "main", lambda argv: compared.append(argv) or 0)
+  assert paper.main([study, *TINY, "--out", str(tmp_path)]) == 0
+  (directory,) = tmp_path.iterdir()
+  algos = PAPER_STUDIES[study][0]
+  assert json.loads((directory / "study.json").read_text())["algos"] == algos
+  (program,) = programs
+  assert program.dir == directory / "inverted_pendulum" and list(program.algos) == algos
+  assert list(program.agents) == [preset(a, width=16) for a in algos]
+  assert (program.train.env, program.train.steps, program.train.seeds) == (
+    "inverted_pendulum",
+    400,
+    2,
+  )
+  assert compared == [[str(program.dir), "--out", str(directory / "comparison")]]
 
 
 @pytest.mark.slow
