@@ -21,9 +21,11 @@ from snac_jax.run import train
 names, steps = sys.argv[1].split(","), int(sys.argv[2])
 config = TrainConfig(
   env="inverted_pendulum", steps=steps, seeds=2, num_envs=4, utd=1, warmup=1000,
-  eval_every=5000, log_every=5000, buffer_size=steps,
+  eval_every=5000, log_every=5000, buffer_size=steps, batch_size=128,
 )
-# Adam at 1e-3 (not 3e-4) lets a 64-wide net on a CPU solve the task in this budget.
+# Adam at 1e-3 (not 3e-4) lets a 64-wide net on a CPU solve the task in this budget; batches
+# of 128 (not 256) take about two thirds of the time (the TD3 pair: 98 s against 143 s of
+# training, both solved from 30k on, on the 2-core CPU of 2026-12-18).
 agents = [sj.preset(name, width=64, actor_lr=1e-3, critic_lr=1e-3) for name in names]
 print("RESULT" + json.dumps(train(agents, config)))
 """
@@ -60,5 +62,7 @@ class TestTd3Pair:
   def test_td3_and_sn_td3_learn_the_pendulum_in_40k_steps(self):
     """The TD3 pair is given more steps: at 20k sn_td3's seeds 0 and 1 stood at 139 and 120
     in the CI run of 2026-12-17, and in a four-seed run of the pair on a 2-core CPU the
-    last seed reached 1000 at 35k."""
+    last seed reached 1000 at 35k (batches of 256). With this test's batches of 128 (a
+    2-core CPU, 2026-12-18) they stood at 190 and 99 at 20k, 1000 and 167 at 25k, and at
+    1000 from 30k on."""
     assert_learns(("td3", "sn_td3"), 40_000)
