@@ -27,26 +27,24 @@ from snac_jax.config import TrainConfig
 from snac_jax.run import Run
 
 agents = [sj.preset("snac", width=16), sj.preset("sac", width=16)]
-cfg = lambda devices: TrainConfig(**TINY | dict(seeds=4, devices=devices))
+cfg = lambda devices: TrainConfig(**TINY | dict(seeds=4, devices=devices, checkpoint_every=200))
 
-def train(devices, checkpointer=None, resume=False, until=None):
+def train(devices, checkpointer=None, resume=False):
   logs = [Recorder(), Recorder()]
   run = Run(agents, cfg(devices), logs, checkpointer, resume)
   shards = {len(x.sharding.device_set) for x in jax.tree.leaves(run.state) if x.size}
-  run.advance(until)
+  run.advance()
   run.save()
   lines = [{str(step): {k: np.asarray(v).tolist() for k, v in m.items()} for step, m, _ in lg.lines}
            for lg in logs]
   return {"shards": sorted(shards), "lines": lines}
 
 out = {"devices": jax.device_count()}
-for n in (4, 1):
-  out[f"whole{n}"] = train(n)
-first = Checkpointer(sys.argv[1] + "/ckpt")
-out["first_half4"] = train(4, first, until=200)
-for n in (2, 1):
-  out[f"resumed{n}"] = train(n, Checkpointer(sys.argv[1] + "/ckpt"), resume=True)
+out["whole4"] = train(4, Checkpointer(sys.argv[1] + "/ckpt"))  # checkpoints 200 and 400
+out["whole1"] = train(1)
+for n in (2, 1):  # each from the 4-device checkpoint at 200
   Checkpointer(sys.argv[1] + "/ckpt").manager.delete(400)
+  out[f"resumed{n}"] = train(n, Checkpointer(sys.argv[1] + "/ckpt"), resume=True)
 print("RESULT" + json.dumps(out))
 """
 
@@ -92,9 +90,8 @@ def test_a_checkpoint_of_four_devices_resumes_on_two_and_one(four_devices):
   for n in (2, 1):
     resumed = four_devices[f"resumed{n}"]
     assert resumed["shards"] == [n]
-    # The first half logged by the 4-device run, the second by the resumed one.
-    halves = [dict(a, **b) for a, b in zip(four_devices["first_half4"]["lines"], resumed["lines"])]
-    assert_same_numbers(halves, whole)
+    # From the 4-device run's checkpoint at 200: its second half, as that run logged it.
+    assert_same_numbers(resumed["lines"], [{"400": x["400"]} for x in whole])
 
 
 @pytest.mark.parametrize(
