@@ -53,21 +53,3 @@ def compilation_cache(tmp_path_factory):
     jax.config.update(name, value)
     os.environ[name.upper()] = str(value)  # for the CLI tests' subprocesses
   yield
-
-
-# The longest scopes first: the learning runs, then the benchmarks' quick runs, so that
-# neither pytest-xdist worker is left with one of them at the end; then the scopes with
-# the most tests (pyproject's --no-loadscope-reorder keeps this order).
-FIRST = ("tests/test_learning.py", "tests/test_benchmarks.py")
-
-
-def pytest_collection_modifyitems(items):
-  scope = lambda item: item.nodeid.rsplit("::", 1)[0]  # pytest-xdist's loadscope unit
-  sizes, first = {}, {}
-  for i, item in enumerate(items):
-    sizes[scope(item)] = sizes.get(scope(item), 0) + 1
-    first.setdefault(scope(item), i)
-  rank = lambda item: next(
-    (i for i, f in enumerate(FIRST) if item.nodeid.startswith(f)), len(FIRST)
-  )
-  items.sort(key=lambda item: (rank(item), -sizes[scope(item)], first[scope(item)]))
