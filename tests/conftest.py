@@ -6,8 +6,8 @@ The suite is compile-bound. At level 0 XLA compiles about twice as fast (the tin
 sac+snac training program: 44 s against 24 s on a 2-core CPU) and the programs run about
 3.5 times slower, which only the learning tests feel; they run in their own process with
 XLA's defaults (`helpers.default_optimisation`). Without the fusion emitters (the older
-loop emitters) the tests' snac program's three compiles at level 0 take about half the
-time again (chunk 12.9 → 6.8 s, evaluation 6.4 → 3.8 s, init 5.4 → 2.2 s) and the
+loop emitters) the tests' snac program's three compiles at level 0 take about half as
+long (chunk 12.9 → 6.8 s, evaluation 6.4 → 3.8 s, init 5.4 → 2.2 s) and the
 program runs as fast. Several tests build identical programs (same agent, same shapes,
 fresh closures); the cache turns their second compilation into a load, in subprocesses
 too.
