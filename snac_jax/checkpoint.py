@@ -164,8 +164,9 @@ class Checkpointer:
     return jax.tree.unflatten(treedef, leaves), host
 
   def read_host(self, step: int) -> dict:
-    """The host dict of `step` alone, unchecked by `CHECKSUMS`; a DamagedCheckpoint if
-    unreadable."""
+    """The host dict of `step` alone (its files checked against `CHECKSUMS`); a
+    DamagedCheckpoint if damaged or unreadable."""
+    self._verify(step, "host")
     return self._read(step, "host", ocp.args.JsonRestore())
 
   def restore_intact(self, like: Any) -> tuple[Any, dict, list[DamagedCheckpoint]]:
@@ -189,9 +190,10 @@ class Checkpointer:
       (self.directory / str(e.step)).rename(self.directory / f"{e.step}.damaged")
     self.manager.reload()
 
-  def _verify(self, step: int) -> None:
-    """Raises a DamagedCheckpoint naming the first file of step `step` that is missing or
-    differs from `CHECKSUMS` (nothing to check without it)."""
+  def _verify(self, step: int, item: str | None = None) -> None:
+    """Raises a DamagedCheckpoint naming the first file of step `step` (of its `item`
+    alone, if given) that is missing or differs from `CHECKSUMS` (nothing to check
+    without it)."""
     step_dir = self.directory / str(step)
     damaged = lambda what: DamagedCheckpoint(step, f"checkpoint {step_dir} is damaged: {what}")
     listed = step_dir / CHECKSUMS
@@ -204,6 +206,8 @@ class Checkpointer:
     if not isinstance(expected, dict) or not all(isinstance(v, int) for v in expected.values()):
       raise damaged(f"{listed} cannot be read")
     for name, crc in expected.items():
+      if item is not None and not name.startswith(f"{item}/"):
+        continue
       path = step_dir / name
       if not path.is_file():
         raise damaged(f"{path} is missing")

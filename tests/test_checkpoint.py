@@ -331,16 +331,32 @@ def test_damaged_checkpoints_are_named_in_one_line_and_change_nothing(checkpoint
   assert snapshot(program) == before  # config.json still says 400 steps
 
 
+def flip_group_bit(program, step):
+  """Flips one bit of checkpoint `step`'s host dict, in the first digit of its agent
+  groups (0 reads 1, or 1 reads 0: still JSON); returns the file."""
+  path = program / "checkpoints" / str(step) / "host" / "metadata"
+  data = bytearray(path.read_bytes())
+  groups = data.index(b'"groups"')
+  digit = min(data.find(d, groups) for d in (b"0", b"1") if data.find(d, groups) > 0)
+  data[digit] ^= 1
+  path.write_bytes(bytes(data))
+  return path
+
+
 @pytest.mark.slow
-def test_damaged_newest_checkpoint_resumes_from_the_intact_one(checkpointed, tmp_path):
+@pytest.mark.parametrize("item", ["state", "host"])
+def test_damaged_newest_checkpoint_resumes_from_the_intact_one(checkpointed, tmp_path, item):
   program = tmp_path / "program"
   shutil.copytree(checkpointed, program)
-  damage(program, 400, "state")
+  if item == "state":
+    damage(program, 400, "state")
+  else:  # read before the state to check the agents' grouping: checked all the same
+    flip_group_bit(program, 400)
   code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
   assert code == 0, err
   damaged = f"note: checkpoint {program / 'checkpoints' / '400'} is damaged: "
-  state = program / "checkpoints" / "400" / "state"
-  assert re.match(rf"{re.escape(damaged)}{re.escape(str(state))}/\S+ is not the file written", err)
+  files = program / "checkpoints" / "400" / item
+  assert re.match(rf"{re.escape(damaged)}{re.escape(str(files))}/\S+ is not the file written", err)
   assert "Traceback" not in err and "set aside as checkpoints/400.damaged\n" in err, err
   assert "note: resuming from step 200, the newest intact checkpoint\n" in err
   assert sorted(p.name for p in (program / "checkpoints").iterdir()) == [
