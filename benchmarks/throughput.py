@@ -261,10 +261,11 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
 # --- update -------------------------------------------------------------------------------
 
 
-def part_update(s: Settings) -> Iterator[dict]:
-  """sac and snac each as their own agent, and both as one agent (half the runs each, the
-  trainer's grouping), or `s.update_algos`, with the diagnostics the trainer logs at a
-  logging point and without (every other update; without, at 10 and the most runs only)."""
+def update_stages(s: Settings) -> list[Stage]:
+  """The update part's programs: `s.iterations` updates of each agent of `s.update_algos`
+  (its presets as one agent, runs split evenly) on one fixed batch, with the diagnostics
+  the trainer logs at a logging point and without (every other update; without, at 10 and
+  the most runs only, unless `s.update_unlogged_only`)."""
   obs_size, action_size = sizes(s.env)
   stages = []
   for entry in s.update_algos:
@@ -311,7 +312,14 @@ def part_update(s: Settings) -> Iterator[dict]:
             args,
           )
         )
-  yield from measure(stages, s)
+  return stages
+
+
+def part_update(s: Settings) -> Iterator[dict]:
+  """sac and snac each as their own agent, and both as one agent (half the runs each, the
+  trainer's grouping), or `s.update_algos`, with the diagnostics the trainer logs at a
+  logging point and without (`update_stages`)."""
+  yield from measure(update_stages(s), s)
 
 
 # --- stages -------------------------------------------------------------------------------
@@ -828,6 +836,18 @@ def print_tables(results: dict) -> None:
       )
 
 
+def parse_update_algos(text: str) -> tuple[str, ...]:
+  """The entries of an --update-algos value (presets joined by '+', then '@N'), checked."""
+  algos = tuple(re.split(r",(?![^\[]*\])", text))  # not snac_2[-3,-2]'s
+  for entry in algos:
+    algo, _, pinned = entry.partition("@")
+    if pinned and not pinned.isdigit():
+      raise ValueError(f"{entry!r}: runs after '@' are a number")
+    for name in algo.split("+"):
+      sj.preset(name)
+  return algos
+
+
 def main(argv=None) -> dict:
   p = argparse.ArgumentParser(
     description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -906,17 +926,10 @@ def main(argv=None) -> dict:
       settings, update_runs=tuple(int(x) for x in args.update_runs.split(","))
     )
   if args.update_algos:
-    algos = tuple(re.split(r",(?![^\[]*\])", args.update_algos))  # not snac_2[-3,-2]'s
-    for entry in algos:
-      algo, _, pinned = entry.partition("@")
-      if pinned and not pinned.isdigit():
-        p.error(f"--update-algos: {entry!r}: runs after '@' are a number")
-      for name in algo.split("+"):
-        try:
-          sj.preset(name)
-        except ValueError as e:
-          p.error(f"--update-algos: {e}")
-    settings = dataclasses.replace(settings, update_algos=algos)
+    try:
+      settings = dataclasses.replace(settings, update_algos=parse_update_algos(args.update_algos))
+    except ValueError as e:
+      p.error(f"--update-algos: {e}")
   if args.update_without_metrics:
     settings = dataclasses.replace(settings, update_unlogged_only=True)
   if args.stage:

@@ -108,6 +108,45 @@ def test_profile_counts_device_time_once_where_kernels_overlap():
   assert throughput.busy_us(events) == 20.0  # [0, 15] and [30, 35]
 
 
+def _looped(first: int, second: int) -> str:
+  """The optimised HLO (this machine's) of two scans of `first` and `second` trips, then a
+  switch whose branches do none, one and two products."""
+  import jax
+  import jax.numpy as jnp
+
+  def f(x, w, i):
+    x = jax.lax.scan(lambda x, _: (jnp.tanh(x @ w), None), x, None, length=first)[0]
+    x = jax.lax.scan(lambda x, _: (jnp.sin(x @ w), None), x, None, length=second)[0]
+    one = lambda x: jnp.tanh(x @ w)
+    return jax.lax.switch(i, [lambda x: x, one, lambda x: one(one(x))], x)
+
+  x = jnp.ones((8, 8))
+  return jax.jit(f).lower(x, x, 1).compile().as_text()
+
+
+def test_kernel_census_counts_each_loop_body_once_per_trip():
+  kernels = _script("kernels")
+  entry, comps = kernels.parse(_looped(3, 5))
+  loops = comps[entry].loops
+  assert [loop.trip for loop in loops] == [3, 5]
+  (branches,) = comps[entry].conditionals
+  pick = lambda i: lambda names: names[i]
+  counts = [sum(kernels.total(comps, entry, pick(i)).values()) for i in range(3)]
+  assert counts[0] < counts[1] < counts[2]  # each product adds kernels
+  assert sum(kernels.total(comps, entry).values()) == counts[2]  # default: the largest branch
+  per_trip = [
+    sum((kernels.total(comps, loop.body) + kernels.total(comps, loop.condition)).values())
+    for loop in loops
+  ]
+  assert all(n > 0 for n in per_trip)
+  # Twice the trips add exactly each loop's per-trip kernels once more per added trip.
+  entry2, comps2 = kernels.parse(_looped(6, 10))
+  doubled = sum(kernels.total(comps2, entry2, pick(1)).values())
+  assert doubled - counts[1] == 3 * per_trip[0] + 5 * per_trip[1]
+  with pytest.raises(ValueError, match="not an HLO module"):
+    kernels.parse("hello")
+
+
 def _sac_run(path: pathlib.Path, env: str, finals: list[float]) -> None:
   """A program directory of one sac run with two evaluations per seed, the last `finals`."""
   (path / "sac").mkdir(parents=True)
