@@ -151,6 +151,32 @@ class ProgressDisplay:
     self.tasks = {}
 
 
+def logged_lines(path: pathlib.Path) -> list[tuple[int, str]]:
+  """(step, line) of each line of a run's metrics.jsonl (none if absent), read before a
+  resume changes anything. A last line cut short by a kill (its logging point was past
+  every checkpoint) is left out; a last line whole but for its newline gets it back; any
+  other line that is not a logged point is a one-line ValueError naming the file and line."""
+  if not path.exists():
+    return []
+  try:
+    lines = path.read_text().splitlines(keepends=True)
+  except UnicodeDecodeError:
+    raise ValueError(f"{path} is not text: the run directory is damaged") from None
+  out = []
+  for number, line in enumerate(lines, 1):
+    try:
+      logged = json.loads(line)
+      step = logged.get("step") if isinstance(logged, dict) else None
+    except ValueError:
+      step = None
+    if not isinstance(step, int) or isinstance(step, bool):
+      if number == len(lines) and not line.endswith("\n"):
+        break  # cut short by a kill
+      raise ValueError(f"{path} line {number} is not a logged point: the run directory is damaged")
+    out.append((step, line if line.endswith("\n") else line + "\n"))
+  return out
+
+
 class RunLogger:
   """Writes one algorithm's run: a line per seed per logging point, TensorBoard, summary.
 
@@ -175,6 +201,8 @@ class RunLogger:
     self.dir = pathlib.Path(run_dir)
     self.resume, self.config = resume, config
     self.metrics_file = None
+    self.metrics_path = self.dir / "metrics.jsonl"
+    self.logged = logged_lines(self.metrics_path) if resume else []
     if not resume:
       if (self.dir / "config.json").exists():
         raise ValueError(f"{self.dir} already holds a run; choose another --out")
@@ -198,14 +226,9 @@ class RunLogger:
       self.dir.mkdir(parents=True, exist_ok=True)  # absent if its start was killed early
       write_json(self.dir / "config.json", self.config)
     self.total = schedule.steps
-    path = self.metrics_path = self.dir / "metrics.jsonl"
-    if self.resume and path.exists():  # a line cut short (by a kill) is dropped too
-      kept = [
-        l
-        for l in path.read_text().splitlines(keepends=True)
-        if l.endswith("\n") and json.loads(l)["step"] <= first_step
-      ]
-      replace_text(path, "".join(kept))
+    path = self.metrics_path
+    if self.resume and path.exists():
+      replace_text(path, "".join(line for step, line in self.logged if step <= first_step))
     # unbuffered: a logging point's lines are written whole or not at all (`append_whole`)
     self.metrics_file = open(path, "ab" if self.resume else "wb", buffering=0)
     purge = first_step + 1 if self.resume else None  # TensorBoard drops events past it

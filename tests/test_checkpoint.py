@@ -331,6 +331,23 @@ def test_damaged_checkpoints_are_named_in_one_line_and_change_nothing(checkpoint
   assert snapshot(program) == before  # config.json still says 400 steps
 
 
+@pytest.mark.slow
+def test_a_damaged_metrics_file_stops_the_resume_in_one_line_before_compiling(
+  checkpointed, tmp_path
+):
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  metrics = program / "snac" / "metrics.jsonl"
+  lines = metrics.read_text().splitlines(keepends=True)
+  metrics.write_text("".join([lines[0], "garbage\n", *lines[2:]]))
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  assert code == 2 and err == (
+    f"error: {metrics} line 2 is not a logged point: the run directory is damaged\n"
+  ), err
+  assert snapshot(program) == before  # snac/config.json still says 400 steps
+
+
 def flip_group_bit(program, step):
   """Flips one bit of checkpoint `step`'s host dict, in the first digit of its agent
   groups (0 reads 1, or 1 reads 0: still JSON); returns the file."""

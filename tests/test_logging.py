@@ -71,6 +71,49 @@ def test_resume_drops_lines_past_the_checkpoint_and_keeps_the_rest(tmp_path):
   assert json.loads((tmp_path / "run" / "config.json").read_text()) == changed
 
 
+def _logged(tmp_path, text: str) -> None:
+  """A run directory whose metrics.jsonl is `text`."""
+  RunLogger(tmp_path / "run", CONFIG, seeds=[0], progress=False).close()
+  (tmp_path / "run" / "metrics.jsonl").write_text(text)
+
+
+def test_resume_keeps_a_whole_last_line_that_lost_only_its_newline(tmp_path):
+  _logged(tmp_path, '{"step": 100, "seed": 0}\n{"step": 200, "seed": 0}')  # no newline
+  resumed = RunLogger(tmp_path / "run", CONFIG, seeds=[0], progress=False, resume=True)
+  resumed.start(SCHED, first_step=200)
+  resumed.log(300, {"loss/critic": np.asarray([1.0])})
+  resumed.close()
+  lines = [json.loads(l) for l in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+  assert [l["step"] for l in lines] == [100, 200, 300]
+
+
+@pytest.mark.parametrize(
+  "text, line",
+  [
+    ('{"step": 100, "seed": 0}\ngarbage\n{"step": 300, "seed": 0}\n', 2),
+    ('{"step": 100, "seed": 0}\n{"seed": 0}\n', 2),  # whole JSON, no step
+    ('["step", 100]\n', 1),
+    ('{"step": 100, "seed": 0}\ngarbage', None),  # the last line, cut short: dropped
+  ],
+)
+def test_a_damaged_metrics_file_stops_the_resume_before_it_changes_anything(tmp_path, text, line):
+  _logged(tmp_path, text)
+  config = (tmp_path / "run" / "config.json").read_text()
+  path = tmp_path / "run" / "metrics.jsonl"
+  if line is None:  # a kill's leftover, not damage
+    resumed = RunLogger(tmp_path / "run", CONFIG, seeds=[0], progress=False, resume=True)
+    resumed.start(SCHED, first_step=100)
+    resumed.close()
+    assert path.read_text() == '{"step": 100, "seed": 0}\n'
+    return
+  with pytest.raises(ValueError) as raised:
+    RunLogger(tmp_path / "run", CONFIG, seeds=[0], progress=False, resume=True)
+  assert (
+    str(raised.value) == f"{path} line {line} is not a logged point: the run directory is damaged"
+  )
+  assert path.read_text() == text and (tmp_path / "run" / "config.json").read_text() == config
+
+
 def test_terminal_shows_the_compile_clock_then_the_time_left():
   out = io.StringIO()
   display = ProgressDisplay(Console(file=out, width=200, force_terminal=True, color_system=None))
