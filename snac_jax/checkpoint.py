@@ -12,6 +12,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 import tensorstore as ts
 
@@ -157,11 +158,38 @@ class Checkpointer:
       _nonempty(like),
     )
     host = self._read(step, "host", ocp.args.JsonRestore())
+    self._check_shapes(step, abstract)
     state = self._read(step, "state", ocp.args.StandardRestore(abstract))
     leaves, treedef = jax.tree.flatten(like)
     empty = lambda x: jax.device_put(jnp.zeros(x.shape, x.dtype), getattr(x, "sharding", None))
     leaves = [state.get(str(i), empty(x)) for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, leaves), host
+
+  def _check_shapes(self, step: int, abstract: dict) -> None:
+    """A one-line ValueError where checkpoint `step` holds other arrays than `abstract`
+    (the state this run's settings make); nothing where its metadata cannot be read
+    (`_read` names that)."""
+    path = self.directory / str(step) / "state"
+    try:
+      with ocp.StandardCheckpointer() as reader:
+        tree = reader.metadata(path).item_metadata
+      stored = {k: (tuple(v.shape), np.dtype(v.dtype)) for k, v in tree.items()}
+    except Exception:  # noqa: BLE001 - damaged metadata: the restore names the file
+      return
+    here = {k: (tuple(x.shape), np.dtype(x.dtype)) for k, x in abstract.items()}
+    if stored == here:
+      return
+    if stored.keys() != here.keys():
+      what = f"{len(stored)} arrays in it, {len(here)} here"
+    else:
+      k = next(k for k in here if stored[k] != here[k])
+      show = lambda shape, dtype: f"{dtype}{list(shape)}"
+      what = f"array {k} is {show(*stored[k])} in it, {show(*here[k])} here"
+    raise ValueError(
+      f"checkpoint {path.parent} holds other arrays than this run's settings make ({what}): "
+      "its config.json was changed after the checkpoint was written, or the checkpoint is "
+      "another run's"
+    )
 
   def read_host(self, step: int) -> dict:
     """The host dict of `step` alone (its files checked against `CHECKSUMS`); a

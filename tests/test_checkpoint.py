@@ -59,6 +59,19 @@ def _largest_file(step_dir: pathlib.Path) -> pathlib.Path:
   return max((f for f in step_dir.rglob("*") if f.is_file()), key=lambda f: f.stat().st_size)
 
 
+def test_arrays_of_other_shapes_than_the_checkpoints_are_refused_in_one_line(tmp_path):
+  checkpointer = Checkpointer(tmp_path)
+  checkpointer.save(10, {"a": jnp.ones((4, 16)), "b": jnp.zeros(3)}, {"step": 10})
+  with pytest.raises(
+    ValueError, match=r"\(array 0 is float32\[4, 16\] in it, float32\[4, 32\] here\)"
+  ):
+    checkpointer.restore({"a": jnp.ones((4, 32)), "b": jnp.zeros(3)})
+  with pytest.raises(ValueError, match=r"\(2 arrays in it, 3 here\)"):
+    checkpointer.restore_intact({"a": jnp.ones((4, 16)), "b": jnp.zeros(3), "c": jnp.ones(2)})
+  assert checkpointer.restore({"a": jnp.ones((4, 16)), "b": jnp.zeros(3)})[1] == {"step": 10}
+  checkpointer.close()
+
+
 def test_a_changed_byte_is_named_and_the_older_checkpoint_restores(tmp_path):
   from snac_jax.checkpoint import CHECKSUMS, DamagedCheckpoint
 
@@ -346,6 +359,28 @@ def test_a_damaged_metrics_file_stops_the_resume_in_one_line_before_compiling(
     f"error: {metrics} line 2 is not a logged point: the run directory is damaged\n"
   ), err
   assert snapshot(program) == before  # snac/config.json still says 400 steps
+
+
+@pytest.mark.slow
+def test_a_config_changed_after_its_checkpoint_is_named_in_one_line(checkpointed, tmp_path):
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  config = json.loads((program / "config.json").read_text())
+  config["agents"][0]["width"] *= 2
+  (program / "config.json").write_text(json.dumps(config))
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  (line,) = err.strip().splitlines()[-1:]
+  assert code == 2 and line.startswith(
+    f"error: checkpoint {program / 'checkpoints' / '400'} holds other arrays than this run's "
+    "settings make (array "
+  ), err
+  assert line.endswith(
+    "its config.json was changed after the checkpoint was written, or the "
+    "checkpoint is another run's"
+  )
+  assert "Traceback" not in err and "damaged" not in err, err
+  assert snapshot(program) == before
 
 
 def flip_group_bit(program, step):
