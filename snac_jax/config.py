@@ -2,6 +2,8 @@
 frozen dataclass saved with every run, with their validation and derived sizes."""
 
 import dataclasses
+import math
+import numbers
 from typing import NamedTuple
 
 from flax import struct
@@ -159,10 +161,30 @@ def critic_positions(cfg: AgentConfig) -> frozenset[int]:
   return _positions(cfg, cfg.sn_layers if cfg.critic_sn_layers is None else cfg.critic_sn_layers)
 
 
+# The number fields, each with whether it may be None instead (its default is None).
+_FLOATS = {
+  f.name: f.default is None
+  for f in dataclasses.fields(AgentConfig)
+  if f.type in (float, float | None)
+}
+
+
+def _finite(value) -> bool:
+  """A real number (not a bool) that is neither infinite nor NaN."""
+  return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def validate(cfg: AgentConfig) -> AgentConfig:
   """Raises a one-line ValueError for a configuration that cannot be built."""
   if cfg.algo not in ALGOS:
     raise ValueError(f"unknown algo {cfg.algo!r}; valid: {', '.join(ALGOS)}")
+  for name, optional in _FLOATS.items():
+    value = getattr(cfg, name)
+    if not (_finite(value) or (optional and value is None)):
+      kind = "a finite number or None" if optional else "a finite number"
+      raise ValueError(f"{name} must be {kind}, got {value!r}")
+  if not isinstance(cfg.autotune_alpha, bool):
+    raise ValueError(f"autotune_alpha must be True or False, got {cfg.autotune_alpha!r}")
   for name in ("hidden_layers", "width", "sn_power_steps", "lipschitz_steps", "policy_delay"):
     value = getattr(cfg, name)
     if not isinstance(value, int) or isinstance(value, bool) or value <= 0:

@@ -1,6 +1,7 @@
 """The paper's named agents, parsed from their names (never `eval`-ed)."""
 
 import dataclasses
+import math
 import re
 
 from snac_jax.config import _LAYER_LISTS, RUN_DATA, AgentConfig, validate
@@ -98,9 +99,12 @@ def setting(field: str, text: str):
       return int(text)
     if isinstance(default, str):
       return text
-    return float(text)  # float fields, and those whose default is None
+    value = float(text)  # float fields, and those whose default is None
+    if not math.isfinite(value):
+      raise ValueError
+    return value
   except ValueError:
-    kind = {bool: "true or false", int: "an integer"}.get(type(default), "a number")
+    kind = {bool: "true or false", int: "an integer"}.get(type(default), "a finite number")
     raise ValueError(f"{field}={text}: {field} takes {kind}") from None
 
 

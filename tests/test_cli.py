@@ -146,6 +146,8 @@ def test_default_intervals_need_no_rounding():
     (["--buffer-size", "16", "--batch-size", "32"], "--buffer-size (16) is smaller than --batch"),
     (["--devices", "2"], "error: --devices is 2, but JAX sees 1 here"),
     (["--devices", "0"], "error: --devices must be a positive integer"),
+    (["--lipschitz", "inf"], "error: --lipschitz must be a finite number, got inf"),
+    (["--lipschitz-final", "nan"], "error: --lipschitz-final must be a finite number or None"),
   ],
 )
 def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path, monkeypatch, capsys):
@@ -285,7 +287,8 @@ def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
   "flags, message",
   [
     (["--sweep", "width=64,128"], "width is not per-run data: the width is every preset's"),
-    (["--sweep", "lipschitz=1,x"], "lipschitz=x: lipschitz takes a number"),
+    (["--sweep", "lipschitz=1,x"], "lipschitz=x: lipschitz takes a finite number"),
+    (["--sweep", "lipschitz=inf,1"], "--sweep lipschitz=inf: lipschitz takes a finite number"),
     (["--sweep", "lipschitz=1,1.0"], "--sweep lipschitz=1,1.0: the values must differ"),
     (["--sweep", "tau"], "--sweep 'tau': write FIELD=V1,V2,..."),
     (

@@ -1,6 +1,7 @@
 """Presets and configuration validation."""
 
 import dataclasses
+import math
 
 import pytest
 
@@ -99,6 +100,13 @@ def test_config_round_trips_through_dict():
     (lambda: sj.preset("snac_critic[-2]"), "unknown preset"),
     (lambda: sj.preset("ddpg", n_critics=2), "algo 'ddpg' has one critic"),
     (lambda: sj.preset("snac", lipschitz=0.0), "lipschitz must be positive"),
+    (lambda: sj.preset("snac", lipschitz=math.inf), "lipschitz must be a finite number, got inf"),
+    (lambda: sj.preset("sac", actor_lr=math.inf), "actor_lr must be a finite number, got inf"),
+    (lambda: sj.preset("sac", init_alpha=math.inf), "init_alpha must be a finite number"),
+    (lambda: sj.preset("sac", log_std_max=math.inf), "log_std_max must be a finite number"),
+    (lambda: sj.preset("sac", gamma="0.99"), "gamma must be a finite number, got '0.99'"),
+    (lambda: sj.preset("sac", target_entropy=math.nan), "target_entropy must be a finite"),
+    (lambda: sj.preset("sac", autotune_alpha="yes"), "autotune_alpha must be True or False"),
     (lambda: sj.preset("snac", lipschitz_final=-1.0), "lipschitz_final must be positive"),
     (lambda: sj.preset("snac", lipschitz_schedule="step"), "unknown lipschitz_schedule 'step'"),
     (lambda: sj.preset("snac", lipschitz_final=2.0), "lipschitz_final 2.0 needs lipschitz_sch"),
