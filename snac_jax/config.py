@@ -248,7 +248,8 @@ class TrainConfig:
   env: str = "humanoid"
   # Environment steps per seed.
   steps: int = 1_000_000
-  # Number of seeds, trained side by side in one program; seed i uses `seed + i`.
+  # Number of seeds, trained side by side in one program; seed i uses `seed + i`
+  # (below `SEED_LIMIT`).
   seeds: int = 5
   seed: int = 0
   # Environments stepped per seed per iteration; 1 is the paper's protocol.
@@ -303,6 +304,16 @@ def _round_up(value: int, multiple: int) -> int:
   return -(-value // multiple) * multiple
 
 
+# Seeds below it have distinct PRNG keys (`trainer.seed_keys`: `jax.random.PRNGKey(seed)`
+# keeps the seed's low 32 bits, so 2**32 is seed 0 again).
+SEED_LIMIT = 2**32
+
+
+def _integer(value) -> bool:
+  """An int, not a bool."""
+  return isinstance(value, int) and not isinstance(value, bool)
+
+
 def validate_train(cfg: TrainConfig) -> TrainConfig:
   """Raises a one-line ValueError for a run that cannot start; nothing is built."""
   if cfg.env not in ENV_NAMES:
@@ -320,23 +331,23 @@ def validate_train(cfg: TrainConfig) -> TrainConfig:
     "episode_length",
   ):
     value = getattr(cfg, name)
-    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+    if not _integer(value) or value <= 0:
       raise ValueError(f"{name} must be a positive integer, got {value!r}")
-  if not isinstance(cfg.warmup, int) or cfg.warmup < 0:
-    raise ValueError(f"warmup must be a non-negative integer, got {cfg.warmup!r}")
-  if not isinstance(cfg.checkpoint_every, int) or cfg.checkpoint_every < 0:
+  if not _integer(cfg.seed) or not 0 <= cfg.seed <= SEED_LIMIT - cfg.seeds:
     raise ValueError(
-      f"checkpoint_every must be a non-negative integer, got {cfg.checkpoint_every!r}"
+      f"seed must be an integer from 0 to {SEED_LIMIT - cfg.seeds}, got {cfg.seed!r} (the "
+      f"{cfg.seeds} seeds are seed + i, and their PRNG keys repeat from 2**32)"
     )
-  if not isinstance(cfg.keep, int) or cfg.keep <= 0:
+  for name in ("warmup", "checkpoint_every"):
+    if not _integer(getattr(cfg, name)) or getattr(cfg, name) < 0:
+      raise ValueError(f"{name} must be a non-negative integer, got {getattr(cfg, name)!r}")
+  if not _integer(cfg.keep) or cfg.keep <= 0:
     raise ValueError(f"keep must be a positive integer, got {cfg.keep!r}")
   if not isinstance(cfg.fast_solver, bool):
     raise ValueError(f"fast_solver must be True or False, got {cfg.fast_solver!r}")
   if cfg.nan_policy not in ("stop", "drop"):
     raise ValueError(f"nan_policy must be 'stop' or 'drop', got {cfg.nan_policy!r}")
-  if cfg.devices is not None and (
-    not isinstance(cfg.devices, int) or isinstance(cfg.devices, bool) or cfg.devices <= 0
-  ):
+  if cfg.devices is not None and (not _integer(cfg.devices) or cfg.devices <= 0):
     raise ValueError(f"devices must be a positive integer, got {cfg.devices!r}")
   if cfg.num_envs > cfg.buffer_size:
     raise ValueError(f"num_envs ({cfg.num_envs}) exceeds buffer_size ({cfg.buffer_size})")

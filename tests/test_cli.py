@@ -146,6 +146,8 @@ def test_default_intervals_need_no_rounding():
     (["--buffer-size", "16", "--batch-size", "32"], "--buffer-size (16) is smaller than --batch"),
     (["--devices", "2"], "error: --devices is 2, but JAX sees 1 here"),
     (["--devices", "0"], "error: --devices must be a positive integer"),
+    (["--seed", "9223372036854775808"], "error: --seed must be an integer from 0 to 4294967291"),
+    (["--seed", "-1"], "error: --seed must be an integer from 0 to 4294967291, got -1"),
     (["--lipschitz", "inf"], "error: --lipschitz must be a finite number, got inf"),
     (["--lipschitz-final", "nan"], "error: --lipschitz-final must be a finite number or None"),
   ],

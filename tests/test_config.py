@@ -3,9 +3,13 @@
 import dataclasses
 import math
 
+import jax
+import numpy as np
 import pytest
 
 import snac_jax as sj
+from snac_jax.config import TrainConfig, validate_train
+from snac_jax.trainer import seed_keys
 
 TABLE = {  # DESIGN.md: name -> (hidden_layers, sn_layers, n_critics)
   "sac": (1, (), 2),
@@ -139,3 +143,30 @@ def test_bad_config_is_a_one_line_value_error(build, message):
     build()
   text = str(info.value)
   assert message in text and "\n" not in text
+
+
+@pytest.mark.parametrize(
+  "fields, message",
+  [
+    (dict(seed="0"), "seed must be an integer from 0 to 4294967291, got '0'"),
+    (dict(seed=1.5), "seed must be an integer from 0 to 4294967291, got 1.5"),
+    (dict(seed=True), "seed must be an integer from 0 to 4294967291, got True"),
+    (dict(seed=-1), "seed must be an integer from 0 to 4294967291, got -1"),
+    (dict(seed=2**64), "seed must be an integer from 0 to 4294967291"),
+    (dict(seed=2**32 - 1, seeds=2), "seed must be an integer from 0 to 4294967294"),
+    (dict(warmup=True), "warmup must be a non-negative integer, got True"),
+    (dict(keep=True), "keep must be a positive integer, got True"),
+  ],
+)
+def test_bad_train_config_is_a_one_line_value_error(fields, message):
+  with pytest.raises(ValueError) as info:
+    validate_train(TrainConfig(**fields))
+  text = str(info.value)
+  assert message in text and "\n" not in text
+
+
+def test_the_largest_seed_keeps_every_key_distinct():
+  assert (jax.random.PRNGKey(2**32) == jax.random.PRNGKey(0)).all()  # why seeds stop there
+  config = validate_train(TrainConfig(seed=2**32 - 3, seeds=3))
+  keys = {tuple(k) for k in np.asarray(seed_keys(config)).tolist()}
+  assert len(keys) == 3 and tuple(np.asarray(jax.random.PRNGKey(0)).tolist()) not in keys
