@@ -284,8 +284,12 @@ def layer_list(text: str) -> tuple[int, ...]:
 
 
 def split_algos(text: str) -> list[str]:
-  """Comma-separated preset names; commas inside [...] belong to the name."""
-  return [n.strip() for n in re.split(r",(?![^\[]*\])", text) if n.strip()]
+  """Comma-separated preset names; commas inside [...] belong to the name. A one-line
+  ValueError naming --algo if there are none."""
+  names = [n.strip() for n in re.split(r",(?![^\[]*\])", text) if n.strip()]
+  if not names:
+    raise ValueError(f"--algo {text!r} names no preset")
+  return names
 
 
 def parse_sweep(items: list[str] | None) -> dict[str, list[str]]:
@@ -708,8 +712,8 @@ def main(argv=None) -> int:
     initialize(args.coordinator, args.num_processes, args.process_id)
   flags = {k: getattr(args, k) for k in TRAIN_FLAGS}
   agent = {k: getattr(args, k) for k in AGENT_FLAGS}
-  algos = None if args.algo is None else split_algos(args.algo)
   try:
+    algos = None if args.algo is None else split_algos(args.algo)
     sweep = parse_sweep(args.sweep)
     if args.resume:
       program = resumed_program(args.resume, flags, algos, agent, args.brax_solver, sweep)
@@ -720,7 +724,7 @@ def main(argv=None) -> int:
       env = args.env or DEFAULTS["env"]
       program = make_program(
         pathlib.Path(args.out or DEFAULTS["out"]) / f"{env}_{stamp}",
-        algos or split_algos(DEFAULTS["algo"]),
+        split_algos(DEFAULTS["algo"]) if algos is None else algos,
         flags,
         fast_solver=not args.brax_solver,
         agent=agent,

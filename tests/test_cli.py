@@ -143,6 +143,8 @@ def test_default_intervals_need_no_rounding():
     (["--algo", "snac_9[-12]"], "outside the network"),
     (["--algo", "td9"], "unknown preset 'td9'"),
     (["--algo", "sac,sac"], "--algo must name distinct presets"),
+    (["--algo", ""], "error: --algo '' names no preset"),
+    (["--algo", ","], "error: --algo ',' names no preset"),
     (["--buffer-size", "16", "--batch-size", "32"], "--buffer-size (16) is smaller than --batch"),
     (["--devices", "2"], "error: --devices is 2, but JAX sees 1 here"),
     (["--devices", "0"], "error: --devices must be a positive integer"),
