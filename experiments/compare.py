@@ -35,9 +35,7 @@ TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 1
 
 
 def parse(argv):
-  p = argparse.ArgumentParser(
-    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-  )
+  p = cli.Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument(
     "runs",
     nargs="+",

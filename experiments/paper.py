@@ -29,7 +29,7 @@ def parse(argv):
     f"\n  {name:7} {s.about}:\n          {', '.join(s.algos)} on {', '.join(s.tasks)}"
     for name, s in studies.STUDIES.items()
   )
-  p = argparse.ArgumentParser(
+  p = cli.Parser(
     description=__doc__ + table + "\n" + EXAMPLES,
     formatter_class=argparse.RawDescriptionHelpFormatter,
   )

@@ -19,11 +19,13 @@ import sys
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
   os.environ["MUJOCO_GL"] = "egl"  # before MuJoCo is imported
 
+from snac_jax.cli import Parser  # noqa: E402
+
 EXIT_ERROR = 2
 
 
 def parse(argv):
-  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+  p = Parser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
   p.add_argument("run_dir", help="a run directory (e.g. runs/<program>/snac) with policy/")
   which = p.add_mutually_exclusive_group()
   which.add_argument("--seed", type=int, help="the seed to play (default: the run's first)")

@@ -105,6 +105,14 @@ CPU_EXAMPLE = (
 )
 
 
+class Parser(argparse.ArgumentParser):
+  """An ArgumentParser whose errors (a bad value, an unknown flag) are the one line
+  `error: ...` with exit status 2, without the usage block that --help shows."""
+
+  def error(self, message):
+    self.exit(EXIT_ERROR, f"error: {message}\n")
+
+
 def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
   """The training flags (all default None: unset flags are told apart from given ones)."""
   from snac_jax.envs import ENV_NAMES
@@ -258,9 +266,7 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
 
 
 def parse(argv):
-  p = argparse.ArgumentParser(
-    description=USAGE, formatter_class=argparse.RawDescriptionHelpFormatter
-  )
+  p = Parser(description=USAGE, formatter_class=argparse.RawDescriptionHelpFormatter)
   add_run_flags(p)
   p.add_argument(
     "--out", help=f"parent directory of the program directories (default {DEFAULTS['out']})"

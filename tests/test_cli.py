@@ -1,5 +1,6 @@
 """experiments/run.py: a tiny run's output files, and bad flags failing fast."""
 
+import importlib
 import json
 import pathlib
 import subprocess
@@ -160,6 +161,27 @@ def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path, monkeypatch
   errors = [l for l in err.splitlines() if l.startswith("error:")]
   assert len(errors) == 1 and message in errors[0], err
   assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+  "script, argv, message",
+  [
+    ("run", ["--steps", "abc"], "argument --steps: invalid int value: 'abc'"),
+    ("run", ["--critic-sn-layers=a,b"], "argument --critic-sn-layers: layer indices such as"),
+    ("run", ["--colour", "red"], "unrecognized arguments: --colour red"),
+    ("paper", ["table1", "--seeds", "x"], "argument --seeds: invalid int value: 'x'"),
+    ("compare", ["runs/x"], "the following arguments are required: --out"),
+  ],
+)
+def test_argparse_errors_are_one_line(script, argv, message, capsys):
+  parse = cli.parse if script == "run" else importlib.import_module(script).parse
+  with pytest.raises(SystemExit) as stop:
+    parse(argv)
+  (line,) = capsys.readouterr().err.splitlines()
+  assert stop.value.code == 2 and line.startswith("error: ") and message in line, line
+  with pytest.raises(SystemExit) as stop:
+    parse(["--help"])
+  assert stop.value.code == 0 and capsys.readouterr().out.startswith("usage: ")
 
 
 def refused(flags, tmp_path, monkeypatch, capsys) -> tuple[int, str]:
