@@ -360,10 +360,18 @@ _FIELD = re.compile(
 )
 
 
-def flag_names(message: str) -> str:
-  """`message` with the fields that flags set written as those flags (`num_envs` ->
-  `--num-envs`), for errors from `validate` and `validate_train`."""
-  return _FIELD.sub(lambda m: "--" + m.group().replace("_", "-"), message)
+class SavedError(ValueError):
+  """A one-line ValueError about a saved program: its field names are the file's, not
+  flags the user gave (`flag_names` leaves them)."""
+
+
+def flag_names(error: ValueError) -> str:
+  """The message of `error` with the fields that flags set written as those flags
+  (`num_envs` -> `--num-envs`), for errors from `validate` and `validate_train`; a
+  `SavedError`'s as it is."""
+  if isinstance(error, SavedError):
+    return str(error)
+  return _FIELD.sub(lambda m: "--" + m.group().replace("_", "-"), str(error))
 
 
 def derived(flags: dict) -> dict:
@@ -456,21 +464,22 @@ def make_program(
 
 
 def load_program(directory) -> Program:
-  """The program saved in `directory`; a one-line ValueError if it holds none."""
-  from snac_jax.config import TrainConfig
+  """The program saved in `directory`, validated; a one-line `SavedError` if it holds none
+  or a setting of its config.json is invalid (naming the file)."""
+  from snac_jax.config import TrainConfig, validate_train
 
   directory = pathlib.Path(directory)
   path = directory / "config.json"
   if not directory.exists():
-    raise ValueError(f"{directory} does not exist")
+    raise SavedError(f"{directory} does not exist")
   if not path.is_file():
-    raise ValueError(f"{directory} is not a program directory (no config.json)")
+    raise SavedError(f"{directory} is not a program directory (no config.json)")
   try:
     config = json.loads(path.read_text())
-  except json.JSONDecodeError:
-    raise ValueError(f"{path} is not a snac_jax program config") from None
+  except (json.JSONDecodeError, UnicodeDecodeError):
+    raise SavedError(f"{path} is not a snac_jax program config") from None
   if isinstance(config, dict) and "algo" in config:
-    raise ValueError(
+    raise SavedError(
       f"{directory} is the run directory of one algorithm; resume its "
       f"program directory, {directory.parent}"
     )
@@ -479,12 +488,14 @@ def load_program(directory) -> Program:
       directory,
       tuple(config["algos"]),
       tuple(AgentConfig.from_dict(a) for a in config["agents"]),
-      TrainConfig(**config["train"]),
+      validate_train(TrainConfig(**config["train"])),
       config.get("solver"),  # absent in programs written before it was recorded
       config.get("sweep", {}),
     )
   except (KeyError, TypeError):
-    raise ValueError(f"{path} is not a snac_jax program config") from None
+    raise SavedError(f"{path} is not a snac_jax program config") from None
+  except ValueError as e:
+    raise SavedError(f"{path}: {e}") from None
 
 
 def resumed_program(
@@ -737,7 +748,7 @@ def main(argv=None) -> int:
         sweep=sweep,
       )
   except ValueError as e:
-    print(f"error: {flag_names(str(e))}", file=sys.stderr)
+    print(f"error: {flag_names(e)}", file=sys.stderr)
     return EXIT_ERROR
   if args.env is None and not args.resume and (note := cpu_note(program)):
     print(note, file=sys.stderr)

@@ -137,7 +137,7 @@ def _program(directory: pathlib.Path, record: dict, task: str) -> cli.Program:
       agent=s["agent"],
     )
   except ValueError as e:
-    raise ValueError(f"{task}: {cli.flag_names(str(e))}") from None
+    raise ValueError(f"{task}: {cli.flag_names(e)}") from None
 
 
 def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
@@ -170,7 +170,7 @@ def load_record(directory) -> dict:
       record["study"] and record["algos"] and record["tasks"] and isinstance(record["flags"], dict)
     ):
       raise KeyError
-  except (json.JSONDecodeError, KeyError, TypeError):
+  except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
     raise ValueError(f"{path} is not a snac_jax study record") from None
   return record
 

@@ -195,6 +195,24 @@ def refused(flags, tmp_path, monkeypatch, capsys) -> tuple[int, str]:
   return code, capsys.readouterr().err
 
 
+def test_a_damaged_saved_config_is_named_on_resume(tmp_path, monkeypatch, capsys):
+  monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("it went on to train"))
+  program = cli.make_program(tmp_path / "p", ["snac"], {"env": "inverted_pendulum"})
+  config, path = program.config(), program.dir / "config.json"
+  train, (agent,) = config["train"], config["agents"]
+  program.dir.mkdir()
+  for saved, message in [
+    (b"\xff\xfe{", " is not a snac_jax program config"),
+    (config | {"train": train | {"steps": -5}}, ": steps must be a positive integer, got -5"),
+    (config | {"train": train | {"num_envs": 0}}, ": num_envs must be a positive integer, got 0"),
+    (config | {"agents": [agent | {"width": -1}]}, ": width must be a positive integer, got -1"),
+  ]:
+    path.write_bytes(saved if isinstance(saved, bytes) else json.dumps(saved).encode())
+    assert run.main(["--resume", str(program.dir)]) == 2
+    assert capsys.readouterr().err == f"error: {path}{message}\n"
+    assert [p.name for p in program.dir.iterdir()] == ["config.json"]
+
+
 def test_out_naming_a_file_is_one_line(tmp_path):
   (tmp_path / "file").write_text("")
   proc = subprocess.run(

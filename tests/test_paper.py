@@ -340,6 +340,14 @@ def test_resume_of_a_directory_that_is_not_a_study(tmp_path, capsys):
   assert not any(tmp_path.iterdir())
 
 
+def test_resume_of_a_binary_study_record_names_it(tmp_path, capsys):
+  (tmp_path / "study.json").write_bytes(b"\xff\xfe")
+  assert paper.main(["--resume", str(tmp_path)]) == 2
+  assert capsys.readouterr().err == (
+    f"error: {tmp_path / 'study.json'} is not a snac_jax study record\n"
+  )
+
+
 def test_resume_of_a_path_that_does_not_exist(tmp_path, capsys):
   assert paper.main(["--resume", str(tmp_path / "gone")]) == 2
   assert capsys.readouterr().err == f"error: {tmp_path / 'gone'} does not exist\n"
