@@ -73,7 +73,8 @@ def _read_config(path: pathlib.Path) -> dict | None:
 def _read_lines(file: pathlib.Path) -> tuple[list[dict], str | None]:
   """The lines of `metrics.jsonl` and a note if its last line lacks its newline (a write in
   progress, or a run killed mid-write: that line is left out); a one-line ValueError naming
-  the line for any other line that is not a JSON object with integer step and seed."""
+  the line for any other line that is not a JSON object with integer step and seed and
+  numbers (NaN included) for the rest."""
   *complete, last = file.read_text(errors="replace").split("\n")
   lines = []
   for i, text in enumerate(complete, 1):
@@ -83,6 +84,13 @@ def _read_lines(file: pathlib.Path) -> tuple[list[dict], str | None]:
       raise ValueError(f"{file} line {i} is not JSON ({e.msg}): {text[:60]!r}") from None
     if not (isinstance(line, dict) and all(isinstance(line.get(k), int) for k in ("step", "seed"))):
       raise ValueError(f"{file} line {i} is not a metrics line (no integer step and seed)")
+    for key, value in line.items():
+      if key not in ("step", "seed") and (
+        not isinstance(value, (int, float)) or isinstance(value, bool)
+      ):
+        raise ValueError(
+          f"{file} line {i} is not a metrics line ({key} is {value!r:.60}, not a number)"
+        )
     lines.append(line)
   note = (
     f"{file} line {len(complete) + 1} has no newline (a write in progress, or a run killed "

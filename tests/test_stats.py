@@ -105,6 +105,7 @@ def test_load_runs_expands_program_directories_in_config_order(tmp_path):
     ("config_fields", 'config.json is not a run\'s config (no "algo" and train.env)'),
     ("metrics_garbage", "metrics.jsonl line 3 is not JSON (Expecting value): 'garbage'"),
     ("metrics_fields", "metrics.jsonl line 2 is not a metrics line (no integer step and seed)"),
+    ("metrics_value", "metrics.jsonl line 3 is not a metrics line (eval/return is 'x', not a"),
     ("summary_garbage", "summary.json is not JSON (line 1: Expecting value)"),
     ("summary_fields", "summary.json is not a run's summary (not a JSON object)"),
   ],
@@ -128,6 +129,10 @@ def test_load_run_rejects_what_is_not_a_run(tmp_path, case, message):
       "config_fields": ("config.json", '{"algo": "sac", "train": []}'),
       "metrics_garbage": ("metrics.jsonl", "".join(f"{json.dumps(LINES[0])}\n" * 2) + "garbage\n"),
       "metrics_fields": ("metrics.jsonl", f'{json.dumps(LINES[0])}\n{{"step": "100"}}\n'),
+      "metrics_value": (
+        "metrics.jsonl",
+        "".join(f"{json.dumps(l)}\n" for l in LINES[:2] + [LINES[2] | {"eval/return": "x"}]),
+      ),
       "summary_garbage": ("summary.json", "\x00\xff"),
       "summary_fields": ("summary.json", "[1, 2]"),
     }[case]
