@@ -224,7 +224,7 @@ def claims(pair: dict) -> list[dict]:
     less,
     "the paper's Wilcoxon, paired by step (anti-conservative)",
     w,
-    w["mean_std"][0] - w["mean_std"][1],
+    None if w["mean_std"] is None else w["mean_std"][0] - w["mean_std"][1],
     -1,
     _found(pair, w["mean_std"], False, "mean std"),
     w["samples"]["description"],
@@ -427,7 +427,7 @@ def table(comparison: dict) -> str:
           _num(w["statistic"]),
           _num(w["pvalue"], p=True),
           _span_text(w["samples"]["steps"]),
-          _found(c, w["mean_std"], False, "mean std"),
+          _found(c, w["mean_std"], False, "mean std") or "–",
         ]
     rows.append(row)
   lines = ["| " + " | ".join(r) + " |" for r in rows]

@@ -275,21 +275,26 @@ def _signed_rank(x: np.ndarray, y: np.ndarray, equal: str) -> dict:
   return {"statistic": float(result.statistic), "pvalue": float(result.pvalue), "note": None}
 
 
+_FEW_SEEDS = "not tested: a test of spread needs 2 or more seeds in each run"
+
+
 def wilcoxon_spread(a: RunData, b: RunData) -> dict:
   """Wilcoxon signed-rank test on the spread across seeds (the paper's Table 1).
 
   At each evaluation step of both runs, the standard deviation (ddof 0) of the returns
   across each run's seeds; `scipy.stats.wilcoxon(std_a, std_b)` (two-sided) over those
   steps, paired by step. The statistic is SciPy's two-sided one, min(W+, W-), which has
-  no sign: `mean_std` says which run spreads more.
+  no sign: `mean_std` says which run spreads more. Not run for a run of fewer than 2 seeds
+  (its std is 0 at every step).
 
   Args:
     a: the first run.
     b: the second run, of the same task.
 
   Returns:
-    A dict: test, statistic, pvalue, mean_std (per run, over the steps) and samples
-    (paired by step: the steps and each run's seeds).
+    A dict: test, statistic, pvalue, note (None, or why it was not tested; p is then None),
+    mean_std (per run, over the steps; None for fewer than 2 seeds) and samples (paired by
+    step: the steps and each run's seeds).
 
   Raises:
     ValueError: for runs of different tasks or runs that share no evaluation step.
@@ -297,7 +302,11 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
   _same_task(a, b)
   steps = common_steps(a, b)
   spread = [np.std(r.eval_return[:, np.isin(r.eval_steps, steps)], axis=0) for r in (a, b)]
-  w = _signed_rank(spread[0], spread[1], "the two spreads are equal at every step")
+  if min(a.seeds.size, b.seeds.size) < 2:
+    w, mean_std = {"statistic": None, "pvalue": None, "note": _FEW_SEEDS}, None
+  else:
+    w = _signed_rank(spread[0], spread[1], "the two spreads are equal at every step")
+    mean_std = [float(np.mean(s)) for s in spread]
   samples = {
     "paired": True,
     "paired_by": "step",
@@ -313,7 +322,7 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
     "test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) on the spread across "
     "seeds, two-sided",
     **w,
-    "mean_std": [float(np.mean(s)) for s in spread],
+    "mean_std": mean_std,
     "samples": samples,
   }
 
@@ -450,28 +459,29 @@ def seed_spread(
 
   Returns:
     A dict: primary ("brown_forsythe"), brown_forsythe (test, statistic, pvalue,
-    difference, mean_abs_deviation per run), permutation (test, statistic: the log variance
-    ratio, pvalue, permutations), variance (var(x) and var(y), ddof 1; None for fewer
-    than 2 seeds), variance_ratio (var(x) / var(y); None where var(y) is 0), less_spread
-    (the algorithm with the smaller variance, None if equal), note (None, or which sample
-    has variance 0 or too few seeds; p-values are then None) and samples (unpaired).
+    difference, mean_abs_deviation per run; None for fewer than 2 seeds), permutation
+    (test, statistic: the log variance ratio, pvalue, permutations), variance (var(x) and
+    var(y), ddof 1; None for fewer than 2 seeds), variance_ratio (var(x) / var(y); None
+    where var(y) is 0), less_spread (the algorithm with the smaller variance, None if
+    equal), note (None, or which sample has variance 0 or too few seeds; p-values are then
+    None) and samples (unpaired).
 
   Raises:
     ValueError: for runs of different tasks.
   """
   _same_task(a, b)
   x, y = final_values(a, window)[:, 0], final_values(b, window)[:, 0]
-  dev = [v - np.median(v) for v in (x, y)]
-  mad = [float(np.mean(np.abs(d))) for d in dev]
   names = (a.algo, b.algo)
   constant = _constant(x, y)
   note = None
   bf = {"statistic": None, "pvalue": None}
   perm = {"statistic": None, "pvalue": None, "permutations": None}
-  var, ratio, less = None, None, None
+  var, ratio, less, mad = None, None, None, None
   if min(x.size, y.size) < 2:
-    note = "not tested: a test of spread needs 2 or more seeds in each run"
+    note = _FEW_SEEDS
   else:
+    dev = [v - np.median(v) for v in (x, y)]
+    mad = [float(np.mean(np.abs(d))) for d in dev]
     var = [float(np.var(v, ddof=1)) for v in (x, y)]
     less = None if var[0] == var[1] else names[int(var[1] < var[0])]
     ratio = var[0] / var[1] if var[1] else None
@@ -505,7 +515,7 @@ def seed_spread(
     "brown_forsythe": {
       "test": "Brown-Forsythe test (scipy.stats.levene, center='median'), two-sided",
       **bf,
-      "difference": mad[0] - mad[1],
+      "difference": None if mad is None else mad[0] - mad[1],
       "mean_abs_deviation": mad,
     },
     "permutation": {

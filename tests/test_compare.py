@@ -546,6 +546,20 @@ def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):
   assert "| **not confirmed** (not tested: variance 0" in (out / "table.md").read_text()
 
 
+def test_a_run_of_one_seed_has_no_spread_tested(tmp_path):
+  returns = synthetic_returns()
+  out = tmp_path / "cmp"
+  paths = write_synthetic(tmp_path, {"snac": returns["snac"][:1], "sac": returns["sac"]})
+  assert compare.main([*map(str, paths), "--out", str(out)]) == 0
+  pair = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]["comparisons"]
+  spread = [r for r in pair["snac vs sac"]["claims"] if "spreads less" in r["claim"]]
+  assert len(spread) == 5 and all(
+    (r["pvalue"], r["found"], r["verdict"]) == (None, None, "not confirmed")
+    and r["note"] == "not tested: a test of spread needs 2 or more seeds in each run"
+    for r in spread
+  )
+
+
 TIES = {
   # Each run's seeds tie at every step, the runs apart: every test of spread, the paired
   # t-test and every step's Welch test are undefined; the signed-rank test is not.

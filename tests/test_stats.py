@@ -226,6 +226,17 @@ def test_wilcoxon_spread_uses_ddof_0():
   assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic, expected.pvalue))
 
 
+def test_spread_tests_need_two_seeds_in_each_run():
+  # One seed left (the others dropped for NaN): its std is 0 at every step, not a spread.
+  a = make_run([[1, 5, 2, 7, 3, 9]], algo="snac")
+  b = make_run([[0, 1, 0, 5, 0, 2], [0, 3, 0, 1, 0, 8]])
+  w = stats.wilcoxon_spread(a, b)
+  assert (w["statistic"], w["pvalue"], w["mean_std"]) == (None, None, None)
+  assert w["note"] == "not tested: a test of spread needs 2 or more seeds in each run"
+  bf = (s := stats.seed_spread(a, b))["brown_forsythe"]
+  assert (bf["difference"], bf["mean_abs_deviation"], s["note"]) == (None, None, w["note"])
+
+
 def test_runs_sharing_no_evaluation_step_are_a_value_error():
   a = make_run(RETURNS_A, steps=[1000, 2000, 3000, 4000])
   b = make_run(RETURNS_B, steps=[1500, 2500, 3500, 4500], algo="snac")
