@@ -68,7 +68,13 @@ class Policy:
   def act(self, obs: jax.Array, key: jax.Array | None = None, deterministic: bool = True):
     """The action for `obs` (one observation or a batch): the mean action with
     `deterministic` (as the trainer evaluates), else SAC's sample or TD3/DDPG's action
-    with its Gaussian exploration noise, drawn from `key`."""
+    with its Gaussian exploration noise, drawn from `key`. A one-line ValueError where
+    `obs` is not of `obs_size`."""
+    if jnp.shape(obs)[-1:] != (self.obs_size,):
+      raise ValueError(
+        f"obs of shape {tuple(jnp.shape(obs))}: this policy acts on observations of "
+        f"{self.obs_size} numbers"
+      )
     out, _ = networks.apply(
       self.module, self.actor, obs, update_stats=False, lipschitz=self.lipschitz
     )
@@ -148,7 +154,9 @@ def load(path) -> Policy:
   its record differs from the CRC-32 written with it)."""
   path = pathlib.Path(path)
   if not path.is_file():
-    raise ValueError(f"{path} does not exist")
+    raise ValueError(
+      f"{path} is a directory, not a policy file" if path.is_dir() else f"{path} does not exist"
+    )
   damaged = ValueError(f"{path} is not a snac_jax policy file (damaged or truncated)")
   try:
     record = serialization.msgpack_restore(path.read_bytes())

@@ -346,7 +346,10 @@ class Run:
       )
       if self.config.nan_policy == "stop":
         kept = None if self.checkpointer is None else self.checkpointer.latest_step()
-        raise NonFiniteError(f"{message}; last good checkpoint: step {kept}")
+        where = (
+          "no checkpoint was written yet" if kept is None else f"last good checkpoint: step {kept}"
+        )
+        raise NonFiniteError(f"{message}; {where}")
       self.host.dropped.append(i)
       if self.loggers[g] is not None:
         self.loggers[g].note(f"{message}; seed dropped")

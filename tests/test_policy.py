@@ -45,10 +45,13 @@ def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
     ("cut.msgpack", "is not a snac_jax policy file (damaged or truncated)"),
     ("other.msgpack", "is not a snac_jax policy file"),
     ("none.msgpack", "does not exist"),
+    (".", "is a directory, not a policy file"),
   ]:
     with pytest.raises(ValueError, match=re.escape(message)) as error:
       sj.load_policy(tmp_path / name)
     assert str(tmp_path / name) in str(error.value) and "\n" not in str(error.value)
+  with pytest.raises(ValueError, match=r"^obs of shape \(4, 3\): this policy acts on "):
+    good.act(jax.numpy.zeros((4, 3)))  # a task of 3 numbers per observation, not 2
   from flax import serialization
 
   record = serialization.msgpack_restore(data)
