@@ -218,7 +218,7 @@ def part_update(s: throughput.Settings, sharding) -> list[dict]:
   return rows
 
 
-def part_chunk(s: throughput.Settings, sharding, num_envs: int, runs: int) -> list[dict]:
+def part_chunk(s: throughput.Settings, sharding, num_envs: int, runs: int | str) -> list[dict]:
   names, cfg = throughput._train_config(s, num_envs, runs)
   fns = make_train([sj.preset(name, width=s.width) for name in names], cfg)
   like = (
@@ -281,7 +281,10 @@ def main(argv=None) -> dict:
     "--update-metrics", action="store_true", help="count the updates that log metrics too"
   )
   p.add_argument(
-    "--chunk", default="16x10", help="num_envs x runs of the chunk part (default 16x10)"
+    "--chunk",
+    default="16x10",
+    help="num_envs x runs of the chunk part (default 16x10; runs 'paper': throughput.py's "
+    "WHOLE_PAPER program, 40 runs)",
   )
   p.add_argument("--env", default="humanoid", help="task (default humanoid)")
   p.add_argument("--lever", choices=throughput.LEVERS, help="count with this speed lever applied")
@@ -304,9 +307,10 @@ def main(argv=None) -> dict:
     except ValueError as e:
       p.error(f"--update-algos: {e}")
   try:
-    num_envs, runs = (int(x) for x in args.chunk.split("x"))
+    num_envs, runs = args.chunk.split("x")
+    num_envs, runs = int(num_envs), runs if runs == "paper" else int(runs)
   except ValueError:
-    p.error(f"--chunk: {args.chunk!r} is not NUM_ENVSxRUNS, e.g. 16x10")
+    p.error(f"--chunk: {args.chunk!r} is not NUM_ENVSxRUNS, e.g. 16x10 or 16xpaper")
   if not args.spec.is_file():
     p.error(f"--spec: {args.spec} is not a file")
   jax.config.update("jax_platforms", "cpu")  # compile for the card, run nothing on it

@@ -484,10 +484,15 @@ def load_program(directory) -> Program:
       f"program directory, {directory.parent}"
     )
   try:
+    algos, agents = config["algos"], config["agents"]
+    if not (isinstance(algos, list) and all(isinstance(a, str) for a in algos)):
+      raise TypeError("algos is not a list of names")
+    if not (isinstance(agents, list) and len(agents) == len(algos)):
+      raise TypeError("agents is not one config per algo")
     return Program(
       directory,
-      tuple(config["algos"]),
-      tuple(AgentConfig.from_dict(a) for a in config["agents"]),
+      tuple(algos),
+      tuple(AgentConfig.from_dict(a) for a in agents),
       validate_train(TrainConfig(**config["train"])),
       config.get("solver"),  # absent in programs written before it was recorded
       config.get("sweep", {}),

@@ -206,6 +206,8 @@ def test_a_damaged_saved_config_is_named_on_resume(tmp_path, monkeypatch, capsys
     (config | {"train": train | {"steps": -5}}, ": steps must be a positive integer, got -5"),
     (config | {"train": train | {"num_envs": 0}}, ": num_envs must be a positive integer, got 0"),
     (config | {"agents": [agent | {"width": -1}]}, ": width must be a positive integer, got -1"),
+    (config | {"algos": "snac"}, " is not a snac_jax program config"),  # not split in letters
+    (config | {"agents": []}, " is not a snac_jax program config"),
   ]:
     path.write_bytes(saved if isinstance(saved, bytes) else json.dumps(saved).encode())
     assert run.main(["--resume", str(program.dir)]) == 2
