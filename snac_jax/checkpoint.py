@@ -171,8 +171,7 @@ class Checkpointer:
     (`_read` names that)."""
     path = self.directory / str(step) / "state"
     try:
-      with ocp.StandardCheckpointer() as reader:
-        tree = reader.metadata(path).item_metadata
+      tree = ocp.StandardCheckpointHandler().metadata(path)  # the item's alone: no warning
       stored = {k: (tuple(v.shape), np.dtype(v.dtype)) for k, v in tree.items()}
     except Exception:  # noqa: BLE001 - damaged metadata: the restore names the file
       return
