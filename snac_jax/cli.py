@@ -25,7 +25,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from snac_jax.config import LIPSCHITZ_SCHEDULES, AgentConfig
+from snac_jax.config import LIPSCHITZ_SCHEDULES, AgentConfig, AsWritten
 
 # Flags of the training command; None means "derived from --num-envs" (see `derived`).
 DEFAULTS = dict(
@@ -360,7 +360,7 @@ _FIELD = re.compile(
 )
 
 
-class SavedError(ValueError):
+class SavedError(AsWritten):
   """A one-line ValueError about a saved program: its field names are the file's, not
   flags the user gave (`flag_names` leaves them)."""
 
@@ -368,8 +368,8 @@ class SavedError(ValueError):
 def flag_names(error: ValueError) -> str:
   """The message of `error` with the fields that flags set written as those flags
   (`num_envs` -> `--num-envs`), for errors from `validate` and `validate_train`; a
-  `SavedError`'s as it is."""
-  if isinstance(error, SavedError):
+  `config.AsWritten`'s (a `SavedError`'s, a preset setting's) as it is."""
+  if isinstance(error, AsWritten):
     return str(error)
   return _FIELD.sub(lambda m: "--" + m.group().replace("_", "-"), str(error))
 

@@ -174,6 +174,11 @@ def _finite(value) -> bool:
   return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
 
+class AsWritten(ValueError):
+  """A one-line ValueError whose field names are as the user wrote them (in a preset's
+  [...] or a saved config.json), not flags: the CLI does not rewrite them as flags."""
+
+
 def validate(cfg: AgentConfig) -> AgentConfig:
   """Raises a one-line ValueError for a configuration that cannot be built."""
   if cfg.algo not in ALGOS:

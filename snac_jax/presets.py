@@ -4,7 +4,7 @@ import dataclasses
 import math
 import re
 
-from snac_jax.config import _LAYER_LISTS, RUN_DATA, AgentConfig, validate
+from snac_jax.config import _LAYER_LISTS, RUN_DATA, AgentConfig, AsWritten, validate
 
 # The paper's table (DESIGN.md), spectral norm on the actor or the critics alone, and TD3
 # and DDPG with and without it; the grammar below also accepts other depths and lists.
@@ -180,4 +180,9 @@ def preset(name: str, **overrides) -> AgentConfig:
   values = {k: setting(k, v) for k, v in settings.items()}
   if twice := sorted(set(values) & {k for k, v in overrides.items() if v != values.get(k)}):
     raise ValueError(f"{name!r} sets {', '.join(twice)}, which is also given for every preset")
-  return validate(AgentConfig(**fields | overrides | values))
+  try:
+    return validate(AgentConfig(**fields | overrides | values))
+  except ValueError as e:  # a value set in the name's [...] is named as written there
+    if str(e).split(" ", 1)[0] in values:
+      raise AsWritten(f"{name}: {e}") from None
+    raise

@@ -347,6 +347,9 @@ def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
       "conflicts with snac[tau=0.1], which sets it",
     ),
     (["--algo", "snac[hidden_layers=2]"], "hidden_layers is not per-run data: the depth is"),
+    # a value the grid or the name sets is named as written there, not as a flag
+    (["--sweep", "lipschitz=0,1"], "error: snac[lipschitz=0]: lipschitz must be positive"),
+    (["--algo", "snac[tau=0]"], "error: snac[tau=0]: tau must be in (0, 1]"),
   ],
 )
 def test_bad_sweeps_exit_fast_with_one_line(flags, message, tmp_path, monkeypatch, capsys):
