@@ -313,8 +313,8 @@ def parse_sweep(items: list[str] | None) -> dict[str, list[str]]:
       raise ValueError(f"--sweep {field} is given twice")
     try:
       parsed = {setting(field, v) for v in values}
-    except ValueError as e:
-      raise ValueError(f"--sweep {e}") from None
+    except ValueError as e:  # the fields as the grid names them
+      raise AsWritten(f"--sweep {e}") from None
     if len(parsed) != len(values):
       raise ValueError(f"--sweep {item}: the values must differ")
     grid[field] = values

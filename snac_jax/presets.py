@@ -76,19 +76,19 @@ def with_settings(base: str, settings: dict[str, str]) -> str:
 
 
 def setting(field: str, text: str):
-  """The value of per-run field `field` written as `text` (a one-line ValueError saying
-  why a field cannot be set per run)."""
+  """The value of per-run field `field` written as `text` (a one-line `AsWritten` error
+  saying why a field cannot be set per run)."""
   fields = {f.name: f for f in dataclasses.fields(AgentConfig)}
   if field not in fields:
-    raise ValueError(f"unknown field {field!r}; per-run fields: {', '.join(_PER_RUN)}")
+    raise AsWritten(f"unknown field {field!r}; per-run fields: {', '.join(_PER_RUN)}")
   if field in _LAYER_LISTS:
-    raise ValueError(
+    raise AsWritten(
       f"{field}: which layers are normalised is the preset's name (snac_2[-3,-2]) or "
       "--actor-sn-layers/--critic-sn-layers"
     )
   if field not in RUN_DATA:
     why = _SHAPE_REASONS.get(field, "it is static in the compiled update")
-    raise ValueError(f"{field} is not per-run data: {why}")
+    raise AsWritten(f"{field} is not per-run data: {why}")
   default = fields[field].default
   try:
     if isinstance(default, bool):
@@ -105,7 +105,7 @@ def setting(field: str, text: str):
     return value
   except ValueError:
     kind = {bool: "true or false", int: "an integer"}.get(type(default), "a finite number")
-    raise ValueError(f"{field}={text}: {field} takes {kind}") from None
+    raise AsWritten(f"{field}={text}: {field} takes {kind}") from None
 
 
 def _all_hidden(hidden_layers: int) -> tuple[int, ...]:

@@ -350,6 +350,7 @@ def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
     # a value the grid or the name sets is named as written there, not as a flag
     (["--sweep", "lipschitz=0,1"], "error: snac[lipschitz=0]: lipschitz must be positive"),
     (["--algo", "snac[tau=0]"], "error: snac[tau=0]: tau must be in (0, 1]"),
+    (["--sweep", "foo=1,2"], "per-run fields: lipschitz, lipschitz_final, lipschitz_schedule,"),
   ],
 )
 def test_bad_sweeps_exit_fast_with_one_line(flags, message, tmp_path, monkeypatch, capsys):
