@@ -93,7 +93,13 @@ def main(argv=None) -> int:
   info = dict(played.info)
   episodes = config.get("train", {}).get("eval_episodes", 1)
   key = jax.random.split(trainer.evaluation_key(jax.random.PRNGKey(seed), info["step"]), episodes)
-  episode = render.rollout(played, key[0])
+  env = render.task_env(played)
+  try:
+    camera = render.camera(env, args.camera)  # before the rollout compiles
+  except ValueError as e:
+    print(f"error: {e}", file=sys.stderr)
+    return EXIT_ERROR
+  episode = render.rollout(played, key[0], env)
   every = args.every or max(1, round(1 / (episode.dt * 30)))
   name = info.get("name", run_dir.name)
   out = pathlib.Path(
@@ -111,9 +117,7 @@ def main(argv=None) -> int:
   )
   progress = iter if args.no_progress else lambda it: track(it, description="rendering")
   try:
-    images = render.frames(
-      episode, every, (args.width, args.height), args.camera, caption, progress
-    )
+    images = render.frames(episode, every, (args.width, args.height), camera, caption, progress)
   except (RuntimeError, ValueError) as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR

@@ -24,15 +24,20 @@ class Episode(types.SimpleNamespace):
   `episode_return`, `dt` (seconds per step) and the `env` it ran on."""
 
 
-def rollout(policy: Policy, key: jax.Array) -> Episode:
-  """The deterministic policy's episode on its task (as its info names it) from
-  `env.reset(key)`, up to the episode's end or its time limit."""
+def task_env(policy: Policy):
+  """The policy's task (as its info names it), without auto-reset."""
   from snac_jax import envs
 
   info = dict(policy.info)
-  env = envs.make_env(
+  return envs.make_env(
     info["env"], info["episode_length"], auto_reset=False, fast_solver=info["fast_solver"]
   )
+
+
+def rollout(policy: Policy, key: jax.Array, env=None) -> Episode:
+  """The deterministic policy's episode on its task (`env`, default `task_env(policy)`)
+  from `env.reset(key)`, up to the episode's end or its time limit."""
+  env = task_env(policy) if env is None else env
 
   def body(state, _):
     state, transition = env.step(state, Policy.act(policy, state.obs))
@@ -57,13 +62,28 @@ def rollout(policy: Policy, key: jax.Array) -> Episode:
   )
 
 
-def default_camera(env) -> str | int:
-  """The task's tracking camera where its model has one ("track"), else MuJoCo's free one."""
+def cameras(env) -> list[str]:
+  """The names of the cameras of the task's model."""
   import mujoco
 
   model = env.env.sys.mj_model
-  names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
-  return "track" if "track" in names else -1
+  return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+
+
+def default_camera(env) -> str | int:
+  """The task's tracking camera where its model has one ("track"), else MuJoCo's free one."""
+  return "track" if "track" in cameras(env) else -1
+
+
+def camera(env, name: str | None) -> str | int:
+  """The camera `name` names on the task's model (default: `default_camera`): one of its
+  cameras or -1 (MuJoCo's free camera); a one-line ValueError otherwise."""
+  if name is None:
+    return default_camera(env)
+  if name in cameras(env) or name == "-1":
+    return -1 if name == "-1" else name
+  have = ", ".join(cameras(env)) or "none"
+  raise ValueError(f"--camera {name}: the task's model has the cameras {have}, and -1 (free)")
 
 
 def frames(

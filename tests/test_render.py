@@ -72,6 +72,7 @@ def test_errors_are_one_line(tmp_path):
     ([str(run), "--out", str(tmp_path / "a.avi")], {}, "must end in .gif or .mp4"),
     ([str(run), "--seed", "5"], {}, "has policies of seeds [0, 1]"),
     ([str(run), "--seed", "1", "--best"], {}, "argument --best: not allowed with argument"),
+    ([str(run), "--camera", "nope"], {}, "--camera nope: the task's model has the cameras "),
     (
       [str(run), "--out", str(tmp_path / "a.gif")],
       {"MUJOCO_GL": "glfw", "DISPLAY": ""},
