@@ -602,6 +602,11 @@ def write_json(path: pathlib.Path, data: dict) -> None:
 def main(argv=None) -> int:
   """`experiments/compare.py`: compare the runs given and write the outputs into --out."""
   args = parse(argv)
+  if args.final_window < 1:
+    print(
+      f"error: --final-window must be a positive integer, got {args.final_window}", file=sys.stderr
+    )
+    return EXIT_ERROR
   out = pathlib.Path(args.out)
   try:
     cli.creatable(out)  # before any run is loaded

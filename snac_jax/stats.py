@@ -34,7 +34,10 @@ def _check_selection(run: RunData, window: int, samples: str) -> None:
   if samples not in SELECTIONS:
     raise ValueError(f"samples must be one of {', '.join(SELECTIONS)}, got {samples!r}")
   if not 1 <= window <= len(run.eval_steps):
-    raise ValueError(f"window {window} needs 1 to {len(run.eval_steps)} evaluations of {run.path}")
+    raise ValueError(
+      f"a final window of {window} evaluations: {run.path} has {len(run.eval_steps)}, so the "
+      f"window must be 1 to {len(run.eval_steps)}"
+    )
 
 
 def _same_task(a: RunData, b: RunData) -> None:

@@ -351,7 +351,9 @@ def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   err = run_compare_expecting_error(capsys, out, program, "--reference", "td3")
   assert "--reference td3: inverted_pendulum has no td3 run" in err
   err = run_compare_expecting_error(capsys, out, program, "--final-window", "3")
-  assert "window 3 needs 1 to 2 evaluations" in err
+  assert "a final window of 3 evaluations: " in err and "so the window must be 1 to 2" in err
+  err = run_compare_expecting_error(capsys, out, program, "--final-window", "0")
+  assert err == "error: --final-window must be a positive integer, got 0\n"
 
 
 def test_unwritable_out_fails_in_one_line_before_loading(tmp_path, capsys):

@@ -180,7 +180,7 @@ def test_final_performance_sample_selection(window, samples, expected):
 
 def test_bad_selection_is_a_value_error():
   run = make_run(RETURNS_A)
-  with pytest.raises(ValueError, match="window 5 needs 1 to 4 evaluations"):
+  with pytest.raises(ValueError, match="has 4, so the window must be 1 to 4"):
     stats.final_performance(run, window=5)
   with pytest.raises(ValueError, match="samples must be one of per_seed, pooled"):
     stats.welch(run, run, samples="all")
