@@ -343,3 +343,22 @@ def test_learns_one_step_task(name):
   state, critic_loss = train(jax.random.key(0))
   assert error(state) < 0.08, error(state)
   assert float(critic_loss[-100:].mean()) < float(critic_loss[:100].mean())
+
+
+@pytest.mark.parametrize("name", ["snac", "td3"])
+def test_batch_or_obs_that_does_not_fit_is_named_when_traced(name):
+  agent = sj.make_agent(sj.preset(name, width=4), OBS, ACT)
+  state, batch = agent.init(jax.random.key(0)), random_batch(jax.random.key(1), 2)
+  wrong = {
+    "obs": batch._replace(obs=jnp.zeros((2, OBS + 1))),
+    "action": batch._replace(action=jnp.zeros((2, ACT + 1))),
+    "reward": batch._replace(reward=jnp.zeros((2, 1))),  # broadcast silently before
+    "done": batch._replace(done=jnp.zeros((2, 2))),
+  }
+  for field, bad in wrong.items():
+    with pytest.raises(ValueError, match=rf"^batch\.{field} has shape .*, expected"):
+      jax.jit(agent.update)(state, bad)
+  with pytest.raises(TypeError, match="batch must be a Transition, got dict"):
+    agent.update(state, batch._asdict())
+  with pytest.raises(ValueError, match=r"^obs has shape \(4,\), expected \(\.\.\., 3\)"):
+    agent.act(state, jnp.zeros(OBS + 1), jax.random.key(2))

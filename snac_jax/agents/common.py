@@ -252,6 +252,28 @@ def make_critics(critic: networks.Critic, n_critics: int, members: "Members"):
   return init, apply
 
 
+def check_batch(batch, obs_size: int, action_size: int) -> None:
+  """A one-line TypeError or ValueError, at trace time, for a batch that does not fit the
+  agent: obs and next_obs (..., obs_size), action (..., action_size), reward and done (...)."""
+  if not all(hasattr(batch, name) for name in Transition._fields):
+    raise TypeError(f"batch must be a Transition, got {type(batch).__name__}")
+  lead = jnp.shape(batch.obs)[:-1]
+  sizes = {"obs": (obs_size,), "action": (action_size,), "next_obs": (obs_size,)}
+  for name in Transition._fields:
+    shape, expected = jnp.shape(getattr(batch, name)), (*lead, *sizes.get(name, ()))
+    if shape != expected:
+      raise ValueError(
+        f"batch.{name} has shape {shape}, expected {expected} (obs_size {obs_size}, "
+        f"action_size {action_size}, batch shape {lead})"
+      )
+
+
+def check_obs(obs, obs_size: int) -> None:
+  """A one-line ValueError, at trace time, for observations not of shape (..., obs_size)."""
+  if jnp.shape(obs)[-1:] != (obs_size,):
+    raise ValueError(f"obs has shape {jnp.shape(obs)}, expected (..., {obs_size})")
+
+
 def present(hyper: Hyper, n_critics: int) -> jax.Array | None:
   """(n_critics, 1) bool: which critics of the stack a config has (None: all of them)."""
   return None if hyper.n_critics is None else (jnp.arange(n_critics) < hyper.n_critics)[:, None]

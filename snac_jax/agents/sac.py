@@ -79,6 +79,7 @@ def make_sac(
     return losses.actor_loss(q, log_prob, alpha), (log_prob, net.spectral)
 
   def update(state, batch):
+    common.check_batch(batch, obs_size, action_size)
     key, key_next, key_actor = jax.random.split(state.key, 3)
     alpha, c = jnp.exp(state.log_alpha), common.lipschitz(state.hyper, state.steps)
     present = common.present(state.hyper, n_critics)
@@ -162,6 +163,7 @@ def make_sac(
     return new_state, metrics
 
   def act(state, obs, key, deterministic=False):
+    common.check_obs(obs, obs_size)
     c = common.lipschitz(state.hyper, state.steps)
     (mean, log_std), _ = networks.apply(actor, state.actor, obs, update_stats=False, lipschitz=c)
     if deterministic:

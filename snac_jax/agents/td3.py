@@ -86,6 +86,7 @@ def make_td3(
     return losses.actor_loss(q), net.spectral
 
   def update(state, batch):
+    common.check_batch(batch, obs_size, action_size)
     key, key_noise = jax.random.split(state.key)
     hyper, c = state.hyper, common.lipschitz(state.hyper, state.steps)
     present = common.present(hyper, n_critics)
@@ -142,6 +143,7 @@ def make_td3(
     return new_state, metrics
 
   def act(state, obs, key, deterministic=False):
+    common.check_obs(obs, obs_size)
     c = common.lipschitz(state.hyper, state.steps)
     action, _ = networks.apply(actor, state.actor, obs, update_stats=False, lipschitz=c)
     if deterministic:
