@@ -4,6 +4,7 @@ frozen dataclass saved with every run, with their validation and derived sizes."
 import dataclasses
 import math
 import numbers
+from collections.abc import Sequence
 from typing import NamedTuple
 
 from flax import struct
@@ -99,6 +100,20 @@ class AgentConfig:
       if d.get(name) is not None:
         d[name] = tuple(d[name])
     return validate(cls(**d))
+
+
+def as_configs(agent_config) -> tuple[AgentConfig, ...]:
+  """An AgentConfig, or a sequence of them, as a tuple; a one-line TypeError otherwise."""
+  if isinstance(agent_config, AgentConfig):
+    return (agent_config,)
+  sequence = isinstance(agent_config, Sequence) and not isinstance(agent_config, str)
+  configs = tuple(agent_config) if sequence else None
+  if configs is None or not all(isinstance(c, AgentConfig) for c in configs):
+    raise TypeError(
+      "the agent config must be an AgentConfig or a sequence of them (preset(name) makes one), "
+      f"got {agent_config!r:.80}"
+    )
+  return configs
 
 
 _LAYER_LISTS = ("sn_layers", "actor_sn_layers", "critic_sn_layers")

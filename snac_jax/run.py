@@ -18,7 +18,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 
 from snac_jax import policy
-from snac_jax.config import AgentConfig, TrainConfig, schedule, validate_train
+from snac_jax.config import AgentConfig, TrainConfig, as_configs, schedule, validate_train
 from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
 from snac_jax.trainer import Layout, compile_programs, own_metrics, seed_keys
 from snac_jax.types import Metrics
@@ -156,8 +156,7 @@ class Run:
     compiling: Callable[["Run"], None] | None = None,
   ):
     self.start_time = time.perf_counter()
-    single = isinstance(agent_config, AgentConfig)
-    self.agent_configs = (agent_config,) if single else tuple(agent_config)
+    self.agent_configs = as_configs(agent_config)
     validate_train(config)
     self.mesh = make_mesh(device_count(config))
     # validates the agents and checks the replay memory per device, compiling nothing

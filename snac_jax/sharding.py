@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from snac_jax.config import AgentConfig, TrainConfig
+from snac_jax.config import AgentConfig, TrainConfig, as_configs
 from snac_jax.trainer import Train, device_count, layout, make_train, multi_host_message
 
 AXIS = "runs"
@@ -66,7 +66,7 @@ def make_sharded_train(
   """`trainer.make_train`'s functions over every run, each device running the program of
   its block of seeds; the layout is that of all runs. Validates as `make_train` does, and
   checks the replay memory per device."""
-  configs = (agent_config,) if isinstance(agent_config, AgentConfig) else tuple(agent_config)
+  configs = as_configs(agent_config)
   devices = mesh.devices.size
   if jax.process_count() > 1 and devices != jax.device_count():
     raise ValueError(multi_host_message(jax.device_count()))

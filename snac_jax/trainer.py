@@ -22,6 +22,7 @@ from snac_jax.config import (
   AgentConfig,
   TrainConfig,
   actor_positions,
+  as_configs,
   critic_positions,
   schedule,
   shape_key,
@@ -128,7 +129,7 @@ class Train(NamedTuple):
 
 
 def _as_tuple(agent_config: AgentConfig | Sequence[AgentConfig]) -> tuple[AgentConfig, ...]:
-  return (agent_config,) if isinstance(agent_config, AgentConfig) else tuple(agent_config)
+  return as_configs(agent_config)
 
 
 def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainConfig) -> Train:

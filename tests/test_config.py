@@ -145,6 +145,15 @@ def test_bad_config_is_a_one_line_value_error(build, message):
   assert message in text and "\n" not in text
 
 
+@pytest.mark.parametrize("config", ["snac", ["snac"], {"snac": 1}, 3, [sj.preset("sac"), None]])
+def test_agent_config_that_is_not_one_is_a_one_line_type_error(config):
+  from snac_jax.trainer import make_train
+
+  for build in (lambda: sj.make_agent(config, 3, 1), lambda: make_train(config, sj.TrainConfig())):
+    with pytest.raises(TypeError, match="^the agent config must be an AgentConfig or a sequ"):
+      build()
+
+
 @pytest.mark.parametrize(
   "fields, message",
   [

@@ -4,7 +4,7 @@ module per algorithm (its state, losses and acting rule) over `agents.common`.""
 from collections.abc import Sequence
 
 from snac_jax.agents.common import Agent, param_count
-from snac_jax.config import AgentConfig
+from snac_jax.config import AgentConfig, as_configs
 
 
 def make_agent(
@@ -50,7 +50,7 @@ def make_agent(
   """
   from snac_jax.agents import sac, td3
 
-  first = config if isinstance(config, AgentConfig) else next(iter(config), None)
+  first = next(iter(as_configs(config)), None)
   make = td3.make_td3 if first is not None and first.algo in ("td3", "ddpg") else sac.make_sac
   return make(config, obs_size, action_size)
 

@@ -18,6 +18,7 @@ from snac_jax.config import (
   RUN_DATA,
   AgentConfig,
   actor_positions,
+  as_configs,
   critic_positions,
   num_linear_layers,
   shape_key,
@@ -111,7 +112,7 @@ def members(
   """Validates the configs of one agent (they may differ only in `RUN_DATA` and `PADDED`)
   and the sizes; returns the config of the agent's static shape (the first, with the
   largest values of `PADDED`) and every config's data (layer positions in that shape)."""
-  configs = (config,) if isinstance(config, AgentConfig) else tuple(config)
+  configs = as_configs(config)
   if not configs:
     raise ValueError("make_agent needs at least one config")
   differ_in = ", ".join(RUN_DATA + PADDED)
