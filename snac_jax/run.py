@@ -137,8 +137,8 @@ class Run:
     config: the run.
     logger: receives `start(schedule, first_step)`, `log(step, metrics, active_seeds)` at
       every logging point, `note(message)` and `finish(summary)`; e.g.
-      `snac_jax.logging.RunLogger`. With several agent configs, one logger per config
-      (or None).
+      `snac_jax.logging.RunLogger`. With several agent configs, a list of one logger per
+      config (or None).
     checkpointer: a `checkpoint.Checkpointer` of the whole program's state; with `resume`,
       the run continues from its newest intact checkpoint (`damaged` lists the newer ones,
       which are set aside; with none intact, the newest one's `DamagedCheckpoint` is raised).
@@ -158,14 +158,16 @@ class Run:
     self.start_time = time.perf_counter()
     self.agent_configs = as_configs(agent_config)
     validate_train(config)
+    n = len(self.agent_configs)
+    if not isinstance(logger, (list, tuple)) and logger is not None and n > 1:
+      raise ValueError(f"{n} agent configs need a list of {n} loggers (or None), got one logger")
+    self.loggers = list(logger) if isinstance(logger, (list, tuple)) else [logger] * n
+    if len(self.loggers) != n:
+      raise ValueError(f"{len(self.loggers)} loggers for {n} agent configs")
     self.mesh = make_mesh(device_count(config))
     # validates the agents and checks the replay memory per device, compiling nothing
     self.fns = make_sharded_train(self.agent_configs, config, self.mesh)
     self.config, self.sched, self.places = config, schedule(config), self.fns.layout
-    n = len(self.agent_configs)
-    self.loggers = list(logger) if isinstance(logger, (list, tuple)) else [logger] * n
-    if len(self.loggers) != n:
-      raise ValueError(f"{len(self.loggers)} loggers for {n} agent configs")
     self.checkpointer, self.runs = checkpointer, n * config.seeds
     self.last = sharded(self.fns.metrics_like(), self.mesh)
     self.host, self.damaged = HostState.fresh(self.runs, self.places), []

@@ -1,5 +1,7 @@
 """The trainer: truncation in the buffer, seeds vmapped = seeds alone (learning: test_learning)."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -176,3 +178,20 @@ def test_schedule_rounds_to_whole_iterations_and_says_so():
 def test_bad_train_config(field, value, message):
   with pytest.raises(ValueError, match=message):
     make_train(sj.preset("sac"), TrainConfig(**{field: value}))
+
+
+@pytest.mark.parametrize(
+  "loggers, message",
+  [
+    (Recorder(), "2 agent configs need a list of 2 loggers (or None), got one logger"),
+    ([Recorder()], "1 loggers for 2 agent configs"),
+  ],
+)
+def test_loggers_that_are_not_one_per_agent_config_are_refused_before_building(
+  monkeypatch, loggers, message
+):
+  import snac_jax.run as run_module
+
+  monkeypatch.setattr(run_module, "make_sharded_train", lambda *a: pytest.fail("built"))
+  with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+    train([sj.preset("sac", width=16), TINY_AGENT], TrainConfig(**TINY), loggers)
