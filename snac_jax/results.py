@@ -55,6 +55,20 @@ class RunData:
   summary: dict | None = None
   notes: tuple[str, ...] = ()
 
+  def __post_init__(self):
+    """A one-line ValueError for arrays whose shapes do not match (seeds x steps)."""
+    for name in ("seeds", "eval_steps", "log_steps"):
+      if np.ndim(getattr(self, name)) != 1:
+        raise ValueError(f"RunData.{name} must be 1-D, got shape {np.shape(getattr(self, name))}")
+    arrays = {"eval_return": (self.eval_return, "eval_steps")}
+    arrays |= {f"metrics[{k!r}]": (v, "log_steps") for k, v in self.metrics.items()}
+    for name, (value, steps) in arrays.items():
+      expected = (len(self.seeds), len(getattr(self, steps)))
+      if np.shape(value) != expected:
+        raise ValueError(
+          f"RunData.{name} has shape {np.shape(value)}, expected {expected} (seeds x {steps})"
+        )
+
 
 def _read_json(file: pathlib.Path):
   """The parsed JSON of `file`; a one-line ValueError naming it if it is not JSON."""

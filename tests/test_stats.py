@@ -490,3 +490,18 @@ def test_equal_seeds_give_no_p_value_and_no_scipy_warning():
   assert spread_one["brown_forsythe"]["pvalue"] == pytest.approx(bf.pvalue)
   assert wilcoxon["pvalue"] is None and "equal at every step" in wilcoxon["note"]
   assert pair["ttest_rel"]["pvalue"] is None and pair["wilcoxon"]["pvalue"] is None
+
+
+@pytest.mark.parametrize(
+  "fields, message",
+  [
+    (dict(eval_return=np.zeros((3, 2))), r"eval_return has shape \(3, 2\), expected \(2, 2\)"),
+    (dict(seeds=np.arange(2)[None]), r"seeds must be 1-D, got shape \(1, 2\)"),
+    (dict(metrics={"alpha": np.zeros((2, 1))}), r"metrics\['alpha'\] has shape \(2, 1\), expect"),
+  ],
+)
+def test_run_data_of_mismatched_shapes_is_a_value_error(fields, message):
+  # welch took 3 rows for 2 seeds and gave a p-value
+  run = make_run([[1.0, 2.0], [3.0, 4.0]])
+  with pytest.raises(ValueError, match=f"^RunData.{message}"):
+    results.RunData(**vars(run) | fields)
