@@ -8,7 +8,8 @@ keys and warm-up data with seed s of the others, so `paired` tests pair final pe
 seed number. Pairwise functions take two runs of one task; a test's statistic is positive
 when the first run does better (higher return). A sample whose variance is 0 (all its values
 equal) is stated in the result's note; a test it leaves undefined has p-value None, and no
-SciPy warning escapes.
+SciPy warning escapes. A NaN or infinite return among the evaluations used is a one-line
+ValueError naming the run, seed and step.
 """
 
 import contextlib
@@ -40,6 +41,18 @@ def _check_selection(run: RunData, window: int, samples: str) -> None:
     )
 
 
+def _finite(run: RunData, columns) -> np.ndarray:
+  """`run.eval_return[:, columns]`; a one-line ValueError where one of them is NaN or inf."""
+  values, steps = run.eval_return[:, columns], run.eval_steps[columns]
+  if not np.isfinite(values).all():
+    s, t = np.argwhere(~np.isfinite(values))[0]
+    raise ValueError(
+      f"{run.path}: seed {run.seeds[s]} has evaluation return {values[s, t]} at step "
+      f"{steps[t]}; the statistics need finite returns"
+    )
+  return values
+
+
 def _same_task(a: RunData, b: RunData) -> None:
   """A one-line ValueError for runs of different tasks."""
   if a.env != b.env:
@@ -62,7 +75,7 @@ def final_values(run: RunData, window: int = 1, samples: str = "per_seed") -> np
     the evaluations themselves.
   """
   _check_selection(run, window, samples)
-  last = run.eval_return[:, -window:]
+  last = _finite(run, slice(-window, None))
   return last if samples == "pooled" else last.mean(axis=1, keepdims=True)
 
 
@@ -304,7 +317,7 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
   """
   _same_task(a, b)
   steps = common_steps(a, b)
-  spread = [np.std(r.eval_return[:, np.isin(r.eval_steps, steps)], axis=0) for r in (a, b)]
+  spread = [np.std(_finite(r, np.isin(r.eval_steps, steps)), axis=0) for r in (a, b)]
   if min(a.seeds.size, b.seeds.size) < 2:
     w, mean_std = {"statistic": None, "pvalue": None, "note": _FEW_SEEDS}, None
   else:
@@ -386,8 +399,7 @@ def curve_tests(a: RunData, b: RunData, alpha: float = 0.05) -> dict:
   """
   _same_task(a, b)
   steps = common_steps(a, b)
-  x = a.eval_return[:, np.isin(a.eval_steps, steps)]
-  y = b.eval_return[:, np.isin(b.eval_steps, steps)]
+  x, y = (_finite(r, np.isin(r.eval_steps, steps)) for r in (a, b))
   tests = [_welch(x[:, j], y[:, j], (a.algo, b.algo)) for j in range(steps.size)]
   tested = [j for j, t in enumerate(tests) if t["pvalue"] is not None]
   p = np.array([tests[j]["pvalue"] for j in tested])

@@ -505,3 +505,26 @@ def test_run_data_of_mismatched_shapes_is_a_value_error(fields, message):
   run = make_run([[1.0, 2.0], [3.0, 4.0]])
   with pytest.raises(ValueError, match=f"^RunData.{message}"):
     results.RunData(**vars(run) | fields)
+
+
+@pytest.mark.parametrize(
+  "test",
+  [
+    stats.welch,
+    stats.paired,
+    stats.seed_spread,  # its permutation test gave p = 0.0
+    stats.wilcoxon_spread,
+    stats.curve_tests,
+    stats.probability_of_improvement,
+    lambda a, b: stats.iqm(a),
+  ],
+)
+def test_a_nan_return_is_a_value_error_naming_seed_and_step(test):
+  a, b = (
+    make_run([[1.0, 2.0], [3.0, np.nan], [2.0, 5.0]]),
+    make_run([[1.0, 2.0], [3.0, 4.0], [2.0, 6.0]]),
+  )
+  with pytest.raises(
+    ValueError, match="^/runs/hopper/sac: seed 1 has evaluation return nan at step 2000"
+  ):
+    test(a, b)
