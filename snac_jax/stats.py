@@ -13,6 +13,7 @@ ValueError naming the run, seed and step.
 """
 
 import contextlib
+import numbers
 import warnings
 
 import numpy as np
@@ -34,6 +35,8 @@ def _check_selection(run: RunData, window: int, samples: str) -> None:
   """A one-line ValueError for a window the run cannot fill or an unknown selection."""
   if samples not in SELECTIONS:
     raise ValueError(f"samples must be one of {', '.join(SELECTIONS)}, got {samples!r}")
+  if not isinstance(window, numbers.Integral) or isinstance(window, bool):
+    raise TypeError(f"window must be an integer, got {window!r}")
   if not 1 <= window <= len(run.eval_steps):
     raise ValueError(
       f"a final window of {window} evaluations: {run.path} has {len(run.eval_steps)}, so the "

@@ -184,6 +184,9 @@ def test_bad_selection_is_a_value_error():
     stats.final_performance(run, window=5)
   with pytest.raises(ValueError, match="samples must be one of per_seed, pooled"):
     stats.welch(run, run, samples="all")
+  for window in (1.5, True, "2"):  # 1.5 was a NumPy slicing error, True the last evaluation
+    with pytest.raises(TypeError, match=f"^window must be an integer, got {window!r}$"):
+      stats.welch(run, run, window=window)
 
 
 @pytest.mark.parametrize("window, samples", [(1, "per_seed"), (3, "per_seed"), (2, "pooled")])
