@@ -362,3 +362,13 @@ def test_batch_or_obs_that_does_not_fit_is_named_when_traced(name):
     agent.update(state, batch._asdict())
   with pytest.raises(ValueError, match=r"^obs has shape \(4,\), expected \(\.\.\., 3\)"):
     agent.act(state, jnp.zeros(OBS + 1), jax.random.key(2))
+
+
+def test_init_member_outside_the_configs_is_a_value_error():
+  agent = sj.make_agent([sj.preset("sac", width=4), sj.preset("snac", width=4)], OBS, ACT)
+  agent.init(jax.random.key(0), np.int32(1))  # a NumPy integer is an index too
+  for member in (2, -3, 1.0, True):  # 2 was clamped to the last config's state
+    with pytest.raises(
+      ValueError, match=f"^member must be an index of the agent's 2 configs, got {member!r}$"
+    ):
+      agent.init(jax.random.key(0), member)

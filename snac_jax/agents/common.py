@@ -2,6 +2,7 @@
 gradient step, the Lipschitz schedule and the per-network diagnostics."""
 
 import dataclasses
+import numbers
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -76,6 +77,14 @@ class Members(NamedTuple):
     """Hyper of config `member` (an int, traced or not)."""
     names = [name for name in Hyper.__dataclass_fields__ if name in self.data]
     return Hyper(**{name: jnp.asarray(self.data[name])[member] for name in names})
+
+  def check(self, member) -> None:
+    """A one-line ValueError for a `member` that is neither traced nor an index of a config."""
+    n = len(self.actor_normalised)
+    if not isinstance(member, jax.Array) and not (
+      isinstance(member, numbers.Integral) and not isinstance(member, bool) and -n <= member < n
+    ):
+      raise ValueError(f"member must be an index of the agent's {n} configs, got {member!r}")
 
   def value(self, name: str, member) -> jax.Array:
     return jnp.asarray(self.data[name])[member]

@@ -62,6 +62,7 @@ def make_td3(
   actor_tx = critic_tx = common.adam(0.0)  # the rates are in the states
 
   def init(key, member=0):
+    members.check(member)
     key_actor, key_critic, key_state = jax.random.split(key, 3)
     obs, action = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
     actor_net = common.init_actor(actor, members, key_actor, member, obs)
