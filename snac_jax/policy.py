@@ -69,7 +69,9 @@ class Policy:
     """The action for `obs` (one observation or a batch): the mean action with
     `deterministic` (as the trainer evaluates), else SAC's sample or TD3/DDPG's action
     with its Gaussian exploration noise, drawn from `key`. A one-line ValueError where
-    `obs` is not of `obs_size`."""
+    `obs` is not of `obs_size`, or where `key` is None and `deterministic` False."""
+    if not deterministic and key is None:
+      raise ValueError("Policy.act with deterministic=False draws from key: pass one")
     if jnp.shape(obs)[-1:] != (self.obs_size,):
       raise ValueError(
         f"obs of shape {tuple(jnp.shape(obs))}: this policy acts on observations of "

@@ -72,3 +72,13 @@ def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
   old = serialization.msgpack_restore(record["record"]) | {"format": "snac_jax.policy"}
   (tmp_path / "v1.msgpack").write_bytes(serialization.msgpack_serialize(old | {"version": 1}))
   assert sj.load_policy(tmp_path / "v1.msgpack").config == good.config
+
+
+@pytest.mark.parametrize("name", ["sac", "td3"])
+def test_sampling_without_a_key_is_a_one_line_error(name):
+  config = sj.preset(name, width=8)
+  agent = sj.make_agent(config, obs_size=2, action_size=1)
+  good = policy.from_agent_state(agent.init(jax.random.key(0)), config, 2, 1)
+  assert good.act(jax.numpy.zeros(2)).shape == (1,)  # deterministic: no key needed
+  with pytest.raises(ValueError, match="^Policy.act with deterministic=False draws from key"):
+    good.act(jax.numpy.zeros(2), deterministic=False)  # was JAX's "unexpected PRNG key type"
