@@ -106,11 +106,20 @@ def evaluate(policy: Policy, episodes: int = 10, key: jax.Array | None = None) -
   """`episodes` episodes of the deterministic policy on its task (as its info names it),
   as the trainer evaluates: by default from the resets of the trainer's evaluation of
   this seed at this step, else from `key`. Returns the return's mean and std over the
-  episodes and the mean length (floats)."""
+  episodes and the mean length (floats). A one-line ValueError for `episodes` not a positive
+  integer, or a policy whose info lacks what this needs (a trainer's policy file has it)."""
   from snac_jax import envs, trainer
   from snac_jax.evaluation import make_evaluate
 
+  if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes <= 0:
+    raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
   info = dict(policy.info)
+  needs = ("env", "episode_length", "fast_solver") + (("seed", "step") if key is None else ())
+  if missing := [name for name in needs if name not in info]:
+    raise ValueError(
+      f"evaluate needs the policy's {', '.join(needs)} in its info (a trainer's policy file "
+      f"has them); this one lacks {', '.join(missing)}"
+    )
   env = envs.make_env(
     info["env"], info["episode_length"], auto_reset=False, fast_solver=info["fast_solver"]
   )

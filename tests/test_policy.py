@@ -82,3 +82,16 @@ def test_sampling_without_a_key_is_a_one_line_error(name):
   assert good.act(jax.numpy.zeros(2)).shape == (1,)  # deterministic: no key needed
   with pytest.raises(ValueError, match="^Policy.act with deterministic=False draws from key"):
     good.act(jax.numpy.zeros(2), deterministic=False)  # was JAX's "unexpected PRNG key type"
+
+
+def test_evaluate_names_what_it_lacks_before_building_the_task():
+  config = sj.preset("sac", width=8)
+  state = sj.make_agent(config, obs_size=2, action_size=1).init(jax.random.key(0))
+  bare = policy.from_agent_state(state, config, 2, 1, env="inverted_pendulum", seed=0)
+  with pytest.raises(ValueError, match="^evaluate needs the policy's env, episode_length, fast_s"):
+    policy.evaluate(bare)  # was KeyError: 'episode_length'
+  with pytest.raises(ValueError, match="lacks episode_length, fast_solver$"):
+    policy.evaluate(bare, key=jax.random.key(0))
+  for episodes in (0, 1.5):
+    with pytest.raises(ValueError, match=f"^episodes must be a positive integer, got {episodes}$"):
+      policy.evaluate(bare, episodes)
