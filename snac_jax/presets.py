@@ -157,8 +157,8 @@ def preset(name: str, **overrides) -> AgentConfig:
       normalises, or on `[i,j]`).
       Any of them may end in per-run settings, `snac[lipschitz=2,tau=0.01]`: fields of
       `config.RUN_DATA` but the layer lists.
-    **overrides: AgentConfig fields to change, e.g. `width=64` (not those the name sets
-      in [...]).
+    **overrides: AgentConfig fields to change, e.g. `width=64`; `sn_layers` only where the
+      name has no [...] (one that contradicts it is a ValueError).
 
   Returns:
     A validated AgentConfig.
@@ -177,6 +177,9 @@ def preset(name: str, **overrides) -> AgentConfig:
   unknown = set(overrides) - {f.name for f in dataclasses.fields(AgentConfig)}
   if unknown:
     raise ValueError(f"unknown AgentConfig fields {sorted(unknown)}")
+  layers = overrides.get("sn_layers", fields["sn_layers"])
+  if "[" in base and layers not in (fields["sn_layers"], list(fields["sn_layers"])):
+    raise ValueError(f"{base!r} names its normalised layers; sn_layers={layers!r} contradicts it")
   values = {k: setting(k, v) for k, v in settings.items()}
   if twice := sorted(set(values) & {k for k, v in overrides.items() if v != values.get(k)}):
     raise ValueError(f"{name!r} sets {', '.join(twice)}, which is also given for every preset")

@@ -131,6 +131,8 @@ def test_config_round_trips_through_dict():
     (lambda: sj.preset("sac", n_critics=3), "n_critics must be 1 or 2"),
     (lambda: sj.preset("sac", n_critics=0), "n_critics must be 1 or 2"),
     (lambda: sj.preset("sac", colour=1), "unknown AgentConfig fields"),
+    (lambda: sj.preset("snac_2[-3,-2]", sn_layers=(-1,)), "'snac_2[-3,-2]' names its norm"),
+    (lambda: sj.preset("sn_td3[-2][tau=0.1]", sn_layers=()), "sn_layers=() contradicts it"),
     (lambda: sj.make_agent(sj.AgentConfig(algo="ppo"), 3, 1), "unknown algo 'ppo'"),
     (lambda: sj.make_agent(sj.AgentConfig(width=0), 3, 1), "width must be"),
     (lambda: sj.make_agent(sj.AgentConfig(sn_layers=(-4,)), 3, 1), "outside the network"),
