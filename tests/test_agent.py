@@ -362,6 +362,8 @@ def test_batch_or_obs_that_does_not_fit_is_named_when_traced(name):
     agent.update(state, batch._asdict())
   with pytest.raises(ValueError, match=r"^obs has shape \(4,\), expected \(\.\.\., 3\)"):
     agent.act(state, jnp.zeros(OBS + 1), jax.random.key(2))
+  with pytest.raises(ValueError, match="^act with deterministic=False draws from key: pass one$"):
+    agent.act(state, jnp.zeros(OBS), None)
 
 
 def test_init_member_outside_the_configs_is_a_value_error():

@@ -278,8 +278,11 @@ def check_batch(batch, obs_size: int, action_size: int) -> None:
       )
 
 
-def check_obs(obs, obs_size: int) -> None:
-  """A one-line ValueError, at trace time, for observations not of shape (..., obs_size)."""
+def check_act(obs, obs_size: int, key, deterministic) -> None:
+  """A one-line ValueError, at trace time, for observations not of shape (..., obs_size), or
+  for sampling without a key."""
+  if not deterministic and key is None:
+    raise ValueError("act with deterministic=False draws from key: pass one")
   if jnp.shape(obs)[-1:] != (obs_size,):
     raise ValueError(f"obs has shape {jnp.shape(obs)}, expected (..., {obs_size})")
 

@@ -144,7 +144,7 @@ def make_td3(
     return new_state, metrics
 
   def act(state, obs, key, deterministic=False):
-    common.check_obs(obs, obs_size)
+    common.check_act(obs, obs_size, key, deterministic)
     c = common.lipschitz(state.hyper, state.steps)
     action, _ = networks.apply(actor, state.actor, obs, update_stats=False, lipschitz=c)
     if deterministic:
