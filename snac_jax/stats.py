@@ -56,6 +56,12 @@ def _finite(run: RunData, columns) -> np.ndarray:
   return values
 
 
+def _check_alpha(alpha) -> None:
+  """A one-line ValueError for a significance level that is not a number in (0, 1)."""
+  if not isinstance(alpha, numbers.Real) or isinstance(alpha, bool) or not 0 < alpha < 1:
+    raise ValueError(f"alpha must be a number in (0, 1), got {alpha!r}")
+
+
 def _same_task(a: RunData, b: RunData) -> None:
   """A one-line ValueError for runs of different tasks."""
   if a.env != b.env:
@@ -400,6 +406,7 @@ def curve_tests(a: RunData, b: RunData, alpha: float = 0.05) -> dict:
   Raises:
     ValueError: for runs of different tasks or runs that share no evaluation step.
   """
+  _check_alpha(alpha)
   _same_task(a, b)
   steps = common_steps(a, b)
   x, y = (_finite(r, np.isin(r.eval_steps, steps)) for r in (a, b))
@@ -572,6 +579,7 @@ def verdict(pvalue: float | None, statistic: float | None, expected_sign: int, a
   """
   if expected_sign not in (1, -1):
     raise ValueError(f"expected_sign must be +1 or -1, got {expected_sign}")
+  _check_alpha(alpha)
   if pvalue is None or not pvalue < alpha or not statistic:
     return "not confirmed"
   return "confirmed" if np.sign(statistic) == expected_sign else "opposite"

@@ -531,3 +531,15 @@ def test_a_nan_return_is_a_value_error_naming_seed_and_step(test):
     ValueError, match="^/runs/hopper/sac: seed 1 has evaluation return nan at step 2000"
   ):
     test(a, b)
+
+
+@pytest.mark.parametrize("alpha", [5, 0, -0.1, "0.05", True])
+def test_a_significance_level_outside_0_1_is_a_value_error(alpha):
+  # alpha=5 confirmed any claim with p < 5
+  run = make_run(RETURNS_A)
+  for test in (
+    lambda: stats.verdict(0.01, 1.0, 1, alpha),
+    lambda: stats.curve_tests(run, run, alpha),
+  ):
+    with pytest.raises(ValueError, match=f"^alpha must be a number in \\(0, 1\\), got {alpha!r}$"):
+      test()
