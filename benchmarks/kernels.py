@@ -17,7 +17,8 @@ Parts:
   update  kernels per update: the loop body of `throughput.py --part update`'s programs
           (its --update-algos; without the logged metrics unless --update-metrics).
   chunk   kernels per iteration of the trainer's chunk (`--chunk 16x10`: 16 environments
-          per run, 10 runs, as throughput.py's ours part builds it): the iteration's own,
+          per run, 10 runs, as throughput.py's ours part builds it; `16xpaper`: its
+          whole-paper program, 40 runs, with 1e5-transition buffers): the iteration's own,
           its loops (the physics step's), and each branch of its switch (the trainer's
           order: warm-up, learning, learning with the logged metrics).
 
@@ -295,6 +296,7 @@ def main(argv=None) -> dict:
   args = p.parse_args(argv)
   settings = dataclasses.replace(
     throughput.Settings(),
+    small_buffer_size=100_000,  # above 10 runs: the buffers must fit this machine's memory
     env=args.env,
     update_algos=("sac+snac@10",),
     update_unlogged_only=not args.update_metrics,
