@@ -155,24 +155,20 @@ def logged_lines(path: pathlib.Path) -> list[tuple[int, str]]:
   """(step, line) of each line of a run's metrics.jsonl (none if absent), read before a
   resume changes anything. A last line cut short by a kill (its logging point was past
   every checkpoint) is left out; a last line whole but for its newline gets it back; any
-  other line that is not a logged point is a one-line ValueError naming the file and line."""
+  other line that is not a metrics line is `results.metrics_line`'s one-line ValueError."""
+  from snac_jax.results import metrics_line
+
   if not path.exists():
     return []
-  try:
-    lines = path.read_text().splitlines(keepends=True)
-  except UnicodeDecodeError:
-    raise ValueError(f"{path} is not text: the run directory is damaged") from None
+  lines = path.read_text(errors="replace").splitlines(keepends=True)
   out = []
   for number, line in enumerate(lines, 1):
     try:
-      logged = json.loads(line)
-      step = logged.get("step") if isinstance(logged, dict) else None
+      step = metrics_line(line.removesuffix("\n"), path, number)["step"]
     except ValueError:
-      step = None
-    if not isinstance(step, int) or isinstance(step, bool):
       if number == len(lines) and not line.endswith("\n"):
         break  # cut short by a kill
-      raise ValueError(f"{path} line {number} is not a logged point: the run directory is damaged")
+      raise
     out.append((step, line if line.endswith("\n") else line + "\n"))
   return out
 

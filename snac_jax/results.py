@@ -84,28 +84,31 @@ def _read_config(path: pathlib.Path) -> dict | None:
   return _read_json(file) if file.is_file() else None
 
 
+def metrics_line(text: str, file: pathlib.Path, i: int) -> dict:
+  """Line `i` of `file` (a run's metrics.jsonl) parsed; a one-line ValueError naming them
+  unless it is a JSON object with integer step and seed and numbers (NaN included) for the
+  rest."""
+  try:
+    line = json.loads(text)
+  except json.JSONDecodeError as e:
+    raise ValueError(f"{file} line {i} is not JSON ({e.msg}): {text[:60]!r}") from None
+  if not (isinstance(line, dict) and all(isinstance(line.get(k), int) for k in ("step", "seed"))):
+    raise ValueError(f"{file} line {i} is not a metrics line (no integer step and seed)")
+  for key, value in line.items():
+    if key not in ("step", "seed") and (
+      not isinstance(value, (int, float)) or isinstance(value, bool)
+    ):
+      raise ValueError(
+        f"{file} line {i} is not a metrics line ({key} is {value!r:.60}, not a number)"
+      )
+  return line
+
+
 def _read_lines(file: pathlib.Path) -> tuple[list[dict], str | None]:
-  """The lines of `metrics.jsonl` and a note if its last line lacks its newline (a write in
-  progress, or a run killed mid-write: that line is left out); a one-line ValueError naming
-  the line for any other line that is not a JSON object with integer step and seed and
-  numbers (NaN included) for the rest."""
+  """The lines of `metrics.jsonl` (`metrics_line` each) and a note if its last line lacks
+  its newline (a write in progress, or a run killed mid-write: that line is left out)."""
   *complete, last = file.read_text(errors="replace").split("\n")
-  lines = []
-  for i, text in enumerate(complete, 1):
-    try:
-      line = json.loads(text)
-    except json.JSONDecodeError as e:
-      raise ValueError(f"{file} line {i} is not JSON ({e.msg}): {text[:60]!r}") from None
-    if not (isinstance(line, dict) and all(isinstance(line.get(k), int) for k in ("step", "seed"))):
-      raise ValueError(f"{file} line {i} is not a metrics line (no integer step and seed)")
-    for key, value in line.items():
-      if key not in ("step", "seed") and (
-        not isinstance(value, (int, float)) or isinstance(value, bool)
-      ):
-        raise ValueError(
-          f"{file} line {i} is not a metrics line ({key} is {value!r:.60}, not a number)"
-        )
-    lines.append(line)
+  lines = [metrics_line(text, file, i) for i, text in enumerate(complete, 1)]
   note = (
     f"{file} line {len(complete) + 1} has no newline (a write in progress, or a run killed "
     f"mid-write): left out"

@@ -356,7 +356,7 @@ def test_a_damaged_metrics_file_stops_the_resume_in_one_line_before_compiling(
   before = snapshot(program)
   code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
   assert code == 2 and err == (
-    f"error: {metrics} line 2 is not a logged point: the run directory is damaged\n"
+    f"error: {metrics} line 2 is not JSON (Expecting value): 'garbage'\n"
   ), err
   assert snapshot(program) == before  # snac/config.json still says 400 steps
 

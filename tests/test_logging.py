@@ -88,15 +88,25 @@ def test_resume_keeps_a_whole_last_line_that_lost_only_its_newline(tmp_path):
 
 
 @pytest.mark.parametrize(
-  "text, line",
+  "text, line, why",
   [
-    ('{"step": 100, "seed": 0}\ngarbage\n{"step": 300, "seed": 0}\n', 2),
-    ('{"step": 100, "seed": 0}\n{"seed": 0}\n', 2),  # whole JSON, no step
-    ('["step", 100]\n', 1),
-    ('{"step": 100, "seed": 0}\ngarbage', None),  # the last line, cut short: dropped
+    (
+      '{"step": 100, "seed": 0}\ngarbage\n{"step": 300, "seed": 0}\n',
+      2,
+      "is not JSON (Expecting value): 'garbage'",
+    ),
+    (
+      '{"step": 100, "seed": 0}\n{"seed": 0}\n',
+      2,
+      "is not a metrics line (no integer step and seed)",
+    ),
+    ('["step", 100]\n', 1, "is not a metrics line (no integer step and seed)"),
+    ('{"step": 100, "seed": 0}\ngarbage', None, None),  # the last line, cut short: dropped
   ],
 )
-def test_a_damaged_metrics_file_stops_the_resume_before_it_changes_anything(tmp_path, text, line):
+def test_a_damaged_metrics_file_stops_the_resume_before_it_changes_anything(
+  tmp_path, text, line, why
+):
   _logged(tmp_path, text)
   config = (tmp_path / "run" / "config.json").read_text()
   path = tmp_path / "run" / "metrics.jsonl"
@@ -108,9 +118,7 @@ def test_a_damaged_metrics_file_stops_the_resume_before_it_changes_anything(tmp_
     return
   with pytest.raises(ValueError) as raised:
     RunLogger(tmp_path / "run", CONFIG, seeds=[0], progress=False, resume=True)
-  assert (
-    str(raised.value) == f"{path} line {line} is not a logged point: the run directory is damaged"
-  )
+  assert str(raised.value) == f"{path} line {line} {why}"
   assert path.read_text() == text and (tmp_path / "run" / "config.json").read_text() == config
 
 
