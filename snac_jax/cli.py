@@ -360,15 +360,10 @@ _FIELD = re.compile(
 )
 
 
-class SavedError(AsWritten):
-  """A one-line ValueError about a saved program: its field names are the file's, not
-  flags the user gave (`flag_names` leaves them)."""
-
-
 def flag_names(error: ValueError) -> str:
   """The message of `error` with the fields that flags set written as those flags
   (`num_envs` -> `--num-envs`), for errors from `validate` and `validate_train`; a
-  `config.AsWritten`'s (a `SavedError`'s, a preset setting's) as it is."""
+  `config.AsWritten`'s (a saved config.json's, a preset setting's) as it is."""
   if isinstance(error, AsWritten):
     return str(error)
   return _FIELD.sub(lambda m: "--" + m.group().replace("_", "-"), str(error))
@@ -464,22 +459,22 @@ def make_program(
 
 
 def load_program(directory) -> Program:
-  """The program saved in `directory`, validated; a one-line `SavedError` if it holds none
-  or a setting of its config.json is invalid (naming the file)."""
+  """The program saved in `directory`, validated; a one-line `config.AsWritten` error if it
+  holds none or a setting of its config.json is invalid (naming the file)."""
   from snac_jax.config import TrainConfig, validate_train
 
   directory = pathlib.Path(directory)
   path = directory / "config.json"
   if not directory.exists():
-    raise SavedError(f"{directory} does not exist")
+    raise AsWritten(f"{directory} does not exist")
   if not path.is_file():
-    raise SavedError(f"{directory} is not a program directory (no config.json)")
+    raise AsWritten(f"{directory} is not a program directory (no config.json)")
   try:
     config = json.loads(path.read_text())
   except (json.JSONDecodeError, UnicodeDecodeError):
-    raise SavedError(f"{path} is not a snac_jax program config") from None
+    raise AsWritten(f"{path} is not a snac_jax program config") from None
   if isinstance(config, dict) and "algo" in config:
-    raise SavedError(
+    raise AsWritten(
       f"{directory} is the run directory of one algorithm; resume its "
       f"program directory, {directory.parent}"
     )
@@ -498,9 +493,9 @@ def load_program(directory) -> Program:
       config.get("sweep", {}),
     )
   except (KeyError, TypeError):
-    raise SavedError(f"{path} is not a snac_jax program config") from None
+    raise AsWritten(f"{path} is not a snac_jax program config") from None
   except ValueError as e:
-    raise SavedError(f"{path}: {e}") from None
+    raise AsWritten(f"{path}: {e}") from None
 
 
 def resumed_program(

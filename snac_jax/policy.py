@@ -70,13 +70,7 @@ class Policy:
     `deterministic` (as the trainer evaluates), else SAC's sample or TD3/DDPG's action
     with its Gaussian exploration noise, drawn from `key`. A one-line ValueError where
     `obs` is not of `obs_size`, or where `key` is None and `deterministic` False."""
-    if not deterministic and key is None:
-      raise ValueError("Policy.act with deterministic=False draws from key: pass one")
-    if jnp.shape(obs)[-1:] != (self.obs_size,):
-      raise ValueError(
-        f"obs of shape {tuple(jnp.shape(obs))}: this policy acts on observations of "
-        f"{self.obs_size} numbers"
-      )
+    common.check_act(obs, self.obs_size, key, deterministic)
     out, _ = networks.apply(
       self.module, self.actor, obs, update_stats=False, lipschitz=self.lipschitz
     )

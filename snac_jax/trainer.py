@@ -128,10 +128,6 @@ class Train(NamedTuple):
   layout: Layout
 
 
-def _as_tuple(agent_config: AgentConfig | Sequence[AgentConfig]) -> tuple[AgentConfig, ...]:
-  return as_configs(agent_config)
-
-
 def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainConfig) -> Train:
   """Builds the training functions of a run (validating both configs).
 
@@ -141,7 +137,7 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
   vmapped update over all its runs.
   """
   validate(config)
-  configs = _as_tuple(agent_config)
+  configs = as_configs(agent_config)
   if not configs:
     raise ValueError("make_train needs at least one agent config")
   env = envs.make_env(config.env, config.episode_length, fast_solver=config.fast_solver)

@@ -50,7 +50,7 @@ def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
     with pytest.raises(ValueError, match=re.escape(message)) as error:
       sj.load_policy(tmp_path / name)
     assert str(tmp_path / name) in str(error.value) and "\n" not in str(error.value)
-  with pytest.raises(ValueError, match=r"^obs of shape \(4, 3\): this policy acts on "):
+  with pytest.raises(ValueError, match=r"^obs has shape \(4, 3\), expected \(\.\.\., 2\)$"):
     good.act(jax.numpy.zeros((4, 3)))  # a task of 3 numbers per observation, not 2
   from flax import serialization
 
@@ -80,7 +80,7 @@ def test_sampling_without_a_key_is_a_one_line_error(name):
   agent = sj.make_agent(config, obs_size=2, action_size=1)
   good = policy.from_agent_state(agent.init(jax.random.key(0)), config, 2, 1)
   assert good.act(jax.numpy.zeros(2)).shape == (1,)  # deterministic: no key needed
-  with pytest.raises(ValueError, match="^Policy.act with deterministic=False draws from key"):
+  with pytest.raises(ValueError, match="^act with deterministic=False draws from key: pass one$"):
     good.act(jax.numpy.zeros(2), deterministic=False)  # was JAX's "unexpected PRNG key type"
 
 
