@@ -184,6 +184,11 @@ _FLOATS = {
 }
 
 
+def _integer(value) -> bool:
+  """An int, not a bool."""
+  return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _finite(value) -> bool:
   """A real number (not a bool) that is neither infinite nor NaN."""
   return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
@@ -207,7 +212,7 @@ def validate(cfg: AgentConfig) -> AgentConfig:
     raise ValueError(f"autotune_alpha must be True or False, got {cfg.autotune_alpha!r}")
   for name in ("hidden_layers", "width", "sn_power_steps", "lipschitz_steps", "policy_delay"):
     value = getattr(cfg, name)
-    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+    if not _integer(value) or value <= 0:
       raise ValueError(f"{name} must be a positive integer, got {value!r}")
   if cfg.n_critics not in (1, 2):
     raise ValueError(f"n_critics must be 1 or 2, got {cfg.n_critics!r}")
@@ -327,11 +332,6 @@ def _round_up(value: int, multiple: int) -> int:
 # Seeds below it have distinct PRNG keys (`trainer.seed_keys`: `jax.random.PRNGKey(seed)`
 # keeps the seed's low 32 bits, so 2**32 is seed 0 again).
 SEED_LIMIT = 2**32
-
-
-def _integer(value) -> bool:
-  """An int, not a bool."""
-  return isinstance(value, int) and not isinstance(value, bool)
 
 
 def validate_train(cfg: TrainConfig) -> TrainConfig:
