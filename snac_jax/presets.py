@@ -185,7 +185,11 @@ def preset(name: str, **overrides) -> AgentConfig:
     raise ValueError(f"{name!r} sets {', '.join(twice)}, which is also given for every preset")
   try:
     return validate(AgentConfig(**fields | overrides | values))
-  except ValueError as e:  # a value set in the name's [...] is named as written there
-    if str(e).split(" ", 1)[0] in values:
+  except ValueError as e:
+    if values:  # valid without the name's [...]: the error is named as written there
+      try:
+        validate(AgentConfig(**fields | overrides))
+      except ValueError:
+        raise e from None
       raise AsWritten(f"{name}: {e}") from None
     raise
