@@ -153,15 +153,21 @@ def total(
   for called in comp.calls:
     out += total(comps, called, branch)
   for loop in comp.loops:
-    once = total(comps, loop.body, branch) + total(comps, loop.condition, branch)
-    for k, v in once.items():
+    for k, v in per_trip(comps, loop, branch).items():
       out[k] += v * (loop.trip or 1)
   for branches in comp.conditionals:
-    if branch is not None:
-      out += total(comps, branch(branches), branch)
-    else:
-      out += max((total(comps, b) for b in branches), key=lambda c: sum(c.values()))
+    out += largest(comps, branches) if branch is None else total(comps, branch(branches), branch)
   return out
+
+
+def per_trip(comps: dict[str, Computation], loop: Loop, branch: Callable | None = None):
+  """Kernels of one trip of `loop`: its body's and its condition's (`total`)."""
+  return total(comps, loop.body, branch) + total(comps, loop.condition, branch)
+
+
+def largest(comps: dict[str, Computation], branches: list[str]) -> collections.Counter:
+  """`total` of the branch of most kernels."""
+  return max((total(comps, b) for b in branches), key=lambda c: sum(c.values()))
 
 
 def summary(kernels: collections.Counter) -> dict:
@@ -208,8 +214,7 @@ def part_update(s: throughput.Settings, sharding) -> list[dict]:
   rows = []
   for stage in throughput.update_stages(s):
     entry, comps = parse(compiled_text(stage.fn, jax.eval_shape(stage.args), sharding))
-    loop = only_loop(comps, entry)
-    per_update = total(comps, loop.body) + total(comps, loop.condition)
+    per_update = per_trip(comps, only_loop(comps, entry))
     rows.append(stage.row | {"per_update": summary(per_update)})
     print(
       f"{stage.row['label']:62s} runs {stage.row['runs']:3d}: "
@@ -236,15 +241,14 @@ def part_chunk(s: throughput.Settings, sharding, num_envs: int, runs: int | str)
     own += total(comps, called)
   loops = []
   for loop in body.loops:
-    once = total(comps, loop.body) + total(comps, loop.condition)
-    loops.append({"what": loop.what, "trip": loop.trip, "per_trip": summary(once)})
+    loops.append({"what": loop.what, "trip": loop.trip, "per_trip": summary(per_trip(comps, loop))})
   in_loops = sum(l["per_trip"]["kernels"] * (l["trip"] or 1) for l in loops)
   # The trainer's switch is the conditional of most kernels; any other counts its largest branch.
-  sizes = [max(sum(total(comps, b).values()) for b in c) for c in body.conditionals]
+  sizes = [sum(largest(comps, c).values()) for c in body.conditionals]
   switch = body.conditionals[sizes.index(max(sizes))]
   for other in body.conditionals:
     if other is not switch:
-      own += max((total(comps, b) for b in other), key=lambda c: sum(c.values()))
+      own += largest(comps, other)
   labels = BRANCHES if len(switch) == len(BRANCHES) else [f"branch {i}" for i in range(len(switch))]
   branches = []
   for label, b in zip(labels, switch):
