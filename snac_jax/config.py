@@ -199,6 +199,25 @@ class AsWritten(ValueError):
   [...] or a saved config.json), not flags: the CLI does not rewrite them as flags."""
 
 
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(AgentConfig)}
+# Fields only some configs read, each with which: one that differs from its default in a
+# config that never reads it is a mistake (snac[policy_delay=3]), not a setting.
+_READ_BY = {
+  **dict.fromkeys(
+    ("init_alpha", "autotune_alpha", "log_std_min", "log_std_max"),
+    ("by algo 'sac' (α and the log std are SAC's)", lambda cfg: cfg.algo == "sac"),
+  ),
+  **dict.fromkeys(
+    ("alpha_lr", "target_entropy"),
+    ("with autotune_alpha=True (α is fixed otherwise)", lambda cfg: cfg.autotune_alpha),
+  ),
+  **dict.fromkeys(
+    ("policy_noise", "noise_clip", "policy_delay", "exploration_noise"),
+    ("by algos 'td3' and 'ddpg' (the deterministic actor's)", lambda cfg: cfg.algo != "sac"),
+  ),
+}
+
+
 def validate(cfg: AgentConfig) -> AgentConfig:
   """Raises a one-line ValueError for a configuration that cannot be built."""
   if cfg.algo not in ALGOS:
@@ -255,6 +274,11 @@ def validate(cfg: AgentConfig) -> AgentConfig:
     raise ValueError(f"tau must be in (0, 1], got {cfg.tau!r}")
   if not cfg.log_std_min < cfg.log_std_max:
     raise ValueError("log_std_min must be below log_std_max")
+  for name, (readers, reads) in _READ_BY.items():
+    if getattr(cfg, name) != _DEFAULTS[name] and not reads(cfg):
+      raise ValueError(
+        f"{name}={getattr(cfg, name)!r} is never read here: it is read only {readers}"
+      )
   ddpg = (cfg.n_critics, cfg.policy_noise, cfg.noise_clip, cfg.policy_delay) == (1, 0, 0, 1)
   if cfg.algo == "ddpg" and not ddpg:
     raise ValueError(

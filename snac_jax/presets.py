@@ -4,7 +4,15 @@ import dataclasses
 import math
 import re
 
-from snac_jax.config import _LAYER_LISTS, RUN_DATA, AgentConfig, AsWritten, validate
+from snac_jax.config import (
+  _LAYER_LISTS,
+  RUN_DATA,
+  AgentConfig,
+  AsWritten,
+  actor_positions,
+  critic_positions,
+  validate,
+)
 
 # The paper's table (DESIGN.md), spectral norm on the actor or the critics alone, and TD3
 # and DDPG with and without it; the grammar below also accepts other depths and lists.
@@ -156,9 +164,12 @@ def preset(name: str, **overrides) -> AgentConfig:
       `ddpg` (`_N` for depth) and `sn_td3`, `sn_ddpg` (spectral norm on the layers SNAC
       normalises, or on `[i,j]`).
       Any of them may end in per-run settings, `snac[lipschitz=2,tau=0.01]`: fields of
-      `config.RUN_DATA` but the layer lists.
+      `config.RUN_DATA` but the layer lists, each one the preset reads (not sac's
+      lipschitz, td3's init_alpha or snac's policy_delay).
     **overrides: AgentConfig fields to change, e.g. `width=64`; `sn_layers` only where the
-      name has no [...] (one that contradicts it is a ValueError).
+      name has no [...] (one that contradicts it is a ValueError). They are meant for
+      every preset of a study: the Lipschitz fields may be given to one that normalises no
+      layer (sac of `--algo sac,snac --lipschitz 2`), those of another algorithm may not.
 
   Returns:
     A validated AgentConfig.
@@ -184,7 +195,7 @@ def preset(name: str, **overrides) -> AgentConfig:
   if twice := sorted(set(values) & {k for k, v in overrides.items() if v != values.get(k)}):
     raise ValueError(f"{name!r} sets {', '.join(twice)}, which is also given for every preset")
   try:
-    return validate(AgentConfig(**fields | overrides | values))
+    cfg = validate(AgentConfig(**fields | overrides | values))
   except ValueError as e:
     if values:  # valid without the name's [...]: the error is named as written there
       try:
@@ -193,3 +204,7 @@ def preset(name: str, **overrides) -> AgentConfig:
         raise e from None
       raise AsWritten(f"{name}: {e}") from None
     raise
+  if unread := [k for k in values if k.startswith("lipschitz")]:
+    if not (actor_positions(cfg) or critic_positions(cfg)):
+      raise AsWritten(f"{name}: {base} normalises no layer, so it never reads {unread[0]}")
+  return cfg

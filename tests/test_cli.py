@@ -350,6 +350,11 @@ def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
     # a value the grid or the name sets is named as written there, not as a flag
     (["--sweep", "lipschitz=0,1"], "error: snac[lipschitz=0]: lipschitz must be positive"),
     (["--algo", "snac[tau=0]"], "error: snac[tau=0]: tau must be in (0, 1]"),
+    (
+      ["--algo", "sac,snac", "--sweep", "lipschitz=1,2"],
+      "error: sac[lipschitz=1]: sac normalises no layer, so it never reads lipschitz",
+    ),
+    (["--sweep", "policy_delay=1,2"], "policy_delay=1 is never read here"),
     (["--sweep", "foo=1,2"], "per-run fields: lipschitz, lipschitz_final, lipschitz_schedule,"),
   ],
 )

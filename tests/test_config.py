@@ -73,6 +73,14 @@ def test_grammar_beyond_the_table():
   assert sj.preset("snac", width=64).width == 64
 
 
+def test_fields_a_config_reads_are_accepted():
+  assert sj.preset("sac", autotune_alpha=True, alpha_lr=1e-3).alpha_lr == 1e-3
+  assert sj.preset("td3[policy_delay=3]").policy_delay == 3
+  assert sj.preset("snac_actor[lipschitz=2]").lipschitz == 2.0
+  # an override is every preset's (--lipschitz of --algo sac,snac): sac may carry it
+  assert sj.preset("sac", lipschitz=2.0).lipschitz == 2.0
+
+
 def test_configs_are_frozen_and_building_mutates_nothing():
   overrides = {"width": 8, "actor_lr": 1e-3}
   cfg = sj.preset("snac", **overrides)
@@ -131,6 +139,15 @@ def test_config_round_trips_through_dict():
     (lambda: sj.preset("sac", n_critics=3), "n_critics must be 1 or 2"),
     (lambda: sj.preset("sac", n_critics=0), "n_critics must be 1 or 2"),
     (lambda: sj.preset("sac", colour=1), "unknown AgentConfig fields"),
+    # a field the config never reads is a mistake, whether given as an override or in [...]
+    (lambda: sj.preset("sac", policy_delay=3), "policy_delay=3 is never read here"),
+    (lambda: sj.preset("snac[exploration_noise=0.3]"), "read only by algos 'td3' and 'ddpg'"),
+    (lambda: sj.preset("td3", init_alpha=0.1), "init_alpha=0.1 is never read here"),
+    (lambda: sj.preset("sn_ddpg", log_std_min=-5.0), "read only by algo 'sac'"),
+    (lambda: sj.preset("sac", alpha_lr=1e-3), "read only with autotune_alpha=True"),
+    (lambda: sj.preset("snac[target_entropy=-3]"), "target_entropy=-3.0 is never read here"),
+    (lambda: sj.preset("sac[lipschitz=2]"), "sac normalises no layer, so it never reads lip"),
+    (lambda: sj.preset("td3[lipschitz_steps=10]"), "td3 normalises no layer"),
     (lambda: sj.preset("snac_2[-3,-2]", sn_layers=(-1,)), "'snac_2[-3,-2]' names its norm"),
     (lambda: sj.preset("sn_td3[-2][tau=0.1]", sn_layers=()), "sn_layers=() contradicts it"),
     (lambda: sj.make_agent(sj.AgentConfig(algo="ppo"), 3, 1), "unknown algo 'ppo'"),
