@@ -148,6 +148,18 @@ def _parse(name: str) -> dict | None:
   return None
 
 
+def _stated(name: str) -> tuple[str, ...]:
+  """The shape fields a preset's name states, which an override may not change: the
+  algorithm always, the depth where it is written (sac_2), one critic (snac_one); those it
+  leaves at their defaults (sac's depth, sn_td3's two critics) an override may set."""
+  depth = re.search(r"_\d", name) is not None
+  return (
+    "algo",
+    *(("hidden_layers",) if depth else ()),
+    *(("n_critics",) if "_one" in name else ()),
+  )
+
+
 def _layers(indices: str | None, hidden_layers: int) -> tuple[int, ...]:
   """The layers named in [...], or every hidden layer."""
   return tuple(int(i) for i in indices.split(",")) if indices else _all_hidden(hidden_layers)
@@ -166,8 +178,9 @@ def preset(name: str, **overrides) -> AgentConfig:
       Any of them may end in per-run settings, `snac[lipschitz=2,tau=0.01]`: fields of
       `config.RUN_DATA` but the layer lists, each one the preset reads (not sac's
       lipschitz, td3's init_alpha or snac's policy_delay).
-    **overrides: AgentConfig fields to change, e.g. `width=64`; `sn_layers` only where the
-      name has no [...] (one that contradicts it is a ValueError). They are meant for
+    **overrides: AgentConfig fields to change, e.g. `width=64`; not what the name states
+      (`sn_layers` where it has [...], the depth of `sac_2`, snac_one's critic, the
+      algorithm: one that contradicts it is a ValueError). They are meant for
       every preset of a study: the Lipschitz fields may be given to one that normalises no
       layer (sac of `--algo sac,snac --lipschitz 2`), those of another algorithm may not.
 
@@ -191,6 +204,12 @@ def preset(name: str, **overrides) -> AgentConfig:
   layers = overrides.get("sn_layers", fields["sn_layers"])
   if "[" in base and layers not in (fields["sn_layers"], list(fields["sn_layers"])):
     raise ValueError(f"{base!r} names its normalised layers; sn_layers={layers!r} contradicts it")
+  for field in _stated(base.replace(" ", "")):
+    if field in overrides and overrides[field] != fields[field]:
+      raise ValueError(
+        f"{base!r} names its {field} ({fields[field]!r}); {field}={overrides[field]!r} "
+        "contradicts it"
+      )
   values = {k: setting(k, v) for k, v in settings.items()}
   if twice := sorted(set(values) & {k for k, v in overrides.items() if v != values.get(k)}):
     raise ValueError(f"{name!r} sets {', '.join(twice)}, which is also given for every preset")

@@ -79,6 +79,9 @@ def test_fields_a_config_reads_are_accepted():
   assert sj.preset("snac_actor[lipschitz=2]").lipschitz == 2.0
   # an override is every preset's (--lipschitz of --algo sac,snac): sac may carry it
   assert sj.preset("sac", lipschitz=2.0).lipschitz == 2.0
+  # what a name leaves at its default, an override may set: sac's depth, sn_td3's critics
+  assert sj.preset("sac", hidden_layers=2).hidden_layers == 2
+  assert sj.preset("sn_td3", n_critics=1).n_critics == 1
 
 
 def test_configs_are_frozen_and_building_mutates_nothing():
@@ -150,6 +153,10 @@ def test_config_round_trips_through_dict():
     (lambda: sj.preset("td3[lipschitz_steps=10]"), "td3 normalises no layer"),
     (lambda: sj.preset("snac_2[-3,-2]", sn_layers=(-1,)), "'snac_2[-3,-2]' names its norm"),
     (lambda: sj.preset("sn_td3[-2][tau=0.1]", sn_layers=()), "sn_layers=() contradicts it"),
+    (lambda: sj.preset("sac_2", hidden_layers=3), "'sac_2' names its hidden_layers (2); hidden"),
+    (lambda: sj.preset("snac_2[-1]", hidden_layers=4), "hidden_layers=4 contradicts it"),
+    (lambda: sj.preset("snac_one", n_critics=2), "'snac_one' names its n_critics (1)"),
+    (lambda: sj.preset("td3", algo="sac"), "'td3' names its algo ('td3'); algo='sac' contra"),
     (lambda: sj.make_agent(sj.AgentConfig(algo="ppo"), 3, 1), "unknown algo 'ppo'"),
     (lambda: sj.make_agent(sj.AgentConfig(width=0), 3, 1), "width must be"),
     (lambda: sj.make_agent(sj.AgentConfig(sn_layers=(-4,)), 3, 1), "outside the network"),
