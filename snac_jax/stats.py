@@ -31,11 +31,16 @@ def _span(steps) -> str:
   return f"step {steps[0]}" if len(steps) == 1 else f"steps {steps[0]}-{steps[-1]}"
 
 
+def _count(value) -> bool:
+  """An integer, not a bool."""
+  return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
 def _check_selection(run: RunData, window: int, samples: str) -> None:
   """A one-line ValueError for a window the run cannot fill or an unknown selection."""
   if samples not in SELECTIONS:
     raise ValueError(f"samples must be one of {', '.join(SELECTIONS)}, got {samples!r}")
-  if not isinstance(window, numbers.Integral) or isinstance(window, bool):
+  if not _count(window):
     raise TypeError(f"window must be an integer, got {window!r}")
   if not 1 <= window <= len(run.eval_steps):
     raise ValueError(
@@ -60,6 +65,14 @@ def _check_alpha(alpha) -> None:
   """A one-line ValueError for a significance level that is not a number in (0, 1)."""
   if not isinstance(alpha, numbers.Real) or isinstance(alpha, bool) or not 0 < alpha < 1:
     raise ValueError(f"alpha must be a number in (0, 1), got {alpha!r}")
+
+
+def _check_resampling(seed, n_resamples) -> None:
+  """A one-line ValueError for a generator seed or a resample count SciPy cannot use."""
+  if not _count(seed) or seed < 0:
+    raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+  if not _count(n_resamples) or n_resamples < 1:
+    raise ValueError(f"n_resamples must be a positive integer, got {n_resamples!r}")
 
 
 def _same_task(a: RunData, b: RunData) -> None:
@@ -109,8 +122,11 @@ def tail_window(run: RunData, fraction: float = 0.1) -> int:
     >>> tail_window(run)
     10
   """
-  if not 0 < fraction <= 1:
-    raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+  real = isinstance(fraction, numbers.Real) and not isinstance(fraction, bool)
+  if not real or not 0 < fraction <= 1:
+    raise ValueError(f"fraction must be a number in (0, 1], got {fraction!r}")
+  if not len(run.eval_steps):
+    raise ValueError(f"{run.path} has no evaluations")
   last = run.eval_steps[-1]
   return int(np.sum(run.eval_steps > last - fraction * last))
 
@@ -495,6 +511,7 @@ def seed_spread(
     ValueError: for runs of different tasks.
   """
   _same_task(a, b)
+  _check_resampling(seed, n_resamples)
   x, y = final_values(a, window)[:, 0], final_values(b, window)[:, 0]
   names = (a.algo, b.algo)
   constant = _constant(x, y)
@@ -639,6 +656,7 @@ def paired(a: RunData, b: RunData, window: int = 1) -> dict:
 def _seed_bootstrap(values: list[np.ndarray], statistic, seed: int, n_resamples: int):
   """Bootstrap CI and how it was made: `scipy.stats.bootstrap` resampling the rows (seeds)
   of each (S, k) array; no CI (None) where a run has one seed."""
+  _check_resampling(seed, n_resamples)
   how = (
     f"scipy.stats.bootstrap, percentile, {n_resamples} resamples of the seeds"
     + (" of each run independently" if len(values) > 1 else "")

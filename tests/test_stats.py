@@ -3,6 +3,7 @@ against SciPy called directly on the same arrays."""
 
 import json
 import pathlib
+import re
 import warnings
 
 import numpy as np
@@ -362,7 +363,7 @@ def test_tail_window_is_the_evaluations_after_nine_tenths_of_training():
   # 200k at 20k spacing: only step 200k is after 180k; a fraction of 1 takes every evaluation.
   sparse = make_run(np.zeros((2, 10)), steps=np.arange(1, 11) * 20_000)
   assert stats.tail_window(sparse) == 1 and stats.tail_window(sparse, 1.0) == 10
-  with pytest.raises(ValueError, match=r"fraction must be in \(0, 1\]"):
+  with pytest.raises(ValueError, match=r"fraction must be a number in \(0, 1\]"):
     stats.tail_window(run, 0.0)
 
 
@@ -543,3 +544,30 @@ def test_a_significance_level_outside_0_1_is_a_value_error(alpha):
   ):
     with pytest.raises(ValueError, match=f"^alpha must be a number in \\(0, 1\\), got {alpha!r}$"):
       test()
+
+
+@pytest.mark.parametrize(
+  "keywords, message",
+  [
+    ({"n_resamples": 0}, "n_resamples must be a positive integer, got 0"),
+    ({"n_resamples": 99.5}, "n_resamples must be a positive integer, got 99.5"),
+    ({"seed": -1}, "seed must be a non-negative integer, got -1"),
+    ({"seed": "0"}, "seed must be a non-negative integer, got '0'"),
+  ],
+)
+def test_bad_resampling_is_a_one_line_value_error(keywords, message):
+  # n_resamples=0 was SciPy's own multi-line error; seed=-1 NumPy's
+  a, b = make_run(RETURNS_A), make_run(RETURNS_B, algo="snac")
+  for test in (
+    lambda: stats.seed_spread(a, b, **keywords),
+    lambda: stats.iqm(a, **keywords),
+    lambda: stats.probability_of_improvement(a, b, **keywords),
+  ):
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+      test()
+
+
+@pytest.mark.parametrize("fraction", [1.5, "0.1", True, float("nan")])
+def test_a_tail_fraction_outside_0_1_is_a_value_error(fraction):
+  with pytest.raises(ValueError, match=r"^fraction must be a number in \(0, 1\], got "):
+    stats.tail_window(make_run(RETURNS_A), fraction)
