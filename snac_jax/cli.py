@@ -473,6 +473,8 @@ def load_program(directory) -> Program:
     config = json.loads(path.read_text())
   except (json.JSONDecodeError, UnicodeDecodeError):
     raise AsWritten(f"{path} is not a snac_jax program config") from None
+  except OSError as e:
+    raise AsWritten(f"{path} cannot be read ({e.strerror or e})") from None
   if isinstance(config, dict) and "algo" in config:
     raise AsWritten(
       f"{directory} is the run directory of one algorithm; resume its "

@@ -156,11 +156,11 @@ def logged_lines(path: pathlib.Path) -> list[tuple[int, str]]:
   resume changes anything. A last line cut short by a kill (its logging point was past
   every checkpoint) is left out; a last line whole but for its newline gets it back; any
   other line that is not a metrics line is `results.metrics_line`'s one-line ValueError."""
-  from snac_jax.results import metrics_line
+  from snac_jax.results import metrics_line, read_text
 
   if not path.exists():
     return []
-  lines = path.read_text(errors="replace").splitlines(keepends=True)
+  lines = read_text(path).splitlines(keepends=True)
   out = []
   for number, line in enumerate(lines, 1):
     try:

@@ -70,10 +70,19 @@ class RunData:
         )
 
 
+def read_text(file: pathlib.Path) -> str:
+  """The text of `file` (undecodable bytes replaced); a one-line ValueError naming it where
+  it cannot be read (permissions, a device error)."""
+  try:
+    return file.read_text(errors="replace")
+  except OSError as e:
+    raise ValueError(f"{file} cannot be read ({e.strerror or e})") from None
+
+
 def _read_json(file: pathlib.Path):
   """The parsed JSON of `file`; a one-line ValueError naming it if it is not JSON."""
   try:
-    return json.loads(file.read_text(errors="replace"))
+    return json.loads(read_text(file))
   except json.JSONDecodeError as e:
     raise ValueError(f"{file} is not JSON (line {e.lineno}: {e.msg})") from None
 
@@ -107,7 +116,7 @@ def metrics_line(text: str, file: pathlib.Path, i: int) -> dict:
 def _read_lines(file: pathlib.Path) -> tuple[list[dict], str | None]:
   """The lines of `metrics.jsonl` (`metrics_line` each) and a note if its last line lacks
   its newline (a write in progress, or a run killed mid-write: that line is left out)."""
-  *complete, last = file.read_text(errors="replace").split("\n")
+  *complete, last = read_text(file).split("\n")
   lines = [metrics_line(text, file, i) for i, text in enumerate(complete, 1)]
   note = (
     f"{file} line {len(complete) + 1} has no newline (a write in progress, or a run killed "

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable
 from typing import NamedTuple
 
-from snac_jax import cli
+from snac_jax import cli, results
 
 
 class Study(NamedTuple):
@@ -165,12 +165,12 @@ def load_record(directory) -> dict:
   if not path.is_file():
     raise ValueError(f"{directory} is not a study directory (no study.json)")
   try:
-    record = json.loads(path.read_text())
+    record = json.loads(results.read_text(path))
     if not (
       record["study"] and record["algos"] and record["tasks"] and isinstance(record["flags"], dict)
     ):
       raise KeyError
-  except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+  except (json.JSONDecodeError, KeyError, TypeError):
     raise ValueError(f"{path} is not a snac_jax study record") from None
   return record
 

@@ -15,6 +15,7 @@ import run  # noqa: E402
 from helpers import TINY_FLAGS, checkout_env  # noqa: E402
 
 from snac_jax import cli, envs  # noqa: E402
+from snac_jax.logging import write_json  # noqa: E402
 
 
 @pytest.mark.slow
@@ -213,6 +214,21 @@ def test_a_damaged_saved_config_is_named_on_resume(tmp_path, monkeypatch, capsys
     assert run.main(["--resume", str(program.dir)]) == 2
     assert capsys.readouterr().err == f"error: {path}{message}\n"
     assert [p.name for p in program.dir.iterdir()] == ["config.json"]
+
+
+def test_an_unreadable_saved_config_is_named_on_resume(tmp_path, monkeypatch, capsys):
+  monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("it went on to train"))
+  program = cli.make_program(tmp_path / "p", ["snac"], {"env": "inverted_pendulum"})
+  program.dir.mkdir()
+  write_json(program.dir / "config.json", program.config())
+
+  def refuse(self, *args, **kwargs):  # as root every file is readable: refuse it here
+    raise PermissionError(13, "Permission denied")
+
+  monkeypatch.setattr(pathlib.Path, "read_text", refuse)
+  assert run.main(["--resume", str(program.dir)]) == 2
+  path = program.dir / "config.json"
+  assert capsys.readouterr().err == f"error: {path} cannot be read (Permission denied)\n"
 
 
 def test_out_naming_a_file_is_one_line(tmp_path):

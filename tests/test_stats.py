@@ -571,3 +571,21 @@ def test_bad_resampling_is_a_one_line_value_error(keywords, message):
 def test_a_tail_fraction_outside_0_1_is_a_value_error(fraction):
   with pytest.raises(ValueError, match=r"^fraction must be a number in \(0, 1\], got "):
     stats.tail_window(make_run(RETURNS_A), fraction)
+
+
+@pytest.mark.parametrize("name", ["config.json", "metrics.jsonl"])
+def test_an_unreadable_run_file_is_a_one_line_value_error(name, tmp_path, monkeypatch):
+  """A file the user may not read (as root any file is readable, so the refusal is made)."""
+  write_run(tmp_path / "sac", LINES)
+  read_text = pathlib.Path.read_text
+
+  def refuse(self, *args, **kwargs):
+    if self.name == name:
+      raise PermissionError(13, "Permission denied")
+    return read_text(self, *args, **kwargs)
+
+  monkeypatch.setattr(pathlib.Path, "read_text", refuse)
+  with pytest.raises(
+    ValueError, match=f"^{re.escape(str(tmp_path / 'sac' / name))} cannot be read"
+  ):
+    results.load_run(tmp_path / "sac")
