@@ -3,7 +3,6 @@
 python benchmarks/checkpoint.py --env humanoid --seeds 5 --buffer-size 1000000 --out DIR
 """
 
-import argparse
 import json
 import pathlib
 import time
@@ -12,12 +11,13 @@ import jax
 
 import snac_jax as sj
 from snac_jax.checkpoint import Checkpointer
+from snac_jax.cli import Parser
 from snac_jax.config import TrainConfig
 from snac_jax.run import Run
 
 
-def main():
-  p = argparse.ArgumentParser(description=__doc__)
+def main(argv=None):
+  p = Parser(description=__doc__)
   p.add_argument("--env", default="humanoid")
   p.add_argument("--algo", default="snac")
   p.add_argument("--seeds", type=int, default=5)
@@ -29,7 +29,7 @@ def main():
     help="fill the replay buffers with random "
     "numbers first, as a full buffer is (zeros compress to nothing)",
   )
-  args = p.parse_args()
+  args = p.parse_args(argv)
   out = pathlib.Path(args.out)
   config = TrainConfig(
     env=args.env,

@@ -28,6 +28,8 @@ import subprocess
 import sys
 import time
 
+from snac_jax.cli import Parser
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # tests/helpers.py TINY_FLAGS: the tests' compiled programs (any --steps or checkpointing)
 FLAGS = (
@@ -188,7 +190,7 @@ def trial(i: int, rng: random.Random, parent: pathlib.Path, env: dict, t_compile
 
 
 def main(argv=None) -> dict:
-  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+  p = Parser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
   p.add_argument("--n", type=int, default=20, help="trials (default 20)")
   p.add_argument("--quick", action="store_true", help="1 trial")
   p.add_argument("--seed", type=int, default=0, help="of the kill delays (default 0)")

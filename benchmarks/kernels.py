@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import throughput
 
 import snac_jax as sj
+from snac_jax.cli import Parser
 from snac_jax.trainer import make_train, seed_keys
 
 PARTS = ("update", "chunk")
@@ -277,9 +278,7 @@ def part_chunk(s: throughput.Settings, sharding, num_envs: int, runs: int | str)
 
 
 def main(argv=None) -> dict:
-  p = argparse.ArgumentParser(
-    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-  )
+  p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--part", action="append", choices=PARTS, help="part to count (default: both)")
   p.add_argument("--update-algos", help="as throughput.py's (default: sac+snac@10)")
   p.add_argument(

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from tree_difference import difference
 
 import snac_jax as sj
+from snac_jax.cli import Parser
 
 ALGOS = ("sac", "snac")
 CHECKS = (1, 10, 100)  # update counts at which the two are compared
@@ -39,9 +40,7 @@ def learned(state):
 
 
 def main(argv=None) -> dict:
-  p = argparse.ArgumentParser(
-    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-  )
+  p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--quick", action="store_true")
   p.add_argument("--out", required=True)
   args = p.parse_args(argv)

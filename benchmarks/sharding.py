@@ -25,6 +25,7 @@ import numpy as np
 from tree_difference import difference
 
 import snac_jax as sj
+from snac_jax.cli import Parser
 from snac_jax.config import TrainConfig, schedule
 from snac_jax.sharding import make_mesh, make_sharded_train, run_sharding, sharded
 from snac_jax.trainer import compile_programs, make_train, seed_keys
@@ -54,9 +55,7 @@ QUICK = TrainConfig(
 
 
 def main(argv=None) -> dict:
-  p = argparse.ArgumentParser(
-    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-  )
+  p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--quick", action="store_true")
   p.add_argument("--compile-only", action="store_true", help="time the two compiles, then stop")
   p.add_argument("--out", required=True)

@@ -10,11 +10,11 @@ the means differ by no more than the larger of the two seeds' standard deviation
 0, over the final evaluation of each seed).
 """
 
-import argparse
 import json
 import pathlib
 
 from snac_jax import results, stats
+from snac_jax.cli import Parser
 
 
 def compare(brax: results.RunData, fast: results.RunData) -> dict:
@@ -33,7 +33,7 @@ def compare(brax: results.RunData, fast: results.RunData) -> dict:
 
 
 def main(argv=None) -> dict:
-  p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  p = Parser(description=__doc__.splitlines()[0])
   p.add_argument("dir", type=pathlib.Path, help="the run_gpu.sh directory")
   p.add_argument("--out", type=pathlib.Path, required=True, help="the JSON written")
   args = p.parse_args(argv)

@@ -50,6 +50,7 @@ import numpy as np
 
 import snac_jax as sj
 from snac_jax import envs, replay, studies
+from snac_jax.cli import Parser
 from snac_jax.config import TrainConfig
 from snac_jax.run import Run
 from snac_jax.trainer import layout, make_train, seed_keys
@@ -849,9 +850,7 @@ def parse_update_algos(text: str) -> tuple[str, ...]:
 
 
 def main(argv=None) -> dict:
-  p = argparse.ArgumentParser(
-    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-  )
+  p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument(
     "--part",
     action="append",

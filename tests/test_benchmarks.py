@@ -217,3 +217,15 @@ def test_faults_quick_resumes_each_killed_run_to_the_uninterrupted_numbers(tmp_p
   assert faults.same((lines, final), (lines, final))
   assert not faults.same((changed, final), (lines, final))
   assert not faults.one_line_each(lines[:-1]) and faults.one_line_each(lines)
+
+
+@pytest.mark.parametrize(
+  "name",
+  ["checkpoint", "faults", "kernels", "one_agent", "sharding", "solver_returns", "throughput"],
+)
+def test_a_bad_flag_of_a_benchmark_is_one_line(name, capsys):
+  with pytest.raises(SystemExit) as info:
+    _script(name).main(["--no-such-flag"])
+  assert info.value.code == 2
+  (line,) = capsys.readouterr().err.splitlines()  # no usage block
+  assert line.startswith("error: "), line
