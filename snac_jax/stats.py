@@ -5,11 +5,13 @@ with `window=K` the mean of its last K evaluations (one value per seed), or with
 `samples="pooled"` every one of those K evaluations (S*K values); `tail_window` gives the K
 of the last 10% of training. Seed s of every algorithm of one program shares its environment
 keys and warm-up data with seed s of the others, so `paired` tests pair final performance by
-seed number. Pairwise functions take two runs of one task; a test's statistic is positive
-when the first run does better (higher return). A sample whose variance is 0 (all its values
-equal) is stated in the result's note; a test it leaves undefined has p-value None, and no
-SciPy warning escapes. A NaN or infinite return among the evaluations used is a one-line
-ValueError naming the run, seed and step.
+seed number. Pairwise functions take two runs of one task; the t statistics are positive
+when the first run's returns are higher, the permutation test's log variance ratio when it
+spreads more, and the unsigned ones (Brown-Forsythe's F, the signed-rank W) come with the
+values that give the direction. A sample of variance 0 (all its values equal) that a t-test
+uses is stated in the result's note (in `curve_tests`, per step); a test it leaves undefined
+has p-value None, and no SciPy warning escapes. A NaN or infinite return among the
+evaluations used is a one-line ValueError naming the run, seed and step.
 """
 
 import contextlib
@@ -416,8 +418,8 @@ def curve_tests(a: RunData, b: RunData, alpha: float = 0.05) -> dict:
   Returns:
     A dict: test, steps, difference (mean return of `a` minus that of `b`, per step),
     statistic, pvalue, holm and bh (adjusted p-values), m (the steps tested), alpha,
-    significant ({"holm": steps, "bh": steps}), untested (the steps not tested and why)
-    and samples.
+    significant ({"holm": steps, "bh": steps}), untested (the steps not tested and why),
+    noted (the steps tested with a note: one sample of variance 0) and samples.
 
   Raises:
     ValueError: for runs of different tasks or runs that share no evaluation step.
@@ -455,6 +457,11 @@ def curve_tests(a: RunData, b: RunData, alpha: float = 0.05) -> dict:
       {"step": int(t), "note": tests[j]["note"]}
       for j, t in enumerate(steps)
       if tests[j]["pvalue"] is None
+    ],
+    "noted": [
+      {"step": int(t), "note": tests[j]["note"]}
+      for j, t in enumerate(steps)
+      if tests[j]["pvalue"] is not None and tests[j]["note"]
     ],
     "samples": {
       "paired": False,
@@ -631,11 +638,19 @@ def paired(a: RunData, b: RunData, window: int = 1) -> dict:
     )
   x, y = final_values(a, window)[:, 0], final_values(b, window)[:, 0]
   n = x.size
-  if n < 2 or np.ptp(x - y) == 0:
-    t = {"statistic": None, "pvalue": None, "note": "not tested: the differences are all equal"}
+  if n < 2:
+    t = w = {
+      "statistic": None,
+      "pvalue": None,
+      "note": "not tested: a paired test needs 2 or more seeds",
+    }
   else:
-    result = stats.ttest_rel(x, y)
-    t = {"statistic": float(result.statistic), "pvalue": float(result.pvalue), "note": None}
+    w = _signed_rank(x, y, "every pair is equal")
+    if np.ptp(x - y) == 0:
+      t = {"statistic": None, "pvalue": None, "note": "not tested: the differences are all equal"}
+    else:
+      result = stats.ttest_rel(x, y)
+      t = {"statistic": float(result.statistic), "pvalue": float(result.pvalue), "note": None}
   min_p = 2 / 2**n
   return {
     "ttest_rel": {
@@ -644,7 +659,7 @@ def paired(a: RunData, b: RunData, window: int = 1) -> dict:
     },
     "wilcoxon": {
       "test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) paired by seed, two-sided",
-      **_signed_rank(x, y, "every pair is equal"),
+      **w,
     },
     "min_pvalue": min_p,
     "note": f"with {n} seeds the exact two-sided signed-rank test cannot give p below "

@@ -413,6 +413,24 @@ def test_curve_tests_leave_steps_of_equal_seeds_out_of_the_correction():
   np.testing.assert_allclose(out["bh"][1:], sps.false_discovery_control(p))
 
 
+def test_curve_tests_note_a_step_where_one_sample_is_constant():
+  ra, rb = curve_returns()
+  ra[:, 2] = 7.0  # snac constant at step 3000 only: tested, with the note
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")
+    out = stats.curve_tests(make_run(ra, algo="snac"), make_run(rb))
+  assert out["pvalue"][2] is not None and out["m"] == 8 and not out["untested"]
+  ((noted),) = out["noted"]
+  assert noted["step"] == 3000 and "variance 0" in noted["note"] and "snac" in noted["note"]
+
+
+def test_paired_with_one_seed_says_it_needs_two():
+  out = stats.paired(make_run([[1.0, 2.0]]), make_run([[1.0, 5.0]], algo="snac"))
+  for test in ("ttest_rel", "wilcoxon"):
+    assert out[test]["pvalue"] is None
+    assert out[test]["note"] == "not tested: a paired test needs 2 or more seeds"
+
+
 SPREAD_A = [[0.0, 5010.0], [0.0, 4990.0], [0.0, 5100.0], [0.0, 4900.0], [0.0, 5050.0]]
 SPREAD_B = [[0.0, 5200.0], [0.0, 203.0], [0.0, 4700.0], [0.0, 3000.0], [0.0, 5300.0]]
 
