@@ -28,7 +28,7 @@ import sys
 
 import numpy as np
 
-from snac_jax import cli, plots, results, stats
+from snac_jax import cli, plots, results, stats, studies
 
 EXIT_ERROR = 2
 TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 10% of training
@@ -65,6 +65,14 @@ def parse(argv):
     "task has it, else the task's first run)",
   )
   p.add_argument(
+    "--study",
+    choices=studies.STUDIES,
+    help="test the claims the paper makes in this study (snac_jax.studies), each pair in "
+    "the paper's direction (e.g. table3: snac_one's return lower than sac's and snac's, "
+    "its spread larger); without it every algorithm is tested against --reference, "
+    "claiming a higher return and less spread",
+  )
+  p.add_argument(
     "--allow-different-steps",
     action="store_true",
     help="compare runs of one task whose last evaluation steps differ, at the steps they "
@@ -94,6 +102,25 @@ def reference_run(task: str, runs: list[results.RunData], name: str | None) -> r
     raise ValueError(f"--reference {name}: {task} has no {name} run (it has {', '.join(algos)})")
   name = name or ("sac" if "sac" in algos else algos[0])
   return runs[algos.index(name)]
+
+
+def pairs_of(
+  task: str, runs: list[results.RunData], reference: str | None, claims: tuple
+) -> list[tuple[results.RunData, results.RunData, studies.Claim]]:
+  """The pairs of `task` to test, first against second, each with its claim: a study's
+  `claims`, else every run against the reference run (`reference_run`) claiming a higher
+  return and less spread. A one-line ValueError for a claim's algorithm without a run."""
+  if not claims:
+    base = reference_run(task, runs, reference)
+    return [(r, base, studies.Claim(r.algo, base.algo, +1, -1, "")) for r in runs if r is not base]
+  by_algo = {r.algo: r for r in runs}
+  for algo in dict.fromkeys(a for c in claims for a in (c.first, c.second)):
+    if algo not in by_algo:
+      raise ValueError(
+        f"--study: {task} has no {algo} run (it has {', '.join(by_algo)}); the study's "
+        f"claims need every one of its algorithms"
+      )
+  return [(by_algo[c.first], by_algo[c.second], c) for c in claims]
 
 
 def selection_text(window: int, samples: str) -> dict:
@@ -159,19 +186,21 @@ def _found(pair: dict, values: list | None, higher: bool, what: str) -> str | No
 
 
 def claims(pair: dict) -> list[dict]:
-  """The paper's two claims for a pair, first against second, under every test made.
+  """The claims of a pair, first against second, in its claim's directions (`pair["claim"]`:
+  returns +1 higher, -1 lower; spread -1 less, +1 more; 0 none), under every test made.
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
-  found), found (that direction in words), verdict and note. Higher final return: Welch's
-  t. Smaller spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
+  found), found (that direction in words), verdict and note. Final return: Welch's t.
+  Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
   value per seed, then the paper's Wilcoxon test paired by step (by the difference of mean
   spreads).
   """
   first, second = pair["first"], pair["second"]
-  higher = f"{first}'s final return is higher than {second}'s"
-  less = f"{first} spreads less across seeds than {second}"
+  returns, spread_sign = pair["claim"]["returns"], pair["claim"]["spread"]
+  higher = f"{first}'s final return is {'higher' if returns > 0 else 'lower'} than {second}'s"
+  less = f"{first} spreads {'less' if spread_sign < 0 else 'more'} across seeds than {second}"
   rows = []
 
   def row(claim, test, result, signed, sign, found, samples, seeds, steps, note):
@@ -191,20 +220,22 @@ def claims(pair: dict) -> list[dict]:
       }
     )
 
-  for t in (pair["welch"], pair["welch_tail"]):
+  for t in (pair["welch"], pair["welch_tail"]) if returns else ():
     runs = t["samples"]["runs"]
     row(
       higher,
       "Welch's t-test",
       t,
       t["statistic"],
-      +1,
+      returns,
       _found(pair, t["mean"], True, "mean"),
       t["samples"]["description"],
       [len(r["seeds"]) for r in runs],
       runs[0]["steps"],
       t["note"],
     )
+  if not spread_sign:
+    return rows
   for spread in pair["spread"].values():
     bf, perm, var = spread["brown_forsythe"], spread["permutation"], spread["variance"]
     runs = spread["samples"]["runs"]
@@ -215,17 +246,17 @@ def claims(pair: dict) -> list[dict]:
       spread["note"],
     )
     mad = _found(pair, bf["mean_abs_deviation"], False, "mean abs. deviation from median")
-    row(less, "Brown-Forsythe (primary)", bf, bf["difference"], -1, mad, *common)
+    row(less, "Brown-Forsythe (primary)", bf, bf["difference"], spread_sign, mad, *common)
     std = None if var is None else [math.sqrt(v) for v in var]
     std = _found(pair, std, False, "std (ddof 1)")
-    row(less, "permutation, variance ratio", perm, perm["statistic"], -1, std, *common)
+    row(less, "permutation, variance ratio", perm, perm["statistic"], spread_sign, std, *common)
   w = pair["wilcoxon"]
   row(
     less,
     "the paper's Wilcoxon, paired by step (anti-conservative)",
     w,
     None if w["mean_std"] is None else w["mean_std"][0] - w["mean_std"][1],
-    -1,
+    spread_sign,
     _found(pair, w["mean_std"], False, "mean std"),
     w["samples"]["description"],
     [len(w["samples"]["seeds"][k]) for k in ("first", "second")],
@@ -290,12 +321,19 @@ def compare(
   samples: str = "per_seed",
   reference: str | None = None,
   allow_different_steps: bool = False,
+  study: str | None = None,
 ) -> dict:
   """Everything comparison.json holds but the figures; one-line ValueError on bad input.
 
   The runs of a task are compared at the evaluation steps they all have; their last
-  evaluation steps must agree unless `allow_different_steps`.
+  evaluation steps must agree unless `allow_different_steps`. The pairs are `study`'s
+  claims (`pairs_of`), else every run against the reference.
   """
+  claims_of = () if study is None else studies.STUDIES[study].claims
+  if claims_of and reference is not None:
+    raise ValueError(
+      f"--reference cannot be combined with --study {study}: the study's claims name each pair"
+    )
   tasks = by_task(runs)
   if all(len(task_runs) == 1 for task_runs in tasks.values()):
     each = "; ".join(f"{task}: {r.algo}" for task, (r,) in tasks.items())
@@ -303,11 +341,10 @@ def compare(
       f"nothing to compare: every task has one run ({each}); a comparison needs two "
       f"algorithms on one task"
     )
-  out = {"samples": selection_text(window, samples), "tasks": {}}
+  out = {"samples": selection_text(window, samples), "study": study, "tasks": {}}
   for task, task_runs in tasks.items():
-    base = reference_run(task, task_runs, reference)
+    base = reference_run(task, task_runs, None if claims_of else reference)
     task_runs, steps = common_steps(task, task_runs, base, allow_different_steps)
-    base = next(r for r in task_runs if r.algo == base.algo)
     algorithms = {
       r.algo: {
         "path": str(r.path),
@@ -320,26 +357,26 @@ def compare(
       for r in task_runs
     }
     pairs = {}
-    for r in task_runs:
-      if r is not base:
-        k = stats.tail_window(r, TAIL_FRACTION)  # the same for both: they share their steps
-        pair = {
-          "first": r.algo,
-          "second": base.algo,
-          "welch": stats.welch(r, base, window, samples),
-          "welch_tail": stats.welch(r, base, k),
-          "spread": {
-            "final": stats.seed_spread(r, base, window),
-            "tail": stats.seed_spread(r, base, k),
-          },
-          "wilcoxon": stats.wilcoxon_spread(r, base),
-          "curves": stats.curve_tests(r, base),
-          "paired": paired_or_note(r, base, window),
-          "probability_of_improvement": stats.probability_of_improvement(r, base, window, samples),
-        }
-        pairs[f"{r.algo} vs {base.algo}"] = pair | {"claims": claims(pair)}
+    for r, base_, claim in pairs_of(task, task_runs, reference, claims_of):
+      k = stats.tail_window(r, TAIL_FRACTION)  # the same for both: they share their steps
+      pair = {
+        "first": r.algo,
+        "second": base_.algo,
+        "claim": {"returns": claim.returns, "spread": claim.spread, "source": claim.source},
+        "welch": stats.welch(r, base_, window, samples),
+        "welch_tail": stats.welch(r, base_, k),
+        "spread": {
+          "final": stats.seed_spread(r, base_, window),
+          "tail": stats.seed_spread(r, base_, k),
+        },
+        "wilcoxon": stats.wilcoxon_spread(r, base_),
+        "curves": stats.curve_tests(r, base_),
+        "paired": paired_or_note(r, base_, window),
+        "probability_of_improvement": stats.probability_of_improvement(r, base_, window, samples),
+      }
+      pairs[f"{r.algo} vs {base_.algo}"] = pair | {"claims": claims(pair)}
     out["tasks"][task] = {
-      "reference": base.algo,
+      "reference": None if claims_of else base.algo,
       "evaluation_steps": steps,
       "algorithms": algorithms,
       "comparisons": pairs,
@@ -552,11 +589,21 @@ def claims_table(comparison: dict) -> list[str]:
     "first lower (BH)",
   ]
   s = comparison["samples"]
+  sources = {
+    pair: c["claim"]["source"]
+    for t in comparison["tasks"].values()
+    for pair, c in t["comparisons"].items()
+    if c["claim"]["source"]
+  }
+  sources = [f"- {pair}: {words}." for pair, words in sources.items()]
+  if sources:
+    sources = ["", f"The claims of {comparison['study']}, in the paper's words:", *sources]
   return [
     "",
     "## Claims",
     "",
     *_rows(header, rows),
+    *sources,
     "",
     f"Verdicts: {s['verdicts']}. seeds: first vs second; steps: the evaluation steps of "
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
@@ -612,7 +659,12 @@ def main(argv=None) -> int:
     cli.creatable(out)  # before any run is loaded
     runs = results.load_runs(args.runs)
     comparison = compare(
-      runs, args.final_window, args.samples, args.reference, args.allow_different_steps
+      runs,
+      args.final_window,
+      args.samples,
+      args.reference,
+      args.allow_different_steps,
+      args.study,
     )
     figs = figures(runs, comparison)
   except ValueError as e:

@@ -3,8 +3,9 @@
 A study (`snac_jax.studies.STUDIES`, listed in --help) trains its algorithms side by side
 in one program per task, one task after another; then compare.py compares them all.
 The defaults are the paper's protocol: 3,000,000 steps, --num-envs 1 (logging and 10
-evaluation episodes every 1000 steps) and 5 seeds. The statistics need --seeds 10: with
-5, a signed-rank test across seeds cannot reach p < 0.05.
+evaluation episodes every 1000 steps) and 5 seeds: with 5, the paired signed-rank test
+across seeds cannot reach p < 0.05 (the unpaired tests can). Each study's comparison tests
+the paper's claims of it (`snac_jax.studies`), each pair in the paper's direction.
 
 Writes studies/<study>_<date-time>/: study.json, one program directory per task (see
 experiments/run.py) and comparison/.
@@ -46,7 +47,7 @@ def parse(argv):
     "--seeds",
     type=int,
     help=f"seeds per algorithm (default "
-    f"{studies.PAPER['seeds']}, as in the paper; the statistics need 10)",
+    f"{studies.PAPER['seeds']}, as in the paper; the paired signed-rank test needs 6 or more)",
   )
   p.add_argument(
     "--num-envs",

@@ -17,8 +17,23 @@ from typing import NamedTuple
 from snac_jax import cli, results
 
 
+class Claim(NamedTuple):
+  """What the paper says of two algorithms' final returns and spreads, as compare.py tests
+  it: the sign it gives first minus second (+1, -1, or 0 where it says nothing)."""
+
+  first: str
+  second: str
+  returns: int  # +1: first's final return is higher; -1: lower
+  spread: int  # -1: first spreads less across seeds; +1: more
+  source: str  # where the paper says it, in its words
+
+
+# Table 1's claim, which every study of sac and snac also tests.
+_SNAC = Claim("snac", "sac", +1, -1, "Table 1: SNAC outperforms SAC, with less variance")
+
+
 class Study(NamedTuple):
-  """One of the paper's experiments: which algorithms, on which tasks."""
+  """One of the paper's experiments: which algorithms, on which tasks, and its claims."""
 
   algos: tuple[str, ...]  # presets, trained side by side on each task
   tasks: tuple[str, ...]  # the paper's tasks (Brax's, on MJX)
@@ -26,6 +41,9 @@ class Study(NamedTuple):
   # Studies whose algorithms this one trains together: it compares each of them apart
   # (`comparison/<study>/`, on every task) instead of all its algorithms at once.
   parts: tuple[str, ...] = ()
+  # The pairs compare.py tests, each in the paper's direction; none: each algorithm
+  # against sac, claiming a higher return and less spread.
+  claims: tuple[Claim, ...] = ()
 
 
 # Algorithms in the order of the paper's tables (Table 1 has SNAC first).
@@ -34,21 +52,68 @@ STUDIES = {
     ("snac", "sac"),
     ("hopper", "walker2d", "halfcheetah", "ant", "humanoid"),
     "Table 1: SNAC and SAC on five MuJoCo tasks",
+    claims=(_SNAC,),
   ),
   "table2": Study(
     ("sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]"),
     ("humanoid", "walker2d"),
     "Table 2: spectral norm on different layers of two hidden layers",
+    claims=(
+      _SNAC,
+      *(
+        Claim("snac_2[-3,-2]", other, +1, 0, "Table 2: SNAC_2[-3,-2] outperforms all algorithms")
+        for other in ("sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]")
+      ),
+      *(
+        Claim(
+          variant,
+          "snac",
+          -1,
+          0,
+          "Section 5.2.1: except for SNAC_2[-3,-2], all implementations of SNAC_2 have "
+          "poorer asymptotic performance compared to SNAC",
+        )
+        for variant in ("snac_2[-1]", "snac_2[-2]", "snac_2[-3]")
+      ),
+    ),
   ),
   "table3": Study(
     ("sac", "snac", "snac_one"),
     ("walker2d", "humanoid"),
     "Table 3: SNAC with one critic (over-estimation bias)",
+    claims=(
+      _SNAC,
+      *(
+        Claim(
+          "snac_one",
+          other,
+          -1,
+          +1,
+          "Table 3: SNAC_One performs worse than SNAC and SAC on all tasks and is highly "
+          "unstable compared to them",
+        )
+        for other in ("sac", "snac")
+      ),
+    ),
   ),
   "depth": Study(
     ("sac", "snac", "snac_2[-3,-2]", "snac_4"),
     ("humanoid",),
     "Figures 5-6: spectral norm on every hidden layer of deeper networks",
+    claims=(
+      _SNAC,
+      *(
+        Claim(
+          "snac_2[-3,-2]",
+          other,
+          +1,
+          0,
+          "Section 5.2.2: SNAC_2 has the best asymptotic performance among different "
+          "implementations of SNAC (SNAC_4 plateaus below it)",
+        )
+        for other in ("snac", "snac_4")
+      ),
+    ),
   ),
   # Tables 2 and 3 and the depth study in one program per task: every config is one agent
   # (`config.PADDED`), so a task's whole study costs about one program's time.
@@ -84,8 +149,8 @@ STUDIES = {
   ),
 }
 # The paper's protocol where it differs from `cli.DEFAULTS`: 3M steps, one environment per
-# seed (logging and 10 evaluation episodes every 1000 steps), 5 seeds. The statistics need
-# 10: with 5, a signed-rank test across seeds cannot reach p < 0.05.
+# seed (logging and 10 evaluation episodes every 1000 steps), 5 seeds (with 5, the paired
+# signed-rank test across seeds cannot reach p < 0.05; the unpaired tests can).
 PAPER = dict(steps=3_000_000, num_envs=1, seeds=5)
 
 
@@ -202,8 +267,9 @@ def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) ->
 
 def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) -> int:
   """Trains each task's program in turn (skipping finished ones), then calls `compare`
-  (`experiments/compare.py`'s main) on them all, or on each of the study's `parts` apart
-  (their algorithms' runs); returns the exit status.
+  (`experiments/compare.py`'s main) on them all with the study's claims, or on each of the
+  study's `parts` apart (their algorithms' runs, with the part's claims); returns the exit
+  status.
 
   A new study writes study.json first; a resumed one writes its changed flags only once a
   program has taken them (its restore succeeded), so a resume that fails changes nothing.
@@ -233,9 +299,10 @@ def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) 
       return code
   parts = STUDIES[name].parts
   if not parts:
-    return compare([*(str(p.dir) for p in plan.programs), "--out", str(plan.dir / "comparison")])
+    dirs = [str(p.dir) for p in plan.programs]
+    return compare([*dirs, "--study", name, "--out", str(plan.dir / "comparison")])
   for part in parts:
     runs = [str(p.dir / algo) for p in plan.programs for algo in STUDIES[part].algos]
-    if code := compare([*runs, "--out", str(plan.dir / "comparison" / part)]):
+    if code := compare([*runs, "--study", part, "--out", str(plan.dir / "comparison" / part)]):
       return code
   return 0

@@ -20,7 +20,7 @@ import compare  # noqa: E402
 import run  # noqa: E402
 from test_stats import write_run  # noqa: E402
 
-from snac_jax import plots, results, stats  # noqa: E402
+from snac_jax import plots, results, stats, studies  # noqa: E402
 
 TASK = "inverted_pendulum"
 FIGURES = [
@@ -528,6 +528,59 @@ def test_reversed_reference_reads_opposite(tmp_path):
   assert claims[0]["claim"] == "sac's final return is higher than snac's"
   assert [r["verdict"] for r in claims if r["test"] == "Welch's t-test"] == ["opposite"] * 2
   assert "**opposite**" in (out / "table.md").read_text()
+
+
+def test_a_studys_claims_are_tested_in_the_papers_direction(tmp_path, capsys):
+  # Table 3: snac_one lower than sac and snac, and spreading more; snac above sac.
+  r = synthetic_returns()
+  one = np.random.default_rng(6).normal(-1000.0, 400.0, size=(6, 50))
+  paths = write_synthetic(tmp_path, {"sac": r["sac"], "snac": r["snac"], "snac_one": one})
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, paths), "--study", "table3", "--out", str(out)]) == 0
+  c = json.loads((out / "comparison.json").read_text())
+  t = c["tasks"]["hopper"]
+  assert c["study"] == "table3" and t["reference"] is None
+  assert list(t["comparisons"]) == ["snac vs sac", "snac_one vs sac", "snac_one vs snac"]
+  for name in ("snac_one vs sac", "snac_one vs snac"):
+    pair = t["comparisons"][name]
+    assert pair["claim"]["returns"] == -1 and pair["claim"]["spread"] == +1
+    welch = [row for row in pair["claims"] if row["test"] == "Welch's t-test"]
+    assert welch[0]["claim"] == f"snac_one's final return is lower than {pair['second']}'s"
+    assert [row["verdict"] for row in welch] == ["confirmed"] * 2
+    assert pair["welch"]["statistic"] < 0
+  spread = [r for r in t["comparisons"]["snac_one vs snac"]["claims"] if "spreads" in r["claim"]]
+  assert spread[0]["claim"] == "snac_one spreads more across seeds than snac"
+  assert [r["verdict"] for r in spread if r["test"].startswith("Brown")][0] == "confirmed"
+  assert "opposite" not in {r["verdict"] for r in spread}
+  table = (out / "table.md").read_text()
+  assert "- snac_one vs sac: Table 3: SNAC_One performs worse than SNAC and SAC" in table
+  # The same runs against sac by default claim a higher return: there it is opposite.
+  assert compare.main([*map(str, paths), "--out", str(tmp_path / "default")]) == 0
+  pair = json.loads((tmp_path / "default" / "comparison.json").read_text())
+  pair = pair["tasks"]["hopper"]["comparisons"]["snac_one vs sac"]
+  assert [row["verdict"] for row in pair["claims"][:2]] == ["opposite"] * 2
+  # A claim without its run, or a reference beside the claims, fails before writing.
+  capsys.readouterr()
+  bad = tmp_path / "bad"
+  assert compare.main([*map(str, paths[:2]), "--study", "table3", "--out", str(bad)]) == 2
+  assert capsys.readouterr().err == (
+    "error: --study: hopper has no snac_one run (it has sac, snac); the study's claims need "
+    "every one of its algorithms\n"
+  )
+  args = [*map(str, paths), "--study", "table3", "--reference", "snac", "--out", str(bad)]
+  assert compare.main(args) == 2 and "--reference cannot be combined" in capsys.readouterr().err
+  assert not bad.exists()
+
+
+def test_studies_claims_name_their_algorithms_with_a_direction():
+  for name, study in studies.STUDIES.items():
+    pairs = [(c.first, c.second) for c in study.claims]
+    assert len(set(pairs)) == len(pairs), name
+    for c in study.claims:
+      assert {c.first, c.second} <= set(study.algos) and c.first != c.second, name
+      assert c.returns in (1, -1, 0) and c.spread in (1, -1, 0) and (c.returns or c.spread)
+      assert c.source, name
+    assert bool(study.claims) != bool(study.parts) or name == "lipschitz", name
 
 
 def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):

@@ -175,6 +175,11 @@ def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
     comparison = json.loads((directory / "comparison" / part / "comparison.json").read_text())
     compared = comparison["tasks"]["inverted_pendulum"]["algorithms"]
     assert sorted(compared) == sorted(PAPER_STUDIES[part][0] if part else algos)
+    # The pairs are the study's claims, else every algorithm against sac.
+    claims = studies.STUDIES[part or study].claims
+    pairs = [f"{c.first} vs {c.second}" for c in claims] or [f"{a} vs sac" for a in algos[1:]]
+    assert comparison["study"] == (part or study)
+    assert list(comparison["tasks"]["inverted_pendulum"]["comparisons"]) == pairs
 
 
 @pytest.mark.parametrize("study", PARTS["paper"])
@@ -196,7 +201,7 @@ def test_a_part_of_the_paper_study_alone_is_one_program_of_its_algorithms(
     400,
     2,
   )
-  assert compared == [[str(program.dir), "--out", str(directory / "comparison")]]
+  assert compared == [[str(program.dir), "--study", study, "--out", str(directory / "comparison")]]
 
 
 @pytest.mark.slow
@@ -211,7 +216,9 @@ def test_resume_of_a_finished_study_only_compares_again(
   monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("trained"))
   assert paper.main(["--resume", str(directory), "--no-progress"]) == 0
   assert "inverted_pendulum: finished at step 400; skipped" in capsys.readouterr().err
-  assert compare_calls == [[str(program), "--out", str(directory / "comparison")]]
+  assert compare_calls == [
+    [str(program), "--study", "table1", "--out", str(directory / "comparison")]
+  ]
   assert (directory / "comparison" / "table.md").is_file()
   assert contents(program / "checkpoints") == ["400"]
   assert {a: (program / a / "metrics.jsonl").read_text() for a in metrics} == metrics
