@@ -157,7 +157,8 @@ def selection_text(window: int, samples: str) -> dict:
     "across seeds of each algorithm at each evaluation step both have, "
     "paired by step (the paper's test; successive evaluations of a seed are "
     "correlated, so its p-value is too small); statistic min(W+, W-), unsigned "
-    "(mean_std says which spreads more)",
+    "(rank_difference, W+ - W-, is positive where the first spreads more; its verdict's "
+    "direction; mean_std gives each algorithm's mean spread)",
     "curves": "Welch's t-test, two-sided, at each evaluation step both have, on the seeds' "
     "returns there; p-values adjusted for the number of steps by Holm and by "
     "Benjamini-Hochberg",
@@ -194,8 +195,7 @@ def claims(pair: dict) -> list[dict]:
   found), found (that direction in words), verdict and note. Final return: Welch's t.
   Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
-  value per seed, then the paper's Wilcoxon test paired by step (by the difference of mean
-  spreads).
+  value per seed, then the paper's Wilcoxon test paired by step (by W+ - W-).
   """
   first, second = pair["first"], pair["second"]
   returns, spread_sign = pair["claim"]["returns"], pair["claim"]["spread"]
@@ -255,7 +255,7 @@ def claims(pair: dict) -> list[dict]:
     less,
     "the paper's Wilcoxon, paired by step (anti-conservative)",
     w,
-    None if w["mean_std"] is None else w["mean_std"][0] - w["mean_std"][1],
+    w["rank_difference"],
     spread_sign,
     _found(pair, w["mean_std"], False, "mean std"),
     w["samples"]["description"],
@@ -608,8 +608,8 @@ def claims_table(comparison: dict) -> list[str]:
     f"Verdicts: {s['verdicts']}. seeds: first vs second; steps: the evaluation steps of "
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
     f"direction: each algorithm's mean absolute deviation from its median), the "
-    f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (found: "
-    f"each algorithm's mean std across seeds over the steps).",
+    f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (its "
+    f"direction from W+ - W-; found: each algorithm's mean std across seeds over the steps).",
     "",
     "## Learning curves compared at each evaluation step",
     "",

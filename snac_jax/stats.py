@@ -327,8 +327,10 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
   At each evaluation step of both runs, the standard deviation (ddof 0) of the returns
   across each run's seeds; `scipy.stats.wilcoxon(std_a, std_b)` (two-sided) over those
   steps, paired by step. The statistic is SciPy's two-sided one, min(W+, W-), which has
-  no sign: `mean_std` says which run spreads more. Not run for a run of fewer than 2 seeds
-  (its std is 0 at every step).
+  no sign: `rank_difference`, W+ - W- of std_a - std_b (zero differences dropped, as
+  SciPy's default does), is positive where `a` spreads more by the test's own ranks, and
+  `mean_std` gives the spreads. Not run for a run of fewer than 2 seeds (its std is 0 at
+  every step).
 
   Args:
     a: the first run.
@@ -336,8 +338,8 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
 
   Returns:
     A dict: test, statistic, pvalue, note (None, or why it was not tested; p is then None),
-    mean_std (per run, over the steps; None for fewer than 2 seeds) and samples (paired by
-    step: the steps and each run's seeds).
+    rank_difference and mean_std (per run, over the steps; both None for fewer than 2 seeds)
+    and samples (paired by step: the steps and each run's seeds).
 
   Raises:
     ValueError: for runs of different tasks or runs that share no evaluation step.
@@ -346,10 +348,13 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
   steps = common_steps(a, b)
   spread = [np.std(_finite(r, np.isin(r.eval_steps, steps)), axis=0) for r in (a, b)]
   if min(a.seeds.size, b.seeds.size) < 2:
-    w, mean_std = {"statistic": None, "pvalue": None, "note": _FEW_SEEDS}, None
+    w, mean_std, ranks = {"statistic": None, "pvalue": None, "note": _FEW_SEEDS}, None, None
   else:
     w = _signed_rank(spread[0], spread[1], "the two spreads are equal at every step")
     mean_std = [float(np.mean(s)) for s in spread]
+    d = spread[0] - spread[1]
+    d = d[d != 0]
+    ranks = float(np.sum(np.sign(d) * stats.rankdata(np.abs(d))))
   samples = {
     "paired": True,
     "paired_by": "step",
@@ -365,6 +370,7 @@ def wilcoxon_spread(a: RunData, b: RunData) -> dict:
     "test": "Wilcoxon signed-rank test (scipy.stats.wilcoxon) on the spread across "
     "seeds, two-sided",
     **w,
+    "rank_difference": ranks,
     "mean_std": mean_std,
     "samples": samples,
   }

@@ -215,6 +215,7 @@ def test_wilcoxon_spread_pairs_by_common_step():
   out = stats.wilcoxon_spread(a, b)
   assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic, expected.pvalue))
   assert out["mean_std"] == pytest.approx([2.0, 4 / 3])
+  assert out["rank_difference"] == 3.0  # differences 0.5, 0 (dropped), 1.5: ranks 1 and 2
   s = out["samples"]
   assert s["paired"] and s["paired_by"] == "step" and s["n"] == 3
   assert s["steps"] == [2000, 4000, 6000] and "3 common evaluation steps" in s["description"]
@@ -230,12 +231,22 @@ def test_wilcoxon_spread_uses_ddof_0():
   assert (out["statistic"], out["pvalue"]) == pytest.approx((expected.statistic, expected.pvalue))
 
 
+def test_wilcoxon_spread_direction_is_the_ranks_not_the_mean():
+  # Spreads of a minus b: +1, +1, +1, -10. The mean says a spreads less, the ranks (W+ = 6,
+  # W- = 4, as SciPy ranks them) that it spreads more.
+  a = make_run([[0, 0, 0, 0], [2, 2, 2, 0]], algo="snac")
+  b = make_run([[0, 0, 0, 0], [0, 0, 0, 20]])
+  out = stats.wilcoxon_spread(a, b)
+  assert out["rank_difference"] == 2.0 and out["statistic"] == 4.0
+  assert out["mean_std"][0] < out["mean_std"][1]
+
+
 def test_spread_tests_need_two_seeds_in_each_run():
   # One seed left (the others dropped for NaN): its std is 0 at every step, not a spread.
   a = make_run([[1, 5, 2, 7, 3, 9]], algo="snac")
   b = make_run([[0, 1, 0, 5, 0, 2], [0, 3, 0, 1, 0, 8]])
   w = stats.wilcoxon_spread(a, b)
-  assert (w["statistic"], w["pvalue"], w["mean_std"]) == (None, None, None)
+  assert (w["statistic"], w["pvalue"], w["mean_std"], w["rank_difference"]) == (None,) * 4
   assert w["note"] == "not tested: a test of spread needs 2 or more seeds in each run"
   bf = (s := stats.seed_spread(a, b))["brown_forsythe"]
   assert (bf["difference"], bf["mean_abs_deviation"], s["note"]) == (None, None, w["note"])
