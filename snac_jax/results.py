@@ -134,7 +134,9 @@ def load_run(path) -> RunData:
     path: a run directory (`config.json` with "algo", and `metrics.jsonl`).
 
   Returns:
-    A `RunData`; seeds in increasing order.
+    A `RunData`; seeds in increasing order (those that evaluated at the last evaluation
+    step), evaluation steps those where every one of them evaluated (the others are left
+    out with a note).
 
   Raises:
     ValueError: (one line, naming the path, or the file and line) if `path` does not
@@ -176,6 +178,12 @@ def load_run(path) -> RunData:
     if "eval/return" in l:
       eval_by_step.setdefault(l["step"], {})[l["seed"]] = l["eval/return"]
   eval_steps = np.array(sorted(t for t, v in eval_by_step.items() if len(v) == len(seeds)))
+  if partial := sorted(t for t, v in eval_by_step.items() if len(v) < len(seeds)):
+    shown = ", ".join(map(str, partial[:5])) + (", ..." if len(partial) > 5 else "")
+    notes.append(
+      f"{path}: {len(partial)} evaluation step(s) where not every seed evaluated left out "
+      f"({shown})"
+    )
   eval_return = np.array(
     [[eval_by_step[t][s] for t in eval_steps] for s in seeds.tolist()], dtype=float
   )

@@ -72,6 +72,7 @@ def test_load_run_arrays(tmp_path):
     f"{tmp_path / 'sac' / 'metrics.jsonl'} line 9 has no newline (a write in progress, or a "
     f"run killed mid-write): left out",
     f"{tmp_path / 'sac'} has no summary.json: the run has not finished",
+    f"{tmp_path / 'sac'}: 1 evaluation step(s) where not every seed evaluated left out (200)",
   )
   (tmp_path / "sac" / "summary.json").write_text(json.dumps({"steps": 300}))
   with (tmp_path / "sac" / "metrics.jsonl").open("a") as f:
