@@ -615,6 +615,9 @@ def train_program(
       say(f"note: resuming from step {run.host.step:,}, the newest intact checkpoint")
     if kept is not None:
       kept = run.host.step
+      for g, logger in enumerate(loggers):  # before compiling: nothing is written yet
+        if logger is not None and not set(run.places.runs[g]) <= set(run.host.dropped):
+          logger.check_logged(run.sched.eval_every, kept)
     runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
     hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
     programs = "training, evaluation and init" if kept is None else "training and evaluation"

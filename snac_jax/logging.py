@@ -211,6 +211,19 @@ class RunLogger:
     self.name = config.get("algo", self.dir.name)
     self.warmup = config.get("train", {}).get("warmup", 0)
 
+  def check_logged(self, eval_every: int, step: int) -> None:
+    """A one-line ValueError where a resumed run's metrics.jsonl (absent, emptied or cut
+    short) stops before the last evaluation that its checkpoint of `step` follows: the
+    lines up to a checkpoint are on disk before it, so resuming would lose them."""
+    last = step - step % eval_every
+    reached = max((s for s, _ in self.logged if s <= step), default=None)
+    if last > 0 and (reached is None or reached < last):
+      holds = "holds no line" if reached is None else f"ends at step {reached:,}"
+      raise ValueError(
+        f"{self.metrics_path} {holds}, but the checkpoint of step {step:,} follows the "
+        f"evaluation of step {last:,}: its lines were lost; put the file back to resume"
+      )
+
   def note(self, message: str) -> None:
     self.console.print(f"[yellow]note:[/] {escape(message)}")
 

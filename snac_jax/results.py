@@ -181,8 +181,7 @@ def load_run(path) -> RunData:
   if partial := sorted(t for t, v in eval_by_step.items() if len(v) < len(seeds)):
     shown = ", ".join(map(str, partial[:5])) + (", ..." if len(partial) > 5 else "")
     notes.append(
-      f"{path}: {len(partial)} evaluation step(s) where not every seed evaluated left out "
-      f"({shown})"
+      f"{path}: {len(partial)} evaluation step(s) where not every seed evaluated left out ({shown})"
     )
   eval_return = np.array(
     [[eval_by_step[t][s] for t in eval_steps] for s in seeds.tolist()], dtype=float

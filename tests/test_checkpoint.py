@@ -362,6 +362,30 @@ def test_a_damaged_metrics_file_stops_the_resume_in_one_line_before_compiling(
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("loss", ["emptied", "removed", "cut"])
+def test_lost_metrics_stop_the_resume_in_one_line_before_compiling(checkpointed, tmp_path, loss):
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  metrics = program / "snac" / "metrics.jsonl"
+  lines = metrics.read_text().splitlines(keepends=True)
+  if loss == "removed":
+    metrics.unlink()
+  else:  # cut: the lines of the evaluation at 400 lost
+    metrics.write_text(
+      "" if loss == "emptied" else "".join(l for l in lines if '"step": 400' not in l)
+    )
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  holds = "ends at step 200" if loss == "cut" else "holds no line"
+  assert code == 2 and err.endswith(
+    f"error: {metrics} {holds}, but the checkpoint of step 400 follows the evaluation of "
+    "step 400: its lines were lost; put the file back to resume\n"
+  ), err
+  assert "compiling" not in err
+  assert snapshot(program) == before
+
+
+@pytest.mark.slow
 def test_a_config_changed_after_its_checkpoint_is_named_in_one_line(checkpointed, tmp_path):
   program = tmp_path / "program"
   shutil.copytree(checkpointed, program)
