@@ -201,8 +201,11 @@ def preset(name: str, **overrides) -> AgentConfig:
   unknown = set(overrides) - {f.name for f in dataclasses.fields(AgentConfig)}
   if unknown:
     raise ValueError(f"unknown AgentConfig fields {sorted(unknown)}")
+  overrides = {  # a layer list given as a list is the tuple the config holds
+    k: tuple(v) if k in _LAYER_LISTS and isinstance(v, list) else v for k, v in overrides.items()
+  }
   layers = overrides.get("sn_layers", fields["sn_layers"])
-  if "[" in base and layers not in (fields["sn_layers"], list(fields["sn_layers"])):
+  if "[" in base and layers != fields["sn_layers"]:
     raise ValueError(f"{base!r} names its normalised layers; sn_layers={layers!r} contradicts it")
   for field in _stated(base.replace(" ", "")):
     if field in overrides and overrides[field] != fields[field]:

@@ -237,6 +237,11 @@ def load_record(directory) -> dict:
       raise KeyError
   except (json.JSONDecodeError, KeyError, TypeError):
     raise ValueError(f"{path} is not a snac_jax study record") from None
+  if not isinstance(record["study"], str) or record["study"] not in STUDIES:
+    raise ValueError(
+      f"{path} names the study {record['study']!r}, which this version does not have "
+      f"({', '.join(STUDIES)})"
+    )
   return record
 
 
@@ -253,7 +258,8 @@ def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) ->
   saved = settings(record["flags"])
   saved |= saved.pop("agent")  # the agent flags given (None: each preset's own)
   for key, value in flags.items():
-    if value is not None and key not in cli.RESUMABLE and value != saved[key]:
+    was = tuple(saved[key]) if isinstance(saved[key], list) else saved[key]  # JSON's lists
+    if value is not None and key not in cli.RESUMABLE and value != was:
       flag = "--" + key.replace("_", "-")
       raise ValueError(
         f"{flag} {value} conflicts with the study's {saved[key]!r}; a resumed "

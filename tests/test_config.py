@@ -102,6 +102,13 @@ def test_config_round_trips_through_dict():
   assert sj.AgentConfig.from_dict(cfg.to_dict()) == cfg
 
 
+def test_a_layer_list_given_as_a_list_is_the_configs_tuple():
+  cfg = sj.preset("snac", actor_sn_layers=[-2], critic_sn_layers=[])
+  assert cfg == sj.preset("snac", actor_sn_layers=(-2,), critic_sn_layers=())
+  assert cfg.actor_sn_layers == (-2,) and hash(cfg)
+  assert sj.preset("snac_2[-3,-2]", sn_layers=[-3, -2]) == sj.preset("snac_2[-3,-2]")
+
+
 @pytest.mark.parametrize(
   "build, message",
   [

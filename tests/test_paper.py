@@ -294,6 +294,30 @@ def test_resume_with_a_conflicting_flag_is_refused(flags, message, trained, monk
   assert (directory / "study.json").read_text() == before
 
 
+def test_resume_takes_the_layer_lists_it_was_started_with(monkeypatch, tmp_path):
+  monkeypatch.setattr(cli, "train_program", lambda p, **k: 130)  # as if interrupted
+  flags = ["--actor-sn-layers=-2", "--critic-sn-layers=-3,-2"]
+  assert paper.main(["table3", *TINY, "--width", "16", *flags, "--out", str(tmp_path)]) == 130
+  (directory,) = tmp_path.iterdir()
+  programs = []
+  monkeypatch.setattr(cli, "train_program", lambda p, **k: programs.append(p) or 0)
+  monkeypatch.setattr(paper.compare, "main", lambda argv: 0)
+  assert paper.main(["--resume", str(directory), *flags]) == 0
+  (program,) = programs
+  assert [a.actor_sn_layers for a in program.agents] == [(-2,)] * 3
+
+
+def test_a_study_record_of_an_unknown_study_is_named(tmp_path, capsys):
+  (tmp_path / "study.json").write_text(
+    json.dumps({"study": "tableX", "algos": ["sac"], "tasks": ["hopper"], "flags": {}})
+  )
+  assert paper.main(["--resume", str(tmp_path)]) == 2
+  assert capsys.readouterr().err == (
+    f"error: {tmp_path / 'study.json'} names the study 'tableX', which this version does not "
+    f"have ({', '.join(studies.STUDIES)})\n"
+  )
+
+
 def test_training_failure_stops_the_study_and_says_how_to_resume(
   tmp_path, compare_calls, monkeypatch, capsys
 ):
