@@ -718,6 +718,24 @@ def program_stamp() -> str:
   return datetime.datetime.fromtimestamp(now).strftime("%Y%m%d-%H%M%S")
 
 
+def distributed_error(coordinator, num_processes, process_id) -> str | None:
+  """What is wrong with --distributed's settings, in one line naming the flag (those not
+  given are JAX's to find); None if nothing."""
+  if num_processes is not None and num_processes <= 0:
+    return f"--num-processes must be a positive integer, got {num_processes}"
+  if process_id is not None and process_id < 0:
+    return f"--process-id must be a non-negative integer, got {process_id}"
+  if process_id is not None and num_processes is not None and process_id >= num_processes:
+    return (
+      f"--process-id {process_id} is not below --num-processes {num_processes} (ids count from 0)"
+    )
+  if coordinator is not None:
+    host, _, port = coordinator.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 2**16:
+      return f"--coordinator must be HOST:PORT (a port from 1 to 65535), got {coordinator!r}"
+  return None
+
+
 def main(argv=None) -> int:
   """`experiments/run.py`: train the presets of --algo side by side, or --resume DIR."""
   args = parse(argv)
@@ -731,6 +749,9 @@ def main(argv=None) -> int:
   if args.distributed:
     from snac_jax.sharding import initialize
 
+    if error := distributed_error(args.coordinator, args.num_processes, args.process_id):
+      print(f"error: {error}", file=sys.stderr)
+      return EXIT_ERROR
     initialize(args.coordinator, args.num_processes, args.process_id)
   flags = {k: getattr(args, k) for k in TRAIN_FLAGS}
   agent = {k: getattr(args, k) for k in AGENT_FLAGS}

@@ -154,6 +154,17 @@ def test_default_intervals_need_no_rounding():
     (["--seed", "-1"], "error: --seed must be an integer from 0 to 4294967291, got -1"),
     (["--lipschitz", "inf"], "error: --lipschitz must be a finite number, got inf"),
     (["--lipschitz-final", "nan"], "error: --lipschitz-final must be a finite number or None"),
+    (
+      ["--distributed", "--num-processes", "2", "--process-id", "5"],
+      "error: --process-id 5 is not below --num-processes 2 (ids count from 0)",
+    ),
+    (["--distributed", "--num-processes", "0"], "error: --num-processes must be a positive"),
+    (["--distributed", "--process-id", "-1"], "error: --process-id must be a non-negative"),
+    (["--distributed", "--coordinator", "nonsense"], "error: --coordinator must be HOST:PORT"),
+    (
+      ["--distributed", "--coordinator", "host:99999"],
+      "(a port from 1 to 65535), got 'host:99999'",
+    ),
   ],
 )
 def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path, monkeypatch, capsys):
