@@ -11,8 +11,8 @@ import jax
 
 import snac_jax as sj
 from snac_jax.checkpoint import Checkpointer
-from snac_jax.cli import Parser
-from snac_jax.config import TrainConfig
+from snac_jax.cli import Parser, positive_int
+from snac_jax.config import TrainConfig, validate_train
 from snac_jax.run import Run
 
 
@@ -20,8 +20,8 @@ def main(argv=None):
   p = Parser(description=__doc__)
   p.add_argument("--env", default="humanoid")
   p.add_argument("--algo", default="snac")
-  p.add_argument("--seeds", type=int, default=5)
-  p.add_argument("--buffer-size", type=int, default=1_000_000)
+  p.add_argument("--seeds", type=positive_int, default=5)
+  p.add_argument("--buffer-size", type=positive_int, default=1_000_000)
   p.add_argument("--out", required=True, help="directory for the checkpoints and JSON")
   p.add_argument(
     "--fill",
@@ -40,8 +40,13 @@ def main(argv=None):
     warmup=1000,
     eval_every=2000,
   )
+  try:  # before anything is written
+    agent = sj.preset(args.algo)
+    validate_train(config)
+  except ValueError as e:
+    p.error(str(e))
   checkpointer = Checkpointer(out / "run", keep=2)
-  run = Run(sj.preset(args.algo), config, checkpointer=checkpointer)
+  run = Run(agent, config, checkpointer=checkpointer)
   run.advance(until=config.log_every * 1)
   if args.fill:
     buffer = run.state.replay

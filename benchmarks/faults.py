@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 
-from snac_jax.cli import Parser
+from snac_jax.cli import Parser, positive_int
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # tests/helpers.py TINY_FLAGS: the tests' compiled programs (any --steps or checkpointing)
@@ -191,12 +191,14 @@ def trial(i: int, rng: random.Random, parent: pathlib.Path, env: dict, t_compile
 
 def main(argv=None) -> dict:
   p = Parser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-  p.add_argument("--n", type=int, default=20, help="trials (default 20)")
+  p.add_argument("--n", type=positive_int, help="trials (default 20)")
   p.add_argument("--quick", action="store_true", help="1 trial")
   p.add_argument("--seed", type=int, default=0, help="of the kill delays (default 0)")
   p.add_argument("--out", required=True, help="a directory for the runs and faults.json")
   args = p.parse_args(argv)
-  n, out = 1 if args.quick else args.n, pathlib.Path(args.out)
+  if args.quick and args.n is not None:
+    p.error("--quick is 1 trial: it cannot be combined with --n")
+  n, out = 1 if args.quick else args.n or 20, pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   env, rng, start = environment(out / "xla_cache"), random.Random(args.seed), time.perf_counter()
   to_end(out / "cold", env, out / "cold.log")

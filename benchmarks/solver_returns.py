@@ -12,6 +12,7 @@ the means differ by no more than the larger of the two seeds' standard deviation
 
 import json
 import pathlib
+import sys
 
 from snac_jax import results, stats
 from snac_jax.cli import Parser
@@ -37,6 +38,8 @@ def main(argv=None) -> dict:
   p.add_argument("dir", type=pathlib.Path, help="the run_gpu.sh directory")
   p.add_argument("--out", type=pathlib.Path, required=True, help="the JSON written")
   args = p.parse_args(argv)
+  if not (args.dir / "solver").is_dir():
+    p.error(f"{args.dir} holds no solver/ directory (the returns step of run_gpu.sh)")
   out = {}
   for task in ("hopper", "walker2d"):
     found = {  # each program directory's run directories (results.run_paths)
@@ -47,6 +50,8 @@ def main(argv=None) -> dict:
       ]
       for solver in ("brax", "fast")
     }
+    if any(len(paths) > 1 for paths in found.values()):
+      p.error(f"{task}: several runs of one setting: {found}")
     if all(len(paths) == 1 for paths in found.values()):
       out[task] = compare(*(results.load_run(paths[0]) for paths in found.values()))
       r = out[task]
@@ -56,7 +61,9 @@ def main(argv=None) -> dict:
         f"(Welch p = {r['welch']['pvalue']:.2f}): {'agree' if r['agree'] else 'differ'}"
       )
     else:
-      print(f"{task}: runs missing or repeated: {found}")
+      print(f"{task}: not compared, a run is missing: {found}", file=sys.stderr)
+  if not out:
+    p.error(f"{args.dir / 'solver'} holds no task with a run of both settings")
   args.out.write_text(json.dumps(out, indent=2) + "\n")
   return out
 

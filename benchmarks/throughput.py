@@ -50,7 +50,7 @@ import numpy as np
 
 import snac_jax as sj
 from snac_jax import envs, replay, studies
-from snac_jax.cli import Parser
+from snac_jax.cli import Parser, positive_ints
 from snac_jax.config import TrainConfig
 from snac_jax.run import Run
 from snac_jax.trainer import layout, make_train, seed_keys
@@ -849,6 +849,15 @@ def parse_update_algos(text: str) -> tuple[str, ...]:
   return algos
 
 
+def parse_ours(item: str) -> tuple[int, int | str]:
+  """'16x10' -> (16, 10), '16xpaper' -> (16, 'paper'); ValueError otherwise."""
+  envs_, runs = item.split("x")
+  envs_, runs = int(envs_), runs if runs == "paper" else int(runs)
+  if envs_ <= 0 or (runs != "paper" and runs <= 0):
+    raise ValueError(item)
+  return envs_, runs
+
+
 def main(argv=None) -> dict:
   p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument(
@@ -869,7 +878,11 @@ def main(argv=None) -> dict:
     help="only these (num_envs x runs) of the ours part, e.g. 1x10,16x10; runs 'paper' is "
     "the whole-paper humanoid program (WHOLE_PAPER, 5 seeds each: 40 runs)",
   )
-  p.add_argument("--update-runs", help="only these vmapped runs of the update part, e.g. 10,32")
+  p.add_argument(
+    "--update-runs",
+    type=positive_ints,
+    help="only these vmapped runs of the update part, e.g. 10,32",
+  )
   p.add_argument(
     "--update-algos",
     help="the update part's agents, e.g. sac+snac,snac_one@5,sac+snac+snac_one@15 ('+' joins "
@@ -915,15 +928,15 @@ def main(argv=None) -> dict:
   if args.count_kernels:
     settings = dataclasses.replace(settings, count_kernels=True)
   if args.ours:
-    chosen = tuple(
-      (int(envs_), runs if runs == "paper" else int(runs))
-      for envs_, runs in (item.split("x") for item in args.ours.split(","))
-    )
+    try:
+      chosen = tuple(parse_ours(item) for item in args.ours.split(","))
+    except ValueError:
+      p.error(
+        f"--ours must be comma-separated ENVSxRUNS (RUNS a number or 'paper'), got {args.ours!r}"
+      )
     settings = dataclasses.replace(settings, ours=chosen)
   if args.update_runs:
-    settings = dataclasses.replace(
-      settings, update_runs=tuple(int(x) for x in args.update_runs.split(","))
-    )
+    settings = dataclasses.replace(settings, update_runs=args.update_runs)
   if args.update_algos:
     try:
       settings = dataclasses.replace(settings, update_algos=parse_update_algos(args.update_algos))

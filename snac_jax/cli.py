@@ -96,7 +96,7 @@ USAGE = """Train one or more agents (presets) side by side, all their seeds in o
   python experiments/run.py --resume runs/humanoid_20261213-101500 --steps 3000000
 
 Writes runs/<env>_<date-time>/: config.json, checkpoints/ and one run directory per
-algorithm (config.json, metrics.jsonl, summary.json, tb/)."""
+algorithm (config.json, metrics.jsonl, summary.json, policy/, tb/)."""
 
 
 CPU_EXAMPLE = (
@@ -111,6 +111,23 @@ class Parser(argparse.ArgumentParser):
 
   def error(self, message):
     self.exit(EXIT_ERROR, f"error: {message}\n")
+
+
+def positive_int(text: str) -> int:
+  """An argparse type: a positive integer (argparse's one-line error names the flag)."""
+  if not text.strip().isdigit() or int(text) <= 0:
+    raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+  return int(text)
+
+
+def positive_ints(text: str) -> tuple[int, ...]:
+  """An argparse type: comma-separated positive integers, e.g. '10,32'."""
+  try:
+    return tuple(positive_int(x) for x in text.split(","))
+  except argparse.ArgumentTypeError:
+    raise argparse.ArgumentTypeError(
+      f"must be comma-separated positive integers, got {text!r}"
+    ) from None
 
 
 def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:

@@ -229,3 +229,46 @@ def test_a_bad_flag_of_a_benchmark_is_one_line(name, capsys):
   assert info.value.code == 2
   (line,) = capsys.readouterr().err.splitlines()  # no usage block
   assert line.startswith("error: "), line
+
+
+@pytest.mark.parametrize(
+  "name, argv, message",
+  [
+    ("faults", ["--n", "-3"], "error: argument --n: must be a positive integer, got '-3'"),
+    (
+      "faults",
+      ["--quick", "--n", "5"],
+      "error: --quick is 1 trial: it cannot be combined with --n",
+    ),
+    ("throughput", ["--update-runs", "10,0"], "error: argument --update-runs: must be comma-sep"),
+    ("throughput", ["--ours", "16xabc"], "error: --ours must be comma-separated ENVSxRUNS"),
+    ("checkpoint", ["--algo", "foo"], "error: unknown preset 'foo'"),
+    ("checkpoint", ["--env", "pong"], "error: unknown env 'pong'"),
+    ("checkpoint", ["--seeds", "0"], "error: argument --seeds: must be a positive integer"),
+  ],
+)
+def test_a_bad_value_of_a_benchmark_is_one_line_before_anything_is_written(
+  name, argv, message, tmp_path, capsys
+):
+  with pytest.raises(SystemExit) as info:
+    _script(name).main([*argv, "--out", str(tmp_path / "out")])
+  assert info.value.code == 2
+  (line,) = capsys.readouterr().err.splitlines()
+  assert line.startswith(message), line
+  assert not any(tmp_path.iterdir())
+
+
+def test_solver_returns_without_runs_is_one_line_and_writes_nothing(tmp_path, capsys):
+  solver_returns = _script("solver_returns")
+  with pytest.raises(SystemExit) as info:
+    solver_returns.main([str(tmp_path / "none"), "--out", str(tmp_path / "solver.json")])
+  assert info.value.code == 2
+  assert (
+    capsys.readouterr().err
+    == f"error: {tmp_path / 'none'} holds no solver/ directory (the returns step of run_gpu.sh)\n"
+  )
+  (tmp_path / "solver").mkdir()
+  with pytest.raises(SystemExit):
+    solver_returns.main([str(tmp_path), "--out", str(tmp_path / "solver.json")])
+  assert "holds no task with a run of both settings" in capsys.readouterr().err
+  assert not (tmp_path / "solver.json").exists()
