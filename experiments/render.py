@@ -11,7 +11,6 @@ MuJoCo renders through EGL (`MUJOCO_GL=egl`, set here unless given).
 """
 
 import argparse
-import json
 import os
 import pathlib
 import sys
@@ -19,6 +18,7 @@ import sys
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
   os.environ["MUJOCO_GL"] = "egl"  # before MuJoCo is imported
 
+from snac_jax import results  # noqa: E402
 from snac_jax.cli import Parser  # noqa: E402
 
 EXIT_ERROR = 2
@@ -50,8 +50,14 @@ def choose_seed(run_dir: pathlib.Path, args) -> int:
     path = run_dir / "summary.json"
     if not path.is_file():
       raise ValueError(f"--best reads {path}, which a finished run writes; give --seed")
-    summary = json.loads(path.read_text())
-    finals = {s: r for s, r in zip(summary["seeds"], summary["final_return"]) if r is not None}
+    summary = results.read_json(path)
+    try:
+      finals = dict(zip(summary["seeds"], summary["final_return"], strict=True))
+      finals = {s: r for s, r in finals.items() if r is not None}
+    except (KeyError, TypeError, ValueError):
+      raise ValueError(f"{path} is not a run's summary (seeds and final_return)") from None
+    if not finals:
+      raise ValueError(f"--best: {path} has no final return (every seed was dropped)")
     return max(finals, key=finals.get)
   seed = seeds[0] if args.seed is None else args.seed
   if seed not in seeds:
@@ -72,10 +78,10 @@ def main(argv=None) -> int:
       raise ValueError(f"--out {args.out}: the file must end in .gif or .mp4")
     seed = choose_seed(run_dir, args)
     config = (
-      json.loads((run_dir / "config.json").read_text())
-      if (run_dir / "config.json").is_file()
-      else {}
+      results.read_json(run_dir / "config.json") if (run_dir / "config.json").is_file() else {}
     )
+    if not isinstance(config, dict) or not isinstance(config.get("train", {}), dict):
+      raise ValueError(f"{run_dir / 'config.json'} is not a run's config (not a JSON object)")
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR

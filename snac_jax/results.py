@@ -79,7 +79,7 @@ def read_text(file: pathlib.Path) -> str:
     raise ValueError(f"{file} cannot be read ({e.strerror or e})") from None
 
 
-def _read_json(file: pathlib.Path):
+def read_json(file: pathlib.Path):
   """The parsed JSON of `file`; a one-line ValueError naming it if it is not JSON."""
   try:
     return json.loads(read_text(file))
@@ -90,7 +90,7 @@ def _read_json(file: pathlib.Path):
 def _read_config(path: pathlib.Path) -> dict | None:
   """The parsed `config.json` of `path`, or None if it has none."""
   file = path / "config.json"
-  return _read_json(file) if file.is_file() else None
+  return read_json(file) if file.is_file() else None
 
 
 def metrics_line(text: str, file: pathlib.Path, i: int) -> dict:
@@ -159,7 +159,7 @@ def load_run(path) -> RunData:
   notes = [] if note is None else [note]
   summary = None
   if (path / "summary.json").is_file():
-    summary = _read_json(path / "summary.json")
+    summary = read_json(path / "summary.json")
     if not isinstance(summary, dict):
       raise ValueError(f"{path / 'summary.json'} is not a run's summary (not a JSON object)")
   else:

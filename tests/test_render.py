@@ -84,3 +84,27 @@ def test_errors_are_one_line(tmp_path):
     (line,) = done.stderr.strip().splitlines()
     assert line.startswith("error: ") and message in line, line
   assert not (tmp_path / "a.gif").exists()
+
+
+def test_a_damaged_summary_or_config_is_named_in_one_line(tmp_path):
+  run = _run_dir(tmp_path)
+  summary, config = run / "summary.json", run / "config.json"
+  for file, text, message in [
+    (summary, '{"seeds": [0, 1], "final_', f"error: {summary} is not JSON (line 1: "),
+    (summary, "[]", f"error: {summary} is not a run's summary (seeds and final_return)"),
+    (
+      summary,
+      '{"seeds": [0, 1], "final_return": [null, null]}',
+      f"error: --best: {summary} has no final return (every seed was dropped)",
+    ),
+    (config, '{"algo": "sac", "tr', f"error: {config} is not JSON (line 1: "),
+  ]:
+    before = summary.read_text()
+    file.write_text(text)
+    done = _render(str(run), "--best")
+    assert done.returncode == 2, done.stderr
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(message), line
+    summary.write_text(before)
+    config.unlink(missing_ok=True)
+  assert not (run / "videos").exists()
