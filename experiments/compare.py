@@ -243,13 +243,23 @@ def claims(pair: dict) -> list[dict]:
       spread["samples"]["description"],
       [len(r["seeds"]) for r in runs],
       runs[0]["steps"],
-      spread["note"],
     )
     mad = _found(pair, bf["mean_abs_deviation"], False, "mean abs. deviation from median")
-    row(less, "Brown-Forsythe (primary)", bf, bf["difference"], spread_sign, mad, *common)
+    row(
+      less, "Brown-Forsythe (primary)", bf, bf["difference"], spread_sign, mad, *common, bf["note"]
+    )
     std = None if var is None else [math.sqrt(v) for v in var]
     std = _found(pair, std, False, "std (ddof 1)")
-    row(less, "permutation, variance ratio", perm, perm["statistic"], spread_sign, std, *common)
+    row(
+      less,
+      "permutation, variance ratio",
+      perm,
+      perm["statistic"],
+      spread_sign,
+      std,
+      *common,
+      perm["note"],
+    )
   w = pair["wilcoxon"]
   row(
     less,
@@ -345,6 +355,11 @@ def compare(
   for task, task_runs in tasks.items():
     base = reference_run(task, task_runs, None if claims_of else reference)
     task_runs, steps = common_steps(task, task_runs, base, allow_different_steps)
+    if window > steps["n"]:
+      raise ValueError(
+        f"--final-window {window}: the runs of {task} share {steps['n']} evaluation steps, "
+        f"so it must be 1 to {steps['n']}"
+      )
     algorithms = {
       r.algo: {
         "path": str(r.path),

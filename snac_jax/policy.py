@@ -165,7 +165,8 @@ def load(path) -> Policy:
   damaged = ValueError(f"{path} is not a snac_jax policy file (damaged or truncated)")
   try:
     record = serialization.msgpack_restore(path.read_bytes())
-    if record.get("format") != FORMAT:
+    version = record.get("version")
+    if record.get("format") != FORMAT or not isinstance(version, int) or isinstance(version, bool):
       raise damaged
   except Exception:
     raise damaged from None

@@ -151,8 +151,14 @@ def load_run(path) -> RunData:
   if config is None:
     raise ValueError(f"{path} is not a run directory (no config.json)")
   train = config.get("train") if isinstance(config, dict) else None
-  if not isinstance(train, dict) or "algo" not in config or "env" not in train:
-    raise ValueError(f'{path / "config.json"} is not a run\'s config (no "algo" and train.env)')
+  if not (
+    isinstance(train, dict)
+    and isinstance(config.get("algo"), str)
+    and isinstance(train.get("env"), str)
+  ):
+    raise ValueError(
+      f'{path / "config.json"} is not a run\'s config (no "algo" and train.env, or not names)'
+    )
   if not (path / "metrics.jsonl").is_file():
     raise ValueError(f"{path} is not a run directory (no metrics.jsonl)")
   lines, note = _read_lines(path / "metrics.jsonl")

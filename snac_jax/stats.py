@@ -512,13 +512,13 @@ def seed_spread(
     n_resamples: the most permutations drawn.
 
   Returns:
-    A dict: primary ("brown_forsythe"), brown_forsythe (test, statistic, pvalue,
+    A dict: primary ("brown_forsythe"), brown_forsythe (test, statistic, pvalue, note,
     difference, mean_abs_deviation per run; None for fewer than 2 seeds), permutation
-    (test, statistic: the log variance ratio, pvalue, permutations), variance (var(x) and
+    (test, statistic: the log variance ratio, pvalue, permutations, note; each test's note
+    says why it was not run), variance (var(x) and
     var(y), ddof 1; None for fewer than 2 seeds), variance_ratio (var(x) / var(y); None
     where var(y) is 0), less_spread (the algorithm with the smaller variance, None if
-    equal), note (None, or which sample has variance 0 or too few seeds; p-values are then
-    None) and samples (unpaired).
+    equal), note (both tests' notes, or None) and samples (unpaired).
 
   Raises:
     ValueError: for runs of different tasks.
@@ -529,11 +529,11 @@ def seed_spread(
   names = (a.algo, b.algo)
   constant = _constant(x, y)
   note = None
-  bf = {"statistic": None, "pvalue": None}
-  perm = {"statistic": None, "pvalue": None, "permutations": None}
+  bf = {"statistic": None, "pvalue": None, "note": None}
+  perm = {"statistic": None, "pvalue": None, "permutations": None, "note": None}
   var, ratio, less, mad = None, None, None, None
   if min(x.size, y.size) < 2:
-    note = _FEW_SEEDS
+    note = bf["note"] = perm["note"] = _FEW_SEEDS
   else:
     dev = [v - np.median(v) for v in (x, y)]
     mad = [float(np.mean(np.abs(d))) for d in dev]
@@ -542,7 +542,8 @@ def seed_spread(
     ratio = var[0] / var[1] if var[1] else None
     notes = []
     if constant:
-      notes.append(f"{_constant_note(names, constant)}: the permutation test not run")
+      perm["note"] = f"{_constant_note(names, constant)}: the permutation test not run"
+      notes.append(perm["note"])
     else:
       result = stats.permutation_test(
         dev,
@@ -557,13 +558,15 @@ def seed_spread(
         "statistic": float(result.statistic),
         "pvalue": float(result.pvalue),
         "permutations": int(np.size(result.null_distribution)),
+        "note": None,
       }
     if all(np.ptp(np.abs(d)) == 0 for d in dev):  # levene would divide by 0
-      notes.append("Brown-Forsythe not run: in each run every seed is equally far from the median")
+      bf["note"] = "Brown-Forsythe not run: in each run every seed is equally far from the median"
+      notes.append(bf["note"])
     else:
       with _stated(constant):
         result = stats.levene(x, y, center="median")
-      bf = {"statistic": float(result.statistic), "pvalue": float(result.pvalue)}
+      bf = {"statistic": float(result.statistic), "pvalue": float(result.pvalue), "note": None}
     note = "; ".join(notes) or None
   return {
     "primary": "brown_forsythe",

@@ -351,7 +351,9 @@ def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   err = run_compare_expecting_error(capsys, out, program, "--reference", "td3")
   assert "--reference td3: inverted_pendulum has no td3 run" in err
   err = run_compare_expecting_error(capsys, out, program, "--final-window", "3")
-  assert "a final window of 3 evaluations: " in err and "so the window must be 1 to 2" in err
+  assert err == (
+    f"error: --final-window 3: the runs of {TASK} share 2 evaluation steps, so it must be 1 to 2\n"
+  )
   err = run_compare_expecting_error(capsys, out, program, "--final-window", "0")
   assert err == "error: --final-window must be a positive integer, got 0\n"
 

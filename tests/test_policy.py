@@ -58,6 +58,11 @@ def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
   (tmp_path / "new.msgpack").write_bytes(serialization.msgpack_serialize(record | {"version": 99}))
   with pytest.raises(ValueError, match="version 99; this snac_jax reads version 2 and older"):
     sj.load_policy(tmp_path / "new.msgpack")
+  for version in ({}, {"version": "2"}):  # a header without an integer version
+    header = {k: v for k, v in record.items() if k != "version"} | version
+    (tmp_path / "odd.msgpack").write_bytes(serialization.msgpack_serialize(header))
+    with pytest.raises(ValueError, match=r"odd.msgpack is not a snac_jax policy file \(damaged"):
+      sj.load_policy(tmp_path / "odd.msgpack")
   # One flipped bit in the record (msgpack would read it back as a changed number).
   body = bytearray(record["record"])
   body[len(body) // 2] ^= 0x01

@@ -104,7 +104,8 @@ def test_load_runs_expands_program_directories_in_config_order(tmp_path):
     ("no_metrics", "is not a run directory (no metrics.jsonl)"),
     ("no_eval", "has no evaluation"),
     ("config_garbage", "config.json is not JSON (line 1: Expecting property name"),
-    ("config_fields", 'config.json is not a run\'s config (no "algo" and train.env)'),
+    ("config_fields", 'config.json is not a run\'s config (no "algo" and train.env'),
+    ("config_names", 'config.json is not a run\'s config (no "algo" and train.env, or not names)'),
     ("metrics_garbage", "metrics.jsonl line 3 is not JSON (Expecting value): 'garbage'"),
     ("metrics_fields", "metrics.jsonl line 2 is not a metrics line (no integer step and seed)"),
     ("metrics_value", "metrics.jsonl line 3 is not a metrics line (eval/return is 'x', not a"),
@@ -129,6 +130,7 @@ def test_load_run_rejects_what_is_not_a_run(tmp_path, case, message):
     file, text = {
       "config_garbage": ("config.json", '{algo: "sac"}'),
       "config_fields": ("config.json", '{"algo": "sac", "train": []}'),
+      "config_names": ("config.json", '{"algo": ["sac"], "train": {"env": 5}}'),
       "metrics_garbage": ("metrics.jsonl", "".join(f"{json.dumps(LINES[0])}\n" * 2) + "garbage\n"),
       "metrics_fields": ("metrics.jsonl", f'{json.dumps(LINES[0])}\n{{"step": "100"}}\n'),
       "metrics_value": (
@@ -434,6 +436,15 @@ def test_curve_tests_note_a_step_where_one_sample_is_constant():
   assert out["pvalue"][2] is not None and out["m"] == 8 and not out["untested"]
   ((noted),) = out["noted"]
   assert noted["step"] == 3000 and "variance 0" in noted["note"] and "snac" in noted["note"]
+
+
+def test_a_spread_test_not_run_has_its_own_note():
+  # Every seed 1 from its run's median: Brown-Forsythe is undefined, the permutation test not.
+  out = stats.seed_spread(make_run([[0.0], [2.0]], algo="snac"), make_run([[5.0], [7.0]]))
+  bf, perm = out["brown_forsythe"], out["permutation"]
+  assert bf["pvalue"] is None and "equally far from the median" in bf["note"]
+  assert perm["pvalue"] is not None and perm["note"] is None
+  assert out["note"] == bf["note"]
 
 
 def test_paired_with_one_seed_says_it_needs_two():
