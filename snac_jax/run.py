@@ -219,9 +219,10 @@ class Run:
     now = [list(g) for g in self.places.groups]
     if written != now:
       raise ValueError(
-        f"this checkpoint's program trains its agent configs as the agents {written}, this "
-        f"version as {now} (since 2026-12-18 other critic counts and depths join one "
-        "agent): resume it with the version that wrote it"
+        f"this checkpoint's program trains its agent configs as the agents {written}, these "
+        f"settings as {now}: its config.json was changed after the checkpoint was written, "
+        "or a version before 2026-12-18 (when other critic counts and depths joined one "
+        "agent) wrote it and must resume it"
       )
 
   @property

@@ -161,7 +161,7 @@ def test_a_checkpoint_grouped_otherwise_is_named_before_it_is_read():
       return dict(step=100, episode_sum=[0.0] * 4, episode_count=[0] * 4)
 
   agents = [sj.preset("sac", width=16), sj.preset("snac_one", width=16)]
-  message = r"as the agents \[\[0\], \[1\]\], this version as \[\[0, 1\]\] .* with the version that"
+  message = r"as the agents \[\[0\], \[1\]\], these settings as \[\[0, 1\]\]: its config.json was "
   with pytest.raises(ValueError, match=message):
     Run(agents, TrainConfig(**TINY), checkpointer=Written(), resume=True)
 
