@@ -96,15 +96,19 @@ def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int
   return Policy(actor, c, config, obs_size, action_size, tuple(sorted(info.items())))
 
 
-def evaluate(policy: Policy, episodes: int = 10, key: jax.Array | None = None) -> dict:
+def evaluate(policy: Policy, episodes: int | None = None, key: jax.Array | None = None) -> dict:
   """`episodes` episodes of the deterministic policy on its task (as its info names it),
-  as the trainer evaluates: by default from the resets of the trainer's evaluation of
-  this seed at this step, else from `key`. Returns the return's mean and std over the
-  episodes and the mean length (floats). A one-line ValueError for `episodes` not a positive
-  integer, or a policy whose info lacks what this needs (a trainer's policy file has it)."""
+  as the trainer evaluates: by default as many as the trainer's evaluation (its info's
+  eval_episodes; 10 where a file written before 2026-12-20 lacks it), from the resets of
+  the trainer's evaluation of this seed at this step, else from `key`. Returns the return's
+  mean and std over the episodes and the mean length (floats). A one-line ValueError for
+  `episodes` not a positive integer, or a policy whose info lacks what this needs (a
+  trainer's policy file has it)."""
   from snac_jax import envs, trainer
   from snac_jax.evaluation import make_evaluate
 
+  if episodes is None:
+    episodes = dict(policy.info).get("eval_episodes", 10)
   if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes <= 0:
     raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
   info = dict(policy.info)

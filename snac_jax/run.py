@@ -268,6 +268,7 @@ class Run:
           fast_solver=self.config.fast_solver,
           seed=self.config.seed + s,
           step=self.host.step,
+          eval_episodes=self.config.eval_episodes,
         )
         seeds.append(policy.from_agent_state(state, config, obs_size, action_size, **info))
       out.append(seeds)

@@ -98,11 +98,11 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path, capsys):
   last = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
   assert last[0]["loss/critic"] != last[1]["loss/critic"]
   # Each seed's policy file, reloaded in a fresh process, plays the trainer's last
-  # evaluation again: the same returns to float rounding.
+  # evaluation again (its 2 episodes, as the file says): the same returns to float rounding.
   script = (
     "import json, sys, snac_jax as sj\n"
     "from snac_jax import policy\n"
-    "returns = [policy.evaluate(sj.load_policy(p), 2)['eval/return'] for p in sys.argv[1:]]\n"
+    "returns = [policy.evaluate(sj.load_policy(p))['eval/return'] for p in sys.argv[1:]]\n"
     "print(json.dumps(returns))"
   )
   for d in dirs:
