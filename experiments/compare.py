@@ -16,7 +16,8 @@ corrected for their number, paired tests, the probability of improvement and eac
 verdict, each with the samples it used), table.md (Table 1's layout, then both
 final-performance definitions, the claims and the step-by-step comparison), curves.json
 (per-seed evaluation curves) and PNG figures (returns.png, curve_tests_<task>.png,
-gradients_mean_<task>.png, gradients_norm_<task>.png, sigma_<task>.png).
+gradients_mean_<task>.png, gradients_norm_<task>.png, sigma_<task>.png and, for a sweep,
+sweep_<field>_<task>.png).
 """
 
 import argparse

@@ -85,6 +85,8 @@ def main(argv=None) -> int:
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)
     return cli.EXIT_ERROR
+  if not args.resume and args.steps is None and (note := cli.cpu_note(plan.programs[0])):
+    print(note, file=sys.stderr)  # the paper's protocol, on a CPU
   return studies.run(plan, compare.main, progress=not args.no_progress)
 
 

@@ -146,7 +146,8 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
       "--algo",
       dict(
         help=f"comma-separated presets trained side by side in one program: "
-        f"{', '.join(PRESETS)}, or sac_N, snac_N, snac_N[i,j] {d('algo')}"
+        f"{', '.join(PRESETS)}, or sac_N, snac_N, snac_N[i,j], td3_N, sn_td3_N[i,j], ddpg_N, "
+        f"sn_ddpg_N[i,j] {d('algo')}"
       ),
     ),
     ("--seeds", dict(type=int, help=f"seeds per algorithm {d('seeds')}")),

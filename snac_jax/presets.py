@@ -14,8 +14,8 @@ from snac_jax.config import (
   validate,
 )
 
-# The paper's table (DESIGN.md), spectral norm on the actor or the critics alone, and TD3
-# and DDPG with and without it; the grammar below also accepts other depths and lists.
+# The paper's table (README.md's Presets), spectral norm on the actor or the critics alone,
+# and TD3 and DDPG with and without it; the grammar below also accepts other depths and lists.
 PRESETS = (
   "sac",
   "snac",

@@ -11,7 +11,7 @@ import snac_jax as sj
 from snac_jax.config import TrainConfig, validate_train
 from snac_jax.trainer import seed_keys
 
-TABLE = {  # DESIGN.md: name -> (hidden_layers, sn_layers, n_critics)
+TABLE = {  # README.md's Presets: name -> (hidden_layers, sn_layers, n_critics)
   "sac": (1, (), 2),
   "snac": (1, (-2,), 2),
   "snac_2[-1]": (2, (-1,), 2),

@@ -307,6 +307,14 @@ def test_resume_takes_the_layer_lists_it_was_started_with(monkeypatch, tmp_path)
   assert [a.actor_sn_layers for a in program.agents] == [(-2,)] * 3
 
 
+def test_the_papers_protocol_on_a_cpu_says_what_it_costs(monkeypatch, tmp_path, capsys):
+  monkeypatch.setattr(cli, "train_program", lambda p, **k: 130)  # nothing trains
+  assert paper.main(["table1", "--tasks", "inverted_pendulum", "--out", str(tmp_path)]) == 130
+  err = capsys.readouterr().err
+  assert "note: the defaults are sized for a GPU: here they train inverted_pendulum on the " in err
+  assert "10 runs x 3,000,000 steps" in err
+
+
 def test_a_study_record_of_an_unknown_study_is_named(tmp_path, capsys):
   (tmp_path / "study.json").write_text(
     json.dumps({"study": "tableX", "algos": ["sac"], "tasks": ["hopper"], "flags": {}})

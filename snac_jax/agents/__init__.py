@@ -25,7 +25,7 @@ def make_agent(
       `init(key, member=0) -> state` of config `member` (an int, traced or not);
       `update(state, batch) -> (state, metrics)`, one gradient step of the critics, the
       actor (for TD3 every `policy_delay`-th update) and the targets; metrics is a flat
-      dict of scalars named as in DESIGN.md; a batch whose shapes do not fit obs_size and
+      dict of scalars named as README.md lists them; a batch whose shapes do not fit obs_size and
       action_size is a one-line ValueError when traced;
       `act(state, obs, key, deterministic=False) -> action` for one or a batch of obs.
 
