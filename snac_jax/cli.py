@@ -115,9 +115,13 @@ class Parser(argparse.ArgumentParser):
 
 def positive_int(text: str) -> int:
   """An argparse type: a positive integer (argparse's one-line error names the flag)."""
-  if not text.strip().isdigit() or int(text) <= 0:
+  try:
+    value = int(text)
+  except ValueError:
+    value = 0
+  if value <= 0:
     raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-  return int(text)
+  return value
 
 
 def positive_ints(text: str) -> tuple[int, ...]:

@@ -107,11 +107,11 @@ def evaluate(policy: Policy, episodes: int | None = None, key: jax.Array | None 
   from snac_jax import envs, trainer
   from snac_jax.evaluation import make_evaluate
 
+  info = dict(policy.info)
   if episodes is None:
-    episodes = dict(policy.info).get("eval_episodes", 10)
+    episodes = info.get("eval_episodes", 10)
   if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes <= 0:
     raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-  info = dict(policy.info)
   needs = ("env", "episode_length", "fast_solver") + (("seed", "step") if key is None else ())
   if missing := [name for name in needs if name not in info]:
     raise ValueError(

@@ -28,7 +28,7 @@ class Claim(NamedTuple):
   source: str  # where the paper says it, in its words
 
 
-# Table 1's claim, which every study of sac and snac also tests.
+# Table 1's claim, which Tables 2 and 3 and the depth study (with sac and snac) also test.
 _SNAC = Claim("snac", "sac", +1, -1, "Table 1: SNAC outperforms SAC, with less variance")
 
 
