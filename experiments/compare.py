@@ -46,7 +46,7 @@ def parse(argv):
   p.add_argument("--out", required=True, metavar="DIR", help="directory for the outputs")
   p.add_argument(
     "--final-window",
-    type=int,
+    type=cli.positive_int,
     default=1,
     metavar="K",
     help="final performance from each seed's last K evaluations (default 1)",
@@ -665,11 +665,6 @@ def write_json(path: pathlib.Path, data: dict) -> None:
 def main(argv=None) -> int:
   """`experiments/compare.py`: compare the runs given and write the outputs into --out."""
   args = parse(argv)
-  if args.final_window < 1:
-    print(
-      f"error: --final-window must be a positive integer, got {args.final_window}", file=sys.stderr
-    )
-    return EXIT_ERROR
   out = pathlib.Path(args.out)
   try:
     cli.creatable(out)  # before any run is loaded

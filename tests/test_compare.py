@@ -354,8 +354,12 @@ def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   assert err == (
     f"error: --final-window 3: the runs of {TASK} share 2 evaluation steps, so it must be 1 to 2\n"
   )
-  err = run_compare_expecting_error(capsys, out, program, "--final-window", "0")
-  assert err == "error: --final-window must be a positive integer, got 0\n"
+  with pytest.raises(SystemExit) as exit_:
+    compare.main([str(program), "--final-window", "0", "--out", str(out)])
+  assert exit_.value.code == 2 and not out.exists()
+  assert capsys.readouterr().err.endswith(
+    "error: argument --final-window: must be a positive integer, got '0'\n"
+  )
 
 
 def test_unwritable_out_fails_in_one_line_before_loading(tmp_path, capsys):
