@@ -96,24 +96,25 @@ class Checkpointer:
   def __init__(self, run_dir, keep: int = 2):
     if keep <= 0:
       raise ValueError(f"keep must be a positive integer, got {keep!r}")
-    self.directory = pathlib.Path(run_dir).resolve() / "checkpoints"
+    self.directory, self.keep = pathlib.Path(run_dir).resolve() / "checkpoints", keep
+    # Old steps are deleted here once a new one is whole, checksums and all (Orbax's
+    # max_to_keep deletes them before the checksums are written).
     self.manager = ocp.CheckpointManager(
       self.directory,
-      options=ocp.CheckpointManagerOptions(
-        max_to_keep=keep, create=True, enable_async_checkpointing=False
-      ),
+      options=ocp.CheckpointManagerOptions(create=True, enable_async_checkpointing=False),
     )
 
   def latest_step(self) -> int | None:
     return self.manager.latest_step()
 
   def save(self, step: int, state: Any, host: dict) -> None:
-    """Writes step `step`; returns when it is on disk.
+    """Writes step `step`, then deletes all but the newest `keep`; returns when it is on
+    disk.
 
     Raises:
       OSError: the write failed (ENOSPC or EDQUOT: no room, `NO_ROOM`); the error names the
-        step's directory, whose half-written temporary directory is removed, so the
-        checkpoints before it are all there is.
+        step's directory, which is removed with its half-written temporary directory, so
+        the checkpoints before it are all there is, all of them kept.
     """
     try:
       self.manager.save(
@@ -143,6 +144,8 @@ class Checkpointer:
         self.manager.reload()
       code, text = (e.errno, e.strerror) if isinstance(e, OSError) else (code, os.strerror(code))
       raise OSError(code, text, str(self.directory / str(step))) from None
+    for old in sorted(self.manager.all_steps())[: -self.keep]:
+      self.manager.delete(old)
 
   def restore(self, like: Any, step: int | None = None) -> tuple[Any, dict]:
     """(state structured like `like`, host dict) of `step`, by default the latest.

@@ -562,6 +562,27 @@ def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(small_disk)
   checkpointer.close()
 
 
+def test_no_room_for_the_checksums_keeps_every_older_checkpoint(tmp_path, monkeypatch):
+  """Orbax has the new step whole before its checksums are written: with --keep 1, a
+  failure there must not leave the run without a checkpoint."""
+  from snac_jax import checkpoint
+
+  state = {"a": jnp.arange(5.0)}
+  checkpointer = Checkpointer(tmp_path / "run", keep=1)
+  checkpointer.save(10, state, {"step": 10})
+  full = lambda step_dir: (_ for _ in ()).throw(OSError(errno.ENOSPC, "No space left"))
+  monkeypatch.setattr(checkpoint, "_files", full)
+  with pytest.raises(OSError) as error:
+    checkpointer.save(20, jax.tree.map(lambda x: x + 1, state), {"step": 20})
+  assert error.value.errno == errno.ENOSPC
+  assert [p.name for p in (tmp_path / "run" / "checkpoints").iterdir()] == ["10"]
+  monkeypatch.undo()
+  checkpointer.save(20, jax.tree.map(lambda x: x + 1, state), {"step": 20})
+  assert [p.name for p in (tmp_path / "run" / "checkpoints").iterdir()] == ["20"]
+  assert Checkpointer(tmp_path / "run").restore(state)[1] == {"step": 20}
+  checkpointer.close()
+
+
 def test_full_disk_while_logging_leaves_only_whole_lines(small_disk):
   from snac_jax.config import schedule
   from snac_jax.logging import RunLogger
