@@ -2,6 +2,7 @@
 each with a CRC-32 of every file it wrote, checked before it is read."""
 
 import errno
+import itertools
 import json
 import os
 import pathlib
@@ -214,10 +215,16 @@ class Checkpointer:
     older = "".join(f"; so is step {e.step}" for e in damaged[1:])
     raise DamagedCheckpoint(damaged[0].step, f"{damaged[0]}{older}; no intact one to resume from")
 
+  def aside(self, step: int) -> pathlib.Path:
+    """Where `set_aside` moves step `step`: `checkpoints/<step>.damaged`, or where a step
+    of that number was set aside before, the first free `<step>.damaged.<n>`."""
+    names = (f"{step}.damaged" + (f".{n}" if n > 1 else "") for n in itertools.count(1))
+    return next(path for name in names if not (path := self.directory / name).exists())
+
   def set_aside(self, damaged: list[DamagedCheckpoint]) -> None:
-    """Renames damaged checkpoints to `checkpoints/<step>.damaged`, out of Orbax's sight."""
+    """Renames damaged checkpoints to `aside(step)`, out of Orbax's sight."""
     for e in damaged:
-      (self.directory / str(e.step)).rename(self.directory / f"{e.step}.damaged")
+      (self.directory / str(e.step)).rename(self.aside(e.step))
     self.manager.reload()
 
   def _verify(self, step: int, item: str | None = None) -> None:

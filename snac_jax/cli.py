@@ -631,15 +631,15 @@ def train_program(
   def compiling(run: Run) -> None:
     nonlocal kept, compiled_before
     compiled_before = run.host.compile_s  # the sessions before this one
-    for damaged in run.damaged:
-      say(f"note: {damaged}; set aside as checkpoints/{damaged.step}.damaged")
-    if run.damaged:
-      say(f"note: resuming from step {run.host.step:,}, the newest intact checkpoint")
     if kept is not None:
       kept = run.host.step
-      for g, logger in enumerate(loggers):  # before compiling: nothing is written yet
+      for g, logger in enumerate(loggers):  # nothing is written or set aside yet
         if logger is not None and not set(run.places.runs[g]) <= set(run.host.dropped):
           logger.check_logged(run.sched.eval_every, kept)
+    for damaged in run.damaged:
+      say(f"note: {damaged}; set aside as checkpoints/{run.checkpointer.aside(damaged.step).name}")
+    if run.damaged:
+      say(f"note: resuming from step {run.host.step:,}, the newest intact checkpoint")
     runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
     hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
     programs = "training, evaluation and init" if kept is None else "training and evaluation"

@@ -186,9 +186,10 @@ class Run:
         )
       if self.host.step > self.sched.steps:
         raise ValueError(f"the run is at step {self.host.step}, past --steps {self.sched.steps}")
-      checkpointer.set_aside(self.damaged)
     if compiling is not None:
-      compiling(self)
+      compiling(self)  # may still stop the run: nothing is changed before it
+    if self.damaged:
+      checkpointer.set_aside(self.damaged)
     t = time.perf_counter()
     programs = compile_programs(
       self.fns, like, self.last, None if resume else keys, run_sharding(self.mesh)

@@ -386,6 +386,24 @@ def test_lost_metrics_stop_the_resume_in_one_line_before_compiling(checkpointed,
 
 
 @pytest.mark.slow
+def test_lost_metrics_stop_a_resume_with_a_damaged_checkpoint_before_setting_it_aside(
+  checkpointed, tmp_path
+):
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  damage(program, 400, "state")
+  metrics = program / "snac" / "metrics.jsonl"
+  metrics.unlink()
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  assert code == 2 and err.endswith(
+    f"error: {metrics} holds no line, but the checkpoint of step 200 follows the evaluation "
+    "of step 200: its lines were lost; put the file back to resume\n"
+  ), err
+  assert "set aside" not in err and snapshot(program) == before
+
+
+@pytest.mark.slow
 def test_a_config_changed_after_its_checkpoint_is_named_in_one_line(checkpointed, tmp_path):
   program = tmp_path / "program"
   shutil.copytree(checkpointed, program)
@@ -559,6 +577,19 @@ def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(small_disk)
   filler.unlink()
   checkpointer.save(20, jax.tree.map(lambda x: x + 1, state), {"step": 20})
   assert sorted(p.name for p in (small_disk / "run" / "checkpoints").iterdir()) == ["10", "20"]
+  checkpointer.close()
+
+
+def test_a_step_set_aside_twice_keeps_both(tmp_path):
+  from snac_jax.checkpoint import DamagedCheckpoint
+
+  state = {"a": jnp.arange(5.0)}
+  checkpointer = Checkpointer(tmp_path / "run")
+  for _ in range(2):  # written, found damaged, set aside, written again
+    checkpointer.save(10, state, {"step": 10})
+    checkpointer.set_aside([DamagedCheckpoint(10, "damaged")])
+  assert sorted(p.name for p in checkpointer.directory.iterdir()) == ["10.damaged", "10.damaged.2"]
+  assert checkpointer.latest_step() is None and checkpointer.aside(10).name == "10.damaged.3"
   checkpointer.close()
 
 
