@@ -25,7 +25,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from snac_jax.config import LIPSCHITZ_SCHEDULES, AgentConfig, AsWritten
+from snac_jax.config import LIPSCHITZ_SCHEDULES, RESUMABLE, AgentConfig, AsWritten
 
 # Flags of the training command; None means "derived from --num-envs" (see `derived`).
 DEFAULTS = dict(
@@ -84,7 +84,6 @@ AGENT_FLAGS = (
   "lipschitz_steps",
 )
 # Flags that a resumed run may change; every other flag must match the run's config.
-RESUMABLE = ("steps", "checkpoint_every", "keep", "nan_policy", "devices")
 
 EXIT_ERROR, EXIT_NONFINITE = 2, 3
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)

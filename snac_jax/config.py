@@ -289,6 +289,11 @@ def validate(cfg: AgentConfig) -> AgentConfig:
   return cfg
 
 
+# The `TrainConfig` fields a resumed run may change; every other field and the agent
+# configs are the run's identity, fixed once it has a checkpoint.
+RESUMABLE = ("steps", "checkpoint_every", "keep", "nan_policy", "devices")
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
   """A training run; every field is saved in the run's `config.json`."""

@@ -6,6 +6,7 @@ computed by the pure helpers below from what the chunks return.
 """
 
 import dataclasses
+import json
 import signal
 import threading
 import time
@@ -18,7 +19,14 @@ import numpy as np
 from jax.experimental import multihost_utils
 
 from snac_jax import policy
-from snac_jax.config import AgentConfig, TrainConfig, as_configs, schedule, validate_train
+from snac_jax.config import (
+  RESUMABLE,
+  AgentConfig,
+  TrainConfig,
+  as_configs,
+  schedule,
+  validate_train,
+)
 from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
 from snac_jax.trainer import Layout, compile_programs, own_metrics, seed_keys
 from snac_jax.types import Metrics
@@ -61,17 +69,44 @@ class HostState:
   # `trainer.Layout.groups`; None in checkpoints from before configs of other critic counts
   # and depths joined one agent (2026-12-18), whose groups `layout(..., padded=())` gives
   groups: list[list[int]] | None = None
+  # `identity`'s of the settings that wrote it; None in checkpoints from before 2026-12-20
+  identity: dict | None = None
 
   @classmethod
-  def fresh(cls, runs: int, places: Layout) -> "HostState":
+  def fresh(cls, runs: int, places: Layout, identity: dict) -> "HostState":
     groups = [list(g) for g in places.groups]
-    return cls(step=0, episode_sum=[0.0] * runs, episode_count=[0] * runs, groups=groups)
+    return cls(
+      step=0, episode_sum=[0.0] * runs, episode_count=[0] * runs, groups=groups, identity=identity
+    )
 
   @classmethod
   def from_dict(cls, d: dict) -> "HostState":
     """From a checkpoint; those written before a field existed get its default."""
     names = {f.name for f in dataclasses.fields(cls)}
     return cls(**{k: v for k, v in ({"run_order": "config"} | d).items() if k in names})
+
+
+def identity(configs: Sequence[AgentConfig], config: TrainConfig) -> dict:
+  """The settings a resume may not change (all but `RESUMABLE`), as JSON reads them back."""
+  train = {k: v for k, v in config.to_dict().items() if k not in RESUMABLE}
+  return json.loads(json.dumps({"agents": [c.to_dict() for c in configs], "train": train}))
+
+
+def changed_setting(written: dict, now: dict) -> str | None:
+  """The first setting of `now` (an `identity`) that differs from `written`'s, in words;
+  None if none does. Fields only one of them has (added or removed between the versions
+  that wrote them) are left out."""
+  if len(written["agents"]) != len(now["agents"]):
+    return f"{len(written['agents'])} agent configs in it, {len(now['agents'])} here"
+  pairs = [("train", written["train"], now["train"])] + [
+    (f"agents[{i}]", a, b)
+    for i, (a, b) in enumerate(zip(written["agents"], now["agents"], strict=True))
+  ]
+  for where, a, b in pairs:  # as config.json names them
+    for key in sorted(a.keys() & b.keys()):
+      if a[key] != b[key]:
+        return f"{where}.{key} is {a[key]!r} in it, {b[key]!r} here"
+  return None
 
 
 def config_of(places: Layout, run: int) -> int:
@@ -170,7 +205,8 @@ class Run:
     self.config, self.sched, self.places = config, schedule(config), self.fns.layout
     self.checkpointer, self.runs = checkpointer, n * config.seeds
     self.last = sharded(self.fns.metrics_like(), self.mesh)
-    self.host, self.damaged = HostState.fresh(self.runs, self.places), []
+    settings = identity(self.agent_configs, config)
+    self.host, self.damaged = HostState.fresh(self.runs, self.places, settings), []
     keys = sharded(seed_keys(config), self.mesh)
     like = sharded(jax.eval_shape(self.fns.init, keys), self.mesh)
     if resume:
@@ -183,6 +219,14 @@ class Run:
         raise ValueError(
           "this checkpoint orders its runs config by config (written before 2026-12-15, "
           "snac_jax 0.1 at commit a270f1a or earlier): resume it with that version"
+        )
+      changed = self.host.identity and changed_setting(self.host.identity, settings)
+      if changed:
+        raise ValueError(
+          f"checkpoint {checkpointer.directory / str(self.host.step)} was written with other "
+          f"settings than these ({changed}): its "
+          "config.json was changed after the checkpoint was written, or the checkpoint is "
+          "another run's"
         )
       if self.host.step > self.sched.steps:
         raise ValueError(f"the run is at step {self.host.step}, past --steps {self.sched.steps}")

@@ -1,5 +1,6 @@
 """Checkpoint and resume, faults (SIGINT, SIGKILL, NaN), memory and flag checks."""
 
+import dataclasses
 import errno
 import json
 import pathlib
@@ -425,6 +426,33 @@ def test_a_config_changed_after_its_checkpoint_is_named_in_one_line(checkpointed
   assert snapshot(program) == before
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize(
+  "part, key, words",
+  [("agents", "gamma", "agents[0].gamma is 0.99 in it, 0.9 here"), ("train", "warmup", None)],
+)
+def test_a_config_changed_without_changing_shapes_is_named_in_one_line(
+  checkpointed, tmp_path, part, key, words
+):
+  """The checkpoint holds gamma (and the learning rates, ...) as data: an edited config.json
+  would be recorded but not trained with; a warmup edited would hold from the resume on."""
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  config = json.loads((program / "config.json").read_text())
+  held = config[part][0] if part == "agents" else config[part]
+  was, held[key] = held[key], 0.9 if key == "gamma" else held[key] + 1
+  (program / "config.json").write_text(json.dumps(config))
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  words = words or f"train.warmup is {was} in it, {was + 1} here"
+  assert code == 2 and err == (
+    f"error: checkpoint {program / 'checkpoints' / '400'} was written with other settings "
+    f"than these ({words}): its config.json was changed after the checkpoint was written, "
+    "or the checkpoint is another run's\n"
+  ), err
+  assert snapshot(program) == before
+
+
 def flip_group_bit(program, step):
   """Flips one bit of checkpoint `step`'s host dict, in the first digit of its agent
   groups (0 reads 1, or 1 reads 0: still JSON); returns the file."""
@@ -578,6 +606,25 @@ def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(small_disk)
   checkpointer.save(20, jax.tree.map(lambda x: x + 1, state), {"step": 20})
   assert sorted(p.name for p in (small_disk / "run" / "checkpoints").iterdir()) == ["10", "20"]
   checkpointer.close()
+
+
+def test_changed_setting_names_the_first_difference_and_skips_fields_of_one_version():
+  from snac_jax.presets import preset
+  from snac_jax.run import changed_setting, identity
+
+  train = TrainConfig(env="inverted_pendulum", steps=400)
+  written = identity([preset("sac"), preset("snac")], train)
+  assert changed_setting(written, written) is None
+  resumed = identity([preset("sac"), preset("snac")], dataclasses.replace(train, steps=800))
+  assert changed_setting(written, resumed) is None  # --steps may change
+  older = json.loads(json.dumps(written))
+  del older["agents"][1]["gamma"], older["train"]["warmup"]  # fields a later version added
+  assert changed_setting(older, written) is None
+  edited = identity([preset("sac"), dataclasses.replace(preset("snac"), tau=0.01)], train)
+  assert changed_setting(written, edited) == "agents[1].tau is 0.005 in it, 0.01 here"
+  assert changed_setting(written, identity([preset("sac")], train)) == (
+    "2 agent configs in it, 1 here"
+  )
 
 
 def test_a_step_set_aside_twice_keeps_both(tmp_path):
