@@ -80,10 +80,14 @@ class HostState:
     )
 
   @classmethod
-  def from_dict(cls, d: dict) -> "HostState":
-    """From a checkpoint; those written before a field existed get its default."""
+  def from_dict(cls, d: dict, where) -> "HostState":
+    """From the host dict of checkpoint `where`; those written before a field existed get
+    its default. A one-line ValueError naming `where` if it holds no host state."""
     names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: v for k, v in ({"run_order": "config"} | d).items() if k in names})
+    try:
+      return cls(**{k: v for k, v in ({"run_order": "config"} | d).items() if k in names})
+    except TypeError:  # not a dict, or a counter missing
+      raise ValueError(f"checkpoint {where} holds no snac_jax host state") from None
 
 
 def identity(configs: Sequence[AgentConfig], config: TrainConfig) -> dict:
@@ -214,7 +218,9 @@ class Run:
         raise ValueError("nothing to resume: the run directory has no checkpoint")
       self._check_groups(checkpointer)
       (self.state, self.last), host, self.damaged = checkpointer.restore_intact((like, self.last))
-      self.host = HostState.from_dict(host)
+      newest = max(set(checkpointer.manager.all_steps()) - {e.step for e in self.damaged})
+      where = checkpointer.directory / str(newest)
+      self.host = HostState.from_dict(host, where)
       if self.host.run_order != "seed" and n > 1:
         raise ValueError(
           "this checkpoint orders its runs config by config (written before 2026-12-15, "
@@ -223,7 +229,7 @@ class Run:
       changed = self.host.identity and changed_setting(self.host.identity, settings)
       if changed:
         raise ValueError(
-          f"checkpoint {checkpointer.directory / str(self.host.step)} was written with other "
+          f"checkpoint {where} was written with other "
           f"settings than these ({changed}): its "
           "config.json was changed after the checkpoint was written, or the checkpoint is "
           "another run's"
@@ -253,7 +259,8 @@ class Run:
 
     for step in sorted(checkpointer.manager.all_steps(), reverse=True):  # as restore_intact
       try:
-        written = HostState.from_dict(checkpointer.read_host(step)).groups
+        host = checkpointer.read_host(step)
+        written = HostState.from_dict(host, checkpointer.directory / str(step)).groups
         break
       except DamagedCheckpoint:
         continue

@@ -627,6 +627,16 @@ def test_changed_setting_names_the_first_difference_and_skips_fields_of_one_vers
   )
 
 
+@pytest.mark.parametrize("host", [{}, [], {"step": 10}])
+def test_a_host_dict_without_the_counters_is_named_in_one_line(host):
+  from snac_jax.run import HostState
+
+  with pytest.raises(ValueError, match="^checkpoint run/10 holds no snac_jax host state$"):
+    HostState.from_dict(host, "run/10")
+  written = {"step": 10, "episode_sum": [0.0], "episode_count": [0], "run_order": "seed"}
+  assert HostState.from_dict(written, "run/10").step == 10
+
+
 def test_a_step_set_aside_twice_keeps_both(tmp_path):
   from snac_jax.checkpoint import DamagedCheckpoint
 
