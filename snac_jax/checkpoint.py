@@ -154,6 +154,7 @@ class Checkpointer:
     Raises:
       DamagedCheckpoint: a file of the checkpoint differs from its checksum or cannot be
         read (the message names it).
+      ValueError: it holds other arrays than `like` (one line naming it).
     """
     step = self.latest_step() if step is None else step
     self._verify(step)

@@ -20,5 +20,7 @@ def gradient_stats(grads: Any, network: str) -> Metrics:
 
 
 def sigma_stats(spectral: Any, network: str) -> Metrics:
-  """`sigma/<network>/<layer>`: the power-iteration σ of each normalised layer."""
+  """`sigma/<network>/<layer>`: the power-iteration σ of each layer that keeps power-
+  iteration state (in an agent of several configs, also those a config leaves
+  unnormalised: `trainer.own_metrics` keeps each config's own)."""
   return {f"sigma/{network}/{layer}": s for layer, s in sigmas(spectral).items()}

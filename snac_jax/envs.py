@@ -51,8 +51,8 @@ class EnvState:
   """State of one `EpisodeEnv`, with what its last step reported.
 
   Attributes:
-    inner: brax state of the running episode; already reset when the last
-      step ended an episode.
+    inner: brax state of the running episode; with auto-reset, already reset when the
+      last step ended an episode (without, the ended episode's last state).
     key: rng that auto-resets draw from.
     episode_return: undiscounted return so far of the running episode.
     episode_length: int32 steps taken so far in the running episode.
@@ -136,7 +136,7 @@ class EpisodeEnv:
     )
 
   def step(self, state: EnvState, action: jax.Array) -> tuple[EnvState, Transition]:
-    """Steps one environment, resetting it where the episode ended.
+    """Steps one environment, resetting it where the episode ended (with auto-reset).
 
     Args:
       state: current state, from `reset` or `step`.

@@ -45,7 +45,7 @@ class NonFiniteError(RuntimeError):
 
 
 class Interrupted(Exception):
-  """SIGINT/SIGTERM arrived; a checkpoint was written at `step`."""
+  """SIGINT/SIGTERM arrived at `step`; the run's checkpointer (if any) has written it."""
 
   def __init__(self, signum: int, step: int):
     super().__init__(f"{signal.Signals(signum).name} at step {step}")
@@ -331,7 +331,7 @@ class Run:
 
     Raises:
       NonFiniteError: a seed went NaN/Inf under `nan_policy="stop"`.
-      Interrupted: SIGINT or SIGTERM; a checkpoint of the step reached was written.
+      Interrupted: SIGINT or SIGTERM; the step reached is checkpointed (with a checkpointer).
     """
     until, received, previous = self.sched.steps if until is None else until, [], {}
 

@@ -24,7 +24,8 @@ def make_agent(
     Agent(init, update, act):
       `init(key, member=0) -> state` of config `member` (an int, traced or not);
       `update(state, batch) -> (state, metrics)`, one gradient step of the critics, the
-      actor (for TD3 every `policy_delay`-th update) and the targets; metrics is a flat
+      actor and the targets (for TD3 the actor and targets every `policy_delay`-th
+      update); metrics is a flat
       dict of scalars named as README.md lists them; a batch whose shapes do not fit obs_size and
       action_size is a one-line ValueError when traced;
       `act(state, obs, key, deterministic=False) -> action` for one or a batch of obs.

@@ -69,7 +69,8 @@ class Hyper:
 class Members(NamedTuple):
   """The configs of one agent as arrays with a leading member axis."""
 
-  data: dict[str, np.ndarray]  # the fields of `Hyper`, learning rates and init_alpha
+  # the fields of `Hyper`, learning rates, init_alpha and the `PADDED` sizes that differ
+  data: dict[str, np.ndarray]
   actor_normalised: np.ndarray  # (members, linear layers) bool
   critic_normalised: np.ndarray
 
@@ -346,12 +347,3 @@ def param_count(state) -> dict[str, int]:
   counted; the state of a config padded into a larger agent counts the agent's shape)."""
   count = lambda tree: sum(x.size for x in jax.tree.leaves(tree))
   return {"actor": count(state.actor.params), "critics": count(state.critic.params)}
-
-
-def nets(state) -> dict[str, NetState]:
-  """The networks of an agent state by field name (actor, critic, targets, ...)."""
-  return {
-    name: getattr(state, name)
-    for name in state.__dataclass_fields__
-    if isinstance(getattr(state, name), NetState)
-  }
