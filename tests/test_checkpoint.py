@@ -153,6 +153,7 @@ def test_a_checkpoint_grouped_otherwise_is_named_before_it_is_read():
 
   class Written:  # the checkpoints of that version (sac and snac_one apart), the newest damaged
     latest_step = lambda self: 200
+    directory = pathlib.Path("run/checkpoints")
     manager = types.SimpleNamespace(all_steps=lambda: [100, 200])
     restore_intact = lambda self, like: pytest.fail("restored")
 
