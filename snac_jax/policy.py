@@ -68,8 +68,9 @@ class Policy:
   def act(self, obs: jax.Array, key: jax.Array | None = None, deterministic: bool = True):
     """The action for `obs` (one observation or a batch): the mean action with
     `deterministic` (as the trainer evaluates), else SAC's sample or TD3/DDPG's action
-    with its Gaussian exploration noise, drawn from `key`. A one-line ValueError where
-    `obs` is not of `obs_size`, or where `key` is None and `deterministic` False."""
+    with its Gaussian exploration noise, drawn from `key`. `deterministic` is a Python
+    bool (static under jit). A one-line ValueError where `obs` is not of `obs_size`, or
+    where `key` is None and `deterministic` False."""
     common.check_act(obs, self.obs_size, key, deterministic)
     out, _ = networks.apply(
       self.module, self.actor, obs, update_stats=False, lipschitz=self.lipschitz

@@ -364,6 +364,13 @@ def test_batch_or_obs_that_does_not_fit_is_named_when_traced(name):
     agent.act(state, jnp.zeros(OBS + 1), jax.random.key(2))
   with pytest.raises(ValueError, match="^act with deterministic=False draws from key: pass one$"):
     agent.act(state, jnp.zeros(OBS), None)
+  # the critic loss averages over one batch axis: others summed into it before (x2 for two)
+  for lead in [(), (1, 2), (0,)]:
+    bad = jax.tree.map(lambda x: jnp.zeros(lead + x.shape[1:], x.dtype), batch)
+    with pytest.raises(ValueError, match=r"^batch\.obs has shape .*: an update takes one batch"):
+      agent.update(state, bad)
+  with pytest.raises(TypeError, match="^deterministic must be a Python bool, got .*static_arg"):
+    jax.jit(agent.act)(state, jnp.zeros(OBS), jax.random.key(2), deterministic=True)
 
 
 def test_init_member_outside_the_configs_is_a_value_error():

@@ -25,10 +25,12 @@ def make_agent(
       `init(key, member=0) -> state` of config `member` (an int, traced or not);
       `update(state, batch) -> (state, metrics)`, one gradient step of the critics, the
       actor and the targets (for TD3 the actor and targets every `policy_delay`-th
-      update); metrics is a flat
-      dict of scalars named as README.md lists them; a batch whose shapes do not fit obs_size and
-      action_size is a one-line ValueError when traced;
-      `act(state, obs, key, deterministic=False) -> action` for one or a batch of obs.
+      update; its actor metrics are computed every update); metrics is a flat dict of
+      scalars named as README.md lists them; `batch` has one batch axis (vmap `update`
+      for more), and one whose shapes do not fit obs_size and action_size is a one-line
+      ValueError when traced;
+      `act(state, obs, key, deterministic=False) -> action` for one or a batch of obs
+      (`deterministic` a Python bool: static under jit).
 
   Example:
     >>> import jax, jax.numpy as jnp, snac_jax as sj

@@ -265,10 +265,17 @@ def make_critics(critic: networks.Critic, n_critics: int, members: "Members"):
 
 def check_batch(batch, obs_size: int, action_size: int) -> None:
   """A one-line TypeError or ValueError, at trace time, for a batch that does not fit the
-  agent: obs and next_obs (..., obs_size), action (..., action_size), reward and done (...)."""
+  agent: obs and next_obs (batch, obs_size), action (batch, action_size), reward and done
+  (batch,), with one batch axis of at least one transition (the losses average over it:
+  vmap an update for more axes)."""
   if not all(hasattr(batch, name) for name in Transition._fields):
     raise TypeError(f"batch must be a Transition, got {type(batch).__name__}")
   lead = jnp.shape(batch.obs)[:-1]
+  if len(lead) != 1 or not lead[0]:
+    raise ValueError(
+      f"batch.obs has shape {jnp.shape(batch.obs)}, expected (batch, {obs_size}) with a "
+      "batch of at least one: an update takes one batch axis (vmap it for more)"
+    )
   sizes = {"obs": (obs_size,), "action": (action_size,), "next_obs": (obs_size,)}
   for name in Transition._fields:
     shape, expected = jnp.shape(getattr(batch, name)), (*lead, *sizes.get(name, ()))
@@ -280,8 +287,14 @@ def check_batch(batch, obs_size: int, action_size: int) -> None:
 
 
 def check_act(obs, obs_size: int, key, deterministic) -> None:
-  """A one-line ValueError, at trace time, for observations not of shape (..., obs_size), or
-  for sampling without a key."""
+  """A one-line TypeError or ValueError, at trace time, for a `deterministic` that is not a
+  Python bool (under jit, a static argument), observations not of shape (..., obs_size), or
+  sampling without a key."""
+  if not isinstance(deterministic, (bool, np.bool_)):
+    raise TypeError(
+      f"deterministic must be a Python bool, got {type(deterministic).__name__}: under "
+      "jax.jit, mark it static (static_argnames='deterministic')"
+    )
   if not deterministic and key is None:
     raise ValueError("act with deterministic=False draws from key: pass one")
   if jnp.shape(obs)[-1:] != (obs_size,):
