@@ -373,6 +373,19 @@ def test_batch_or_obs_that_does_not_fit_is_named_when_traced(name):
     jax.jit(agent.act)(state, jnp.zeros(OBS), jax.random.key(2), deterministic=True)
 
 
+@pytest.mark.parametrize("name", ["snac", "td3"])
+def test_a_state_fresh_from_init_can_be_donated(name):
+  """Its targets start as copies of the online networks, in buffers of their own."""
+  agent = sj.make_agent(sj.preset(name, width=4), OBS, ACT)
+  batch = random_batch(jax.random.key(1), 2)
+  kept = jax.jit(agent.update)(agent.init(jax.random.key(0)), batch)
+  donated = jax.jit(agent.update, donate_argnums=0)(agent.init(jax.random.key(0)), batch)
+  plain = lambda x: (
+    jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+  )
+  jax.tree.map(lambda x, y: np.testing.assert_array_equal(plain(x), plain(y)), donated, kept)
+
+
 def test_init_member_outside_the_configs_is_a_value_error():
   agent = sj.make_agent([sj.preset("sac", width=4), sj.preset("snac", width=4)], OBS, ACT)
   agent.init(jax.random.key(0), np.int32(1))  # a NumPy integer is an index too

@@ -61,7 +61,7 @@ def make_sac(
     return AgentState(
       actor=actor_net,
       critic=critic_net,
-      target_critic=critic_net,
+      target_critic=jax.tree.map(jnp.copy, critic_net),  # own buffers: a state may be donated
       actor_opt=common.adam(members.value("actor_lr", member)).init(actor_net.params),
       critic_opt=common.adam(members.value("critic_lr", member)).init(critic_net.params),
       alpha_opt=common.adam(members.value("alpha_lr", member)).init(log_alpha),

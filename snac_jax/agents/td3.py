@@ -69,9 +69,9 @@ def make_td3(
     critic_net = init_critics(key_critic, members.normalised("critic", member), obs, action, member)
     return TD3State(
       actor=actor_net,
-      target_actor=actor_net,
+      target_actor=jax.tree.map(jnp.copy, actor_net),  # own buffers: a state may be donated
       critic=critic_net,
-      target_critic=critic_net,
+      target_critic=jax.tree.map(jnp.copy, critic_net),
       actor_opt=common.adam(members.value("actor_lr", member)).init(actor_net.params),
       critic_opt=common.adam(members.value("critic_lr", member)).init(critic_net.params),
       hyper=members.hyper(member),
