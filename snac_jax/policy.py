@@ -16,6 +16,7 @@ action sizes, and where it came from (task, seed, step, preset name). The traine
 import json
 import os
 import pathlib
+import re
 import zlib
 
 import jax
@@ -89,12 +90,24 @@ class Policy:
 def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int, **info):
   """The policy of one run's agent state (SAC's or TD3's, not vmapped; of an agent deeper
   than `config`, its own layers only); `info` (task, seed, step, name, ...) is kept in the
-  file."""
+  file. A one-line ValueError where the state's actor is not one of `config` and these
+  sizes (traced, not run)."""
   c = common.lipschitz(state.hyper, state.steps)
   actor = state.actor
   if actor.depth is not None:
     actor = networks.unpad(actor, config.hidden_layers)
-  return Policy(actor, c, config, obs_size, action_size, tuple(sorted(info.items())))
+  policy = Policy(actor, c, config, obs_size, action_size, tuple(sorted(info.items())))
+  try:
+    shape = jax.eval_shape(policy.act, jax.ShapeDtypeStruct((obs_size,), jnp.float32)).shape
+    error = None if shape == (action_size,) else f"its actions have shape {shape}"
+  except Exception as e:  # noqa: BLE001 - Flax's errors of a parameter that does not fit
+    error = re.sub(r" \(https://\S+\)$", "", (str(e).strip().splitlines() or [type(e).__name__])[0])
+  if error:
+    raise ValueError(
+      f"the agent state's actor is not one of this config with obs_size {obs_size} and "
+      f"action_size {action_size} (one run's state, not vmapped?): {error}"
+    )
+  return policy
 
 
 def evaluate(policy: Policy, episodes: int | None = None, key: jax.Array | None = None) -> dict:

@@ -34,6 +34,25 @@ def test_a_saved_policy_acts_as_its_agent(tmp_path, name):
   assert not list(tmp_path.glob("*.tmp"))  # written atomically
 
 
+def test_a_state_that_is_not_the_configs_is_refused_before_a_file_is_written():
+  config = sj.preset("snac", width=8)
+  agent = sj.make_agent(config, obs_size=3, action_size=2)
+  state = agent.init(jax.random.key(0))
+  seeds = jax.vmap(agent.init)(jax.random.split(jax.random.key(0), 2))
+  td3 = sj.make_agent(sj.preset("td3", width=8), obs_size=3, action_size=2)
+  for args, cause in [
+    ((seeds, config, 3, 2), r"expected to generate shape \(3, 8\), .* has shape \(2, 3, 8\)\.$"),
+    ((state, sj.preset("snac", width=8, hidden_layers=2), 3, 2), '"/layer2"'),
+    ((state, config, 4, 2), "expected to generate shape"),
+    ((td3.init(jax.random.key(0)), config, 3, 2), '"/log_std"'),
+  ]:
+    with pytest.raises(
+      ValueError, match=r"^the agent state's actor is not one of this config"
+    ) as e:
+      policy.from_agent_state(*args)
+    assert re.search(cause, str(e.value)) and "\n" not in str(e.value), e.value
+
+
 def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
   agent = sj.make_agent(sj.preset("sac", width=8), obs_size=2, action_size=1)
   good = policy.from_agent_state(agent.init(jax.random.key(0)), sj.preset("sac", width=8), 2, 1)
