@@ -27,8 +27,9 @@ from snac_jax.config import (
   schedule,
   validate_train,
 )
+from snac_jax.diagnostics import own_metrics
 from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
-from snac_jax.trainer import Layout, compile_programs, own_metrics, seed_keys
+from snac_jax.trainer import Layout, compile_programs, seed_keys
 from snac_jax.types import Metrics
 
 

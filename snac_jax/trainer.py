@@ -15,15 +15,13 @@ import jax.numpy as jnp
 from flax import struct
 from jax.sharding import NamedSharding, PartitionSpec
 
-from snac_jax import envs, networks, replay
+from snac_jax import envs, replay
 from snac_jax.agents import make_agent
 from snac_jax.config import (
   PADDED,
   AgentConfig,
   TrainConfig,
-  actor_positions,
   as_configs,
-  critic_positions,
   schedule,
   shape_key,
 )
@@ -66,37 +64,6 @@ def layout(configs: Sequence[AgentConfig], seeds: int, padded: tuple[str, ...] =
     start += len(g)
   group_runs = tuple(tuple(s * n + p for s in range(seeds) for p in slot) for slot in slots)
   return Layout(groups, runs, group_runs, tuple(slots))
-
-
-def own_metrics(metrics: Metrics, config: AgentConfig, hidden_layers: int) -> Metrics:
-  """`metrics` of a run of `config` in an agent of `hidden_layers` (the deepest of its
-  configs', `config.PADDED`) in its own names, without what `config` does not have: the
-  hidden layers it passes by, the critics past its `n_critics`, the σ of layers it does
-  not normalise, the Lipschitz constant when it normalises none and the α loss when it
-  does not tune α (its group's agent reports them for every run where some config of the
-  group has them)."""
-  actor, critic, out = actor_positions(config), critic_positions(config), config.hidden_layers + 1
-
-  def position(layer):
-    return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
-
-  def own(name):
-    """`name` as `config` alone names it, or None where it has no such metric."""
-    if not name.startswith(("grad/", "sigma/")):
-      if name == "lipschitz" and not (actor or critic):
-        return None
-      return None if name == "loss/alpha" and not config.autotune_alpha else name
-    kind, network, layer, *rest = name.split("/")
-    layer = networks.own_layer(layer, config.hidden_layers, hidden_layers)
-    if layer is None:
-      return None
-    if network.startswith("critic") and int(network.removeprefix("critic")) >= config.n_critics:
-      return None
-    if kind == "sigma" and position(layer) not in (actor if network == "actor" else critic):
-      return None
-    return "/".join([kind, network, layer, *rest])
-
-  return {name: v for k, v in metrics.items() if (name := own(k)) is not None}
 
 
 @struct.dataclass

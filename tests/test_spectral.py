@@ -9,9 +9,9 @@ from test_agent import ACT, OBS, random_batch
 
 import snac_jax as sj
 from snac_jax import policy
+from snac_jax.diagnostics import own_metrics
 from snac_jax.networks import unpad
 from snac_jax.spectral import Linear
-from snac_jax.trainer import own_metrics
 
 
 @pytest.mark.parametrize("steps", [1, 3])

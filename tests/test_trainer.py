@@ -71,7 +71,8 @@ def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
 
 
 def test_layout_groups_configs_that_differ_only_in_run_data_critics_and_depth():
-  from snac_jax.trainer import layout, own_metrics
+  from snac_jax.diagnostics import own_metrics
+  from snac_jax.trainer import layout
 
   names = ("snac", "td3", "sac", "snac_one", "snac_2[-1]")
   configs = [sj.preset(n) for n in names]

@@ -26,7 +26,9 @@ def make_agent(
       `update(state, batch) -> (state, metrics)`, one gradient step of the critics, the
       actor and the targets (for TD3 the actor and targets every `policy_delay`-th
       update; its actor metrics are computed every update); metrics is a flat dict of
-      scalars named as README.md lists them; `batch` has one batch axis (vmap `update`
+      scalars named as README.md lists them (with several configs, the agent's: every
+      layer of the deepest network, every critic, every σ kept; `diagnostics.own_metrics`
+      gives one config's own); `batch` has one batch axis (vmap `update`
       for more), and one whose shapes do not fit obs_size and action_size is a one-line
       ValueError when traced;
       `act(state, obs, key, deterministic=False) -> action` for one or a batch of obs
