@@ -238,8 +238,12 @@ def validate(cfg: AgentConfig) -> AgentConfig:
   n = num_linear_layers(cfg)
   for name in _LAYER_LISTS:
     layers = getattr(cfg, name)
+    if not (isinstance(layers, tuple) or (layers is None and name != "sn_layers")):
+      raise ValueError(f"{name} must be a tuple of layer indices, got {layers!r}")
     for i in layers or ():
-      if not isinstance(i, int) or isinstance(i, bool) or not -n <= i < n:
+      if not _integer(i):
+        raise ValueError(f"{name} index {i!r} must be a Python int")
+      if not -n <= i < n:
         raise ValueError(
           f"{name} index {i!r} is outside the network: with hidden_layers="
           f"{cfg.hidden_layers} there are {n} linear layers, valid indices {-n}..{n - 1}"

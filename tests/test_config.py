@@ -167,6 +167,12 @@ def test_a_layer_list_given_as_a_list_is_the_configs_tuple():
     (lambda: sj.make_agent(sj.AgentConfig(algo="ppo"), 3, 1), "unknown algo 'ppo'"),
     (lambda: sj.make_agent(sj.AgentConfig(width=0), 3, 1), "width must be"),
     (lambda: sj.make_agent(sj.AgentConfig(sn_layers=(-4,)), 3, 1), "outside the network"),
+    (lambda: sj.make_agent(sj.AgentConfig(sn_layers=-2), 3, 1), "sn_layers must be a tuple"),
+    (lambda: sj.make_agent(sj.AgentConfig(critic_sn_layers=[1]), 3, 1), "critic_sn_layers must"),
+    (
+      lambda: sj.make_agent(sj.AgentConfig(sn_layers=(np.int64(-2),)), 3, 1),
+      "must be a Python int",
+    ),
     (lambda: sj.make_agent(sj.preset("sac"), 0, 1), "obs_size must be a positive integer"),
     (lambda: sj.make_agent(sj.preset("sac"), 3, -1), "action_size must be a positive"),
   ],
@@ -212,3 +218,9 @@ def test_the_largest_seed_keeps_every_key_distinct():
   config = validate_train(TrainConfig(seed=2**32 - 3, seeds=3))
   keys = {tuple(k) for k in np.asarray(seed_keys(config)).tolist()}
   assert len(keys) == 3 and tuple(np.asarray(jax.random.PRNGKey(0)).tolist()) not in keys
+
+
+def test_numpy_integer_sizes_are_sizes():
+  agent = sj.make_agent(sj.preset("sac", width=4), np.int64(3), np.int32(2))
+  state = agent.init(jax.random.key(0))
+  assert agent.act(state, np.zeros(3, np.float32), None, deterministic=True).shape == (2,)

@@ -3,6 +3,8 @@ module per algorithm (its state, losses and acting rule) over `agents.common`.""
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from snac_jax.agents.common import Agent, param_count
 from snac_jax.config import AgentConfig, as_configs
 
@@ -57,7 +59,8 @@ def make_agent(
 
   first = next(iter(as_configs(config)), None)
   make = td3.make_td3 if first is not None and first.algo in ("td3", "ddpg") else sac.make_sac
-  return make(config, obs_size, action_size)
+  size = lambda n: int(n) if isinstance(n, np.integer) else n  # e.g. an array's shape[-1]
+  return make(config, size(obs_size), size(action_size))
 
 
 __all__ = ["Agent", "make_agent", "param_count"]
