@@ -26,7 +26,7 @@ from flax import serialization, struct
 
 from snac_jax import networks
 from snac_jax.agents import common
-from snac_jax.config import AgentConfig
+from snac_jax.config import AgentConfig, actor_positions
 from snac_jax.networks import NetState
 
 # Version 2 wraps the version-1 record's fields as msgpack bytes with their CRC-32.
@@ -92,14 +92,29 @@ def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int
   than `config`, its own layers only); `info` (task, seed, step, name, ...) is kept in the
   file. A one-line ValueError where the state's actor is not one of `config` and these
   sizes (traced, not run)."""
+  for name, value in info.items():
+    try:
+      json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError):
+      raise ValueError(f"info {name}={value!r} is not JSON (the file keeps it so)") from None
   c = common.lipschitz(state.hyper, state.steps)
   actor = state.actor
   if actor.depth is not None:
     actor = networks.unpad(actor, config.hidden_layers)
   policy = Policy(actor, c, config, obs_size, action_size, tuple(sorted(info.items())))
+  heads = ("log_std", "mean") if config.algo == "sac" else ("mean",)
+  layers = sorted([f"layer{i}" for i in range(config.hidden_layers + 1)] + list(heads))
+  normalised = set(np.flatnonzero(np.asarray(actor.normalised)).tolist())
   try:
     shape = jax.eval_shape(policy.act, jax.ShapeDtypeStruct((obs_size,), jnp.float32)).shape
     error = None if shape == (action_size,) else f"its actions have shape {shape}"
+    if sorted(actor.params) != layers:  # Flax ignores parameters a module does not use
+      error = f"its layers are {', '.join(sorted(actor.params))}, the config's {', '.join(layers)}"
+    elif normalised != set(actor_positions(config)):
+      error = (
+        f"it normalises its linear layers {sorted(normalised)}, the config "
+        f"{sorted(actor_positions(config))}"
+      )
   except Exception as e:  # noqa: BLE001 - Flax's errors of a parameter that does not fit
     error = re.sub(r" \(https://\S+\)$", "", (str(e).strip().splitlines() or [type(e).__name__])[0])
   if error:

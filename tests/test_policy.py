@@ -3,6 +3,7 @@
 import re
 
 import jax
+import numpy as np
 import pytest
 
 import snac_jax as sj
@@ -40,17 +41,30 @@ def test_a_state_that_is_not_the_configs_is_refused_before_a_file_is_written():
   state = agent.init(jax.random.key(0))
   seeds = jax.vmap(agent.init)(jax.random.split(jax.random.key(0), 2))
   td3 = sj.make_agent(sj.preset("td3", width=8), obs_size=3, action_size=2)
+  sac = sj.preset("sac", width=8)
   for args, cause in [
     ((seeds, config, 3, 2), r"expected to generate shape \(3, 8\), .* has shape \(2, 3, 8\)\.$"),
     ((state, sj.preset("snac", width=8, hidden_layers=2), 3, 2), '"/layer2"'),
     ((state, config, 4, 2), "expected to generate shape"),
     ((td3.init(jax.random.key(0)), config, 3, 2), '"/log_std"'),
+    # parameters Flax would ignore, and layers normalised otherwise than the config says
+    (
+      (sj.make_agent(sj.preset("sac_2", width=8), 3, 2).init(jax.random.key(0)), sac, 3, 2),
+      "its layers are layer0, layer1, layer2, log_std, mean, the config's layer0, layer1, log_",
+    ),
+    ((state, sj.preset("td3", width=8), 3, 2), "the config's layer0, layer1, mean$"),
+    (
+      (state, sac, 3, 2),
+      r"it normalises its linear layers \[1\], the config \[\]$",
+    ),
   ]:
     with pytest.raises(
       ValueError, match=r"^the agent state's actor is not one of this config"
     ) as e:
       policy.from_agent_state(*args)
     assert re.search(cause, str(e.value)) and "\n" not in str(e.value), e.value
+  with pytest.raises(ValueError, match=r"^info step=np.int64\(3\) is not JSON"):
+    policy.from_agent_state(state, config, 3, 2, step=np.int64(3))
 
 
 def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
