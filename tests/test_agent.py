@@ -369,6 +369,15 @@ def test_batch_or_obs_that_does_not_fit_is_named_when_traced(name):
     bad = jax.tree.map(lambda x: jnp.zeros(lead + x.shape[1:], x.dtype), batch)
     with pytest.raises(ValueError, match=r"^batch\.obs has shape .*: an update takes one batch"):
       agent.update(state, bad)
+  seeds = jax.vmap(agent.init)(jax.random.split(jax.random.key(0), 2))
+  with pytest.raises(ValueError, match=r"^state\.actor\.params\['layer0'\]\['bias'\] has sha"):
+    agent.update(seeds, batch)  # several runs' states: the update is to be vmapped
+  other = "sac" if name == "snac" else "sn_td3"  # without, or with, spectral-norm state
+  with pytest.raises(ValueError, match=r"^state is not one of this agent's \(another config"):
+    agent.update(sj.make_agent(sj.preset(other, width=4), OBS, ACT).init(jax.random.key(0)), batch)
+  bigger = sj.make_agent(sj.preset(name, width=4), OBS + 1, ACT).init(jax.random.key(0))
+  with pytest.raises(ValueError, match=r"has shape \(4, 4\), this agent's \(3, 4\)"):
+    agent.update(bigger, batch)
   with pytest.raises(TypeError, match="^deterministic must be a Python bool, got .*static_arg"):
     jax.jit(agent.act)(state, jnp.zeros(OBS), jax.random.key(2), deterministic=True)
 

@@ -263,6 +263,28 @@ def make_critics(critic: networks.Critic, n_critics: int, members: "Members"):
   return init, apply
 
 
+def check_state(state, init) -> None:
+  """A one-line TypeError or ValueError, at trace time, for a state that is not one of
+  this agent's (`init`'s): another algorithm's, other sizes, or one with a leading run axis
+  (vmap the update for that). The key may be a typed or a raw uint32 key."""
+  like = jax.eval_shape(init, jax.random.key(0))
+  if type(state) is not type(like):
+    raise TypeError(f"state must be this agent's {type(like).__name__}, got {type(state).__name__}")
+  got = jax.tree_util.tree_flatten_with_path(state.replace(key=None))[0]
+  want = jax.tree_util.tree_flatten_with_path(like.replace(key=None))[0]
+  paths = [{jax.tree_util.keystr(path) for path, _ in leaves} for leaves in (got, want)]
+  if paths[0] != paths[1]:
+    extra, missing = sorted(paths[0] - paths[1]), sorted(paths[1] - paths[0])
+    what = f"has state{extra[0]}" if extra else f"lacks state{missing[0]}"
+    raise ValueError(f"state is not one of this agent's (another config's?): it {what}")
+  for (path, x), (_, y) in zip(got, want, strict=True):
+    if jnp.shape(x) != y.shape:
+      raise ValueError(
+        f"state{jax.tree_util.keystr(path)} has shape {jnp.shape(x)}, this agent's "
+        f"{y.shape} (a state of other sizes, or of several runs: vmap the update)"
+      )
+
+
 def check_batch(batch, obs_size: int, action_size: int) -> None:
   """A one-line TypeError or ValueError, at trace time, for a batch that does not fit the
   agent: obs and next_obs (batch, obs_size), action (batch, action_size), reward and done

@@ -80,6 +80,7 @@ def make_sac(
     return losses.actor_loss(q, log_prob, alpha), (log_prob, net.spectral)
 
   def update(state, batch):
+    common.check_state(state, init)
     common.check_batch(batch, obs_size, action_size)
     key, key_next, key_actor = jax.random.split(state.key, 3)
     alpha, c = jnp.exp(state.log_alpha), common.lipschitz(state.hyper, state.steps)

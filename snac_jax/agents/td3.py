@@ -87,6 +87,7 @@ def make_td3(
     return losses.actor_loss(q), net.spectral
 
   def update(state, batch):
+    common.check_state(state, init)
     common.check_batch(batch, obs_size, action_size)
     key, key_noise = jax.random.split(state.key)
     hyper, c = state.hyper, common.lipschitz(state.hyper, state.steps)
