@@ -8,7 +8,8 @@ Metrics = dict[str, jax.Array]
 
 
 class Transition(NamedTuple):
-  """One environment step, or a batch of them (leading axis = batch).
+  """One environment step, or a batch of them (leading axis = batch; an update takes one
+  batch axis exactly).
 
   `done` is 1.0 only for a true termination: a time-limit truncation stores
   `done=0` and the real final observation in `next_obs`, so it is bootstrapped.

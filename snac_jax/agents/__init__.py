@@ -17,8 +17,9 @@ def make_agent(
   Args:
     config: an AgentConfig, e.g. `preset("snac")` or `preset("td3")`; validated here,
       before any tracing. Or several that differ only in the fields of `config.RUN_DATA`
-      (e.g. sac and snac, or learning rates): one agent whose states hold those values, so
-      one update serves a batch of states of all of them.
+      (e.g. sac and snac, or learning rates) and `config.PADDED` (depth, critics): one
+      agent whose states hold those values, at the largest shape, so one update serves a
+      batch of states of all of them.
     obs_size: length of an observation vector.
     action_size: length of an action vector; actions lie in [-1, 1].
 
