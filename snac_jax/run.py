@@ -70,7 +70,7 @@ class HostState:
   # `trainer.Layout.groups`; None in checkpoints from before configs of other critic counts
   # and depths joined one agent (2026-12-18), whose groups `layout(..., padded=())` gives
   groups: list[list[int]] | None = None
-  # `identity`'s of the settings that wrote it; None in checkpoints from before 2026-12-20
+  # the settings that wrote it (`identity`); None in checkpoints from before 2026-12-20
   identity: dict | None = None
 
   @classmethod
