@@ -6,6 +6,7 @@ computed by the pure helpers below from what the chunks return.
 """
 
 import dataclasses
+import hashlib
 import json
 import signal
 import threading
@@ -70,14 +71,21 @@ class HostState:
   # `trainer.Layout.groups`; None in checkpoints from before configs of other critic counts
   # and depths joined one agent (2026-12-18), whose groups `layout(..., padded=())` gives
   groups: list[list[int]] | None = None
-  # the settings that wrote it (`identity`); None in checkpoints from before 2026-12-20
+  # the settings that wrote it (`identity`) and its state's `leaf_paths`; None in
+  # checkpoints from before 2026-12-20
   identity: dict | None = None
+  leaf_paths: str | None = None
 
   @classmethod
-  def fresh(cls, runs: int, places: Layout, identity: dict) -> "HostState":
+  def fresh(cls, runs: int, places: Layout, identity: dict, paths: str) -> "HostState":
     groups = [list(g) for g in places.groups]
     return cls(
-      step=0, episode_sum=[0.0] * runs, episode_count=[0] * runs, groups=groups, identity=identity
+      step=0,
+      episode_sum=[0.0] * runs,
+      episode_count=[0] * runs,
+      groups=groups,
+      identity=identity,
+      leaf_paths=paths,
     )
 
   @classmethod
@@ -95,6 +103,13 @@ def identity(configs: Sequence[AgentConfig], config: TrainConfig) -> dict:
   """The settings a resume may not change (all but `RESUMABLE`), as JSON reads them back."""
   train = {k: v for k, v in config.to_dict().items() if k not in RESUMABLE}
   return json.loads(json.dumps({"agents": [c.to_dict() for c in configs], "train": train}))
+
+
+def leaf_paths(tree) -> str:
+  """A digest of the paths of `tree`'s leaves in order: checkpoints keep leaves by index,
+  so a version that orders or names them otherwise must not read them."""
+  paths = [jax.tree_util.keystr(path) for path, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
+  return hashlib.sha256("\n".join(paths).encode()).hexdigest()[:16]
 
 
 def changed_setting(written: dict, now: dict) -> str | None:
@@ -210,10 +225,10 @@ class Run:
     self.config, self.sched, self.places = config, schedule(config), self.fns.layout
     self.checkpointer, self.runs = checkpointer, n * config.seeds
     self.last = sharded(self.fns.metrics_like(), self.mesh)
-    settings = identity(self.agent_configs, config)
-    self.host, self.damaged = HostState.fresh(self.runs, self.places, settings), []
     keys = sharded(seed_keys(config), self.mesh)
     like = sharded(jax.eval_shape(self.fns.init, keys), self.mesh)
+    settings, paths = identity(self.agent_configs, config), leaf_paths((like, self.last))
+    self.host, self.damaged = HostState.fresh(self.runs, self.places, settings, paths), []
     if resume:
       if checkpointer is None or checkpointer.latest_step() is None:
         raise ValueError("nothing to resume: the run directory has no checkpoint")
@@ -226,6 +241,11 @@ class Run:
         raise ValueError(
           "this checkpoint orders its runs config by config (written before 2026-12-15, "
           "snac_jax 0.1 at commit a270f1a or earlier): resume it with that version"
+        )
+      if self.host.leaf_paths not in (None, paths):
+        raise ValueError(
+          f"checkpoint {where} was written by a version whose state is laid out otherwise "
+          "(its arrays' paths differ from this version's): resume it with that version"
         )
       changed = self.host.identity and changed_setting(self.host.identity, settings)
       if changed:

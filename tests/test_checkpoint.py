@@ -168,6 +168,22 @@ def test_a_checkpoint_grouped_otherwise_is_named_before_it_is_read():
     Run(agents, TrainConfig(**TINY), checkpointer=Written(), resume=True)
 
 
+def test_a_checkpoint_of_another_state_layout_is_named_after_it_is_read():
+  """Leaves are kept by index: a version whose state orders or names its arrays otherwise
+  (same shapes) must refuse the checkpoint instead of resuming from misplaced arrays."""
+
+  class Written:  # the newest checkpoint of a version with another layout
+    latest_step = lambda self: 100
+    directory = pathlib.Path("run/checkpoints")
+    manager = types.SimpleNamespace(all_steps=lambda: [100])
+    host = dict(step=100, episode_sum=[0.0] * 2, episode_count=[0] * 2, run_order="seed")
+    read_host = lambda self, step: self.host | {"groups": [[0]]}
+    restore_intact = lambda self, like: (like, self.host | {"leaf_paths": "0" * 16}, [])
+
+  with pytest.raises(ValueError, match=r"^checkpoint run/checkpoints/100 was written by a version"):
+    Run(AGENT, TrainConfig(**TINY), checkpointer=Written(), resume=True)
+
+
 @pytest.mark.slow
 def test_nan_in_one_seed_stops_run_and_keeps_last_good_checkpoint(tmp_path):
   run = Run(AGENT, TrainConfig(**TINY), Recorder(), Checkpointer(tmp_path))
