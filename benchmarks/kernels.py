@@ -212,13 +212,14 @@ def compiled_text(fn, args_like, sharding, donate=()) -> str:
 
 
 def part_update(s: throughput.Settings, sharding) -> list[dict]:
-  rows = []
-  for stage in throughput.update_stages(s):
+  rows, stages = [], throughput.update_stages(s)
+  label_width = max(62, *(len(stage.row["label"]) for stage in stages))
+  for stage in stages:
     entry, comps = parse(compiled_text(stage.fn, jax.eval_shape(stage.args), sharding))
     per_update = per_trip(comps, only_loop(comps, entry))
     rows.append(stage.row | {"per_update": summary(per_update)})
     print(
-      f"{stage.row['label']:62s} runs {stage.row['runs']:3d}: "
+      f"{stage.row['label']:{label_width}s} runs {stage.row['runs']:3d}: "
       f"{sum(per_update.values()):5d} kernels ({per_update['gemm']} GEMMs)",
       flush=True,
     )

@@ -231,7 +231,7 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
     },
     s.compile_threads,
   )
-  rows = []
+  rows, label_width = [], max(62, *(len(st.row["label"]) for st in stages))
   for i, stage in enumerate(stages):
     program, compile_s = compiled[i]
     args = stage.args()
@@ -251,7 +251,7 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
     }
     del args, out
     print(
-      f"{row['label']:62s} runs {row['runs']:3d} x {row['num_envs']:2d}: "
+      f"{row['label']:{label_width}s} runs {row['runs']:3d} x {row['num_envs']:2d}: "
       f"{row['us_per_step']:9.1f} µs",
       flush=True,
     )
@@ -266,7 +266,7 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
       row["kernels_per_step"] = len(events) / s.iterations if events else None
       del args
     if kernels := row.get("kernels_per_step"):
-      print(f"{row['label']:62s} {kernels:.0f} kernels per step", flush=True)
+      print(f"{row['label']:{label_width}s} {kernels:.0f} kernels per step", flush=True)
     yield row
 
 
@@ -820,8 +820,9 @@ def print_tables(results: dict) -> None:
       f"\nUpdate latency, µs per update of every run (vmapped), batch "
       f"{first['batch_size']}, width {first['width']}"
     )
+    label_width = max(40, *(len(r["label"]) for r in results["update"]))
     for r in results["update"]:
-      print(f"{r['label']:40s} runs {r['runs']:3d}: {r['us_per_step']:8.1f}")
+      print(f"{r['label']:{label_width}s} runs {r['runs']:3d}: {r['us_per_step']:8.1f}")
   if results.get("ours"):
     print("\nTraining throughput, environment steps per second (train only, no evaluation)")
     print(f"{'num_envs':>8} {'runs':>5} {'per run':>10} {'total':>10} {'µs/iter':>9}")
