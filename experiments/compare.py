@@ -384,7 +384,8 @@ def compare(
       for r in task_runs
     }
     pairs = {}
-    for r, base_, claim in pairs_of(task, task_runs, reference, claims_of):
+    task_claims = studies.claims_on(task, claims_of)
+    for r, base_, claim in pairs_of(task, task_runs, reference, task_claims):
       k = stats.tail_window(r, TAIL_FRACTION)  # the same for both: they share their steps
       pair = {
         "first": r.algo,
@@ -616,13 +617,12 @@ def claims_table(comparison: dict) -> list[str]:
     "first lower (BH)",
   ]
   s = comparison["samples"]
-  sources = {
-    pair: c["claim"]["source"]
-    for t in comparison["tasks"].values()
-    for pair, c in t["comparisons"].items()
-    if c["claim"]["source"]
-  }
-  sources = [f"- {pair}: {words}." for pair, words in sources.items()]
+  sources = {}
+  for task, t in comparison["tasks"].items():
+    for pair, c in t["comparisons"].items():
+      if c["claim"]["source"]:
+        sources.setdefault((pair, c["claim"]["source"]), []).append(task)
+  sources = [f"- {pair} ({', '.join(on)}): {words}." for (pair, words), on in sources.items()]
   if sources:
     sources = ["", f"The claims of {comparison['study']}, in the paper's words:", *sources]
   return [

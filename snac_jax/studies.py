@@ -26,10 +26,44 @@ class Claim(NamedTuple):
   returns: int  # +1: first's final return is higher; -1: lower
   spread: int  # -1: first spreads less across seeds; +1: more
   source: str  # where the paper says it, in its words
+  tasks: tuple[str, ...] = ()  # the tasks it is said of; none: every task of its study
 
 
-# Table 1's claim, which Tables 2 and 3 and the depth study (with sac and snac) also test.
-_SNAC = Claim("snac", "sac", +1, -1, "Table 1: SNAC outperforms SAC, with less variance")
+def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
+  """The claims of `task`: for each pair, the claim said of `task`, else the one said of
+  every task."""
+  chosen = {}
+  for c in claims:
+    if not c.tasks or task in c.tasks:
+      pair = (c.first, c.second)
+      if c.tasks or pair not in chosen:
+        chosen[pair] = c
+  return tuple(chosen.values())
+
+
+# Table 1's claims, which Tables 2 and 3 and the depth study (with sac and snac) also test:
+# Section 5.1 makes two exceptions to the table's caption.
+_SNAC = (
+  Claim("snac", "sac", +1, -1, "Table 1: SNAC outperforms SAC, with less variance"),
+  Claim(
+    "snac",
+    "sac",
+    0,
+    -1,
+    "Section 5.1: on Walker2d SNAC traded off marginal performance gains for stability, "
+    "but the difference in performance is statistically insignificant",
+    ("walker2d",),
+  ),
+  Claim(
+    "snac",
+    "sac",
+    +1,
+    0,
+    "Section 5.1: SNAC also performs better than SAC on HalfCheetah, and decreases the "
+    "variance on most tasks except the highly stable HalfCheetah",
+    ("halfcheetah",),
+  ),
+)
 
 
 class Study(NamedTuple):
@@ -41,8 +75,9 @@ class Study(NamedTuple):
   # Studies whose algorithms this one trains together: it compares each of them apart
   # (`comparison/<study>/`, on every task) instead of all its algorithms at once.
   parts: tuple[str, ...] = ()
-  # The pairs compare.py tests, each in the paper's direction; none: each algorithm
-  # against sac, claiming a higher return and less spread.
+  # The pairs compare.py tests, each in the paper's direction, on each task those
+  # `claims_on` it; none: each algorithm against sac, claiming a higher return and less
+  # spread.
   claims: tuple[Claim, ...] = ()
 
 
@@ -52,14 +87,14 @@ STUDIES = {
     ("snac", "sac"),
     ("hopper", "walker2d", "halfcheetah", "ant", "humanoid"),
     "Table 1: SNAC and SAC on five MuJoCo tasks",
-    claims=(_SNAC,),
+    claims=_SNAC,
   ),
   "table2": Study(
     ("sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]"),
     ("humanoid", "walker2d"),
     "Table 2: spectral norm on different layers of two hidden layers",
     claims=(
-      _SNAC,
+      *_SNAC,
       *(
         Claim("snac_2[-3,-2]", other, +1, 0, "Table 2: SNAC_2[-3,-2] outperforms all algorithms")
         for other in ("sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]")
@@ -82,7 +117,7 @@ STUDIES = {
     ("walker2d", "humanoid"),
     "Table 3: SNAC with one critic (over-estimation bias)",
     claims=(
-      _SNAC,
+      *_SNAC,
       *(
         Claim(
           "snac_one",
@@ -94,6 +129,16 @@ STUDIES = {
         )
         for other in ("sac", "snac")
       ),
+      Claim(
+        "snac_one",
+        "sac",
+        -1,
+        0,
+        "Table 3: SNAC_One performs worse than SAC on both tasks; on Walker2d the table "
+        "gives it less spread than SAC (618.4 against 726.9), against the text's 'highly "
+        "unstable', so no spread is claimed there",
+        ("walker2d",),
+      ),
     ),
   ),
   "depth": Study(
@@ -101,7 +146,7 @@ STUDIES = {
     ("humanoid",),
     "Figures 5-6: spectral norm on every hidden layer of deeper networks",
     claims=(
-      _SNAC,
+      *_SNAC,
       *(
         Claim(
           "snac_2[-3,-2]",

@@ -20,7 +20,7 @@ import compare  # noqa: E402
 import run  # noqa: E402
 from test_stats import write_run  # noqa: E402
 
-from snac_jax import plots, results, stats, studies  # noqa: E402
+from snac_jax import ENV_NAMES, plots, results, stats, studies  # noqa: E402
 
 TASK = "inverted_pendulum"
 FIGURES = [
@@ -402,9 +402,11 @@ def synthetic_returns():
   return {"snac": snac, "sac": sac}
 
 
-def write_synthetic(root: pathlib.Path, returns: dict, every: int = 1) -> list[pathlib.Path]:
+def write_synthetic(
+  root: pathlib.Path, returns: dict, every: int = 1, env: str = "hopper"
+) -> list[pathlib.Path]:
   """One run directory per algorithm of `returns` (seed x step, from the first of STEPS),
-  evaluations only; the last algorithm keeps every `every`-th evaluation."""
+  evaluations only, on `env`; the last algorithm keeps every `every`-th evaluation."""
   paths = []
   for algo, r in returns.items():
     keep = slice(every - 1, None, every) if algo == list(returns)[-1] else slice(None)
@@ -413,7 +415,7 @@ def write_synthetic(root: pathlib.Path, returns: dict, every: int = 1) -> list[p
       for j, t in list(enumerate(STEPS[: r.shape[1]]))[keep]
       for s in range(r.shape[0])
     ]
-    write_run(root / algo, lines, algo=algo, env="hopper")
+    write_run(root / algo, lines, algo=algo, env=env)
     paths.append(root / algo)
   return paths
 
@@ -582,7 +584,7 @@ def test_a_studys_claims_are_tested_in_the_papers_direction(tmp_path, capsys):
   assert [r["verdict"] for r in spread if r["test"].startswith("Brown")][0] == "confirmed"
   assert "opposite" not in {r["verdict"] for r in spread}
   table = (out / "table.md").read_text()
-  assert "- snac_one vs sac: Table 3: SNAC_One performs worse than SNAC and SAC" in table
+  assert "- snac_one vs sac (hopper): Table 3: SNAC_One performs worse than SNAC and" in table
   # The same runs against sac by default claim a higher return: there it is opposite.
   assert compare.main([*map(str, paths), "--out", str(tmp_path / "default")]) == 0
   pair = json.loads((tmp_path / "default" / "comparison.json").read_text())
@@ -603,13 +605,58 @@ def test_a_studys_claims_are_tested_in_the_papers_direction(tmp_path, capsys):
 
 def test_studies_claims_name_their_algorithms_with_a_direction():
   for name, study in studies.STUDIES.items():
-    pairs = [(c.first, c.second) for c in study.claims]
+    pairs = [(c.first, c.second, c.tasks) for c in study.claims]
     assert len(set(pairs)) == len(pairs), name
     for c in study.claims:
       assert {c.first, c.second} <= set(study.algos) and c.first != c.second, name
       assert c.returns in (1, -1, 0) and c.spread in (1, -1, 0) and (c.returns or c.spread)
-      assert c.source, name
+      assert c.source and set(c.tasks) <= set(ENV_NAMES), name
+    for task in study.tasks:
+      on = studies.claims_on(task, study.claims)
+      assert len({(c.first, c.second) for c in on}) == len(on), (name, task)
     assert bool(study.claims) != bool(study.parts) or name == "lipschitz", name
+
+
+def test_the_papers_exceptions_are_claimed_on_their_tasks_only():
+  # Section 5.1: no return claim on walker2d, no spread claim on halfcheetah; Table 3's
+  # walker2d row gives snac_one less spread than sac.
+  direction = lambda study, task, pair: {
+    (c.first, c.second): (c.returns, c.spread)
+    for c in studies.claims_on(task, studies.STUDIES[study].claims)
+  }[pair]
+  for task, claimed in {
+    "hopper": (1, -1),
+    "walker2d": (0, -1),
+    "halfcheetah": (1, 0),
+    "ant": (1, -1),
+    "humanoid": (1, -1),
+    "inverted_pendulum": (1, -1),
+  }.items():
+    assert direction("table1", task, ("snac", "sac")) == claimed, task
+  for study in ("table2", "table3", "depth"):
+    assert direction(study, "humanoid", ("snac", "sac")) == (1, -1)
+  assert direction("table2", "walker2d", ("snac", "sac")) == (0, -1)
+  assert direction("table3", "walker2d", ("snac_one", "sac")) == (-1, 0)
+  assert direction("table3", "walker2d", ("snac_one", "snac")) == (-1, 1)
+  assert direction("table3", "humanoid", ("snac_one", "sac")) == (-1, 1)
+
+
+def test_a_claim_said_of_one_task_is_tested_there(tmp_path):
+  r = synthetic_returns()
+  one = np.random.default_rng(6).normal(-1000.0, 400.0, size=(6, 50))
+  returns = {"sac": r["sac"], "snac": r["snac"], "snac_one": one}
+  paths = write_synthetic(tmp_path, returns, env="walker2d")
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, paths), "--study", "table3", "--out", str(out)]) == 0
+  pairs = json.loads((out / "comparison.json").read_text())["tasks"]["walker2d"]["comparisons"]
+  assert list(pairs) == ["snac vs sac", "snac_one vs sac", "snac_one vs snac"]
+  tested = lambda pair: {row["claim"].split(" ")[1] for row in pairs[pair]["claims"]}
+  assert tested("snac vs sac") == {"spreads"}  # no return claim on walker2d
+  assert tested("snac_one vs sac") == {"final"}  # no spread claim against sac there
+  assert tested("snac_one vs snac") == {"final", "spreads"}
+  assert "welch" in pairs["snac vs sac"] and pairs["snac vs sac"]["claim"]["returns"] == 0
+  table = (out / "table.md").read_text()
+  assert "- snac vs sac (walker2d): Section 5.1: on Walker2d SNAC traded off" in table
 
 
 def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):

@@ -176,7 +176,7 @@ def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
     compared = comparison["tasks"]["inverted_pendulum"]["algorithms"]
     assert sorted(compared) == sorted(PAPER_STUDIES[part][0] if part else algos)
     # The pairs are the study's claims, else every algorithm against sac.
-    claims = studies.STUDIES[part or study].claims
+    claims = studies.claims_on("inverted_pendulum", studies.STUDIES[part or study].claims)
     pairs = [f"{c.first} vs {c.second}" for c in claims] or [f"{a} vs sac" for a in algos[1:]]
     assert comparison["study"] == (part or study)
     assert list(comparison["tasks"]["inverted_pendulum"]["comparisons"]) == pairs
