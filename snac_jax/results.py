@@ -39,7 +39,8 @@ class RunData:
       where a seed has no value (lines before learning starts lack the update metrics).
     dropped: seed numbers that stopped before the last evaluation (not in `seeds`).
     summary: the run's `summary.json`; None if it has none (the run has not finished).
-    notes: what was noticed while loading: a last line left out, no `summary.json`.
+    notes: what was noticed while loading: a last line left out, no `summary.json` or
+      one older than the metrics (a run being continued to more steps).
   """
 
   path: pathlib.Path
@@ -185,6 +186,11 @@ def load_run(path) -> RunData:
   if not evals:
     raise ValueError(f"{path} has no evaluation (no eval/return in metrics.jsonl)")
   last = max(l["step"] for l in evals)
+  if summary is not None and isinstance(summary.get("steps"), int) and summary["steps"] < last:
+    notes.append(
+      f"{path / 'summary.json'} is of step {summary['steps']:,} and metrics.jsonl goes on to "
+      f"{last:,}: the run was continued past its summary and has not finished"
+    )
   seeds = np.array(sorted({l["seed"] for l in evals if l["step"] == last}))
   if lost := sorted(_finished(summary, last) - set(seeds.tolist())):
     raise ValueError(

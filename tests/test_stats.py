@@ -78,7 +78,14 @@ def test_load_run_arrays(tmp_path):
   with (tmp_path / "sac" / "metrics.jsonl").open("a") as f:
     f.write('urn": 13.0}\n')
   run = results.load_run(tmp_path / "sac")
-  assert run.summary == {"steps": 300} and run.notes == ()
+  # A summary of step 300 beside metrics to 400: a run continued past its summary.
+  assert run.summary == {"steps": 300} and run.notes == (
+    f"{tmp_path / 'sac' / 'summary.json'} is of step 300 and metrics.jsonl goes on to 400: "
+    f"the run was continued past its summary and has not finished",
+  )
+  (tmp_path / "sac" / "summary.json").write_text(json.dumps({"steps": 400}))
+  run = results.load_run(tmp_path / "sac")
+  assert run.summary == {"steps": 400} and run.notes == ()
   # The completed line is seed 0's evaluation at step 400: only seed 0 reached the end.
   assert run.seeds.tolist() == [0] and run.eval_steps.tolist() == [100, 200, 300, 400]
 
