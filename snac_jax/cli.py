@@ -588,6 +588,29 @@ def finished(program: Program) -> int | None:
   return step if done and step is not None and step >= schedule(program.train).steps else None
 
 
+def lost_checkpoints(program: Program) -> str | None:
+  """Why a started `program` without a checkpoint must not start again, if it must not:
+  a run of it finished (its summary.json), or checkpoints/ is gone while a run's
+  metrics.jsonl holds lines (a program stopped before its first checkpoint has the
+  directory). Starting again would replace what they hold."""
+  runs = [program.run_dir(i) for i in range(len(program.algos))]
+  for summary in (d / "summary.json" for d in runs):
+    if summary.is_file():
+      return (
+        f"{program.dir} has no checkpoint to continue from, though {summary} says its run "
+        f"finished: starting again would replace its results; train under a new --out"
+      )
+  if not (program.dir / "checkpoints").is_dir():
+    for metrics in (d / "metrics.jsonl" for d in runs):
+      if metrics.is_file() and metrics.stat().st_size:
+        return (
+          f"{program.dir / 'checkpoints'} is missing, though {metrics} holds lines: "
+          f"starting again would replace them; put the checkpoints back or train under a "
+          f"new --out"
+        )
+  return None
+
+
 def train_program(
   program: Program,
   progress: bool = True,
@@ -620,6 +643,9 @@ def train_program(
   # A directory without a checkpoint (stopped before its first one) starts again.
   kept = latest_step(program.dir)
   started = (program.dir / "config.json").exists()
+  if kept is None and started and (lost := lost_checkpoints(program)):
+    print(f"error: {lost}", file=sys.stderr)
+    return EXIT_ERROR
 
   def abort(signum, frame):
     del frame

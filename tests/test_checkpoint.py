@@ -363,6 +363,30 @@ def test_damaged_checkpoints_are_named_in_one_line_and_change_nothing(checkpoint
 
 
 @pytest.mark.slow
+def test_a_program_whose_checkpoints_were_deleted_is_not_trained_again(checkpointed, tmp_path):
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  shutil.rmtree(program / "checkpoints")
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  summary = program / "snac" / "summary.json"
+  assert code == 2 and err == (
+    f"error: {program} has no checkpoint to continue from, though {summary} says its run "
+    f"finished: starting again would replace its results; train under a new --out\n"
+  ), err
+  assert snapshot(program) == before
+  # Unfinished (no summary.json), its metrics' lines are what a restart would replace.
+  summary.unlink()
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--no-progress")
+  assert code == 2 and err.startswith(
+    f"error: {program / 'checkpoints'} is missing, though {program / 'snac' / 'metrics.jsonl'} "
+    f"holds lines: starting again would replace them"
+  ), err
+  assert snapshot(program) == before
+
+
+@pytest.mark.slow
 def test_a_damaged_metrics_file_stops_the_resume_in_one_line_before_compiling(
   checkpointed, tmp_path
 ):
