@@ -456,7 +456,7 @@ def make_program(
   fields (`AGENT_FLAGS`, None where not given) set for every preset, each at every
   combination of the `sweep` grid (`parse_sweep`); checks them all (presets, settings,
   replay memory) and raises a one-line ValueError, creating nothing."""
-  from snac_jax.config import TrainConfig
+  from snac_jax.config import TrainConfig, check_updates
   from snac_jax.presets import preset
   from snac_jax.trainer import preflight
 
@@ -474,6 +474,7 @@ def make_program(
     raise ValueError(f"{directory} holds a program already")
   creatable(directory.parent)
   preflight(train, agent_configs=len(agents))
+  check_updates(train)
   return Program(directory, tuple(algos), agents, train, sweep=dict(sweep or {}))
 
 
@@ -538,6 +539,7 @@ def resumed_program(
 ) -> Program:
   """The program of `directory` with the flags a resume may change applied; other flags
   must equal the program's (one-line ValueError otherwise)."""
+  from snac_jax.config import check_updates
   from snac_jax.trainer import preflight
 
   program = load_program(directory)
@@ -575,6 +577,7 @@ def resumed_program(
   changes = {k: v for k, v in flags.items() if k in RESUMABLE and v is not None}
   program = dataclasses.replace(program, train=dataclasses.replace(program.train, **changes))
   preflight(program.train, agent_configs=len(program.agents))
+  check_updates(program.train)
   return program
 
 

@@ -415,6 +415,19 @@ def validate_train(cfg: TrainConfig) -> TrainConfig:
   return cfg
 
 
+def check_updates(cfg: TrainConfig) -> TrainConfig:
+  """Raises a one-line ValueError where the warm-up leaves no update, so that a training run
+  would only act at random (`trainer.make_train` still builds such a program)."""
+  steps = schedule(cfg).steps
+  if cfg.warmup > steps - cfg.num_envs:  # the step the last iteration starts from
+    rounded = "" if steps == cfg.steps else f", {cfg.steps:,} rounded to whole chunks"
+    raise ValueError(
+      f"warmup ({cfg.warmup:,}) leaves no update: the last iteration starts at step "
+      f"{steps - cfg.num_envs:,} (of {steps:,} steps{rounded})"
+    )
+  return cfg
+
+
 def schedule(cfg: TrainConfig) -> Schedule:
   """Chunk size and logging/evaluation/checkpoint points, rounded to whole chunks.
 

@@ -25,6 +25,7 @@ from snac_jax.config import (
   AgentConfig,
   TrainConfig,
   as_configs,
+  check_updates,
   schedule,
   validate_train,
 )
@@ -212,7 +213,7 @@ class Run:
   ):
     self.start_time = time.perf_counter()
     self.agent_configs = as_configs(agent_config)
-    validate_train(config)
+    check_updates(validate_train(config))
     n = len(self.agent_configs)
     if not isinstance(logger, (list, tuple)) and logger is not None and n > 1:
       raise ValueError(f"{n} agent configs need a list of {n} loggers (or None), got one logger")

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import snac_jax as sj
-from snac_jax.config import TrainConfig, validate_train
+from snac_jax.config import TrainConfig, check_updates, validate_train
+from snac_jax.run import Run
 from snac_jax.trainer import seed_keys
 
 TABLE = {  # README.md's Presets: name -> (hidden_layers, sn_layers, n_critics)
@@ -222,6 +223,19 @@ def test_bad_train_config_is_a_one_line_value_error(fields, message):
     validate_train(TrainConfig(**fields))
   text = str(info.value)
   assert message in text and "\n" not in text
+
+
+def test_a_warmup_that_leaves_no_update_is_refused_for_training_only():
+  fields = dict(steps=400, num_envs=2, log_every=200, eval_every=200)
+  assert check_updates(TrainConfig(**fields, warmup=398)).warmup == 398
+  config = validate_train(TrainConfig(**fields, warmup=400))  # make_train builds it
+  with pytest.raises(ValueError) as info:
+    check_updates(config)
+  assert str(info.value) == (
+    "warmup (400) leaves no update: the last iteration starts at step 398 (of 400 steps)"
+  )
+  with pytest.raises(ValueError, match=r"^warmup \(400\) leaves no update"):
+    Run(sj.preset("sac", width=4), config)
 
 
 def test_the_largest_seed_keeps_every_key_distinct():
