@@ -19,7 +19,7 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
   os.environ["MUJOCO_GL"] = "egl"  # before MuJoCo is imported
 
 from snac_jax import results  # noqa: E402
-from snac_jax.cli import Parser  # noqa: E402
+from snac_jax.cli import Parser, creatable  # noqa: E402
 
 EXIT_ERROR = 2
 
@@ -54,6 +54,8 @@ def choose_seed(run_dir: pathlib.Path, args) -> int:
     try:
       finals = dict(zip(summary["seeds"], summary["final_return"], strict=True))
       finals = {s: r for s, r in finals.items() if r is not None}
+      if not all(isinstance(r, (int, float)) and not isinstance(r, bool) for r in finals.values()):
+        raise TypeError
     except (KeyError, TypeError, ValueError):
       raise ValueError(f"{path} is not a run's summary (seeds and final_return)") from None
     if not finals:
@@ -76,6 +78,10 @@ def main(argv=None) -> int:
         raise ValueError(f"--{flag} must be a positive integer")
     if args.out is not None and pathlib.Path(args.out).suffix not in (".gif", ".mp4"):
       raise ValueError(f"--out {args.out}: the file must end in .gif or .mp4")
+    if args.out is not None and pathlib.Path(args.out).is_dir():
+      raise ValueError(f"--out {args.out} is a directory, not a video file")
+    # before the rollout compiles: where the video goes can be made
+    creatable(pathlib.Path(args.out).parent if args.out else run_dir / "videos")
     seed = choose_seed(run_dir, args)
     config = (
       results.read_json(run_dir / "config.json") if (run_dir / "config.json").is_file() else {}
@@ -127,7 +133,11 @@ def main(argv=None) -> int:
   except (RuntimeError, ValueError) as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR
-  render.write(images, out, 1 / (episode.dt * every))
+  try:
+    render.write(images, out, 1 / (episode.dt * every))
+  except OSError as e:
+    print(f"error: --out {out}: {e.strerror or e}", file=sys.stderr)
+    return EXIT_ERROR
   print(f"{out}: {len(images)} frames, {caption}")
   return 0
 

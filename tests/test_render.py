@@ -67,7 +67,15 @@ def test_renders_an_episode_to_a_gif_headless(tmp_path):
 
 def test_errors_are_one_line(tmp_path):
   run = _run_dir(tmp_path)
+  (tmp_path / "d.gif").mkdir()
+  (tmp_path / "afile").write_text("")
   for args, env, message in [
+    ([str(run), "--out", str(tmp_path / "d.gif")], {}, "is a directory, not a video file"),
+    (
+      [str(run), "--out", str(tmp_path / "afile" / "a.gif")],
+      {},
+      f"--out: {tmp_path / 'afile'} is a file, not a directory",
+    ),
     ([str(tmp_path / "nothing")], {}, "does not exist"),
     ([str(run), "--out", str(tmp_path / "a.avi")], {}, "must end in .gif or .mp4"),
     ([str(run), "--seed", "5"], {}, "has policies of seeds [0, 1]"),
@@ -96,6 +104,11 @@ def test_a_damaged_summary_or_config_is_named_in_one_line(tmp_path):
       summary,
       '{"seeds": [0, 1], "final_return": [null, null]}',
       f"error: --best: {summary} has no final return (every seed was dropped)",
+    ),
+    (
+      summary,
+      '{"seeds": [0, 1], "final_return": ["a", "b"]}',
+      f"error: {summary} is not a run's summary (seeds and final_return)",
     ),
     (config, '{"algo": "sac", "tr', f"error: {config} is not JSON (line 1: "),
   ]:
