@@ -116,9 +116,16 @@ def metrics_line(text: str, file: pathlib.Path, i: int) -> dict:
 
 def _read_lines(file: pathlib.Path) -> tuple[list[dict], str | None]:
   """The lines of `metrics.jsonl` (`metrics_line` each) and a note if its last line lacks
-  its newline (a write in progress, or a run killed mid-write: that line is left out)."""
+  its newline (a write in progress, or a run killed mid-write: that line is left out).
+  A one-line ValueError names a line repeating a step of a seed (a run writes one)."""
   *complete, last = read_text(file).split("\n")
-  lines = [metrics_line(text, file, i) for i, text in enumerate(complete, 1)]
+  lines, seen = [metrics_line(text, file, i) for i, text in enumerate(complete, 1)], {}
+  for i, line in enumerate(lines, 1):
+    if (first := seen.setdefault((line["step"], line["seed"]), i)) != i:
+      raise ValueError(
+        f"{file} line {i} repeats step {line['step']:,} of seed {line['seed']} (line "
+        f"{first}): a run writes one line per seed and step"
+      )
   note = (
     f"{file} line {len(complete) + 1} has no newline (a write in progress, or a run killed "
     f"mid-write): left out"

@@ -52,6 +52,17 @@ LINES = [
 ]
 
 
+def test_a_repeated_line_of_a_seed_and_step_is_named(tmp_path):
+  # A line appended twice (or a whole file): the last would silently win.
+  write_run(tmp_path / "sac", LINES + [LINES[6] | {"eval/return": 999.0}])
+  with pytest.raises(ValueError) as info:
+    results.load_run(tmp_path / "sac")
+  assert str(info.value) == (
+    f"{tmp_path / 'sac' / 'metrics.jsonl'} line 9 repeats step 300 of seed 1 (line 7): a run "
+    f"writes one line per seed and step"
+  )
+
+
 def test_load_run_arrays(tmp_path):
   write_run(tmp_path / "sac", LINES, tail='{"step": 400, "seed": 0, "eval/ret')
   run = results.load_run(tmp_path / "sac")
