@@ -591,6 +591,27 @@ def finished(program: Program) -> int | None:
   return step if done and step is not None and step >= schedule(program.train).steps else None
 
 
+class Lock:
+  """`directory/.lock` held by this process, so that two processes never train one
+  program (flock: the system lets go when the process ends, even killed)."""
+
+  def __init__(self, directory: pathlib.Path):
+    import fcntl
+
+    self.fd = os.open(directory / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+      fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+      os.close(self.fd)
+      raise ValueError(
+        f"{directory} is being trained by another process (it holds {directory / '.lock'}); "
+        f"wait for it to end, or stop it"
+      ) from None
+
+  def close(self) -> None:
+    os.close(self.fd)
+
+
 def lost_checkpoints(program: Program) -> str | None:
   """Why a started `program` without a checkpoint must not start again, if it must not:
   a run of it finished (its summary.json), or checkpoints/ is gone while a run's
@@ -660,7 +681,7 @@ def train_program(
   seeds = [program.train.seed + i for i in range(program.train.seeds)]
   primary = jax.process_index() == 0  # the process that writes (all checkpoint together)
   say = (lambda line: print(line, file=sys.stderr, flush=True)) if primary else (lambda _: None)
-  loggers, checkpointer, compiled_before = [], None, 0.0
+  loggers, checkpointer, lock, compiled_before = [], None, None, 0.0
   display = ProgressDisplay(enabled=progress and primary)
 
   def compiling(run: Run) -> None:
@@ -687,9 +708,11 @@ def train_program(
     display.compiling()
 
   try:
+    lock = Lock(program.dir) if primary and started else None
     if primary and kept is None:  # a resume writes once its checkpoint is restored
       program.dir.mkdir(parents=True, exist_ok=True)  # first: a killed start is resumable
       write_json(program.dir / "config.json", program.config())
+      lock = lock or Lock(program.dir)
       if configured:
         configured()
     for i in range(len(program.algos)):
@@ -732,7 +755,7 @@ def train_program(
       raise
     return stopped(display, no_room(program, e, how), EXIT_ERROR)
   finally:
-    for sink in (*loggers, checkpointer):
+    for sink in (*loggers, checkpointer, lock):
       if sink is not None:
         sink.close()
     display.stop()

@@ -1,5 +1,6 @@
 """Checkpoint and resume, faults (SIGINT, SIGKILL, NaN), memory and flag checks."""
 
+import contextlib
 import dataclasses
 import errno
 import json
@@ -384,6 +385,27 @@ def test_a_program_whose_checkpoints_were_deleted_is_not_trained_again(checkpoin
     f"holds lines: starting again would replace them"
   ), err
   assert snapshot(program) == before
+
+
+@pytest.mark.slow
+def test_a_program_another_process_trains_is_not_resumed(checkpointed, tmp_path):
+  from snac_jax.cli import Lock
+
+  program = tmp_path / "program"
+  shutil.copytree(checkpointed, program)
+  assert (program / ".lock").is_file()  # its training held it
+  held = Lock(program)  # as a process training it would
+  before = snapshot(program)
+  code, err = cli("--resume", str(program), "--steps", "600", "--no-progress")
+  assert code == 2 and err == (
+    f"error: {program} is being trained by another process (it holds {program / '.lock'}); "
+    f"wait for it to end, or stop it\n"
+  ), err
+  assert snapshot(program) == before
+  held.close()
+  with pytest.raises(ValueError, match="is being trained by another process"):
+    with contextlib.closing(Lock(program)):
+      Lock(program)  # one process, two holders: still refused
 
 
 @pytest.mark.slow
