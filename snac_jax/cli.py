@@ -379,6 +379,13 @@ _FIELD = re.compile(
 )
 
 
+def acting(agent, name: str):
+  """The value of `agent`'s field `name` (one of `AGENT_FLAGS`) as it trains: an actor or
+  critic layer list left None is `sn_layers`."""
+  value = getattr(agent, name)
+  return agent.sn_layers if value is None and name.endswith("_sn_layers") else value
+
+
 def flag_names(error: ValueError) -> str:
   """The message of `error` with the fields that flags set written as those flags
   (`num_envs` -> `--num-envs`), for errors from `validate` and `validate_train`; a
@@ -561,10 +568,11 @@ def resumed_program(
       f"--algo {','.join(algos)} conflicts with the program's {','.join(program.algos)}"
     )
   for name, value in (agent or {}).items():
-    saved = [getattr(a, name) for a in program.agents]
-    if value is not None and any(v != value for v in saved):
+    saved = {acting(a, name) for a in program.agents}
+    if value is not None and saved != {value}:
       raise ValueError(
-        f"--{name.replace('_', '-')} {value} conflicts with the program's {saved[0]!r}"
+        f"--{name.replace('_', '-')} {value} conflicts with the program's "
+        f"{', '.join(sorted(map(repr, saved)))}"
       )
   if brax_solver and program.train.fast_solver:
     raise ValueError("--brax-solver conflicts with the run's solver settings (the fast ones)")

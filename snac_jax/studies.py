@@ -347,7 +347,7 @@ def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) ->
     if value is None or key in cli.RESUMABLE or value == was:
       continue
     if key in cli.AGENT_FLAGS and was is None:  # not given: equal if every config has it
-      own = {getattr(a, key) for p in programs(record) for a in p.agents}
+      own = {cli.acting(a, key) for p in programs(record) for a in p.agents}
       if own == {value}:
         continue
       was = f"presets' own ({', '.join(sorted(map(repr, own)))})"

@@ -3,6 +3,7 @@
 import importlib
 import json
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -341,6 +342,25 @@ def test_a_sweep_of_fields_out_of_alphabetical_order_resumes_with_its_flags(tmp_
   assert list(loaded.sweep) == ["lipschitz", "actor_lr"] and loaded.algos == program.algos
   resumed = cli.resumed_program(program.dir, {}, ["snac", "sn_td3[-1]"], sweep=grid)
   assert resumed.algos == program.algos
+
+
+def test_a_resume_takes_an_agent_flag_equal_to_what_the_configs_train_with(tmp_path):
+  # snac's actor layers are left None: they are its sn_layers, (-2,).
+  flags = {"env": "inverted_pendulum", "buffer_size": 1000, "seeds": 1}
+  program = cli.make_program(tmp_path / "p", ["snac", "sac"], flags)
+  program.dir.mkdir()
+  write_json(program.dir / "config.json", program.config())
+  assert program.agents[0].actor_sn_layers is None
+  alone = tmp_path / "alone"
+  shutil.copytree(program.dir, alone)
+  write_json(
+    alone / "config.json",
+    program.config() | {"algos": ["snac"]} | {"agents": program.config()["agents"][:1]},
+  )
+  assert cli.resumed_program(alone, {}, agent={"actor_sn_layers": (-2,)}).algos == ("snac",)
+  with pytest.raises(ValueError) as info:
+    cli.resumed_program(program.dir, {}, agent={"actor_sn_layers": (-2,)})
+  assert str(info.value) == "--actor-sn-layers (-2,) conflicts with the program's (), (-2,)"
 
 
 @pytest.mark.slow
