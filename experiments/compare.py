@@ -679,6 +679,7 @@ def main(argv=None) -> int:
   out = pathlib.Path(args.out)
   try:
     cli.creatable(out)  # before any run is loaded
+    cli.not_results(out)
     runs = results.load_runs(args.runs)
     comparison = compare(
       runs,

@@ -370,6 +370,21 @@ def creatable(given: pathlib.Path, flag: str = "--out") -> None:
     ) from None
 
 
+def not_results(given: pathlib.Path, flag: str = "--out") -> None:
+  """Raises a one-line ValueError naming `flag` and `given` if `given` is a study's,
+  program's or run's directory: what a command writes there would mix with what it holds."""
+  for name, what in (
+    ("study.json", "a study"),
+    ("checkpoints", "a program"),
+    ("metrics.jsonl", "a run"),
+  ):
+    if (given / name).exists():
+      raise ValueError(
+        f"{flag} {given} is {what}'s directory (it holds {name}): what is written there "
+        f"would mix with it; give another"
+      )
+
+
 # Single-word fields are flags only where a message starts with them ("seeds must be ...").
 _FIELD = re.compile(
   r"\b("
@@ -854,6 +869,7 @@ def main(argv=None) -> int:
     else:
       stamp = program_stamp()
       env = args.env or DEFAULTS["env"]
+      not_results(pathlib.Path(args.out or DEFAULTS["out"]))
       program = make_program(
         pathlib.Path(args.out or DEFAULTS["out"]) / f"{env}_{stamp}",
         split_algos(DEFAULTS["algo"]) if algos is None else algos,

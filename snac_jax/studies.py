@@ -266,6 +266,7 @@ def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
   if (directory / "study.json").exists():
     raise ValueError(f"{directory} holds a study already")
   cli.creatable(directory.parent)
+  cli.not_results(directory.parent)
   given = {k: v for k, v in flags.items() if v is not None}
   record = {"study": name, "algos": list(STUDIES[name].algos), "tasks": list(tasks), "flags": given}
   return Plan(directory, record, tuple(_program(directory, record, t) for t in tasks))

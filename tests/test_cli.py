@@ -344,6 +344,34 @@ def test_a_sweep_of_fields_out_of_alphabetical_order_resumes_with_its_flags(tmp_
   assert resumed.algos == program.algos
 
 
+def test_an_out_that_holds_results_is_refused_before_anything_is_written(tmp_path, capsys):
+  import compare
+  import paper
+
+  program, run_dir, study = tmp_path / "program", tmp_path / "run", tmp_path / "study"
+  (program / "checkpoints").mkdir(parents=True)
+  run_dir.mkdir()
+  (run_dir / "metrics.jsonl").write_text("")
+  study.mkdir()
+  (study / "study.json").write_text("{}")
+  before = sorted(tmp_path.rglob("*"))
+  mix = "what is written there would mix with it; give another"
+  for main, argv, message in [
+    (
+      run.main,
+      [*TINY_FLAGS, "--out", str(program)],
+      "a program's directory (it holds checkpoints)",
+    ),
+    (compare.main, [str(run_dir), str(run_dir), "--out", str(run_dir)], "a run's directory"),
+    (paper.main, ["table1", "--out", str(study)], "a study's directory (it holds study.json)"),
+  ]:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: --out {argv[-1]} is {message}") and mix in err, err
+    assert len(err.strip().splitlines()) == 1, err
+  assert sorted(tmp_path.rglob("*")) == before
+
+
 def test_a_resume_takes_an_agent_flag_equal_to_what_the_configs_train_with(tmp_path):
   # snac's actor layers are left None: they are its sn_layers, (-2,).
   flags = {"env": "inverted_pendulum", "buffer_size": 1000, "seeds": 1}
