@@ -579,8 +579,11 @@ def resumed_program(
         f"{', '.join('--' + r.replace('_', '-') for r in RESUMABLE)}"
       )
   if algos is not None and list(algos) != list(program.algos):
+    order = (
+      " (in another order; leave --algo out)" if sorted(algos) == sorted(program.algos) else ""
+    )
     raise ValueError(
-      f"--algo {','.join(algos)} conflicts with the program's {','.join(program.algos)}"
+      f"--algo {','.join(algos)} conflicts with the program's {','.join(program.algos)}{order}"
     )
   for name, value in (agent or {}).items():
     saved = {acting(a, name) for a in program.agents}

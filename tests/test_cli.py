@@ -389,6 +389,11 @@ def test_a_resume_takes_an_agent_flag_equal_to_what_the_configs_train_with(tmp_p
   with pytest.raises(ValueError) as info:
     cli.resumed_program(program.dir, {}, agent={"actor_sn_layers": (-2,)})
   assert str(info.value) == "--actor-sn-layers (-2,) conflicts with the program's (), (-2,)"
+  with pytest.raises(ValueError) as info:
+    cli.resumed_program(program.dir, {}, ["sac", "snac"])
+  assert str(info.value) == (
+    "--algo sac,snac conflicts with the program's snac,sac (in another order; leave --algo out)"
+  )
 
 
 @pytest.mark.slow
