@@ -213,7 +213,7 @@ def compiled_text(fn, args_like, sharding, donate=()) -> str:
 
 def part_update(s: throughput.Settings, sharding) -> list[dict]:
   rows, stages = [], throughput.update_stages(s)
-  label_width = max(62, *(len(stage.row["label"]) for stage in stages))
+  label_width = max([62, *(len(stage.row["label"]) for stage in stages)])
   for stage in stages:
     entry, comps = parse(compiled_text(stage.fn, jax.eval_shape(stage.args), sharding))
     per_update = per_trip(comps, only_loop(comps, entry))

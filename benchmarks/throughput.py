@@ -231,7 +231,7 @@ def measure(stages: list[Stage], s: Settings) -> Iterator[dict]:
     },
     s.compile_threads,
   )
-  rows, label_width = [], max(62, *(len(st.row["label"]) for st in stages))
+  rows, label_width = [], max([62, *(len(st.row["label"]) for st in stages)])
   for i, stage in enumerate(stages):
     program, compile_s = compiled[i]
     args = stage.args()
@@ -820,7 +820,7 @@ def print_tables(results: dict) -> None:
       f"\nUpdate latency, µs per update of every run (vmapped), batch "
       f"{first['batch_size']}, width {first['width']}"
     )
-    label_width = max(40, *(len(r["label"]) for r in results["update"]))
+    label_width = max([40, *(len(r["label"]) for r in results["update"])])
     for r in results["update"]:
       print(f"{r['label']:{label_width}s} runs {r['runs']:3d}: {r['us_per_step']:8.1f}")
   if results.get("ours"):

@@ -69,8 +69,9 @@ def parse(argv):
     "--study",
     choices=studies.STUDIES,
     help="test the claims the paper makes in this study (snac_jax.studies), each pair in "
-    "the paper's direction (e.g. table3: snac_one's return lower than sac's and snac's, "
-    "its spread larger); without it every algorithm is tested against --reference, "
+    "the paper's direction, on the tasks it says it of (e.g. table3: snac_one's return "
+    "lower than sac's and snac's, its spread larger, but for none against sac on "
+    "walker2d); without it every algorithm is tested against --reference, "
     "claiming a higher return and less spread",
   )
   p.add_argument(

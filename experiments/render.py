@@ -81,7 +81,10 @@ def main(argv=None) -> int:
     if args.out is not None and pathlib.Path(args.out).is_dir():
       raise ValueError(f"--out {args.out} is a directory, not a video file")
     # before the rollout compiles: where the video goes can be made
-    creatable(pathlib.Path(args.out).parent if args.out else run_dir / "videos")
+    if args.out:
+      creatable(pathlib.Path(args.out).parent)
+    else:
+      creatable(run_dir / "videos", "the default video directory")
     seed = choose_seed(run_dir, args)
     config = (
       results.read_json(run_dir / "config.json") if (run_dir / "config.json").is_file() else {}

@@ -373,14 +373,23 @@ def creatable(given: pathlib.Path, flag: str = "--out") -> None:
 def not_results(given: pathlib.Path, flag: str = "--out") -> None:
   """Raises a one-line ValueError naming `flag` and `given` if `given` is a study's,
   program's or run's directory: what a command writes there would mix with what it holds."""
-  for name, what in (
-    ("study.json", "a study"),
-    ("checkpoints", "a program"),
-    ("metrics.jsonl", "a run"),
+  from snac_jax.results import read_json
+
+  config = given / "config.json"
+  try:
+    config = read_json(config) if config.is_file() else {}
+  except ValueError:  # not JSON: not ours to judge
+    config = {}
+  config = config if isinstance(config, dict) else {}
+  for name, what, holds in (
+    ("study.json", "a study", (given / "study.json").exists()),
+    ("checkpoints", "a program", (given / "checkpoints").exists() or "algos" in config),
+    ("metrics.jsonl", "a run", (given / "metrics.jsonl").exists() or "algo" in config),
   ):
-    if (given / name).exists():
+    if holds:
+      held = name if (given / name).exists() else "config.json"
       raise ValueError(
-        f"{flag} {given} is {what}'s directory (it holds {name}): what is written there "
+        f"{flag} {given} is {what}'s directory (it holds {held}): what is written there "
         f"would mix with it; give another"
       )
 
@@ -395,8 +404,8 @@ _FIELD = re.compile(
 
 
 def acting(agent, name: str):
-  """The value of `agent`'s field `name` (one of `AGENT_FLAGS`) as it trains: an actor or
-  critic layer list left None is `sn_layers`."""
+  """The value of `agent`'s field `name` (one of `AGENT_FLAGS`), with an actor or critic
+  layer list left None read as the `sn_layers` it stands for."""
   value = getattr(agent, name)
   return agent.sn_layers if value is None and name.endswith("_sn_layers") else value
 
@@ -608,34 +617,73 @@ def resumed_program(
 
 
 def finished(program: Program) -> int | None:
-  """The step a program finished at, if it reached its --steps; None otherwise."""
+  """The step a program finished at, if it reached its --steps; None otherwise. Every run
+  has its summary.json, and the newest checkpoint is of that step or later (without a
+  checkpoint, deleted after the end: every summary.json's steps are)."""
   from snac_jax.checkpoint import latest_step
   from snac_jax.config import schedule
+  from snac_jax.results import read_json
 
+  summaries = [program.run_dir(i) / "summary.json" for i in range(len(program.algos))]
+  if not all(s.is_file() for s in summaries):
+    return None
   step = latest_step(program.dir)
-  done = all((program.run_dir(i) / "summary.json").is_file() for i in range(len(program.algos)))
-  return step if done and step is not None and step >= schedule(program.train).steps else None
+  if step is None:
+    try:
+      steps = [read_json(s).get("steps") for s in summaries]
+    except (ValueError, AttributeError):  # not JSON, or not an object
+      return None
+    step = min(steps) if all(isinstance(s, int) for s in steps) else None
+  return step if step is not None and step >= schedule(program.train).steps else None
 
 
 class Lock:
   """`directory/.lock` held by this process, so that two processes never train one
-  program (flock: the system lets go when the process ends, even killed)."""
+  program (flock: the system lets go when the process ends, even killed). `note` says why
+  a file system that cannot lock left it unheld."""
 
   def __init__(self, directory: pathlib.Path):
     import fcntl
 
-    self.fd = os.open(directory / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    self.fd, self.note = os.open(directory / ".lock", os.O_RDWR | os.O_CREAT, 0o644), None
     try:
       fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    except BlockingIOError:
       os.close(self.fd)
       raise ValueError(
         f"{directory} is being trained by another process (it holds {directory / '.lock'}); "
         f"wait for it to end, or stop it"
       ) from None
+    except OSError as e:  # ENOLCK, EOPNOTSUPP: e.g. NFS without a lock daemon
+      self.note = (
+        f"note: {directory / '.lock'} cannot be locked here ({e.strerror}): nothing stops "
+        f"a second process from training this program at the same time"
+      )
 
   def close(self) -> None:
     os.close(self.fd)
+
+
+def hold(directory: pathlib.Path, primary: bool) -> Lock | None:
+  """Process 0's `Lock` of `directory` (None elsewhere); every process of a distributed
+  run raises the same one-line ValueError when process 0 could not take it."""
+  import jax
+  import numpy as np
+  from jax.experimental import multihost_utils
+
+  lock, error = None, None
+  if primary:
+    try:
+      lock = Lock(directory)
+    except ValueError as e:
+      error = str(e)
+  if jax.process_count() > 1:
+    refused = multihost_utils.broadcast_one_to_all(np.int32(error is not None))
+    if refused and error is None:
+      error = f"{directory} is being trained by another process (process 0 found it locked)"
+  if error:
+    raise ValueError(error)
+  return lock
 
 
 def lost_checkpoints(program: Program) -> str | None:
@@ -734,13 +782,17 @@ def train_program(
     display.compiling()
 
   try:
-    lock = Lock(program.dir) if primary and started else None
+    if started:  # before anything is written; a new program once it has its directory
+      lock = hold(program.dir, primary)
     if primary and kept is None:  # a resume writes once its checkpoint is restored
       program.dir.mkdir(parents=True, exist_ok=True)  # first: a killed start is resumable
       write_json(program.dir / "config.json", program.config())
-      lock = lock or Lock(program.dir)
-      if configured:
-        configured()
+    if not started:
+      lock = hold(program.dir, primary)
+    if lock is not None and lock.note:
+      say(lock.note)
+    if primary and kept is None and configured:
+      configured()
     for i in range(len(program.algos)):
       loggers.append(
         RunLogger(

@@ -192,11 +192,11 @@ def load_run(path) -> RunData:
   evals = [l for l in lines if "eval/return" in l]
   if not evals:
     raise ValueError(f"{path} has no evaluation (no eval/return in metrics.jsonl)")
-  last = max(l["step"] for l in evals)
-  if summary is not None and isinstance(summary.get("steps"), int) and summary["steps"] < last:
+  last, logged = max(l["step"] for l in evals), max(l["step"] for l in lines)
+  if summary is not None and isinstance(summary.get("steps"), int) and summary["steps"] < logged:
     notes.append(
       f"{path / 'summary.json'} is of step {summary['steps']:,} and metrics.jsonl goes on to "
-      f"{last:,}: the run was continued past its summary and has not finished"
+      f"{logged:,}: the run was continued past its summary and has not finished"
     )
   seeds = np.array(sorted({l["seed"] for l in evals if l["step"] == last}))
   if lost := sorted(_finished(summary, last) - set(seeds.tolist())):

@@ -50,8 +50,9 @@ _SNAC = (
     "sac",
     0,
     -1,
-    "Section 5.1: on Walker2d SNAC traded off marginal performance gains for stability, "
-    "but the difference in performance is statistically insignificant",
+    "Section 5.1: SNAC traded off marginal performance gains for stability, but the "
+    "difference in performance is statistically insignificant as shown by Welch's t-test "
+    "for Walker-2d",
     ("walker2d",),
   ),
   Claim(
@@ -59,8 +60,9 @@ _SNAC = (
     "sac",
     +1,
     0,
-    "Section 5.1: SNAC also performs better than SAC on HalfCheetah, and decreases the "
-    "variance on most tasks except the highly stable HalfCheetah",
+    "Section 5.1: On low-dimensional tasks like HalfCheetah-v2 ... SNAC also performs "
+    "better than SAC. ... SNAC achieves a statistically significant decrease in variance "
+    "across most tasks ... except for the highly stable HalfCheetah environment",
     ("halfcheetah",),
   ),
 )
@@ -129,14 +131,15 @@ STUDIES = {
         )
         for other in ("sac", "snac")
       ),
+      # The text's 'highly unstable' against the table's Walker2d row, where SNAC_One
+      # spreads less than SAC: no spread is claimed there.
       Claim(
         "snac_one",
         "sac",
         -1,
         0,
-        "Table 3: SNAC_One performs worse than SAC on both tasks; on Walker2d the table "
-        "gives it less spread than SAC (618.4 against 726.9), against the text's 'highly "
-        "unstable', so no spread is claimed there",
+        "Table 3: SNAC_One performs worse than SAC and SNAC on both tasks (Walker2d: SAC "
+        "5524.9 ± 726.9, SNAC_One 4391.5 ± 618.4)",
         ("walker2d",),
       ),
     ),
@@ -391,8 +394,10 @@ def run(plan: Plan, compare: Callable[[list[str]], int], progress: bool = True) 
     if code := cli.train_program(
       program, progress=progress, resume_command=resume, configured=record
     ):
+      then = "once what the line above names is mended, " if code == cli.EXIT_ERROR else ""
       print(
-        f"{name} stopped at {task} (exit status {code}); continue with {resume}", file=sys.stderr
+        f"{name} stopped at {task} (exit status {code}); {then}continue with {resume}",
+        file=sys.stderr,
       )
       return code
   parts = STUDIES[name].parts

@@ -376,6 +376,13 @@ def test_a_program_whose_checkpoints_were_deleted_is_not_trained_again(checkpoin
     f"finished: starting again would replace its results; train under a new --out\n"
   ), err
   assert snapshot(program) == before
+  # To the steps it finished at, it is finished: its summaries say so.
+  code, err = cli("--resume", str(program), "--no-progress")
+  assert (
+    code == 0
+    and err == f"{program} finished at step 400; --steps with a larger value continues it\n"
+  )
+  assert snapshot(program) == before
   # Unfinished (no summary.json), its metrics' lines are what a restart would replace.
   summary.unlink()
   before = snapshot(program)
@@ -385,6 +392,26 @@ def test_a_program_whose_checkpoints_were_deleted_is_not_trained_again(checkpoin
     f"holds lines: starting again would replace them"
   ), err
   assert snapshot(program) == before
+
+
+def test_a_program_stopped_before_its_first_checkpoint_starts_again(tmp_path):
+  from snac_jax import cli
+
+  program = cli.make_program(tmp_path / "p", ["snac", "sac"], {"env": "inverted_pendulum"})
+  for i in range(2):
+    program.run_dir(i).mkdir(parents=True)
+    (program.run_dir(i) / "metrics.jsonl").write_text('{"step": 200, "seed": 0}\n')
+  (program.dir / "checkpoints").mkdir()  # Orbax makes it before the first chunk
+  assert cli.lost_checkpoints(program) is None and cli.finished(program) is None
+  (program.dir / "checkpoints").rmdir()
+  assert "checkpoints is missing, though" in cli.lost_checkpoints(program)
+  (program.run_dir(1) / "summary.json").write_text(json.dumps({"steps": 1_000_000}))
+  assert "says its run finished" in cli.lost_checkpoints(program)
+  assert cli.finished(program) is None  # snac has no summary
+  (program.run_dir(0) / "summary.json").write_text(json.dumps({"steps": 1_000_000}))
+  assert cli.finished(program) == 1_000_000
+  (program.run_dir(0) / "summary.json").write_text("{")
+  assert cli.finished(program) is None
 
 
 @pytest.mark.slow

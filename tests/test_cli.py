@@ -354,6 +354,12 @@ def test_an_out_that_holds_results_is_refused_before_anything_is_written(tmp_pat
   (run_dir / "metrics.jsonl").write_text("")
   study.mkdir()
   (study / "study.json").write_text("{}")
+  started = tmp_path / "started"  # killed before its checkpoints/ was made
+  started.mkdir()
+  (started / "config.json").write_text(json.dumps({"algos": ["snac"]}))
+  other = tmp_path / "other"  # a config.json of something else is not a program
+  other.mkdir()
+  (other / "config.json").write_text("[1, 2]")
   before = sorted(tmp_path.rglob("*"))
   mix = "what is written there would mix with it; give another"
   for main, argv, message in [
@@ -364,12 +370,18 @@ def test_an_out_that_holds_results_is_refused_before_anything_is_written(tmp_pat
     ),
     (compare.main, [str(run_dir), str(run_dir), "--out", str(run_dir)], "a run's directory"),
     (paper.main, ["table1", "--out", str(study)], "a study's directory (it holds study.json)"),
+    (
+      run.main,
+      [*TINY_FLAGS, "--out", str(started)],
+      "a program's directory (it holds config.json)",
+    ),
   ]:
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"error: --out {argv[-1]} is {message}") and mix in err, err
     assert len(err.strip().splitlines()) == 1, err
   assert sorted(tmp_path.rglob("*")) == before
+  cli.not_results(other)
 
 
 def test_a_resume_takes_an_agent_flag_equal_to_what_the_configs_train_with(tmp_path):

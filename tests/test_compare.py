@@ -656,7 +656,7 @@ def test_a_claim_said_of_one_task_is_tested_there(tmp_path):
   assert tested("snac_one vs snac") == {"final", "spreads"}
   assert "welch" in pairs["snac vs sac"] and pairs["snac vs sac"]["claim"]["returns"] == 0
   table = (out / "table.md").read_text()
-  assert "- snac vs sac (walker2d): Section 5.1: on Walker2d SNAC traded off" in table
+  assert "- snac vs sac (walker2d): Section 5.1: SNAC traded off marginal performance" in table
 
 
 def test_seeds_all_equal_give_no_p_value_and_no_warning(tmp_path):

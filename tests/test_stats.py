@@ -97,6 +97,15 @@ def test_load_run_arrays(tmp_path):
   (tmp_path / "sac" / "summary.json").write_text(json.dumps({"steps": 400}))
   run = results.load_run(tmp_path / "sac")
   assert run.summary == {"steps": 400} and run.notes == ()
+  with (tmp_path / "sac" / "metrics.jsonl").open("a") as f:  # a logging point, no evaluation
+    f.write('{"step": 500, "seed": 0, "loss/critic": 0.3}\n')
+  assert results.load_run(tmp_path / "sac").notes == (
+    f"{tmp_path / 'sac' / 'summary.json'} is of step 400 and metrics.jsonl goes on to 500: "
+    f"the run was continued past its summary and has not finished",
+  )
+  (tmp_path / "sac" / "metrics.jsonl").write_text(
+    "".join(l for l in (tmp_path / "sac" / "metrics.jsonl").read_text().splitlines(True)[:-1])
+  )
   # The completed line is seed 0's evaluation at step 400: only seed 0 reached the end.
   assert run.seeds.tolist() == [0] and run.eval_steps.tolist() == [100, 200, 300, 400]
 
