@@ -3,7 +3,8 @@
 A program directory `<out>/<env>_<date-time>/` holds `config.json` (every algorithm's
 agent and the shared training settings), `checkpoints/` (the whole program's state) and
 one run directory per algorithm, named after its preset (`sac/`, `snac/`, ...), with its
-own `config.json`, `metrics.jsonl`, `summary.json` and `tb/`.
+own `config.json`, `metrics.jsonl`, `summary.json`, `policy/` and `tb/`, and `.lock`,
+held while a process trains it.
 `experiments/run.py` is `main`; `experiments/paper.py` builds its studies from the same
 pieces.
 """
@@ -133,7 +134,7 @@ def positive_ints(text: str) -> tuple[int, ...]:
 
 def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
   """The training flags (all default None: unset flags are told apart from given ones)."""
-  from snac_jax.envs import ENV_NAMES
+  from snac_jax.config import ENV_NAMES
   from snac_jax.presets import PRESETS
 
   d = lambda name: (
@@ -243,7 +244,7 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
       dict(
         type=int,
         help="devices to split the runs over, each training the same number of seeds "
-        "(default: the most local devices the seeds divide over)",
+        "(default: the most devices JAX sees, of every process, that the seeds divide over)",
       ),
     ),
     (

@@ -32,9 +32,10 @@ class AgentConfig:
   normalised and their Lipschitz constant, learning rates, γ, τ, α and its tuning, TD3's
   noises and delay): configs that differ only in them are one agent with one compiled
   update, vmapped over all their runs; so are configs that differ in those of `PADDED`
-  (held at the largest value, the rest masked). The others are static shape
-  (`pytree_node=False` for sizes and switches): configs that differ there are separate
-  agents (`shape_key`).
+  (held at the largest value, the rest masked). The others are shape (sizes and
+  switches): configs that differ there are separate agents (`shape_key`). The agent
+  reads every field on the host when it is built; the per-run values reach the update in
+  its state, not through this config as a pytree.
   """
 
   # Loss family, one of `ALGOS`: "sac" (SAC, SNAC), "td3" or "ddpg".

@@ -13,7 +13,7 @@ from snac_jax.types import Metrics
 def make_evaluate(
   env: EpisodeEnv, policy: Callable[[Any, jax.Array], jax.Array], episodes: int
 ) -> Callable:
-  """Returns `evaluate(params, keys) -> {"eval/return", "eval/return_std", "eval/length"}`.
+  """Returns `evaluate(actors, keys) -> {"eval/return", "eval/return_std", "eval/length"}`.
 
   Every run (one per key) plays `episodes` episodes side by side, each of at most
   `env.episode_length` steps; rewards after an episode's first end (termination or time
@@ -22,22 +22,23 @@ def make_evaluate(
 
   Args:
     env: built with `auto_reset=False`.
-    policy: `policy(params, obs) -> action` for obs of shape (runs, episodes, obs_size),
-      e.g. the mean action of each run's actor.
+    policy: `policy(actors, obs) -> action` for obs of shape (runs, episodes, obs_size),
+      e.g. the mean action of each run's actor (`actors`: the runs' agent states, or a
+      stacked `snac_jax.policy.Policy`).
     episodes: episodes per run.
 
   Returns:
-    `evaluate(params, keys)`, whose metrics have one entry per key (run).
+    `evaluate(actors, keys)`, whose metrics have one entry per key (run).
   """
   if env.auto_reset:
     raise ValueError("evaluation needs an env built with auto_reset=False")
 
-  def evaluate(params, keys) -> Metrics:
+  def evaluate(actors, keys) -> Metrics:
     states = jax.vmap(lambda k: jax.vmap(env.reset)(jax.random.split(k, episodes)))(keys)
 
     def step(carry):
       t, states, returns, lengths, running = carry
-      states, transition = env.step_batch(states, policy(params, states.obs))
+      states, transition = env.step_batch(states, policy(actors, states.obs))
       # where, not a product: physics left running after an end may diverge to NaN.
       returns = returns + jnp.where(running > 0, transition.reward, 0.0)
       lengths = lengths + running

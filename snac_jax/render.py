@@ -16,8 +16,6 @@ import numpy as np
 
 from snac_jax.policy import Policy
 
-FORMATS = (".gif", ".mp4")
-
 
 class Episode(types.SimpleNamespace):
   """One episode: `q`, `qd` (steps + 1, ...) from the reset on, `rewards` (steps,),

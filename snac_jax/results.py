@@ -1,7 +1,7 @@
 """Run directories -> arrays: evaluation returns (seed x evaluation step) and logged metrics.
 
 A run directory (`<program>/<algo>/`, written by `experiments/run.py`) holds `config.json`
-({"algo", "agent", "train"}), `metrics.jsonl`, one line per seed per logging point, and,
+({"algo", "agent", "train", "solver"}), `metrics.jsonl`, one line per seed per logging point, and,
 once the run has finished, `summary.json`. A seed dropped for a NaN stops appearing in
 `metrics.jsonl`; only the seeds that reached the run's last evaluation are loaded (the
 others are listed in `RunData.dropped`). A file that is not what it should be is a one-line

@@ -222,7 +222,7 @@ def settings(flags: dict) -> dict:
 
 def parse_tasks(text: str | None, study: str) -> tuple[str, ...]:
   """--tasks (comma-separated task names), or the study's own tasks when None."""
-  from snac_jax.envs import ENV_NAMES
+  from snac_jax.config import ENV_NAMES
 
   if text is None:
     return STUDIES[study].tasks

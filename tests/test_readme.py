@@ -38,3 +38,22 @@ def test_readme_several_agents_example_writes_a_run_directory_per_agent(tmp_path
     assert [(l["step"], l["seed"]) for l in lines] == [(200, 0), (200, 1), (400, 0), (400, 1)]
     assert (run / "summary.json").is_file() and (run / "policy" / "seed1.msgpack").is_file()
     assert results.load_run(run).algo == name  # what experiments/compare.py reads
+
+
+def test_readme_preset_table_counts_are_param_count():
+  import jax
+
+  import snac_jax as sj
+
+  rows = re.findall(
+    r"^\| (`[^|]+`) \| [^|]+ \|.* \| ([\d,]+) \| ([\d,]+) \|$", README.read_text(), re.M
+  )
+  assert len(rows) >= 10, rows
+  for names, actor, critics in rows:
+    for name in re.findall(r"`([^`]+)`", names):
+      state = sj.make_agent(sj.preset(name), obs_size=11, action_size=3).init(jax.random.key(0))
+      counted = sj.param_count(state)
+      assert counted == {
+        "actor": int(actor.replace(",", "")),
+        "critics": int(critics.replace(",", "")),
+      }, name

@@ -35,7 +35,7 @@ class AgentState:
 def make_sac(
   config: AgentConfig | Sequence[AgentConfig], obs_size: int, action_size: int
 ) -> common.Agent:
-  """The SAC/SNAC agent of `config` (or of several that differ only in `RUN_DATA`);
+  """The SAC/SNAC agent of `config` (or of several that differ only in `RUN_DATA` and `PADDED`);
   see `snac_jax.agents.make_agent`."""
   config, members = common.members(config, obs_size, action_size)
   actor = networks.Actor(

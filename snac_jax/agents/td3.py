@@ -41,8 +41,8 @@ class TD3State:
 def make_td3(
   config: AgentConfig | Sequence[AgentConfig], obs_size: int, action_size: int
 ) -> common.Agent:
-  """The TD3 (or DDPG) agent of `config` (or of several that differ only in `RUN_DATA`);
-  see `snac_jax.agents.make_agent`.
+  """The TD3 (or DDPG) agent of `config` (or of several that differ only in `RUN_DATA`
+  and `PADDED`); see `snac_jax.agents.make_agent`.
 
   One update: a critic step towards the clipped double-Q target of the smoothed target
   action; every `policy_delay`-th update also an actor step (deterministic policy
