@@ -41,7 +41,8 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path, capsys):
   err = capsys.readouterr().err
   (program,) = tmp_path.iterdir()  # one program: inverted_pendulum_<date-time>
   assert program.name.startswith("inverted_pendulum_")
-  assert sorted(p.name for p in program.iterdir()) == ["checkpoints", "config.json", "sac", "snac"]
+  names = sorted(p.name for p in program.iterdir())
+  assert names == [".lock", "checkpoints", "config.json", "sac", "snac"]
   assert sorted(p.name for p in (program / "checkpoints").iterdir()) == ["200", "400"]
   saved = json.loads((program / "config.json").read_text())
   assert saved["algos"] == ["snac", "sac"] and saved["train"]["steps"] == 400
@@ -417,7 +418,9 @@ def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
   assert err.count(rounded) == 1, err  # once for the program, not once per combination
   (program,) = tmp_path.iterdir()
   names = ["snac[lipschitz=1]", "snac[lipschitz=2]"]
-  assert sorted(p.name for p in program.iterdir()) == sorted(["checkpoints", "config.json", *names])
+  assert sorted(p.name for p in program.iterdir()) == sorted(
+    [".lock", "checkpoints", "config.json", *names]
+  )
   saved = json.loads((program / "config.json").read_text())
   assert saved["sweep"] == {"lipschitz": ["1", "2"]} and saved["algos"] == names
   assert [a["lipschitz"] for a in saved["agents"]] == [1.0, 2.0]

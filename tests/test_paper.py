@@ -150,7 +150,7 @@ def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
   assert record["flags"]["steps"] == 400 and record["flags"]["width"] == 16
   assert "no_progress" not in record["flags"] and "brax_solver" not in record["flags"]
   program = directory / "inverted_pendulum"
-  assert contents(program) == sorted(["checkpoints", "config.json", *algos])
+  assert contents(program) == sorted([".lock", "checkpoints", "config.json", *algos])
   assert json.loads((program / "config.json").read_text())["algos"] == algos
   for algo in algos:
     config = json.loads((program / algo / "config.json").read_text())
