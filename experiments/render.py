@@ -78,10 +78,10 @@ def main(argv=None) -> int:
         raise ValueError(f"--{flag} must be a positive integer")
     if args.out is not None and pathlib.Path(args.out).suffix not in (".gif", ".mp4"):
       raise ValueError(f"--out {args.out}: the file must end in .gif or .mp4")
-    if args.out is not None and pathlib.Path(args.out).is_dir():
-      raise ValueError(f"--out {args.out} is a directory, not a video file")
     # before the rollout compiles: where the video goes can be made
-    if args.out:
+    if args.out is not None:
+      if pathlib.Path(args.out).is_dir():
+        raise ValueError(f"--out {args.out} is a directory, not a video file")
       creatable(pathlib.Path(args.out).parent)
     else:
       creatable(run_dir / "videos", "the default video directory")

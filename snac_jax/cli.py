@@ -376,19 +376,18 @@ def not_results(given: pathlib.Path, flag: str = "--out") -> None:
   program's or run's directory: what a command writes there would mix with what it holds."""
   from snac_jax.results import read_json
 
-  config = given / "config.json"
   try:
-    config = read_json(config) if config.is_file() else {}
+    config = read_json(given / "config.json") if (given / "config.json").is_file() else {}
   except ValueError:  # not JSON: not ours to judge
     config = {}
-  config = config if isinstance(config, dict) else {}
-  for name, what, holds in (
-    ("study.json", "a study", (given / "study.json").exists()),
-    ("checkpoints", "a program", (given / "checkpoints").exists() or "algos" in config),
-    ("metrics.jsonl", "a run", (given / "metrics.jsonl").exists() or "algo" in config),
+  keys = config if isinstance(config, dict) else {}
+  for what, marker, key in (
+    ("a study", "study.json", None),
+    ("a program", "checkpoints", "algos"),  # or its config.json, before its checkpoints/
+    ("a run", "metrics.jsonl", "algo"),
   ):
-    if holds:
-      held = name if (given / name).exists() else "config.json"
+    held = marker if (given / marker).exists() else "config.json" if key in keys else None
+    if held:
       raise ValueError(
         f"{flag} {given} is {what}'s directory (it holds {held}): what is written there "
         f"would mix with it; give another"

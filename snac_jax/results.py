@@ -119,7 +119,8 @@ def _read_lines(file: pathlib.Path) -> tuple[list[dict], str | None]:
   its newline (a write in progress, or a run killed mid-write: that line is left out).
   A one-line ValueError names a line repeating a step of a seed (a run writes one)."""
   *complete, last = read_text(file).split("\n")
-  lines, seen = [metrics_line(text, file, i) for i, text in enumerate(complete, 1)], {}
+  lines = [metrics_line(text, file, i) for i, text in enumerate(complete, 1)]
+  seen = {}  # (step, seed) -> its first line
   for i, line in enumerate(lines, 1):
     if (first := seen.setdefault((line["step"], line["seed"]), i)) != i:
       raise ValueError(
