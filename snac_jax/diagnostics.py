@@ -36,10 +36,7 @@ def own_metrics(metrics: Metrics, config: AgentConfig, hidden_layers: int) -> Me
   not normalise, the Lipschitz constant when it normalises none and the α loss when it
   does not tune α (its group's agent reports them for every run where some config of the
   group has them)."""
-  actor, critic, out = actor_positions(config), critic_positions(config), config.hidden_layers + 1
-
-  def position(layer):
-    return out if layer in ("mean", "log_std") else int(layer.removeprefix("layer"))
+  actor, critic = actor_positions(config), critic_positions(config)
 
   def own(name):
     """`name` as `config` alone names it, or None where it has no such metric."""
@@ -53,7 +50,9 @@ def own_metrics(metrics: Metrics, config: AgentConfig, hidden_layers: int) -> Me
       return None
     if network.startswith("critic") and int(network.removeprefix("critic")) >= config.n_critics:
       return None
-    if kind == "sigma" and position(layer) not in (actor if network == "actor" else critic):
+    if kind == "sigma" and networks.position(layer, config.hidden_layers) not in (
+      actor if network == "actor" else critic
+    ):
       return None
     return "/".join([kind, network, layer, *rest])
 

@@ -127,6 +127,12 @@ def apply(module: nn.Module, net: NetState, *inputs, update_stats: bool, lipschi
   return out, net.replace(spectral=new.get("batch_stats", net.spectral))
 
 
+def position(name: str, hidden_layers: int) -> int:
+  """The linear-layer position of layer `name` of a network of `hidden_layers` hidden
+  layers: `layer{i}` is i, the actor's heads (mean, log_std) are its output layer's."""
+  return int(name.removeprefix("layer")) if name.startswith("layer") else hidden_layers + 1
+
+
 def own_layer(name: str, depth: int, hidden_layers: int) -> str | None:
   """The name in a network of `depth` hidden layers of layer `name` of one of
   `hidden_layers` that holds it (None: a hidden layer it passes by); the output layer

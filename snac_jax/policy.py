@@ -47,24 +47,14 @@ class Policy:
   @property
   def module(self):
     """The actor network, with power-iteration state where this actor keeps one."""
-    positions = frozenset(
-      self.config.hidden_layers + 1 if name in ("mean", "log_std") else int(name[len("layer") :])
-      for name in self.actor.spectral
-    )
+    hidden_layers = self.config.hidden_layers
     trunk = dict(
-      hidden_layers=self.config.hidden_layers,
+      hidden_layers=hidden_layers,
       width=self.config.width,
-      sn_positions=positions,
+      sn_positions=frozenset(networks.position(n, hidden_layers) for n in self.actor.spectral),
       power_steps=self.config.sn_power_steps,
     )
-    if self.config.algo == "sac":
-      return networks.Actor(
-        action_size=self.action_size,
-        log_std_min=self.config.log_std_min,
-        log_std_max=self.config.log_std_max,
-        **trunk,
-      )
-    return networks.DeterministicActor(action_size=self.action_size, **trunk)
+    return common.actor_module(self.config, self.action_size, trunk)
 
   def act(self, obs: jax.Array, key: jax.Array | None = None, deterministic: bool = True):
     """The action for `obs` (one observation or a batch): the mean action with
@@ -76,15 +66,7 @@ class Policy:
     out, _ = networks.apply(
       self.module, self.actor, obs, update_stats=False, lipschitz=self.lipschitz
     )
-    if self.config.algo == "sac":
-      mean, log_std = out
-      if deterministic:
-        return jnp.tanh(mean)
-      return networks.sample_tanh_gaussian(mean, log_std, key)[0]
-    if deterministic:
-      return out
-    noise = self.config.exploration_noise * jax.random.normal(key, out.shape, out.dtype)
-    return jnp.clip(out + noise, -1.0, 1.0)
+    return common.action(self.config.algo, out, key, deterministic, self.config.exploration_noise)
 
 
 def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int, **info):

@@ -323,6 +323,33 @@ def check_act(obs, obs_size: int, key, deterministic) -> None:
     raise ValueError(f"obs has shape {jnp.shape(obs)}, expected (..., {obs_size})")
 
 
+def actor_module(config: AgentConfig, action_size: int, trunk: dict):
+  """SAC's tanh-Gaussian actor of `config`, or TD3/DDPG's deterministic one, on `trunk`."""
+  if config.algo == "sac":
+    return networks.Actor(
+      action_size=action_size,
+      log_std_min=config.log_std_min,
+      log_std_max=config.log_std_max,
+      **trunk,
+    )
+  return networks.DeterministicActor(action_size=action_size, **trunk)
+
+
+def action(algo: str, out, key, deterministic: bool, exploration_noise=None) -> jax.Array:
+  """The action of the actor's output `out`: with `deterministic` the mean action (tanh of
+  SAC's mean, TD3/DDPG's action), else SAC's tanh-Gaussian sample or TD3/DDPG's action
+  with Gaussian noise of std `exploration_noise`, clipped to [-1, 1], drawn from `key`."""
+  if algo == "sac":
+    mean, log_std = out
+    if deterministic:
+      return jnp.tanh(mean)
+    return networks.sample_tanh_gaussian(mean, log_std, key)[0]
+  if deterministic:
+    return out
+  noise = exploration_noise * jax.random.normal(key, out.shape, out.dtype)
+  return jnp.clip(out + noise, -1.0, 1.0)
+
+
 def present(hyper: Hyper, n_critics: int) -> jax.Array | None:
   """(n_critics, 1) bool: which critics of the stack a config has (None: all of them)."""
   return None if hyper.n_critics is None else (jnp.arange(n_critics) < hyper.n_critics)[:, None]

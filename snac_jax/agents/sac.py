@@ -38,12 +38,7 @@ def make_sac(
   """The SAC/SNAC agent of `config` (or of several that differ only in `RUN_DATA` and `PADDED`);
   see `snac_jax.agents.make_agent`."""
   config, members = common.members(config, obs_size, action_size)
-  actor = networks.Actor(
-    action_size=action_size,
-    log_std_min=config.log_std_min,
-    log_std_max=config.log_std_max,
-    **members.trunk(config, members.actor_normalised),
-  )
+  actor = common.actor_module(config, action_size, members.trunk(config, members.actor_normalised))
   n_critics = config.n_critics
   init_critics, critics = common.make_critics(
     networks.Critic(**members.trunk(config, members.critic_normalised)), n_critics, members
@@ -167,9 +162,7 @@ def make_sac(
   def act(state, obs, key, deterministic=False):
     common.check_act(obs, obs_size, key, deterministic)
     c = common.lipschitz(state.hyper, state.steps)
-    (mean, log_std), _ = networks.apply(actor, state.actor, obs, update_stats=False, lipschitz=c)
-    if deterministic:
-      return jnp.tanh(mean)
-    return networks.sample_tanh_gaussian(mean, log_std, key)[0]
+    out, _ = networks.apply(actor, state.actor, obs, update_stats=False, lipschitz=c)
+    return common.action("sac", out, key, deterministic)
 
   return common.Agent(init=init, update=update, act=act)

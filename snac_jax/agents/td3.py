@@ -52,9 +52,7 @@ def make_td3(
   on the updates that step the actor).
   """
   config, members = common.members(config, obs_size, action_size)
-  actor = networks.DeterministicActor(
-    action_size=action_size, **members.trunk(config, members.actor_normalised)
-  )
+  actor = common.actor_module(config, action_size, members.trunk(config, members.actor_normalised))
   n_critics = config.n_critics
   init_critics, critics = common.make_critics(
     networks.Critic(**members.trunk(config, members.critic_normalised)), n_critics, members
@@ -147,10 +145,7 @@ def make_td3(
   def act(state, obs, key, deterministic=False):
     common.check_act(obs, obs_size, key, deterministic)
     c = common.lipschitz(state.hyper, state.steps)
-    action, _ = networks.apply(actor, state.actor, obs, update_stats=False, lipschitz=c)
-    if deterministic:
-      return action
-    noise = state.hyper.exploration_noise * jax.random.normal(key, action.shape, action.dtype)
-    return jnp.clip(action + noise, -1.0, 1.0)
+    out, _ = networks.apply(actor, state.actor, obs, update_stats=False, lipschitz=c)
+    return common.action("td3", out, key, deterministic, state.hyper.exploration_noise)
 
   return common.Agent(init=init, update=update, act=act)
