@@ -26,30 +26,18 @@ from collections.abc import Callable
 
 import numpy as np
 
-from snac_jax.config import LIPSCHITZ_SCHEDULES, RESUMABLE, AgentConfig, AsWritten
-
-# Flags of the training command; None means "derived from --num-envs" (see `derived`).
-DEFAULTS = dict(
-  env="humanoid",
-  algo="snac,sac",
-  steps=1_000_000,
-  seeds=5,
-  num_envs=16,
-  utd=1,
-  eval_every=None,
-  eval_episodes=10,
-  buffer_size=1_000_000,
-  warmup=10_000,
-  seed=0,
-  out="runs",
-  batch_size=256,
-  log_every=None,
-  episode_length=1000,
-  checkpoint_every=50_000,
-  keep=2,
-  nan_policy="stop",
-  devices=None,
+from snac_jax.config import (
+  ENV_NAMES,
+  LIPSCHITZ_SCHEDULES,
+  RESUMABLE,
+  AgentConfig,
+  AsWritten,
+  TrainConfig,
+  check_updates,
+  schedule,
+  validate_train,
 )
+
 # TrainConfig fields that the flags set (the rest keep TrainConfig's defaults).
 TRAIN_FLAGS = (
   "env",
@@ -69,6 +57,19 @@ TRAIN_FLAGS = (
   "keep",
   "nan_policy",
   "devices",
+)
+# Flags of the training command: TrainConfig's defaults, but 16 environments per seed
+# (the paper's protocol is --num-envs 1) and a checkpoint every 50,000 steps; None means
+# "derived from --num-envs" (see `derived`).
+DEFAULTS = {
+  f.name: f.default for f in dataclasses.fields(TrainConfig) if f.name in TRAIN_FLAGS
+} | dict(
+  algo="snac,sac",
+  out="runs",
+  num_envs=16,
+  eval_every=None,
+  log_every=None,
+  checkpoint_every=50_000,
 )
 # The paper logs and evaluates every 1000 steps; with several environments per seed the
 # intervals are the least multiples of 1000 (logging) and 10,000 (evaluation: 10
@@ -134,7 +135,6 @@ def positive_ints(text: str) -> tuple[int, ...]:
 
 def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
   """The training flags (all default None: unset flags are told apart from given ones)."""
-  from snac_jax.config import ENV_NAMES
   from snac_jax.presets import PRESETS
 
   d = lambda name: (
@@ -185,7 +185,7 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
       dict(type=int, help=f"uniform-random steps per seed before learning {d('warmup')}"),
     ),
     ("--seed", dict(type=int, help=f"first seed; seed i is --seed + i {d('seed')}")),
-    ("--width", dict(type=int, help="hidden width of every preset (default 256)")),
+    ("--width", dict(type=int, help=f"hidden width of every preset (default {AgentConfig.width})")),
     (
       "--actor-sn-layers",
       dict(
@@ -206,7 +206,8 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
       "--lipschitz",
       dict(
         type=float,
-        help="Lipschitz constant c of the normalised layers, c·W/σ(W) (default 1, the paper's)",
+        help="Lipschitz constant c of the normalised layers, c·W/σ(W) "
+        f"(default {AgentConfig.lipschitz:g}, the paper's)",
       ),
     ),
     (
@@ -215,11 +216,17 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
     ),
     (
       "--lipschitz-schedule",
-      dict(choices=LIPSCHITZ_SCHEDULES, help="how c moves to --lipschitz-final (default constant)"),
+      dict(
+        choices=LIPSCHITZ_SCHEDULES,
+        help=f"how c moves to --lipschitz-final (default {AgentConfig.lipschitz_schedule})",
+      ),
     ),
     (
       "--lipschitz-steps",
-      dict(type=int, help="gradient updates over which c moves (default 1,000,000)"),
+      dict(
+        type=int,
+        help=f"gradient updates over which c moves (default {AgentConfig.lipschitz_steps:,})",
+      ),
     ),
     ("--batch-size", dict(type=int, help=f"transitions per gradient update {d('batch_size')}")),
     (
@@ -443,7 +450,7 @@ class Program:
   dir: pathlib.Path
   algos: tuple[str, ...]
   agents: tuple[AgentConfig, ...]
-  train: "TrainConfig"  # noqa: F821 (snac_jax.trainer, imported late: it loads Brax)
+  train: TrainConfig
   solver: dict | None = None  # the MJX solver options its config.json records, if any
   sweep: dict = dataclasses.field(default_factory=dict)  # --sweep's grid: field -> values
 
@@ -487,7 +494,6 @@ def make_program(
   fields (`AGENT_FLAGS`, None where not given) set for every preset, each at every
   combination of the `sweep` grid (`parse_sweep`); checks them all (presets, settings,
   replay memory) and raises a one-line ValueError, creating nothing."""
-  from snac_jax.config import TrainConfig, check_updates
   from snac_jax.presets import preset
   from snac_jax.trainer import preflight
 
@@ -521,7 +527,6 @@ def grid_as_given(grid: dict[str, list[str]], algos: list[str]) -> dict[str, lis
 def load_program(directory) -> Program:
   """The program saved in `directory`, validated; a one-line `config.AsWritten` error if it
   holds none or a setting of its config.json is invalid (naming the file)."""
-  from snac_jax.config import TrainConfig, validate_train
 
   directory = pathlib.Path(directory)
   path = directory / "config.json"
@@ -570,7 +575,6 @@ def resumed_program(
 ) -> Program:
   """The program of `directory` with the flags a resume may change applied; other flags
   must equal the program's (one-line ValueError otherwise)."""
-  from snac_jax.config import check_updates
   from snac_jax.trainer import preflight
 
   program = load_program(directory)
@@ -621,7 +625,6 @@ def finished(program: Program) -> int | None:
   has its summary.json, and the newest checkpoint is of that step or later (without a
   checkpoint, deleted after the end: every summary.json's steps are)."""
   from snac_jax.checkpoint import latest_step
-  from snac_jax.config import schedule
   from snac_jax.results import read_json
 
   summaries = [program.run_dir(i) / "summary.json" for i in range(len(program.algos))]
