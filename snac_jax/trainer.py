@@ -132,8 +132,7 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
     return jnp.concatenate(pieces, 1).reshape((-1,) + arrays[0].shape[1:])
 
   def init(keys):
-    split = jax.vmap(lambda k: jax.random.split(k, 4))(keys)
-    key_agent, key_env, key_train, key_eval = (split[:, i] for i in range(4))
+    key_agent, key_env, key_train, key_eval = jax.vmap(seed_streams)(keys)
     env_state = jax.vmap(lambda k: jax.vmap(env.reset)(jax.random.split(k, n)))(key_env)
     repeat = lambda tree, m: jax.tree.map(lambda x: jnp.repeat(x, m, axis=0), tree)
     return TrainState(
@@ -277,10 +276,24 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
   return Train(init=init, chunk=chunk, evaluate=evaluate, metrics_like=metrics_like, layout=places)
 
 
+class SeedStreams(NamedTuple):
+  """The keys a run draws from its seed key, one per use."""
+
+  agent: jax.Array
+  env: jax.Array
+  train: jax.Array
+  eval: jax.Array
+
+
+def seed_streams(seed_key: jax.Array) -> SeedStreams:
+  """The agent, environment, training and evaluation keys of seed key `seed_key`."""
+  return SeedStreams(*jax.random.split(seed_key, len(SeedStreams._fields)))
+
+
 def evaluation_key(seed_key: jax.Array, step) -> jax.Array:
   """The key a run of seed key `seed_key` evaluates with at `step` (its resets): what
-  `init` keeps as `eval_key` (the fourth of the seed key's split), folded with the step."""
-  return jax.random.fold_in(jax.random.split(seed_key, 4)[3], step)
+  `init` keeps as `eval_key`, folded with the step."""
+  return jax.random.fold_in(seed_streams(seed_key).eval, step)
 
 
 def seed_keys(config: TrainConfig) -> jax.Array:
