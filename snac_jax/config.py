@@ -35,7 +35,7 @@ class AgentConfig:
   (held at the largest value, the rest masked). The others are shape (sizes and
   switches): configs that differ there are separate agents (`shape_key`). The agent
   reads every field on the host when it is built; the per-run values reach the update in
-  its state, not through this config as a pytree.
+  its state, not through this config: as a pytree it has no leaves (every field static).
   """
 
   # Loss family, one of `ALGOS`: "sac" (SAC, SNAC), "td3" or "ddpg".
@@ -65,14 +65,14 @@ class AgentConfig:
   # SAC: learn α by dual descent towards `target_entropy`; the paper keeps α fixed at 0.2.
   autotune_alpha: bool = struct.field(pytree_node=False, default=False)
   # Adam learning rates.
-  actor_lr: float = 3e-4
-  critic_lr: float = 3e-4
-  alpha_lr: float = 3e-4
+  actor_lr: float = struct.field(pytree_node=False, default=3e-4)
+  critic_lr: float = struct.field(pytree_node=False, default=3e-4)
+  alpha_lr: float = struct.field(pytree_node=False, default=3e-4)
   # Discount γ and Polyak rate τ of the target networks (updated every step).
-  gamma: float = 0.99
-  tau: float = 0.005
+  gamma: float = struct.field(pytree_node=False, default=0.99)
+  tau: float = struct.field(pytree_node=False, default=0.005)
   # SAC: entropy temperature α (fixed, or the starting value when auto-tuned).
-  init_alpha: float = 0.2
+  init_alpha: float = struct.field(pytree_node=False, default=0.2)
   # SAC: entropy target when auto-tuning; None means -|A| (the original SAC choice).
   target_entropy: float | None = struct.field(pytree_node=False, default=None)
   # SAC: clip range of the actor's log standard deviation (as in the original SAC code).

@@ -98,6 +98,23 @@ def test_configs_are_frozen_and_building_mutates_nothing():
   assert sj.preset("snac").width == 256  # a fresh preset is not the overridden one
 
 
+def test_a_config_is_static_under_jit():
+  """No field is a pytree leaf: a config passed to a jitted function is part of its key,
+  so one that differs in a learning rate compiles anew instead of being traced."""
+  cfg = sj.preset("snac", width=8)
+  assert jax.tree.leaves(cfg) == []
+  traces = []
+
+  @jax.jit
+  def rate(config, x):
+    traces.append(config)
+    return x * config.actor_lr
+
+  assert float(rate(cfg, 1.0)) == pytest.approx(3e-4)
+  assert float(rate(cfg.replace(actor_lr=1e-3), 1.0)) == pytest.approx(1e-3)
+  assert len(traces) == 2 and all(isinstance(t.actor_lr, float) for t in traces)
+
+
 def test_config_round_trips_through_dict():
   cfg = sj.preset("snac_2[-3,-2]", autotune_alpha=True)
   assert sj.AgentConfig.from_dict(cfg.to_dict()) == cfg
