@@ -223,10 +223,14 @@ def claims(pair: dict) -> list[dict]:
     )
 
   steps = lambda t: t["samples"]["runs"][0]["steps"]
-  one = steps(pair["welch"]) == steps(pair["welch_tail"])  # the last 10%: the last evaluation
-  both = "the last 10% of training holds only the last evaluation: one test for both"
-  with_note = lambda note: "; ".join(n for n in (note, both if one else None) if n) or None
-  for t in (pair["welch"],) + (() if one else (pair["welch_tail"],)) if returns else ():
+  # The final window is the last 10% of training: the tail's test is the final one, unless
+  # the final values are pooled evaluations (then both are given, the per-seed one beside).
+  one = steps(pair["welch"]) == steps(pair["welch_tail"])
+  per_seed = all(r["n"] == len(r["seeds"]) for r in pair["welch"]["samples"]["runs"])
+  both = "the final window is the last 10% of training: one test for both"
+  note_of = lambda note, same: "; ".join(n for n in (note, both if same else None) if n) or None
+  welch_one = one and per_seed
+  for t in (pair["welch"],) + (() if welch_one else (pair["welch_tail"],)) if returns else ():
     runs = t["samples"]["runs"]
     row(
       higher,
@@ -238,7 +242,7 @@ def claims(pair: dict) -> list[dict]:
       t["samples"]["description"],
       [len(r["seeds"]) for r in runs],
       runs[0]["steps"],
-      with_note(t["note"]),
+      note_of(t["note"], welch_one),
     )
   if not spread_sign:
     return rows
@@ -259,7 +263,7 @@ def claims(pair: dict) -> list[dict]:
       spread_sign,
       mad,
       *common,
-      with_note(bf["note"]),
+      note_of(bf["note"], one),
     )
     std = None if var is None else [math.sqrt(v) for v in var]
     std = _found(pair, std, False, "std (ddof 1)")
@@ -271,7 +275,7 @@ def claims(pair: dict) -> list[dict]:
       spread_sign,
       std,
       *common,
-      with_note(perm["note"]),
+      note_of(perm["note"], one),
     )
   w = pair["wilcoxon"]
   row(

@@ -544,10 +544,27 @@ def test_a_last_10_percent_of_one_evaluation_is_one_test_not_two_equal_rows(tmp_
     "permutation, variance ratio",
     "the paper's Wilcoxon, paired by step (anti-conservative)",
   ]
-  both = "the last 10% of training holds only the last evaluation: one test for both"
+  both = "the final window is the last 10% of training: one test for both"
   assert [both in (r["note"] or "") for r in claims] == [True, True, True, False]
   table = (out / "table.md").read_text()
   assert table.count("| hopper | snac's final return is higher than sac's | Welch's t-test |") == 1
+
+
+def test_pooled_final_values_keep_the_per_seed_welch_beside_them(tmp_path):
+  # 50 evaluations: the last 10% is the last 5, the final window too, but pooled.
+  out = tmp_path / "cmp"
+  paths = [*map(str, write_synthetic(tmp_path, synthetic_returns()))]
+  assert (
+    compare.main([*paths, "--out", str(out), "--final-window", "5", "--samples", "pooled"]) == 0
+  )
+  pair = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]["comparisons"]
+  claims = pair["snac vs sac"]["claims"]
+  welch = [r for r in claims if r["test"] == "Welch's t-test"]
+  assert [r["seeds"] for r in welch] == [[6, 6], [6, 6]]
+  assert "pooled: 30 values" in welch[0]["samples"] and "6 seeds: 6 values" in welch[1]["samples"]
+  both = "the final window is the last 10% of training: one test for both"
+  assert [both in (r["note"] or "") for r in welch] == [False, False]
+  assert [r["test"] for r in claims].count("Brown-Forsythe (primary)") == 1
 
 
 def test_reversed_reference_reads_opposite(tmp_path):
