@@ -175,16 +175,21 @@ def selection_text(window: int, samples: str) -> dict:
   }
 
 
-def _found(pair: dict, values: list | None, higher: bool, what: str) -> str | None:
+def _found(
+  pair: dict, values: list | None, higher: bool, what: str, signed: float | None = None
+) -> str | None:
   """'snac spreads less (mean std: snac 812.0, sac 851.0)': the algorithm of the pair that
-  `values` (first's, second's) favour; None without values."""
+  `values` (first's, second's) favour, or where given the sign of `signed` (a test's own
+  direction, positive for the first higher or spreading more: then `what` and `values` are
+  shown beside it); None without values."""
   if values is None:
     return None
   first, second = pair["first"], pair["second"]
   given = f"{what}: {first} {values[0]:.1f}, {second} {values[1]:.1f}"
-  if values[0] == values[1]:
+  difference = values[0] - values[1] if signed is None else signed
+  if difference == 0:
     return f"neither ({given})"
-  winner = first if (values[0] > values[1]) == higher else second
+  winner = first if (difference > 0) == higher else second
   return f"{winner} {'higher' if higher else 'spreads less'} ({given})"
 
 
@@ -284,7 +289,7 @@ def claims(pair: dict) -> list[dict]:
     w,
     w["rank_difference"],
     spread_sign,
-    _found(pair, w["mean_std"], False, "mean std"),
+    _found(pair, w["mean_std"], False, "by W+ - W-; mean std", w["rank_difference"]),
     w["samples"]["description"],
     [len(w["samples"]["seeds"][k]) for k in ("first", "second")],
     w["samples"]["steps"],
@@ -469,10 +474,13 @@ def table(comparison: dict) -> str:
     header += [
       f"Welch t ({pair})",
       "p-value",
+      f"Brown-Forsythe F ({pair})",
+      "p-value",
+      "spreads less (per seed)",
       f"Wilcoxon ({pair})",
       "p-value",
       "Wilcoxon steps",
-      "spreads less",
+      "spreads less (by step)",
     ]
   rows = [header, ["---"] * len(header)]
   for task, t in tasks.items():
@@ -488,16 +496,20 @@ def table(comparison: dict) -> str:
     for pair in pairs:
       c = t["comparisons"].get(pair)
       if c is None:
-        row += ["–"] * 6
+        row += ["–"] * 9
       else:
-        w = c["wilcoxon"]
+        w, bf = c["wilcoxon"], c["spread"]["final"]["brown_forsythe"]
+        mad = "mean abs. deviation from median"
         row += [
           _num(c["welch"]["statistic"]),
           _num(c["welch"]["pvalue"], p=True),
+          _num(bf["statistic"]),
+          _num(bf["pvalue"], p=True),
+          _found(c, bf["mean_abs_deviation"], False, mad) or "–",
           _num(w["statistic"]),
           _num(w["pvalue"], p=True),
           _span_text(w["samples"]["steps"]),
-          _found(c, w["mean_std"], False, "mean std") or "–",
+          _found(c, w["mean_std"], False, "by W+ - W-; mean std", w["rank_difference"]) or "–",
         ]
     rows.append(row)
   lines = ["| " + " | ".join(r) + " |" for r in rows]
@@ -508,8 +520,11 @@ def table(comparison: dict) -> str:
     "seeds: each algorithm's, in the order of its column; final step: the evaluation steps "
     "of final performance (common to the task's runs).",
     f"Welch: {s['welch']}.",
-    f"Wilcoxon: {s['wilcoxon']}. Wilcoxon steps: the steps it pairs (count); spreads less: "
-    f"by the mean over those steps of the std across seeds.",
+    f"Brown-Forsythe and spreads less (per seed): {s['spread']}; here the final values, "
+    "the primary test of the spread claim.",
+    f"Wilcoxon: {s['wilcoxon']}. Wilcoxon steps: the steps it pairs (count); spreads less "
+    "(by step): by the sign of W+ - W-, with the mean over those steps of the std across "
+    "seeds beside it.",
   ]
   for task, t in tasks.items():
     for pair, c in t["comparisons"].items():

@@ -170,7 +170,8 @@ def test_compare_writes_every_output(program, tmp_path):
   table = (out / "table.md").read_text().splitlines()
   assert table[0] == (
     "| task | sac | snac | seeds | final step | Welch t (snac vs sac) | p-value | "
-    "Wilcoxon (snac vs sac) | p-value | Wilcoxon steps | spreads less |"
+    "Brown-Forsythe F (snac vs sac) | p-value | spreads less (per seed) | "
+    "Wilcoxon (snac vs sac) | p-value | Wilcoxon steps | spreads less (by step) |"
   )
   row = table[2].split(" | ")
   assert (
@@ -233,7 +234,7 @@ def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
   assert (out / "gradients_norm_hopper.png").is_file()
   table = (out / "table.md").read_text().splitlines()
   assert table[3].startswith("| hopper | – |") and table[3].endswith(
-    " | – / 2 | 400" + " | –" * 6 + " |"
+    " | – / 2 | 400" + " | –" * 9 + " |"
   )
 
 
@@ -516,16 +517,20 @@ def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
   assert f"| hopper | snac vs sac | 50 of 50 | {len(holm_steps)} ({holm_steps[0]}-" in table
   # Table 1 and the claims give the seeds, the steps and which algorithm spreads less.
   std = {a: r.std(axis=0).mean() for a, r in returns.items()}
+  final_bf = sps.levene(last["snac"], last["sac"], center="median")
+  mad = lambda x: {a: np.mean(np.abs(v - np.median(v))) for a, v in x.items()}
   assert table.splitlines()[2].endswith(
-    f"| 6 / 6 | 50000 | {pair['welch']['statistic']:.2f} | < 0.001 | 0.00 | < 0.001 | "
-    f"1000-50000 (50) | snac spreads less (mean std: snac {std['snac']:.1f}, sac "
-    f"{std['sac']:.1f}) |"
+    f"| 6 / 6 | 50000 | {pair['welch']['statistic']:.2f} | < 0.001 | "
+    f"{final_bf.statistic:.2f} | {final_bf.pvalue:.3f} | snac spreads less (mean abs. "
+    f"deviation from median: snac {mad(last)['snac']:.1f}, sac {mad(last)['sac']:.1f}) | "
+    f"0.00 | < 0.001 | 1000-50000 (50) | snac spreads less (by W+ - W-; mean std: snac "
+    f"{std['snac']:.1f}, sac {std['sac']:.1f}) |"
   )
-  bf = pair["spread"]["tail"]["brown_forsythe"]
-  mad = {a: np.mean(np.abs(x - np.median(x))) for a, x in tail.items()}
+  bf = sps.levene(tail["snac"], tail["sac"], center="median")
   assert (
-    f"| 6 vs 6 | 46000-50000 (5) | {bf['statistic']:.2f} | 0.021 | snac spreads less (mean "
-    f"abs. deviation from median: snac {mad['snac']:.1f}, sac {mad['sac']:.1f}) | **confirmed** |"
+    f"| 6 vs 6 | 46000-50000 (5) | {bf.statistic:.2f} | {bf.pvalue:.3f} | snac spreads less "
+    f"(mean abs. deviation from median: snac {mad(tail)['snac']:.1f}, sac "
+    f"{mad(tail)['sac']:.1f}) | **confirmed** |"
   ) in table
   assert [r["found"].split(" (")[0] for r in pair["claims"]] == ["snac higher"] * 2 + [
     "snac spreads less"
@@ -548,6 +553,26 @@ def test_a_last_10_percent_of_one_evaluation_is_one_test_not_two_equal_rows(tmp_
   assert [both in (r["note"] or "") for r in claims] == [True, True, True, False]
   table = (out / "table.md").read_text()
   assert table.count("| hopper | snac's final return is higher than sac's | Welch's t-test |") == 1
+
+
+def test_the_wilcoxon_rows_direction_is_its_tests_not_the_mean_std(tmp_path):
+  # snac's spread is smaller at 29 of 30 steps and huge at one: its mean std is larger.
+  spread = np.full(30, 10.0)
+  spread[-1] = 5000.0
+  returns = {"snac": np.stack([1000 + spread, 1000 - spread]), "sac": np.full((2, 30), 1000.0)}
+  returns["sac"] += np.array([[11.0], [-11.0]])
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, write_synthetic(tmp_path, returns)), "--out", str(out)]) == 0
+  pair = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]["comparisons"]
+  w = pair["snac vs sac"]["wilcoxon"]
+  assert w["rank_difference"] < 0 < w["mean_std"][0] - w["mean_std"][1]
+  row = next(r for r in pair["snac vs sac"]["claims"] if r["test"].startswith("the paper's"))
+  assert row["found"].startswith("snac spreads less (by W+ - W-; mean std: snac 176.3")
+  assert row["verdict"] == "confirmed"
+  assert (
+    "| snac spreads less (by W+ - W-; mean std: snac 176.3, sac 11.0) |"
+    in ((out / "table.md").read_text().splitlines()[2])
+  )
 
 
 def test_pooled_final_values_keep_the_per_seed_welch_beside_them(tmp_path):
