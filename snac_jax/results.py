@@ -206,6 +206,12 @@ def load_run(path) -> RunData:
       f"{last:,}, though summary.json gives that seed's final return: lines were lost"
     )
   dropped = tuple(sorted({l["seed"] for l in lines} - set(seeds.tolist())))
+  if dropped:
+    notes.append(
+      f"{path}: seed {', '.join(map(str, dropped))} stopped before the last evaluation (step "
+      f"{last:,}), as a seed dropped for a non-finite value does, and is left out: the "
+      f"statistics are over the {len(seeds)} other seeds"
+    )
   row = {s: i for i, s in enumerate(seeds.tolist())}
   lines = [l for l in lines if l["seed"] in row]
 

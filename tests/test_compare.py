@@ -252,7 +252,9 @@ def test_a_dropped_seed_leaves_the_paired_tests_out(program, tmp_path):
     "skipped": "paired tests need the same seeds: snac has [0], sac has [0, 1]"
   }
   assert pair["welch"]["samples"]["runs"][0]["n"] == 1
-  assert "paired tests not run" in (out / "table.md").read_text()
+  table = (out / "table.md").read_text()
+  assert "paired tests not run" in table
+  assert f"- {TASK}, snac: {snac}: seed 1 stopped before the last evaluation (step " in table
 
 
 def test_layer_figures_have_one_panel_per_logged_layer():

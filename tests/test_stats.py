@@ -79,10 +79,16 @@ def test_load_run_arrays(tmp_path):
     run.metrics["grad/actor/layer0/norm"], [[np.nan, 1.5, np.nan], [np.nan, 1.7, np.nan]]
   )
   # The unterminated last line (a write in progress) is left out, and said so.
+  dropped = lambda seeds, step, kept: (
+    f"{tmp_path / 'sac'}: seed {seeds} stopped before the last evaluation (step {step}), as a "
+    f"seed dropped for a non-finite value does, and is left out: the statistics are over "
+    f"the {kept} other seeds"
+  )
   assert run.summary is None and run.notes == (
     f"{tmp_path / 'sac' / 'metrics.jsonl'} line 9 has no newline (a write in progress, or a "
     f"run killed mid-write): left out",
     f"{tmp_path / 'sac'} has no summary.json: the run has not finished",
+    dropped("2", 300, 2),
     f"{tmp_path / 'sac'}: 1 evaluation step(s) where not every seed evaluated left out (200)",
   )
   (tmp_path / "sac" / "summary.json").write_text(json.dumps({"steps": 300}))
@@ -93,21 +99,25 @@ def test_load_run_arrays(tmp_path):
   assert run.summary == {"steps": 300} and run.notes == (
     f"{tmp_path / 'sac' / 'summary.json'} is of step 300 and metrics.jsonl goes on to 400: "
     f"the run was continued past its summary and has not finished",
+    dropped("1, 2", "400", 1),
   )
   (tmp_path / "sac" / "summary.json").write_text(json.dumps({"steps": 400}))
   run = results.load_run(tmp_path / "sac")
-  assert run.summary == {"steps": 400} and run.notes == ()
+  assert run.summary == {"steps": 400} and run.notes == (dropped("1, 2", "400", 1),)
   with (tmp_path / "sac" / "metrics.jsonl").open("a") as f:  # a logging point, no evaluation
     f.write('{"step": 500, "seed": 0, "loss/critic": 0.3}\n')
   assert results.load_run(tmp_path / "sac").notes == (
     f"{tmp_path / 'sac' / 'summary.json'} is of step 400 and metrics.jsonl goes on to 500: "
     f"the run was continued past its summary and has not finished",
+    dropped("1, 2", "400", 1),
   )
   (tmp_path / "sac" / "metrics.jsonl").write_text(
     "".join(l for l in (tmp_path / "sac" / "metrics.jsonl").read_text().splitlines(True)[:-1])
   )
   # The completed line is seed 0's evaluation at step 400: only seed 0 reached the end.
+  run = results.load_run(tmp_path / "sac")
   assert run.seeds.tolist() == [0] and run.eval_steps.tolist() == [100, 200, 300, 400]
+  assert run.dropped == (1, 2) and run.notes == (dropped("1, 2", "400", 1),)
 
 
 def test_a_finished_seed_without_its_last_evaluation_is_lost_lines_not_a_dropped_seed(tmp_path):
