@@ -464,6 +464,13 @@ def _num(x, p: bool = False) -> str:
   return f"{x:.2f}"
 
 
+def _mean_std(final: dict) -> str:
+  """'4797.0 ± 862.4', or '203.0 (one value: no spread)' of a sample of one value."""
+  if final["n"] < 2:
+    return f"{final['mean']:.1f} (one value: no spread)"
+  return f"{final['mean']:.1f} ± {final['std']:.1f}"
+
+
 def table(comparison: dict) -> str:
   """table.md: the paper's Table 1 layout, then the samples each test used."""
   tasks = comparison["tasks"]
@@ -487,7 +494,7 @@ def table(comparison: dict) -> str:
     row = [task]
     for algo in algos:
       a = t["algorithms"].get(algo)
-      row.append("–" if a is None else f"{a['mean']:.1f} ± {a['std']:.1f}")
+      row.append("–" if a is None else _mean_std(a))
     first = next(iter(t["algorithms"].values()))
     row += [
       " / ".join(str(len(a["seeds"])) if a else "–" for a in map(t["algorithms"].get, algos)),
@@ -559,9 +566,9 @@ def final_table(comparison: dict) -> list[str]:
         [
           task,
           algo,
-          f"{a['mean']:.1f} ± {a['std']:.1f}",
+          _mean_std(a),
           _span_text(a["samples"]["steps"]),
-          f"{a['tail']['mean']:.1f} ± {a['tail']['std']:.1f}",
+          _mean_std(a["tail"]),
           _span_text(a["tail"]["samples"]["steps"]),
         ]
       )
@@ -675,7 +682,10 @@ def paired_text(paired: dict) -> str:
     f"p = {_num(r['pvalue'], p=True)}" + (f" ({r['note']})" if r["note"] else "")
     for r in (paired["ttest_rel"], paired["wilcoxon"])
   )
-  return f"paired by seed: t-test {t}, signed-rank {w} ({paired['note']})"
+  return (
+    f"paired tests on {paired['samples']['description']}: t-test {t}, signed-rank {w} "
+    f"({paired['note']})"
+  )
 
 
 def _finite(obj):

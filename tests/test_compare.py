@@ -239,6 +239,11 @@ def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
 
 
 @pytest.mark.slow
+def _sac_cell(task: dict) -> str:
+  sac = task["algorithms"]["sac"]
+  return f"{sac['mean']:.1f} ± {sac['std']:.1f}"
+
+
 def test_a_dropped_seed_leaves_the_paired_tests_out(program, tmp_path):
   snac = copy_run(program / "snac", tmp_path / "snac", drop=(1, 400))
   out = tmp_path / "cmp"
@@ -255,6 +260,8 @@ def test_a_dropped_seed_leaves_the_paired_tests_out(program, tmp_path):
   table = (out / "table.md").read_text()
   assert "paired tests not run" in table
   assert f"- {TASK}, snac: {snac}: seed 1 stopped before the last evaluation (step " in table
+  snac_final = t["algorithms"]["snac"]["mean"]
+  assert f"| {TASK} | {_sac_cell(t)} | {snac_final:.1f} (one value: no spread) |" in table
 
 
 def test_layer_figures_have_one_panel_per_logged_layer():
@@ -589,6 +596,10 @@ def test_pooled_final_values_keep_the_per_seed_welch_beside_them(tmp_path):
   welch = [r for r in claims if r["test"] == "Welch's t-test"]
   assert [r["seeds"] for r in welch] == [[6, 6], [6, 6]]
   assert "pooled: 30 values" in welch[0]["samples"] and "6 seeds: 6 values" in welch[1]["samples"]
+  assert (
+    "paired tests on snac and sac each: the mean of the last 5 evaluations (steps "
+    "46000-50000) of each of 6 seeds: 6 values; paired by seed: t-test p = "
+  ) in (out / "table.md").read_text()
   both = "the final window is the last 10% of training: one test for both"
   assert [both in (r["note"] or "") for r in welch] == [False, False]
   assert [r["test"] for r in claims].count("Brown-Forsythe (primary)") == 1
