@@ -213,8 +213,8 @@ def test_one_agent_starts_equal_and_stays_within_rounding(tmp_path):
   assert rows[1, "sac"]["compared"].startswith("parameters")
   # At these sizes the two stay within rounding for 100 updates (~1e-6 of each scale).
   for row in out["rows"]:
-    for part in ("state", "metrics"):
-      assert row.get(part, {"max_scaled_diff": 0})["max_scaled_diff"] < 1e-3, row
+    parts = ("state", "metrics") if row["updates"] else ("state",)  # metrics after updates
+    assert all(row[part]["max_scaled_diff"] < 1e-3 for part in parts), row
 
 
 @pytest.mark.slow
@@ -233,7 +233,7 @@ def test_faults_quick_resumes_each_killed_run_to_the_uninterrupted_numbers(tmp_p
   lines, final = faults.outcome(tmp_path / "reference")
   changed = [dict(l) for l in lines]
   changed[-1]["eval/return"] = math.nextafter(changed[-1]["eval/return"], math.inf)
-  assert faults.same((lines, final), (lines, final))
+  assert faults.same((json.loads(json.dumps(lines)), final), (lines, final))  # a copy
   assert not faults.same((changed, final), (lines, final))
   assert not faults.one_line_each(lines[:-1]) and faults.one_line_each(lines)
 

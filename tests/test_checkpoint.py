@@ -133,10 +133,13 @@ def test_resumed_side_by_side_run_is_identical_to_uninterrupted(tmp_path):
   whole = [Recorder(), Recorder()]
   Run(agents, TrainConfig(**TINY), whole).advance()
   first, second = [Recorder(), Recorder()], [Recorder(), Recorder()]
-  Run(agents, TrainConfig(**TINY), first, Checkpointer(tmp_path)).advance(until=200)
+  before = Run(agents, TrainConfig(**TINY), first, Checkpointer(tmp_path))
+  before.advance(until=200)
   resumed = Run(agents, TrainConfig(**TINY), second, Checkpointer(tmp_path), resume=True)
   resumed.advance()
-  assert resumed.summaries()[0]["compile_s"] > resumed.host.compile_s / 2  # both sessions'
+  # The compile time adds both sessions': the checkpoint kept the first session's.
+  assert resumed.host.compile_s > before.host.compile_s > 0
+  assert resumed.summaries()[0]["compile_s"] == resumed.host.compile_s
   for a, b, w in zip(first, second, whole):
     lines = a.lines + b.lines
     assert [s for s, _, _ in lines] == [s for s, _, _ in w.lines] == [200, 400]
@@ -301,6 +304,8 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
   killed_after = wait_for_checkpoint(run_dir, reached, proc)
   proc.kill()
   proc.communicate(timeout=60)
+  latest = max(int(p.name) for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit())
+  assert killed_after <= latest < 4000  # killed before the 4,000 steps it resumes to below
 
   code, err = cli("--resume", str(run_dir), "--steps", "4000", "--no-progress")
   assert code == 0, err

@@ -15,7 +15,7 @@ sys.path.insert(0, str(ROOT / "experiments"))
 import run  # noqa: E402
 from helpers import TINY_FLAGS, checkout_env  # noqa: E402
 
-from snac_jax import cli, envs  # noqa: E402
+from snac_jax import cli, envs, replay  # noqa: E402
 from snac_jax.logging import write_json  # noqa: E402
 
 
@@ -278,9 +278,11 @@ def test_plain_command_on_a_cpu_says_what_it_costs_and_points_to_the_example(
   monkeypatch.setattr(cli, "train_program", lambda *a, **k: 0)
   assert run.main(["--out", str(tmp_path)]) == 0
   (note,) = capsys.readouterr().err.splitlines()
+  # humanoid's 244 observations and 17 actions; 16 environments, episodes of 1000 steps
+  need = 10 * replay.nbytes(1_000_000, 244, 17, 16, 1000) / 1e9
   assert note.startswith(
     "note: the defaults are sized for a GPU: here they train humanoid on the CPU, 10 runs x "
-    "1,000,000 steps with 10.6 GB of replay buffers (of "
+    f"1,000,000 steps with {need:.1f} GB of replay buffers (of "
   ), note
   assert note.endswith(f"a CPU example (README.md): {cli.CPU_EXAMPLE}")
   assert " ".join(cli.CPU_EXAMPLE.split()) in " ".join(

@@ -258,6 +258,23 @@ def test_step_batch_equals_nested_vmap_and_skips_the_reset_when_nothing_ended():
   assert branches(env.step_batch) == 1 and branches(jax.vmap(jax.vmap(env.step))) == 0
 
 
+def test_every_task_has_brax_s_observation_and_action_sizes():
+  # Brax's MJX tasks (brax.envs docs); humanoid's 244 where Gym's v2 had 376 (DESIGN.md).
+  sizes = {
+    "hopper": (11, 3),
+    "walker2d": (17, 6),
+    "halfcheetah": (17, 6),
+    "ant": (27, 8),
+    "humanoid": (244, 17),
+    "inverted_pendulum": (4, 1),
+    "inverted_double_pendulum": (8, 1),
+  }
+  assert sorted(sizes) == sorted(envs.ENV_NAMES)
+  for name, expected in sizes.items():
+    env = envs.make_env(name)
+    assert (env.observation_size, env.action_size) == expected, name
+
+
 def test_fast_solver_for_halfcheetah_and_walker2d_only():
   for name in ("halfcheetah", "walker2d"):
     fast = envs.make_env(name).env.sys.opt

@@ -206,9 +206,9 @@ def test_a_part_of_the_paper_study_alone_is_one_program_of_its_algorithms(
 
 @pytest.mark.slow
 def test_resume_of_a_finished_study_only_compares_again(
-  trained, compare_calls, monkeypatch, capsys
+  trained, compare_calls, monkeypatch, capsys, tmp_path
 ):
-  directory = trained("table1")
+  directory = shutil.copytree(trained("table1"), tmp_path / "study")  # the fixture stays
   compare_calls.clear()  # the training above may have run in this test
   program = directory / "inverted_pendulum"
   metrics = {a: (program / a / "metrics.jsonl").read_text() for a in ("sac", "snac")}

@@ -81,7 +81,9 @@ def assert_same_numbers(a, b, rtol=1e-4):
 def test_four_devices_give_the_numbers_of_one(four_devices):
   assert four_devices["devices"] == 4
   assert four_devices["whole4"]["shards"] == [4] and four_devices["whole1"]["shards"] == [1]
-  assert_same_numbers(four_devices["whole4"]["lines"], four_devices["whole1"]["lines"])
+  whole = four_devices["whole4"]["lines"]
+  assert [list(x) for x in whole] == [["200", "400"]] * len(whole) and len(whole) >= 1
+  assert_same_numbers(whole, four_devices["whole1"]["lines"])
 
 
 @pytest.mark.slow
