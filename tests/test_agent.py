@@ -248,6 +248,14 @@ def test_metric_names():
   assert all(v.shape == () for v in metrics.values())
 
 
+def test_the_default_entropy_target_is_minus_the_action_size():
+  # The original SAC's heuristic -dim(A); a given target replaces it.
+  for given, expected in ((None, -float(ACT)), (10.0, 10.0)):
+    cfg = sj.preset("sac", width=8, autotune_alpha=True, target_entropy=given)
+    state = sj.make_agent(cfg, OBS, ACT).init(jax.random.key(0))
+    assert float(state.hyper.target_entropy) == expected
+
+
 @pytest.mark.slow
 def test_autotuned_alpha_moves_towards_target_entropy():
   cfg = sj.preset("sac", width=8, autotune_alpha=True, target_entropy=10.0)

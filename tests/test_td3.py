@@ -72,6 +72,21 @@ def test_update_matches_numpy_reference(name):
   assert int(new.steps) == 2 and "alpha" not in metrics
 
 
+@pytest.mark.parametrize("name", ["td3", "sn_ddpg"])
+def test_exploration_adds_gaussian_noise_of_its_std_and_clips(name):
+  cfg = sj.preset(name, width=5, exploration_noise=0.7)
+  agent = sj.make_agent(cfg, OBS, ACT)
+  state = agent.init(jax.random.key(0))
+  obs = np.asarray(jax.random.normal(jax.random.key(1), (64, OBS)))
+  key = jax.random.key(2)
+  mean = ref_deterministic(state.actor, obs, cfg.hidden_layers)
+  noise = 0.7 * np.asarray(jax.random.normal(key, (64, ACT)))
+  explored = np.asarray(agent.act(state, obs, key, deterministic=False))
+  np.testing.assert_allclose(explored, np.clip(mean + noise, -1, 1), atol=1e-5)
+  assert (np.abs(explored) == 1).any() and (np.abs(explored) < 1).any()  # some clipped
+  np.testing.assert_allclose(agent.act(state, obs, None, deterministic=True), mean, atol=1e-5)
+
+
 def test_td3_moves_actor_and_targets_every_second_update_and_critics_every_update():
   agent = sj.make_agent(sj.preset("sn_td3", width=8), OBS, ACT)
   state = agent.init(jax.random.key(0))
