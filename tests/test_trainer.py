@@ -11,7 +11,7 @@ from helpers import TINY, TINY_AGENT, Recorder
 import snac_jax as sj
 from snac_jax import replay
 from snac_jax.config import TrainConfig, schedule
-from snac_jax.run import train
+from snac_jax.run import Run, train
 from snac_jax.trainer import make_train, seed_keys
 
 
@@ -134,6 +134,14 @@ def test_a_run_traces_its_chunk_once(monkeypatch):
   run.advance()
   assert run.host.step == 800 and schedule(config).chunk_steps == 200  # four chunks
   assert len(traces) == 1
+
+
+@pytest.mark.slow
+def test_utd_gives_that_many_updates_per_environment_step_after_the_warm_up():
+  run = Run(TINY_AGENT, TrainConfig(**TINY | dict(seeds=1, utd=3)), Recorder())
+  run.advance()
+  # (400 - 100 warm-up steps) x 3 updates each, for every run of the program
+  assert run.state.agents[0].steps.tolist() == [(400 - 100) * 3]
 
 
 @pytest.mark.slow
