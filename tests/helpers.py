@@ -25,32 +25,19 @@ TINY = dict(
   seed=3,
 )
 TINY_AGENT = sj.preset("snac", width=16)
-TINY_FLAGS = [
-  "--env",
-  "inverted_pendulum",
-  "--algo",
-  "snac",
-  "--seeds",
-  "2",
-  "--num-envs",
-  "2",
-  "--batch-size",
-  "32",
-  "--buffer-size",
-  "1000",
-  "--warmup",
-  "100",
-  "--eval-every",
-  "200",
-  "--log-every",
-  "200",
-  "--eval-episodes",
-  "2",
-  "--episode-length",
-  "50",
-  "--width",
-  "16",
-]
+
+
+def as_flags(**fields) -> list[str]:
+  """The command-line flags of these fields: num_envs=2 is --num-envs 2."""
+  return [x for name, value in fields.items() for x in (f"--{name.replace('_', '-')}", str(value))]
+
+
+# TINY's settings every test command shares (not its task, steps or seed), --width last;
+# commands of the same settings compile TINY_AGENT's programs, which the cache then serves.
+TINY_SHARED = {k: v for k, v in TINY.items() if k not in ("env", "steps", "seed")} | {
+  "width": TINY_AGENT.width
+}
+TINY_FLAGS = ["--env", TINY["env"], "--algo", "snac", *as_flags(**TINY_SHARED)]
 
 
 def checkout_env() -> dict:

@@ -13,6 +13,7 @@ import sys
 
 import jax.numpy as jnp
 import pytest
+from helpers import TINY_FLAGS
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))  # as when a script runs: its folder's modules
@@ -215,6 +216,17 @@ def test_one_agent_starts_equal_and_stays_within_rounding(tmp_path):
   for row in out["rows"]:
     parts = ("state", "metrics") if row["updates"] else ("state",)  # metrics after updates
     assert all(row[part]["max_scaled_diff"] < 1e-3 for part in parts), row
+
+
+def test_faults_trains_the_tests_tiny_program():
+  # Its run is TINY_FLAGS' (any --steps and checkpointing): the tests' cache serves it.
+  from snac_jax import cli
+
+  free = ("steps", "checkpoint_every", "no_progress")
+  theirs, ours = vars(cli.parse(_script("faults").FLAGS)), vars(cli.parse(TINY_FLAGS))
+  assert {k: v for k, v in theirs.items() if k not in free} == {
+    k: v for k, v in ours.items() if k not in free
+  }
 
 
 @pytest.mark.slow

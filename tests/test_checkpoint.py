@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import TINY, TINY_AGENT, TINY_FLAGS, Recorder, checkout_env
+from helpers import TINY, TINY_AGENT, TINY_FLAGS, TINY_SHARED, Recorder, as_flags, checkout_env
 
 import snac_jax as sj
 from snac_jax.checkpoint import Checkpointer
@@ -658,8 +658,8 @@ def test_resume_with_conflicting_flags_is_refused(tmp_path):
 def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   out = tmp_path / "runs"
   # A width no other test compiles: no cache entry, so the interrupt lands while compiling.
-  flags = [*TINY_FLAGS[:-1], "12", "--steps", "400", "--out", str(out), "--no-progress"]
-  proc = cli(*flags, wait=False)
+  wider = ["--env", TINY["env"], "--algo", "snac", *as_flags(**TINY_SHARED | {"width": 12})]
+  proc = cli(*wider, "--steps", "400", "--out", str(out), "--no-progress", wait=False)
   deadline = time.perf_counter() + 120
   while not out.is_dir() or not any(out.iterdir()):  # the program directory exists: compiling
     assert time.perf_counter() < deadline and proc.poll() is None

@@ -18,6 +18,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import compare  # noqa: E402
 import run  # noqa: E402
+from helpers import TINY_SHARED, as_flags  # noqa: E402
 from test_stats import write_run  # noqa: E402
 
 from snac_jax import ENV_NAMES, plots, results, stats, studies  # noqa: E402
@@ -37,37 +38,8 @@ def program(tmp_path_factory):
   """A tiny program of sac and snac, 2 seeds, evaluations at steps 200 and 400."""
   out = tmp_path_factory.mktemp("runs")
   code = run.main(
-    [
-      "--env",
-      TASK,
-      "--algo",
-      "sac,snac",
-      "--seeds",
-      "2",
-      "--num-envs",
-      "2",
-      "--batch-size",
-      "32",
-      "--buffer-size",
-      "1000",
-      "--warmup",
-      "100",
-      "--eval-every",
-      "200",
-      "--log-every",
-      "200",
-      "--eval-episodes",
-      "2",
-      "--episode-length",
-      "50",
-      "--width",
-      "16",
-      "--steps",
-      "400",
-      "--no-progress",
-      "--out",
-      str(out),
-    ]
+    ["--env", TASK, "--algo", "sac,snac", *as_flags(steps=400, **TINY_SHARED), "--no-progress"]
+    + ["--out", str(out)]
   )
   assert code == 0
   (path,) = out.iterdir()

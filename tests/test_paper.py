@@ -11,40 +11,14 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import paper  # noqa: E402
-from helpers import checkout_env  # noqa: E402
+from helpers import TINY_SHARED, as_flags, checkout_env  # noqa: E402
 
 from snac_jax import cli, studies  # noqa: E402
 from snac_jax.presets import preset  # noqa: E402
 
 # The settings of helpers.TINY, so the session's compilation cache serves the programs
 # that other tests compile too.
-TINY = [
-  "--tasks",
-  "inverted_pendulum",
-  "--steps",
-  "400",
-  "--seeds",
-  "2",
-  "--width",
-  "16",
-  "--num-envs",
-  "2",
-  "--batch-size",
-  "32",
-  "--buffer-size",
-  "1000",
-  "--warmup",
-  "100",
-  "--eval-every",
-  "200",
-  "--log-every",
-  "200",
-  "--eval-episodes",
-  "2",
-  "--episode-length",
-  "50",
-  "--no-progress",
-]
+TINY = ["--tasks", "inverted_pendulum", *as_flags(steps=400, **TINY_SHARED), "--no-progress"]
 
 
 @pytest.fixture(scope="module")
