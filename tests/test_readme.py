@@ -52,8 +52,16 @@ def test_readme_preset_table_counts_are_param_count():
   for names, actor, critics in rows:
     for name in re.findall(r"`([^`]+)`", names):
       state = sj.make_agent(sj.preset(name), obs_size=11, action_size=3).init(jax.random.key(0))
-      counted = sj.param_count(state)
-      assert counted == {
-        "actor": int(actor.replace(",", "")),
-        "critics": int(critics.replace(",", "")),
-      }, name
+      cfg = sj.preset(name)
+      given = {"actor": int(actor.replace(",", "")), "critics": int(critics.replace(",", ""))}
+      assert sj.param_count(state) == given == by_hand(cfg, 11, 3), name
+
+
+def by_hand(cfg, obs: int, act: int) -> dict:
+  """Kernels and biases of the dense layers: an input layer, `hidden_layers` width x width
+  layers, and SAC's mean and log-std heads (TD3's one action head) or a critic's value."""
+  w, hidden = cfg.width, cfg.hidden_layers * (cfg.width**2 + cfg.width)
+  heads = 2 if cfg.algo == "sac" else 1
+  actor = obs * w + w + hidden + heads * (w * act + act)
+  critic = (obs + act) * w + w + hidden + w + 1
+  return {"actor": actor, "critics": cfg.n_critics * critic}
