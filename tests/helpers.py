@@ -2,6 +2,7 @@
 
 import os
 import pathlib
+import sys
 
 import jax
 import numpy as np
@@ -76,3 +77,23 @@ class Recorder:
 
   def finish(self, summary):
     self.summary = summary
+
+
+def run_here(flags, monkeypatch, capsys) -> tuple[int, str]:
+  """experiments/run.py's main on `flags` in this process, which must stop before it
+  compiles or trains: its exit status and stderr (a subprocess would import JAX again)."""
+  import pytest
+
+  from snac_jax import cli
+
+  experiments = str(pathlib.Path(__file__).resolve().parent.parent / "experiments")
+  if experiments not in sys.path:
+    sys.path.insert(0, experiments)
+  import run
+
+  monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("it went on to train"))
+  try:
+    code = run.main(list(flags))
+  except SystemExit as e:  # argparse's own errors
+    code = e.code
+  return code, capsys.readouterr().err

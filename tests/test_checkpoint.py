@@ -17,7 +17,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import TINY, TINY_AGENT, TINY_FLAGS, TINY_SHARED, Recorder, as_flags, checkout_env
+from helpers import (
+  TINY,
+  TINY_AGENT,
+  TINY_FLAGS,
+  TINY_SHARED,
+  Recorder,
+  as_flags,
+  checkout_env,
+  run_here,
+)
 
 import snac_jax as sj
 from snac_jax.checkpoint import Checkpointer
@@ -624,8 +633,7 @@ def test_bad_checkpoint_flags(flags, message, tmp_path):
   assert not any(tmp_path.iterdir())
 
 
-@pytest.mark.slow
-def test_resume_with_conflicting_flags_is_refused(tmp_path):
+def test_resume_with_conflicting_flags_is_refused(tmp_path, monkeypatch, capsys):
   run_dir = tmp_path / "run"
   (run_dir / "snac").mkdir(parents=True)
   config = {"algos": ["snac"], "agents": [AGENT.to_dict()], "train": TrainConfig(**TINY).to_dict()}
@@ -640,16 +648,16 @@ def test_resume_with_conflicting_flags_is_refused(tmp_path):
     (["--brax-solver"], "--brax-solver conflicts"),
     (["--width", "8"], "--width 8 conflicts"),
   ):
-    code, err = cli("--resume", str(run_dir), *flags)
+    code, err = run_here(["--resume", str(run_dir), *flags], monkeypatch, capsys)
     assert code == 2 and message in err, err
   assert (run_dir / "config.json").read_text() == before
-  code, err = cli("--resume", str(run_dir / "snac"))
+  code, err = run_here(["--resume", str(run_dir / "snac")], monkeypatch, capsys)
   assert code == 2 and "is the run directory of one algorithm" in err, err
   # A program stepped with other solver settings than this version gives its task.
   solver = {"solver": 2, "iterations": 99, "ls_iterations": 4, "disableflags": 0}
   other = config | {"solver": solver}
   (run_dir / "config.json").write_text(json.dumps(other))
-  code, err = cli("--resume", str(run_dir))
+  code, err = run_here(["--resume", str(run_dir)], monkeypatch, capsys)
   assert code == 2 and "stepped inverted_pendulum with MJX solver settings" in err, err
   assert "'iterations': 99" in err and len(err.strip().splitlines()) == 1, err
 

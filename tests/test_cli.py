@@ -13,7 +13,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import run  # noqa: E402
-from helpers import TINY_FLAGS, checkout_env  # noqa: E402
+from helpers import TINY_FLAGS, checkout_env, run_here  # noqa: E402
 
 from snac_jax import cli, envs, replay  # noqa: E402
 from snac_jax.logging import write_json  # noqa: E402
@@ -199,14 +199,9 @@ def test_argparse_errors_are_one_line(script, argv, message, capsys):
 
 
 def refused(flags, tmp_path, monkeypatch, capsys) -> tuple[int, str]:
-  """run.py's main on `flags` (in this process; the subprocess tests below run the script):
-  its exit status and stderr. It must stop before anything is compiled or trained."""
-  monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("it went on to train"))
-  try:
-    code = run.main([*flags, "--out", str(tmp_path)])
-  except SystemExit as e:  # argparse's own errors
-    code = e.code
-  return code, capsys.readouterr().err
+  """run.py's main on `flags` with --out `tmp_path` (in this process; the subprocess tests
+  below run the script): its exit status and stderr, stopped before training."""
+  return run_here([*flags, "--out", str(tmp_path)], monkeypatch, capsys)
 
 
 def test_a_damaged_saved_config_is_named_on_resume(tmp_path, monkeypatch, capsys):
