@@ -437,7 +437,8 @@ def curves(runs: list[results.RunData]) -> dict:
 
 def figures(runs: list[results.RunData], comparison: dict) -> dict:
   """File name -> figure: the learning curves and, per task, the step-by-step comparison,
-  the layer figures it has data for and the final return against each swept setting."""
+  the layer figures it has data for (with runs of several depths also the first and last
+  layers alone, as the paper's Figure 6) and the final return against each swept setting."""
   out = {"returns.png": plots.learning_curves(runs)}
   for task, task_runs in by_task(runs).items():
     pairs = comparison["tasks"][task]["comparisons"]
@@ -448,6 +449,9 @@ def figures(runs: list[results.RunData], comparison: dict) -> dict:
     for stat in ("mean", "norm"):
       if plots.layer_metrics(task_runs, "grad", stat):
         out[f"gradients_{stat}_{task}.png"] = plots.gradient_dynamics(task_runs, stat)
+        if len(plots.depths(task_runs)) > 1:  # the depth study's Figure 6
+          figure = plots.gradient_dynamics(task_runs, stat, ends=True)
+          out[f"gradients_{stat}_ends_{task}.png"] = figure
     if plots.layer_metrics(task_runs, "sigma"):
       out[f"sigma_{task}.png"] = plots.sigma_curves(task_runs)
     for field in plots.swept_fields(task_runs):

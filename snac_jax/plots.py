@@ -24,10 +24,43 @@ _MIN_WIDTH = 6.5  # inches: room for the title and legend above and below one co
 _HEADS = ("mean", "log_std")  # the actor's output heads, after its trunk layers
 
 
+# Each preset's colour in every figure, so an algorithm reads the same across studies.
+_PRESET_COLOURS = {
+  "sac": "C0",
+  "snac": "C1",
+  "snac_one": "C2",
+  "snac_2[-1]": "C3",
+  "snac_2[-2]": "C4",
+  "snac_2[-3]": "C5",
+  "snac_2[-3,-2]": "C6",
+  "snac_4": "C7",
+  "snac_critic": "C8",
+  "snac_actor": "C9",
+  "td3": "C0",
+  "sn_td3": "C1",
+  "ddpg": "C2",
+  "sn_ddpg": "C3",
+}
+
+
 def _colours(runs: Sequence[RunData]) -> dict[str, str]:
-  """One matplotlib cycle colour per algorithm, in order of first appearance."""
+  """One colour per algorithm: a preset's own (`_PRESET_COLOURS`) where no other algorithm
+  of `runs` has it, else the first cycle colour free, in order of first appearance."""
   algos = list(dict.fromkeys(r.algo for r in runs))
-  return {a: f"C{i % 10}" for i, a in enumerate(algos)}
+  own = [_PRESET_COLOURS.get(a) for a in algos]
+  taken = {c for c in own if c is not None and own.count(c) == 1}
+  free = (f"C{i}" for i in range(10) if f"C{i}" not in taken)
+  colours = {}
+  for algo, colour in zip(algos, own):
+    colours[algo] = colour if colour in taken else next(free, "0.5")
+  return colours
+
+
+def _label(run: RunData) -> str:
+  """'snac (5 seeds)', or the seeds dropped too: 'snac (4 seeds; 1 dropped)'."""
+  n = len(run.seeds)
+  dropped = f"; {len(run.dropped)} dropped" if run.dropped else ""
+  return f"{run.algo} ({n} seed{'s' if n != 1 else ''}{dropped})"
 
 
 def _tasks(runs: Sequence[RunData]) -> list[str]:
@@ -43,16 +76,54 @@ def _one_task(runs: Sequence[RunData]) -> str:
   return tasks[0]
 
 
-def _layer_order(layer: str) -> tuple:
-  """layer0, layer1, ... by index, then the mean and log_std heads."""
+def _hidden_layers(run: RunData, network: str) -> int:
+  """The hidden layers of `network` in `run`: its config's, else from the layers it logged
+  (a critic's last is its output, the actor's heads come after its trunk)."""
+  agent = run.config.get("agent") if isinstance(run.config, dict) else None
+  if isinstance(agent, dict) and isinstance(agent.get("hidden_layers"), int):
+    return agent["hidden_layers"]
+  layers = {k.split("/")[2] for k in run.metrics if k.startswith(f"grad/{network}/")}
+  trunk = [int(l.removeprefix("layer")) for l in layers if l not in _HEADS]
+  return max(trunk, default=0) - (0 if layers & set(_HEADS) else 1)
+
+
+def _place(run: RunData, network: str, layer: str) -> tuple:
+  """Where `layer` is in its network, alike in networks of any depth: (0,) the input, (1, k)
+  the hidden layer k linear layers from the output (k < 0, as `sn_layers` counts: -2 is
+  the last hidden), (2,) a critic's output, (3, i) the actor's i-th head."""
   if layer in _HEADS:
-    return (1, _HEADS.index(layer))
-  return (0, int(layer.removeprefix("layer")))
+    return (3, _HEADS.index(layer))
+  i, hidden = int(layer.removeprefix("layer")), _hidden_layers(run, network)
+  if i == 0:
+    return (0,)
+  return (2,) if i == hidden + 1 else (1, i - hidden - 2)
+
+
+def _place_text(place: tuple, heads: bool) -> str:
+  """input, hidden -2, output, mean head (with log_std: SAC's) or output (TD3's one head)."""
+  if place[0] == 3:
+    return f"{_HEADS[place[1]]} head" if heads else "output"
+  return ("input", f"hidden {place[-1]}", "output")[place[0]]
 
 
 def _network_order(network: str) -> tuple:
   """Critics first (the paper's Figures 1 and 2 put them left), then the actor."""
   return (network == "actor", network)
+
+
+def _panels(runs: Sequence[RunData], family: str, stat: str | None = None) -> dict:
+  """The per-layer panels of `runs`, in order: (network, place) -> {algo: metric name}.
+
+  A panel holds one layer of each run at the same place in its network (`_place`): the
+  input, the hidden layer that many layers from the output, the output or a head, so runs
+  of different depths line up."""
+  panels = {}
+  for r in runs:
+    for k in r.metrics:
+      if k.startswith(f"{family}/") and (stat is None or k.endswith(f"/{stat}")):
+        network, layer = k.split("/")[1:3]
+        panels.setdefault((network, _place(r, network, layer)), {})[r.algo] = k
+  return dict(sorted(panels.items(), key=lambda p: (_network_order(p[0][0]), p[0][1])))
 
 
 def layer_metrics(runs: Sequence[RunData], family: str, stat: str | None = None) -> list[str]:
@@ -65,36 +136,21 @@ def layer_metrics(runs: Sequence[RunData], family: str, stat: str | None = None)
 
   Returns:
     The metric names that any run logged, grouped by network (critics, then the actor)
-    and ordered by layer (input first; the actor's mean and log_std heads last).
+    and ordered by the layer's place (input first; the actor's mean and log_std heads last).
   """
-  names = {
-    k
-    for r in runs
-    for k in r.metrics
-    if k.startswith(f"{family}/") and (stat is None or k.endswith(f"/{stat}"))
-  }
-  return sorted(
-    names, key=lambda k: (_network_order(k.split("/")[1]), _layer_order(k.split("/")[2]))
-  )
+  panels = _panels(runs, family, stat)
+  return list(dict.fromkeys(k for names in panels.values() for k in names.values()))
 
 
-def _role(run: RunData, network: str, layer: str) -> str:
-  """input, hidden, output or a head: the layer's place among the run's logged layers."""
-  layers = {k.split("/")[2] for k in run.metrics if k.startswith(f"grad/{network}/")}
-  if layer in _HEADS:
-    return f"{layer} head"
-  if layer == "layer0":
-    return "input"
-  if not layers & set(_HEADS) and layer == max(layers, key=_layer_order, default=None):
-    return "output"
-  return "hidden"
-
-
-def _title(name: str, runs: Sequence[RunData]) -> str:
-  """'critic0 layer2 (output)': network, layer and its role in the runs that log it."""
-  network, layer = name.split("/")[1:3]
-  roles = dict.fromkeys(_role(r, network, layer) for r in runs if name in r.metrics)
-  return f"{network} {layer} ({'/'.join(roles)})"
+def _title(network: str, place: tuple, names: dict, runs: Sequence[RunData]) -> str:
+  """'critic0 layer2 (output)': the network, its layer and the layer's place; where runs
+  of different depths share the panel, the place, then which layer each algorithm's is."""
+  heads = any(k.startswith(f"grad/{network}/log_std/") for r in runs for k in r.metrics)
+  where = _place_text(place, heads)
+  layers = {algo: k.split("/")[2] for algo, k in names.items()}
+  if len(set(layers.values())) == 1:
+    return f"{network} {next(iter(layers.values()))} ({where})"
+  return f"{network} {where}\n" + ", ".join(f"{a}: {l}" for a, l in layers.items())
 
 
 def _figure(rows: int, cols: int, size: tuple[float, float] = _PANEL_SIZE) -> Figure:
@@ -106,10 +162,11 @@ def _figure(rows: int, cols: int, size: tuple[float, float] = _PANEL_SIZE) -> Fi
   return fig
 
 
-def _layer_grid(names: list[str]) -> tuple[Figure, list]:
-  """One row per network, one panel per layer; the axes in the order of `names`."""
-  networks = list(dict.fromkeys(k.split("/")[1] for k in names))
-  per_row = [[k for k in names if k.split("/")[1] == n] for n in networks]
+def _layer_grid(panels: list[tuple]) -> tuple[Figure, list]:
+  """One row per network, one panel per layer; the axes in the order of `panels`, each
+  (network, place)."""
+  networks = list(dict.fromkeys(network for network, _ in panels))
+  per_row = [[p for p in panels if p[0] == n] for n in networks]
   cols = max(len(r) for r in per_row)
   fig = _figure(len(networks), cols)
   grid = fig.add_gridspec(len(networks), cols)
@@ -118,10 +175,11 @@ def _layer_grid(names: list[str]) -> tuple[Figure, list]:
 
 
 def _mean_std_band(ax, steps: np.ndarray, values: np.ndarray, colour: str, label: str):
-  """Mean ± one std (ddof 0) over seeds, at the steps where some seed has a value."""
-  logged = np.isfinite(values).any(axis=0)
+  """Mean ± one std (ddof 0) over seeds, at the steps where every seed has a value (a
+  metric only some seeds logged at a step is not averaged over the others)."""
+  logged = np.isfinite(values).all(axis=0)
   steps, values = steps[logged], values[:, logged]
-  mean, std = np.nanmean(values, axis=0), np.nanstd(values, axis=0)
+  mean, std = values.mean(axis=0), values.std(axis=0)
   ax.plot(steps, mean, color=colour, label=label, lw=1.2)
   ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.25, lw=0)
 
@@ -170,7 +228,9 @@ def learning_curves(runs: Sequence[RunData]) -> Figure:
   axes = [fig.add_subplot(grid[i // cols, i % cols]) for i in range(len(tasks))]
   for ax, task in zip(axes, tasks):
     for r in (r for r in runs if r.env == task):
-      ax.plot(r.eval_steps, r.eval_return.mean(axis=0), color=colours[r.algo], lw=1.2, label=r.algo)
+      ax.plot(
+        r.eval_steps, r.eval_return.mean(axis=0), color=colours[r.algo], lw=1.2, label=_label(r)
+      )
       ax.fill_between(
         r.eval_steps,
         r.eval_return.min(axis=0),
@@ -184,28 +244,32 @@ def learning_curves(runs: Sequence[RunData]) -> Figure:
   return _finish(fig, axes, "Evaluation return, mean and min-max over seeds")
 
 
-def _layer_figure(runs: Sequence[RunData], names: list[str], suptitle: str) -> Figure:
-  """One panel per metric of `names`; per algorithm mean ± std over seeds."""
+def _layer_figure(runs: Sequence[RunData], panels: dict, suptitle: str) -> Figure:
+  """One panel per entry of `panels` (`_panels`); per algorithm mean ± std over seeds."""
   colours = _colours(runs)
-  fig, axes = _layer_grid(names)
-  for ax, name in zip(axes, names):
-    for r in (r for r in runs if name in r.metrics):
-      _mean_std_band(ax, r.log_steps, r.metrics[name], colours[r.algo], r.algo)
-    ax.set_title(_title(name, runs), fontsize=9)
+  fig, axes = _layer_grid(list(panels))
+  for ax, ((network, place), names) in zip(axes, panels.items()):
+    for r in (r for r in runs if r.algo in names):
+      _mean_std_band(ax, r.log_steps, r.metrics[names[r.algo]], colours[r.algo], _label(r))
+    ax.set_title(_title(network, place, names, runs), fontsize=9)
   return _finish(fig, axes, suptitle)
 
 
-def gradient_dynamics(runs: Sequence[RunData], stat: str = "norm") -> Figure:
-  """Gradient mean (the paper's Figure 1) or norm (Figure 2) per layer over training.
+def gradient_dynamics(runs: Sequence[RunData], stat: str = "norm", ends: bool = False) -> Figure:
+  """Gradient mean (the paper's Figure 1) or norm (Figure 2) per layer over training; with
+  `ends`, of the first and last layers only (Figure 6, the depth study).
 
   Args:
-    runs: loaded runs of one task.
+    runs: loaded runs of one task, of one depth or several (layers line up by their place
+      in the network: the input, the hidden layers counted from the output, the output).
     stat: "mean" (`grad/<network>/<layer>/mean`) or "norm" (`.../norm`).
+    ends: only each network's input and output layers (the actor's heads).
 
   Returns:
-    A figure with one axes per layer that the metrics hold (a row per network: critic0,
-    critic1, actor; the actor's mean and log_std heads last), per algorithm the mean and
-    ± one standard deviation (ddof 0) over seeds at each logging step.
+    A figure with one axes per layer place that the metrics hold (a row per network:
+    critic0, critic1, actor; the actor's mean and log_std heads last), per algorithm the
+    mean and ± one standard deviation (ddof 0) over seeds at each logging step where
+    every seed logged it; the legend gives each algorithm's seeds.
 
   Raises:
     ValueError: for runs of several tasks, or no such gradient metrics.
@@ -213,11 +277,21 @@ def gradient_dynamics(runs: Sequence[RunData], stat: str = "norm") -> Figure:
   if stat not in ("mean", "norm"):
     raise ValueError(f"stat must be 'mean' or 'norm', got {stat!r}")
   task = _one_task(runs)
-  names = layer_metrics(runs, "grad", stat)
-  if not names:
+  panels = _panels(runs, "grad", stat)
+  if ends:
+    panels = {key: names for key, names in panels.items() if key[1][0] != 1}
+  if not panels:
     raise ValueError(f"the runs of {task} hold no grad/.../{stat} metrics")
   what = "mean of the gradient" if stat == "mean" else "gradient norm"
-  return _layer_figure(runs, names, f"{task}: {what} per layer, mean ± std over seeds")
+  layers = "first and last layer" if ends else "layer"
+  return _layer_figure(runs, panels, f"{task}: {what} per {layers}, mean ± std over seeds")
+
+
+def depths(runs: Sequence[RunData]) -> set[int]:
+  """The hidden-layer counts of `runs`' networks (several: a depth study)."""
+  return {
+    _hidden_layers(r, k.split("/")[1]) for r in runs for k in r.metrics if k.startswith("grad/")
+  }
 
 
 def sigma_curves(runs: Sequence[RunData]) -> Figure:
@@ -227,17 +301,18 @@ def sigma_curves(runs: Sequence[RunData]) -> Figure:
     runs: loaded runs of one task; those without normalised layers draw nothing.
 
   Returns:
-    A figure with one axes per `sigma/<network>/<layer>` metric, per algorithm the mean
-    and ± one standard deviation (ddof 0) over seeds at each logging step.
+    A figure with one axes per normalised layer place (`sigma/<network>/<layer>`; layers
+    line up as in `gradient_dynamics`), per algorithm the mean and ± one standard
+    deviation (ddof 0) over seeds at each logging step.
 
   Raises:
     ValueError: for runs of several tasks, or none with a normalised layer.
   """
   task = _one_task(runs)
-  names = layer_metrics(runs, "sigma")
-  if not names:
+  panels = _panels(runs, "sigma")
+  if not panels:
     raise ValueError(f"no run of {task} has a spectrally normalised layer")
-  return _layer_figure(runs, names, f"{task}: σ of each normalised layer, mean ± std over seeds")
+  return _layer_figure(runs, panels, f"{task}: σ of each normalised layer, mean ± std over seeds")
 
 
 def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
@@ -265,7 +340,7 @@ def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
     steps, diff = np.array(t["steps"]), np.array(t["difference"])
     ax = fig.add_subplot(grid[0, j])
     ax.axhline(0.0, color="0.6", lw=0.8)
-    ax.plot(steps, diff, color="C0", lw=1.2, label="difference of means")
+    ax.plot(steps, diff, color="k", lw=1.2, label="difference of means")
     for method, style in (("bh", {"mfc": "none", "ms": 7}), ("holm", {"ms": 4})):
       marked = np.isin(steps, t["significant"][method])
       label = f"p < {t['alpha']} after {'Holm' if method == 'holm' else 'Benjamini-Hochberg'}"
@@ -274,7 +349,7 @@ def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
     ax.set_ylabel("evaluation return", fontsize=8)
     ax_p = fig.add_subplot(grid[1, j])
     for key, colour, label in (
-      ("pvalue", "C0", "Welch p"),
+      ("pvalue", "0.45", "Welch p"),
       ("holm", "C3", "Holm-adjusted p"),
       ("bh", "C2", "Benjamini-Hochberg-adjusted p"),
     ):

@@ -260,12 +260,12 @@ def test_layer_figures_have_one_panel_per_logged_layer():
   fig = plots.gradient_dynamics([r], "norm")
   assert [ax.get_title() for ax in fig.axes] == [
     "critic0 layer0 (input)",
-    "critic0 layer1 (hidden)",
-    "critic0 layer2 (hidden)",
+    "critic0 layer1 (hidden -3)",
+    "critic0 layer2 (hidden -2)",
     "critic0 layer3 (output)",
     "actor layer0 (input)",
-    "actor layer1 (hidden)",
-    "actor layer2 (hidden)",
+    "actor layer1 (hidden -3)",
+    "actor layer2 (hidden -2)",
     "actor mean (mean head)",
     "actor log_std (log_std head)",
   ]
@@ -276,6 +276,77 @@ def test_layer_figures_have_one_panel_per_logged_layer():
   ]
   with pytest.raises(ValueError, match="no grad/.../mean metrics"):
     plots.gradient_dynamics([r], "mean")
+
+
+def layered_run(algo: str, hidden: int, seeds: int = 2, value: float = 1.0) -> results.RunData:
+  """A run of `hidden` hidden layers that logged every layer's gradient norm at 3 steps."""
+  critic = [f"grad/critic{c}/layer{i}/norm" for c in (0, 1) for i in range(hidden + 2)]
+  actor = [f"grad/actor/{l}/norm" for l in [f"layer{i}" for i in range(hidden + 1)]]
+  actor += ["grad/actor/mean/norm", "grad/actor/log_std/norm"]
+  steps = np.array([1000, 2000, 3000])
+  return results.RunData(
+    path=pathlib.Path(f"/r/{algo}"),
+    algo=algo,
+    env="humanoid",
+    config={"agent": {"hidden_layers": hidden}},
+    seeds=np.arange(seeds),
+    eval_steps=steps,
+    eval_return=np.ones((seeds, 3)),
+    log_steps=steps,
+    metrics={n: np.full((seeds, 3), value) for n in critic + actor},
+  )
+
+
+def test_runs_of_several_depths_share_a_panel_per_place_not_per_layer_name():
+  # The depth study: sac (1 hidden layer), snac_2 (2), snac_4 (4); the paper's Figure 6 draws
+  # each network's first and last layers.
+  runs = [layered_run("sac", 1, value=1.0), layered_run("snac_2[-3,-2]", 2, value=2.0)]
+  runs.append(layered_run("snac_4", 4, seeds=1, value=4.0))
+  assert plots.depths(runs) == {1, 2, 4}
+  fig = plots.gradient_dynamics(runs, "norm")
+  titles = [ax.get_title() for ax in fig.axes]
+  assert titles[:6] == [
+    "critic0 layer0 (input)",
+    "critic0 layer1 (hidden -5)",
+    "critic0 layer2 (hidden -4)",
+    "critic0 hidden -3\nsnac_2[-3,-2]: layer1, snac_4: layer3",
+    "critic0 hidden -2\nsac: layer1, snac_2[-3,-2]: layer2, snac_4: layer4",
+    "critic0 output\nsac: layer2, snac_2[-3,-2]: layer3, snac_4: layer5",
+  ]
+  assert len(fig.axes) == 6 + 6 + 7  # two critics; the actor: input, 4 hidden, 2 heads
+  output = fig.axes[5]  # each algorithm's own output layer, at its own value
+  assert [line.get_ydata()[0] for line in output.lines] == [1.0, 2.0, 4.0]
+  assert [line.get_label() for line in output.lines] == [
+    "sac (2 seeds)",
+    "snac_2[-3,-2] (2 seeds)",
+    "snac_4 (1 seed)",
+  ]
+  ends = plots.gradient_dynamics(runs, "norm", ends=True)
+  assert [ax.get_title().split("\n")[0] for ax in ends.axes] == [
+    "critic0 layer0 (input)",
+    "critic0 output",
+    "critic1 layer0 (input)",
+    "critic1 output",
+    "actor layer0 (input)",
+    "actor mean (mean head)",
+    "actor log_std (log_std head)",
+  ]
+  assert plots.depths(runs[:1]) == {1}
+
+
+def test_a_preset_keeps_its_colour_whatever_the_order_or_company():
+  colour = lambda runs, algo: next(
+    line.get_color()
+    for line in plots.learning_curves(runs).axes[0].lines
+    if line.get_label().startswith(algo + " ")
+  )
+  sac, snac = layered_run("sac", 1), layered_run("snac", 1)
+  deep = layered_run("snac_2[-3,-2]", 2)
+  assert colour([snac, sac], "sac") == colour([sac, snac], "sac") == "C0"
+  assert colour([sac, snac, deep], "snac_2[-3,-2]") == colour([deep, sac], "snac_2[-3,-2]")
+  # two algorithms of one colour (td3 is sac's): the second takes a free one
+  td3 = layered_run("td3", 1)
+  assert colour([sac, td3], "sac") == "C0" and colour([sac, td3], "td3") not in ("C0", None)
 
 
 @pytest.mark.parametrize("last, label", [(20_000, "20k"), (1_000_000, "1M")])
