@@ -199,7 +199,10 @@ def claims(pair: dict) -> list[dict]:
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
-  found), found (that direction in words), verdict and note. Final return: Welch's t.
+  found), found (that direction in words), verdict, note and primary (the one test per
+  claim whose verdict is the claim's: on one value per seed of final performance, the
+  final window's, or the last 10%'s where the final values are pooled; the others are
+  reported beside it). Final return: Welch's t.
   Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
   value per seed, then the paper's Wilcoxon test paired by step (by W+ - W-).
@@ -210,11 +213,12 @@ def claims(pair: dict) -> list[dict]:
   less = f"{first} spreads {'less' if spread_sign < 0 else 'more'} across seeds than {second}"
   rows = []
 
-  def row(claim, test, result, signed, sign, found, samples, seeds, steps, note):
+  def row(claim, test, result, signed, sign, found, samples, seeds, steps, note, primary=False):
     rows.append(
       {
         "claim": claim,
         "test": test,
+        "primary": primary,
         "samples": samples,
         "seeds": seeds,
         "steps": _span_text(steps),
@@ -248,6 +252,7 @@ def claims(pair: dict) -> list[dict]:
       [len(r["seeds"]) for r in runs],
       runs[0]["steps"],
       note_of(t["note"], welch_one),
+      t is (pair["welch"] if per_seed else pair["welch_tail"]),
     )
   if not spread_sign:
     return rows
@@ -262,13 +267,14 @@ def claims(pair: dict) -> list[dict]:
     mad = _found(pair, bf["mean_abs_deviation"], False, "mean abs. deviation from median")
     row(
       less,
-      "Brown-Forsythe (primary)",
+      "Brown-Forsythe",
       bf,
       bf["difference"],
       spread_sign,
       mad,
       *common,
       note_of(bf["note"], one),
+      spread is pair["spread"]["final"],
     )
     std = None if var is None else [math.sqrt(v) for v in var]
     std = _found(pair, std, False, "std (ddof 1)")
@@ -602,7 +608,7 @@ def claims_table(comparison: dict) -> list[str]:
           [
             task,
             r["claim"],
-            r["test"],
+            r["test"] + (" (primary)" if r["primary"] else ""),
             r["samples"],
             " vs ".join(map(str, r["seeds"])),
             r["steps"],
@@ -663,7 +669,9 @@ def claims_table(comparison: dict) -> list[str]:
     *_rows(header, rows),
     *sources,
     "",
-    f"Verdicts: {s['verdicts']}. seeds: first vs second; steps: the evaluation steps of "
+    f"Verdicts: {s['verdicts']}. (primary): the test whose verdict is the claim's, on one "
+    f"value per seed of final performance; the others are reported beside it. "
+    f"seeds: first vs second; steps: the evaluation steps of "
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
     f"direction: each algorithm's mean absolute deviation from its median), the "
     f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (its "

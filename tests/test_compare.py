@@ -554,6 +554,11 @@ def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
   assert all(v == "confirmed" for (kind, test, _), v in verdicts.items() if kind == "final")
   bf_rows = [r for r in pair["claims"] if r["test"].startswith("Brown-Forsythe")]
   assert [r["verdict"] for r in bf_rows] == ["confirmed", "confirmed"]
+  # one primary test per claim: each seed's last evaluation, not the last 10% or the steps
+  assert [(r["test"], r["steps"]) for r in pair["claims"] if r["primary"]] == [
+    ("Welch's t-test", "50000"),
+    ("Brown-Forsythe", "50000"),
+  ]
   assert [r["pvalue"] for r in bf_rows] == pytest.approx(
     [sps.levene(x["snac"], x["sac"], center="median").pvalue for x in (last, tail)]
   )
@@ -565,6 +570,7 @@ def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
   assert (out / "curve_tests_hopper.png").read_bytes().startswith(b"\x89PNG")
   table = (out / "table.md").read_text()
   assert "## Final performance, two definitions" in table and "46000-50000 (5)" in table
+  assert "| hopper | snac's final return is higher than sac's | Welch's t-test (primary) |" in table
   assert "| hopper | snac's final return is higher than sac's | Welch's t-test |" in table
   assert f"| hopper | snac vs sac | 50 of 50 | {len(holm_steps)} ({holm_steps[0]}-" in table
   # Table 1 and the claims give the seeds, the steps and which algorithm spreads less.
@@ -597,14 +603,17 @@ def test_a_last_10_percent_of_one_evaluation_is_one_test_not_two_equal_rows(tmp_
   claims = pair["snac vs sac"]["claims"]
   assert [r["test"] for r in claims] == [
     "Welch's t-test",
-    "Brown-Forsythe (primary)",
+    "Brown-Forsythe",
     "permutation, variance ratio",
     "the paper's Wilcoxon, paired by step (anti-conservative)",
   ]
   both = "the final window is the last 10% of training: one test for both"
   assert [both in (r["note"] or "") for r in claims] == [True, True, True, False]
   table = (out / "table.md").read_text()
-  assert table.count("| hopper | snac's final return is higher than sac's | Welch's t-test |") == 1
+  assert (
+    table.count("| hopper | snac's final return is higher than sac's | Welch's t-test (primary) |")
+    == 1
+  )
 
 
 def test_the_wilcoxon_rows_direction_is_its_tests_not_the_mean_std(tmp_path):
@@ -645,7 +654,12 @@ def test_pooled_final_values_keep_the_per_seed_welch_beside_them(tmp_path):
   ) in (out / "table.md").read_text()
   both = "the final window is the last 10% of training: one test for both"
   assert [both in (r["note"] or "") for r in welch] == [False, False]
-  assert [r["test"] for r in claims].count("Brown-Forsythe (primary)") == 1
+  assert [r["test"] for r in claims].count("Brown-Forsythe") == 1
+  # one primary test per claim, on one value per seed: the per-seed Welch, not the pooled
+  assert [(r["test"], r["primary"]) for r in claims if r["primary"]] == [
+    ("Welch's t-test", True),
+    ("Brown-Forsythe", True),
+  ] and welch[1]["primary"]
 
 
 def test_reversed_reference_reads_opposite(tmp_path):
