@@ -276,14 +276,15 @@ class RunLogger:
           self.writers[i].add_scalar(k, v, step)
     for writer in self.writers:  # what a checkpoint covers must be on disk before it
       writer.flush()
-    # The time left at the rate since learning began, or before that since this session's
-    # first step (warm-up steps are cheaper: an estimate that grows once learning starts).
+    # The time left at the rate since learning began, or at the first logging point of a
+    # session that started learning, since its first step. None while warm-up steps (much
+    # cheaper than learning ones) are all it has timed.
     rate = remaining = None
     if self.t0 is not None and step > self.step0:
       rate = (step - self.step0) / (now - self.t0)
       remaining = (self.total - step) / rate
       self._warn_if_slow_on_cpu(rate, step)
-    elif step > self.first_step:
+    elif step > self.first_step >= self.warmup:
       remaining = (self.total - step) * (now - self.started) / (step - self.first_step)
     eval_return = None
     if "eval/return" in metrics:

@@ -24,6 +24,19 @@ def plain():
   return ProgressDisplay(Console(file=out, width=200)), out
 
 
+def test_no_time_left_is_estimated_from_warm_up_steps_alone(tmp_path):
+  # Warm-up steps take no update: timed alone they put the end far too near.
+  display, out = plain()
+  config = {"algo": "snac", "train": {"warmup": 150}}
+  logger = RunLogger(tmp_path / "run", config, seeds=[0], progress=display)
+  logger.start(SCHED)
+  for step in (100, 200, 300):
+    logger.log(step, {"loss/critic": np.asarray([1.0])})
+  printed = out.getvalue().splitlines()
+  assert printed[:2] == ["snac: step 100/300", "snac: step 200/300"]
+  assert re.fullmatch(r"snac: step 300/300, [\d,]+ steps/s per seed, ETA 0:00:00", printed[2])
+
+
 def test_lines_per_active_seed_then_summary(tmp_path):
   display, out = plain()
   logger = RunLogger(tmp_path / "run", CONFIG, seeds=[3, 4], progress=display)
