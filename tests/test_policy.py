@@ -120,6 +120,12 @@ def test_sampling_without_a_key_is_a_one_line_error(name):
   assert good.act(jax.numpy.zeros(2)).shape == (1,)  # deterministic: no key needed
   with pytest.raises(ValueError, match="^act with deterministic=False draws from key: pass one$"):
     good.act(jax.numpy.zeros(2), deterministic=False)  # was JAX's "unexpected PRNG key type"
+  # The agent's act alike: the mean action needs no key, a sample does.
+  state = agent.init(jax.random.key(0))
+  mean = agent.act(state, jax.numpy.zeros(2), deterministic=True)
+  assert jax.numpy.array_equal(mean, good.act(jax.numpy.zeros(2)))
+  with pytest.raises(ValueError, match="^act with deterministic=False draws from key: pass one$"):
+    agent.act(state, jax.numpy.zeros(2))
 
 
 def test_evaluate_names_what_it_lacks_before_building_the_task():

@@ -35,6 +35,8 @@ class Agent(NamedTuple):
 
   `init(key, member=0)` builds the state of config `member` of the configs the agent was
   made for; `update` and `act` serve all of them (vmap them over a batch of states).
+  `act(state, obs, key=None, deterministic=False)` samples the exploring action from
+  `key`, or with `deterministic` gives the mean action (as evaluation does) and needs none.
   """
 
   init: Callable[..., Any]

@@ -142,7 +142,7 @@ def make_td3(
     )
     return new_state, metrics
 
-  def act(state, obs, key, deterministic=False):
+  def act(state, obs, key=None, deterministic=False):
     common.check_act(obs, obs_size, key, deterministic)
     c = common.lipschitz(state.hyper, state.steps)
     out, _ = networks.apply(actor, state.actor, obs, update_stats=False, lipschitz=c)
