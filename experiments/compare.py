@@ -147,6 +147,7 @@ def selection_text(window: int, samples: str) -> dict:
     "selection": samples,
     "final_window": window,
     "final": f"final performance (returns, mean, std ddof 0, IQM): {final}",
+    "final_values": final,
     "tail": f"tail (returns, mean, std ddof 0): {tail}",
     "tail_fraction": TAIL_FRACTION,
     "welch": f"Welch's t-test, two-sided, unpaired, on final performance ({final}); "
@@ -494,7 +495,7 @@ def table(comparison: dict) -> str:
       f"Brown-Forsythe F ({pair})",
       "p-value",
       "spreads less (per seed)",
-      f"Wilcoxon ({pair})",
+      f"Wilcoxon by step, anti-conservative ({pair})",
       "p-value",
       "Wilcoxon steps",
       "spreads less (by step)",
@@ -533,7 +534,8 @@ def table(comparison: dict) -> str:
   s = comparison["samples"]
   lines += [
     "",
-    f"mean ± std: {s['final']}.",
+    f"mean ± std (ddof 0) over final performance: {s['final_values']} (comparison.json "
+    "also gives each algorithm's IQM).",
     "seeds: each algorithm's, in the order of its column; final step: the evaluation steps "
     "of final performance (common to the task's runs).",
     f"Welch: {s['welch']}.",

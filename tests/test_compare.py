@@ -143,7 +143,8 @@ def test_compare_writes_every_output(program, tmp_path):
   assert table[0] == (
     "| task | sac | snac | seeds | final step | Welch t (snac vs sac) | p-value | "
     "Brown-Forsythe F (snac vs sac) | p-value | spreads less (per seed) | "
-    "Wilcoxon (snac vs sac) | p-value | Wilcoxon steps | spreads less (by step) |"
+    "Wilcoxon by step, anti-conservative (snac vs sac) | p-value | Wilcoxon steps | spreads less "
+    "(by step) |"
   )
   row = table[2].split(" | ")
   assert (
