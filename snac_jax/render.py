@@ -130,5 +130,9 @@ def write(frames: list[np.ndarray], path, fps: float) -> pathlib.Path:
   if path.suffix == ".gif":
     iio.imwrite(path, np.stack(frames), duration=1000 / fps, loop=0)
   else:
-    iio.imwrite(path, np.stack(frames), fps=fps, codec="libx264", macro_block_size=8)
+    with warnings.catch_warnings():
+      # imageio-ffmpeg starts ffmpeg with preexec_fn=os.setpgrp, which runs JAX's at-fork
+      # warning; the child only calls setpgrp and execs, so none of JAX's locks matter.
+      warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
+      iio.imwrite(path, np.stack(frames), fps=fps, codec="libx264", macro_block_size=8)
   return path

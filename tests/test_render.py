@@ -4,6 +4,7 @@ import json
 import pathlib
 import subprocess
 import sys
+import warnings
 
 import imageio.v3 as iio
 import jax
@@ -63,6 +64,18 @@ def test_renders_an_episode_to_a_gif_headless(tmp_path):
   assert frames.shape == (steps + 1, 64, 96, 3)  # the reset and every step after it
   assert 0 < steps <= 30
   assert np.abs(frames[-1].astype(int) - frames[0]).mean() > 0.01  # the pole moved
+
+
+def test_an_mp4_is_written_without_jaxs_fork_warning(tmp_path):
+  from snac_jax import render
+
+  jax.numpy.zeros(1).block_until_ready()  # JAX's threads (and its at-fork warning) are up
+  frames = [np.full((16, 16, 3), 40 * i, np.uint8) for i in range(3)]
+  with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    render.write(frames, tmp_path / "a.mp4", fps=10)
+  assert [str(w.message) for w in caught if "fork" in str(w.message)] == []
+  assert iio.imread(tmp_path / "a.mp4").shape == (3, 16, 16, 3)
 
 
 def test_errors_are_one_line(tmp_path):
