@@ -107,6 +107,30 @@ def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int
   return policy
 
 
+def stack(policies) -> Policy:
+  """Policies of one config and sizes (e.g. every seed's of a run) as one, each array with a
+  leading axis over them: `jax.vmap(Policy.act)` acts with all at once. Its info keeps what
+  they all share. A one-line ValueError for policies that are not of one network."""
+  policies = list(policies)
+  if not policies:
+    raise ValueError("stack needs at least one policy")
+  first = policies[0]
+  for p in policies[1:]:
+    same = (p.config, p.obs_size, p.action_size) == (
+      first.config,
+      first.obs_size,
+      first.action_size,
+    )
+    if not same or jax.tree.structure(p.actor) != jax.tree.structure(first.actor):
+      raise ValueError(
+        "stack takes policies of one agent config, obs_size and action_size: "
+        f"{dict(first.info) or 'the first'} and {dict(p.info) or 'another'} differ"
+      )
+  shared = tuple(item for item in first.info if all(item in p.info for p in policies))
+  arrays = jax.tree.map(lambda *x: jnp.stack(x), *[p.replace(info=()) for p in policies])
+  return arrays.replace(info=shared)
+
+
 def evaluate(policy: Policy, episodes: int | None = None, key: jax.Array | None = None) -> dict:
   """`episodes` episodes of the deterministic policy on its task (as its info names it),
   as the trainer evaluates: by default as many as the trainer's evaluation (its info's

@@ -128,6 +128,26 @@ def test_sampling_without_a_key_is_a_one_line_error(name):
     agent.act(state, jax.numpy.zeros(2))
 
 
+def test_stacked_seeds_act_as_each_alone():
+  config = sj.preset("snac", width=8)
+  agent = sj.make_agent(config, obs_size=2, action_size=1)
+  seeds = [
+    policy.from_agent_state(agent.init(jax.random.key(s)), config, 2, 1, env="hopper", seed=s)
+    for s in (0, 1, 2)
+  ]
+  stacked = policy.stack(seeds)
+  assert stacked.info == (("env", "hopper"),)  # what the seeds share, not their seeds
+  obs = jax.random.normal(jax.random.key(9), (3, 5, 2))
+  together = jax.jit(jax.vmap(policy.Policy.act))(stacked, obs)
+  for i, p in enumerate(seeds):
+    np.testing.assert_allclose(together[i], p.act(obs[i]), rtol=1e-6, atol=1e-7)
+  assert not np.allclose(together[0], together[1])
+  other = sj.preset("sac", width=8)
+  sac = sj.make_agent(other, obs_size=2, action_size=1).init(jax.random.key(0))
+  with pytest.raises(ValueError, match="^stack takes policies of one agent config, obs_size"):
+    policy.stack([seeds[0], policy.from_agent_state(sac, other, 2, 1)])
+
+
 def test_evaluate_names_what_it_lacks_before_building_the_task():
   config = sj.preset("sac", width=8)
   state = sj.make_agent(config, obs_size=2, action_size=1).init(jax.random.key(0))
