@@ -774,6 +774,8 @@ def train_program(
       say(f"note: {damaged}; set aside as checkpoints/{run.checkpointer.aside(damaged.step).name}")
     if run.damaged:
       say(f"note: resuming from step {run.host.step:,}, the newest intact checkpoint")
+    elif kept is not None:
+      say(f"resuming from step {run.host.step:,} (checkpoints/{run.host.step})")
     runs, devices = len(program.algos) * program.train.seeds, device_count(program.train)
     hosts = "" if jax.process_count() == 1 else f" of {jax.process_count()} processes"
     programs = "training, evaluation and init" if kept is None else "training and evaluation"

@@ -319,6 +319,7 @@ def test_sigint_checkpoints_and_sigkill_resumes_without_duplicate_lines(tmp_path
   code, err = cli("--resume", str(run_dir), "--steps", "4000", "--no-progress")
   assert code == 0, err
   assert "compiling the training and evaluation programs of snac" in err  # no init: restored
+  assert f"resuming from step {latest:,} (checkpoints/{latest})\n" in err, err
   lines = [json.loads(l) for l in (run_dir / "snac" / "metrics.jsonl").read_text().splitlines()]
   keys = [(l["step"], l["seed"]) for l in lines]
   assert keys == [(s, seed) for s in range(200, 4001, 200) for seed in (0, 1)]
@@ -606,6 +607,7 @@ def test_damaged_newest_checkpoint_resumes_from_the_intact_one(checkpointed, tmp
   assert re.match(rf"{re.escape(damaged)}{re.escape(str(files))}/\S+ is not the file written", err)
   assert "Traceback" not in err and "set aside as checkpoints/400.damaged\n" in err, err
   assert "note: resuming from step 200, the newest intact checkpoint\n" in err
+  assert "\nresuming from step" not in err  # said once, as the note
   assert sorted(p.name for p in (program / "checkpoints").iterdir()) == [
     "400",
     "400.damaged",
