@@ -344,7 +344,8 @@ def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
     for method, style in (("bh", {"mfc": "none", "ms": 7}), ("holm", {"ms": 4})):
       marked = np.isin(steps, t["significant"][method])
       label = f"p < {t['alpha']} after {'Holm' if method == 'holm' else 'Benjamini-Hochberg'}"
-      ax.plot(steps[marked], diff[marked], "o", color="C3", ls="none", label=label, **style)
+      if marked.any():  # no legend entry for markers that are not there
+        ax.plot(steps[marked], diff[marked], "o", color="C3", ls="none", label=label, **style)
     ax.set_title(f"{pair}: difference of means", fontsize=9)
     ax.set_ylabel("evaluation return", fontsize=8)
     ax_p = fig.add_subplot(grid[1, j])

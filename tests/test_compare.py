@@ -350,6 +350,28 @@ def test_a_preset_keeps_its_colour_whatever_the_order_or_company():
   assert colour([sac, td3], "sac") == "C0" and colour([sac, td3], "td3") not in ("C0", None)
 
 
+def test_curve_tests_legend_only_the_markers_drawn():
+  steps = np.arange(1, 21) * 1000
+  rng = np.random.default_rng(0)
+  run = lambda algo, shift: results.RunData(
+    path=pathlib.Path(f"/r/{algo}"),
+    algo=algo,
+    env="ant",
+    config={},
+    seeds=np.arange(5),
+    eval_steps=steps,
+    eval_return=rng.normal(size=(5, 20)) + shift,
+    log_steps=steps,
+    metrics={},
+  )
+  sac = run("sac", 0.0)
+  for shift, markers in ((0.0, False), (100.0, True)):
+    fig = plots.curve_tests("ant", {"snac vs sac": stats.curve_tests(run("snac", shift), sac)})
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert ("p < 0.05 after Holm" in labels) == markers, labels
+    assert "difference of means" in labels and "Welch p" in labels
+
+
 @pytest.mark.parametrize("last, label", [(20_000, "20k"), (1_000_000, "1M")])
 def test_step_axes_have_few_short_tick_labels(last, label):
   # Plain labels in narrow panels ran together ("1000012500150001750020000").
