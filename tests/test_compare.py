@@ -19,7 +19,7 @@ sys.path.insert(0, str(ROOT / "experiments"))
 import compare  # noqa: E402
 import run  # noqa: E402
 from helpers import TINY_SHARED, as_flags  # noqa: E402
-from test_stats import write_run  # noqa: E402
+from test_stats import make_run, write_run  # noqa: E402
 
 from snac_jax import ENV_NAMES, plots, results, stats, studies  # noqa: E402
 
@@ -284,17 +284,10 @@ def layered_run(algo: str, hidden: int, seeds: int = 2, value: float = 1.0) -> r
   critic = [f"grad/critic{c}/layer{i}/norm" for c in (0, 1) for i in range(hidden + 2)]
   actor = [f"grad/actor/{l}/norm" for l in [f"layer{i}" for i in range(hidden + 1)]]
   actor += ["grad/actor/mean/norm", "grad/actor/log_std/norm"]
-  steps = np.array([1000, 2000, 3000])
+  run = make_run(np.ones((seeds, 3)), algo=algo, env="humanoid")
+  metrics = {n: np.full((seeds, 3), value) for n in critic + actor}
   return results.RunData(
-    path=pathlib.Path(f"/r/{algo}"),
-    algo=algo,
-    env="humanoid",
-    config={"agent": {"hidden_layers": hidden}},
-    seeds=np.arange(seeds),
-    eval_steps=steps,
-    eval_return=np.ones((seeds, 3)),
-    log_steps=steps,
-    metrics={n: np.full((seeds, 3), value) for n in critic + actor},
+    **vars(run) | {"config": {"agent": {"hidden_layers": hidden}}, "metrics": metrics}
   )
 
 
@@ -351,19 +344,8 @@ def test_a_preset_keeps_its_colour_whatever_the_order_or_company():
 
 
 def test_curve_tests_legend_only_the_markers_drawn():
-  steps = np.arange(1, 21) * 1000
   rng = np.random.default_rng(0)
-  run = lambda algo, shift: results.RunData(
-    path=pathlib.Path(f"/r/{algo}"),
-    algo=algo,
-    env="ant",
-    config={},
-    seeds=np.arange(5),
-    eval_steps=steps,
-    eval_return=rng.normal(size=(5, 20)) + shift,
-    log_steps=steps,
-    metrics={},
-  )
+  run = lambda algo, shift: make_run(rng.normal(size=(5, 20)) + shift, algo=algo, env="ant")
   sac = run("sac", 0.0)
   for shift, markers in ((0.0, False), (100.0, True)):
     fig = plots.curve_tests("ant", {"snac vs sac": stats.curve_tests(run("snac", shift), sac)})
