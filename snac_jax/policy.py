@@ -115,13 +115,9 @@ def stack(policies) -> Policy:
   if not policies:
     raise ValueError("stack needs at least one policy")
   first = policies[0]
+  network = lambda p: (p.config, p.obs_size, p.action_size, jax.tree.structure(p.actor))
   for p in policies[1:]:
-    same = (p.config, p.obs_size, p.action_size) == (
-      first.config,
-      first.obs_size,
-      first.action_size,
-    )
-    if not same or jax.tree.structure(p.actor) != jax.tree.structure(first.actor):
+    if network(p) != network(first):
       raise ValueError(
         "stack takes policies of one agent config, obs_size and action_size: "
         f"{dict(first.info) or 'the first'} and {dict(p.info) or 'another'} differ"
