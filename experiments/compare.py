@@ -147,7 +147,6 @@ def selection_text(window: int, samples: str) -> dict:
     "selection": samples,
     "final_window": window,
     "final": f"final performance (returns, mean, std ddof 0, IQM): {final}",
-    "final_values": final,
     "tail": f"tail (returns, mean, std ddof 0): {tail}",
     "tail_fraction": TAIL_FRACTION,
     "welch": f"Welch's t-test, two-sided, unpaired, on final performance ({final}); "
@@ -192,6 +191,16 @@ def _found(
     return f"neither ({given})"
   winner = first if (difference > 0) == higher else second
   return f"{winner} {'higher' if higher else 'spreads less'} ({given})"
+
+
+def _spread_found(pair: dict, bf: dict) -> str | None:
+  """Which of the pair spreads less by a Brown-Forsythe test's mean absolute deviations."""
+  return _found(pair, bf["mean_abs_deviation"], False, "mean abs. deviation from median")
+
+
+def _wilcoxon_found(pair: dict, w: dict) -> str | None:
+  """Which of the pair spreads less by the paper's Wilcoxon test: the sign of W+ - W-."""
+  return _found(pair, w["mean_std"], False, "by W+ - W-; mean std", w["rank_difference"])
 
 
 def claims(pair: dict) -> list[dict]:
@@ -265,14 +274,13 @@ def claims(pair: dict) -> list[dict]:
       [len(r["seeds"]) for r in runs],
       runs[0]["steps"],
     )
-    mad = _found(pair, bf["mean_abs_deviation"], False, "mean abs. deviation from median")
     row(
       less,
       "Brown-Forsythe",
       bf,
       bf["difference"],
       spread_sign,
-      mad,
+      _spread_found(pair, bf),
       *common,
       note_of(bf["note"], one),
       spread is pair["spread"]["final"],
@@ -296,7 +304,7 @@ def claims(pair: dict) -> list[dict]:
     w,
     w["rank_difference"],
     spread_sign,
-    _found(pair, w["mean_std"], False, "by W+ - W-; mean std", w["rank_difference"]),
+    _wilcoxon_found(pair, w),
     w["samples"]["description"],
     [len(w["samples"]["seeds"][k]) for k in ("first", "second")],
     w["samples"]["steps"],
@@ -517,25 +525,23 @@ def table(comparison: dict) -> str:
         row += ["–"] * 9
       else:
         w, bf = c["wilcoxon"], c["spread"]["final"]["brown_forsythe"]
-        mad = "mean abs. deviation from median"
         row += [
           _num(c["welch"]["statistic"]),
           _num(c["welch"]["pvalue"], p=True),
           _num(bf["statistic"]),
           _num(bf["pvalue"], p=True),
-          _found(c, bf["mean_abs_deviation"], False, mad) or "–",
+          _spread_found(c, bf) or "–",
           _num(w["statistic"]),
           _num(w["pvalue"], p=True),
           _span_text(w["samples"]["steps"]),
-          _found(c, w["mean_std"], False, "by W+ - W-; mean std", w["rank_difference"]) or "–",
+          _wilcoxon_found(c, w) or "–",
         ]
     rows.append(row)
   lines = ["| " + " | ".join(r) + " |" for r in rows]
   s = comparison["samples"]
   lines += [
     "",
-    f"mean ± std (ddof 0) over final performance: {s['final_values']} (comparison.json "
-    "also gives each algorithm's IQM).",
+    f"mean ± std: {s['final']} (the IQM is in comparison.json only).",
     "seeds: each algorithm's, in the order of its column; final step: the evaluation steps "
     "of final performance (common to the task's runs).",
     f"Welch: {s['welch']}.",
