@@ -40,7 +40,7 @@ class RunData:
     dropped: seed numbers that stopped before the last evaluation (not in `seeds`).
     summary: the run's `summary.json`; None if it has none (the run has not finished).
     notes: what was noticed while loading: a last line left out, no `summary.json` or
-      one older than the metrics (a run being continued to more steps).
+      one older than the metrics (a run being continued to more steps), seeds dropped.
   """
 
   path: pathlib.Path
