@@ -29,6 +29,12 @@ def hms(seconds: float) -> str:
   return f"{minutes // 60}:{minutes % 60:02d}:{secs:02d}"
 
 
+def shortest(x: np.generic) -> float:
+  """`x` as a float written with its own shortest decimal (metrics.jsonl, summary.json): a
+  float32 0.2 is 0.2, not 0.19999998807907104, and reads back as the same float32."""
+  return float(str(x)) if isinstance(x, np.floating) else float(x)
+
+
 def write_json(path: pathlib.Path, data: dict) -> None:
   """Writes `data` atomically (see `replace_text`)."""
   replace_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
@@ -267,7 +273,7 @@ class RunLogger:
     for i, seed in enumerate(self.seeds):
       if active is None or i in active:
         lines[i] = {"step": step, "seed": seed}
-        lines[i] |= {k: float(np.asarray(v)[i]) for k, v in sorted(metrics.items())}
+        lines[i] |= {k: shortest(np.asarray(v)[i]) for k, v in sorted(metrics.items())}
     text = "".join(json.dumps(line) + "\n" for line in lines.values())
     append_whole(self.metrics_file, text.encode(), self.metrics_path)
     for i, line in lines.items():

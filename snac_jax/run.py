@@ -30,6 +30,7 @@ from snac_jax.config import (
   validate_train,
 )
 from snac_jax.diagnostics import own_metrics
+from snac_jax.logging import shortest
 from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
 from snac_jax.trainer import Layout, compile_programs, seed_keys
 from snac_jax.types import Metrics
@@ -404,7 +405,7 @@ class Run:
       t = time.perf_counter()
       evaluation = jax.device_get(self.evaluate(self.state, jnp.asarray(step, jnp.int32)))
       host.eval_s += time.perf_counter() - t
-      host.final_return = np.asarray(evaluation["eval/return"]).tolist()
+      host.final_return = [shortest(r) for r in np.asarray(evaluation["eval/return"])]
       per_run |= evaluation
     for g, logger in enumerate(self.loggers):
       seeds = self.places.runs[g]

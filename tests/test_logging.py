@@ -37,6 +37,20 @@ def test_no_time_left_is_estimated_from_warm_up_steps_alone(tmp_path):
   assert re.fullmatch(r"snac: step 300/300, [\d,]+ steps/s per seed, ETA 0:00:00", printed[2])
 
 
+def test_a_float32_is_written_with_its_shortestshortest(tmp_path):
+  # alpha 0.2 as float32 was written 0.19999998807907104; the same float32 reads back.
+  logger = RunLogger(tmp_path / "run", CONFIG, seeds=[0, 1], progress=plain()[0])
+  logger.start(SCHED)
+  values = np.asarray([0.2, 1 / 3], np.float32)
+  logger.log(100, {"alpha": values, "eval/length": np.asarray([7, 8], np.int32)})
+  logger.close()
+  text = (tmp_path / "run" / "metrics.jsonl").read_text()
+  assert '"alpha": 0.2,' in text and "0.19999998" not in text
+  lines = [json.loads(l) for l in text.splitlines()]
+  np.testing.assert_array_equal(np.asarray([l["alpha"] for l in lines], np.float32), values)
+  assert [l["eval/length"] for l in lines] == [7.0, 8.0]
+
+
 def test_lines_per_active_seed_then_summary(tmp_path):
   display, out = plain()
   logger = RunLogger(tmp_path / "run", CONFIG, seeds=[3, 4], progress=display)
