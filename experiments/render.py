@@ -102,7 +102,7 @@ def main(argv=None) -> int:
 
   try:
     played = policy.load(run_dir / "policy" / f"seed{seed}.msgpack")
-  except ValueError as e:
+  except (ValueError, OSError) as e:
     print(f"error: {e}", file=sys.stderr)
     return EXIT_ERROR
   info = dict(played.info)

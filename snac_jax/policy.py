@@ -190,13 +190,14 @@ def save(policy: Policy, path) -> pathlib.Path:
 
 
 def load(path) -> Policy:
-  """The policy in `path`; a one-line ValueError naming the file if it is not one (or if
+  """The policy in `path`. A one-line error names the file: FileNotFoundError if it does
+  not exist, IsADirectoryError for a directory, ValueError if it is not a policy file (or
   its record differs from the CRC-32 written with it)."""
   path = pathlib.Path(path)
+  if path.is_dir():
+    raise IsADirectoryError(f"{path} is a directory, not a policy file")
   if not path.is_file():
-    raise ValueError(
-      f"{path} is a directory, not a policy file" if path.is_dir() else f"{path} does not exist"
-    )
+    raise FileNotFoundError(f"{path} does not exist")
   damaged = ValueError(f"{path} is not a snac_jax policy file (damaged or truncated)")
   try:
     record = serialization.msgpack_restore(path.read_bytes())

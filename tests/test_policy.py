@@ -74,13 +74,13 @@ def test_damaged_missing_and_newer_files_are_one_line_errors(tmp_path):
   data = path.read_bytes()
   (tmp_path / "cut.msgpack").write_bytes(data[: len(data) // 2])
   (tmp_path / "other.msgpack").write_bytes(b"not a policy")
-  for name, message in [
-    ("cut.msgpack", "is not a snac_jax policy file (damaged or truncated)"),
-    ("other.msgpack", "is not a snac_jax policy file"),
-    ("none.msgpack", "does not exist"),
-    (".", "is a directory, not a policy file"),
+  for name, kind, message in [
+    ("cut.msgpack", ValueError, "is not a snac_jax policy file (damaged or truncated)"),
+    ("other.msgpack", ValueError, "is not a snac_jax policy file"),
+    ("none.msgpack", FileNotFoundError, "does not exist"),
+    (".", IsADirectoryError, "is a directory, not a policy file"),
   ]:
-    with pytest.raises(ValueError, match=re.escape(message)) as error:
+    with pytest.raises(kind, match=re.escape(message)) as error:
       sj.load_policy(tmp_path / name)
     assert str(tmp_path / name) in str(error.value) and "\n" not in str(error.value)
   with pytest.raises(ValueError, match=r"^obs has shape \(4, 3\), expected \(\.\.\., 2\)$"):
