@@ -34,6 +34,8 @@ from snac_jax.config import (
   AsWritten,
   TrainConfig,
   check_updates,
+  num_linear_layers,
+  positions,
   schedule,
   validate_train,
 )
@@ -417,6 +419,16 @@ def acting(agent, name: str):
   return agent.sn_layers if value is None and name.endswith("_sn_layers") else value
 
 
+def sets(agent, name: str, value) -> bool:
+  """Whether flag `name` (one of `AGENT_FLAGS`) at `value` gives `agent` what it has; layer
+  lists by the layers they name (of 3 linear layers, -2 and 1 are one layer)."""
+  if name.endswith("_sn_layers"):
+    n = num_linear_layers(agent)
+    in_range = all(-n <= i < n for i in value)
+    return in_range and positions(agent, value) == positions(agent, acting(agent, name))
+  return acting(agent, name) == value
+
+
 def flag_names(error: ValueError) -> str:
   """The message of `error` with the fields that flags set written as those flags
   (`num_envs` -> `--num-envs`), for errors from `validate` and `validate_train`; a
@@ -600,7 +612,7 @@ def resumed_program(
     )
   for name, value in (agent or {}).items():
     saved = {acting(a, name) for a in program.agents}
-    if value is not None and saved != {value}:
+    if value is not None and not all(sets(a, name, value) for a in program.agents):
       raise ValueError(
         f"--{name.replace('_', '-')} {value} conflicts with the program's "
         f"{', '.join(sorted(map(repr, saved)))}"

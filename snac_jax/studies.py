@@ -351,9 +351,10 @@ def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) ->
     if value is None or key in cli.RESUMABLE or value == was:
       continue
     if key in cli.AGENT_FLAGS and was is None:  # not given: equal if every config has it
-      own = {cli.acting(a, key) for p in programs(record) for a in p.agents}
-      if own == {value}:
+      agents = [a for p in programs(record) for a in p.agents]
+      if all(cli.sets(a, key, value) for a in agents):
         continue
+      own = {cli.acting(a, key) for a in agents}
       was = f"presets' own ({', '.join(sorted(map(repr, own)))})"
     else:
       was = repr(saved[key])

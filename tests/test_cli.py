@@ -396,6 +396,12 @@ def test_a_resume_takes_an_agent_flag_equal_to_what_the_configs_train_with(tmp_p
     program.config() | {"algos": ["snac"]} | {"agents": program.config()["agents"][:1]},
   )
   assert cli.resumed_program(alone, {}, agent={"actor_sn_layers": (-2,)}).algos == ("snac",)
+  # The same layer counted from the input (3 linear layers: -2 is 1); 6 names no layer.
+  assert cli.resumed_program(alone, {}, agent={"actor_sn_layers": (1,)}).algos == ("snac",)
+  with pytest.raises(
+    ValueError, match=r"^--actor-sn-layers \(6,\) conflicts with the program's \(-2,\)$"
+  ):
+    cli.resumed_program(alone, {}, agent={"actor_sn_layers": (6,)})
   with pytest.raises(ValueError) as info:
     cli.resumed_program(program.dir, {}, agent={"actor_sn_layers": (-2,)})
   assert str(info.value) == "--actor-sn-layers (-2,) conflicts with the program's (), (-2,)"
