@@ -79,21 +79,32 @@ class Recorder:
     self.summary = summary
 
 
-def run_here(flags, monkeypatch, capsys) -> tuple[int, str]:
-  """experiments/run.py's main on `flags` in this process, which must stop before it
-  compiles or trains: its exit status and stderr (a subprocess would import JAX again)."""
-  import pytest
-
-  from snac_jax import cli
+def script(name: str):
+  """The module of `experiments/<name>.py`, imported in this process."""
+  import importlib
 
   experiments = str(pathlib.Path(__file__).resolve().parent.parent / "experiments")
   if experiments not in sys.path:
     sys.path.insert(0, experiments)
-  import run
+  return importlib.import_module(name)
 
-  monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("it went on to train"))
+
+def main_here(name: str, flags, capsys) -> tuple[int, str]:
+  """`experiments/<name>.py`'s main on `flags` in this process: its exit status (argparse's
+  own errors included) and stderr. A subprocess would import JAX again."""
   try:
-    code = run.main(list(flags))
+    code = script(name).main(list(flags))
   except SystemExit as e:  # argparse's own errors
     code = e.code
   return code, capsys.readouterr().err
+
+
+def run_here(flags, monkeypatch, capsys) -> tuple[int, str]:
+  """experiments/run.py's main on `flags` in this process, which must stop before it
+  compiles or trains: its exit status and stderr."""
+  import pytest
+
+  from snac_jax import cli
+
+  monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("it went on to train"))
+  return main_here("run", flags, capsys)

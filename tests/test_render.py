@@ -9,7 +9,8 @@ import warnings
 import imageio.v3 as iio
 import jax
 import numpy as np
-from helpers import checkout_env
+import pytest
+from helpers import checkout_env, main_here
 
 import snac_jax as sj
 from snac_jax import policy
@@ -78,36 +79,47 @@ def test_an_mp4_is_written_without_jaxs_fork_warning(tmp_path):
   assert iio.imread(tmp_path / "a.mp4").shape == (3, 16, 16, 3)
 
 
-def test_errors_are_one_line(tmp_path):
+def _refused(capsys, monkeypatch, *args):
+  """render.py's main on `args` in this process, which must refuse them before it plays an
+  episode: the one line of its stderr."""
+  from snac_jax import render
+
+  monkeypatch.setenv("MUJOCO_GL", "egl")  # what the script sets when it is left unset
+  monkeypatch.setattr(render, "rollout", lambda *a: pytest.fail("it went on to play"))
+  code, err = main_here("render", [*args, "--no-progress"], capsys)
+  assert code == 2, (args, err)
+  (line,) = err.strip().splitlines()
+  return line
+
+
+def test_errors_are_one_line(tmp_path, capsys, monkeypatch):
   run = _run_dir(tmp_path)
   (tmp_path / "d.gif").mkdir()
   (tmp_path / "afile").write_text("")
-  for args, env, message in [
-    ([str(run), "--out", str(tmp_path / "d.gif")], {}, "is a directory, not a video file"),
+  for args, message in [
+    ([str(run), "--out", str(tmp_path / "d.gif")], "is a directory, not a video file"),
     (
       [str(run), "--out", str(tmp_path / "afile" / "a.gif")],
-      {},
       f"--out: {tmp_path / 'afile'} is a file, not a directory",
     ),
-    ([str(tmp_path / "nothing")], {}, "does not exist"),
-    ([str(run), "--out", str(tmp_path / "a.avi")], {}, "must end in .gif or .mp4"),
-    ([str(run), "--seed", "5"], {}, "has policies of seeds [0, 1]"),
-    ([str(run), "--seed", "1", "--best"], {}, "argument --best: not allowed with argument"),
-    ([str(run), "--camera", "nope"], {}, "--camera nope: the task's model has the cameras "),
-    (
-      [str(run), "--out", str(tmp_path / "a.gif")],
-      {"MUJOCO_GL": "glfw", "DISPLAY": ""},
-      "cannot render here",
-    ),
+    ([str(tmp_path / "nothing")], "does not exist"),
+    ([str(run), "--out", str(tmp_path / "a.avi")], "must end in .gif or .mp4"),
+    ([str(run), "--seed", "5"], "has policies of seeds [0, 1]"),
+    ([str(run), "--seed", "1", "--best"], "argument --best: not allowed with argument"),
+    ([str(run), "--camera", "nope"], "--camera nope: the task's model has the cameras "),
   ]:
-    done = _render(*args, **env)
-    assert done.returncode == 2, (args, done.stderr)
-    (line,) = done.stderr.strip().splitlines()
+    line = _refused(capsys, monkeypatch, *args)
     assert line.startswith("error: ") and message in line, line
+  # Without a display or EGL MuJoCo cannot draw: said in one line, in a fresh process (the
+  # GL backend is chosen when MuJoCo is imported).
+  done = _render(str(run), "--out", str(tmp_path / "a.gif"), MUJOCO_GL="glfw", DISPLAY="")
+  assert done.returncode == 2, done.stderr
+  (line,) = done.stderr.strip().splitlines()
+  assert line.startswith("error: ") and "cannot render here" in line, line
   assert not (tmp_path / "a.gif").exists()
 
 
-def test_a_damaged_summary_or_config_is_named_in_one_line(tmp_path):
+def test_a_damaged_summary_or_config_is_named_in_one_line(tmp_path, capsys, monkeypatch):
   run = _run_dir(tmp_path)
   summary, config = run / "summary.json", run / "config.json"
   for file, text, message in [
@@ -127,9 +139,7 @@ def test_a_damaged_summary_or_config_is_named_in_one_line(tmp_path):
   ]:
     before = summary.read_text()
     file.write_text(text)
-    done = _render(str(run), "--best")
-    assert done.returncode == 2, done.stderr
-    (line,) = done.stderr.strip().splitlines()
+    line = _refused(capsys, monkeypatch, str(run), "--best")
     assert line.startswith(message), line
     summary.write_text(before)
     config.unlink(missing_ok=True)
