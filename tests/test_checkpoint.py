@@ -629,8 +629,8 @@ def test_damaged_newest_checkpoint_resumes_from_the_intact_one(checkpointed, tmp
     (["--env", "humanoid", "--buffer-size", "100000000000"], "replay buffers need"),
   ],
 )
-def test_bad_checkpoint_flags(flags, message, tmp_path):
-  code, err = cli(*flags, "--out", str(tmp_path))
+def test_bad_checkpoint_flags(flags, message, tmp_path, monkeypatch, capsys):
+  code, err = run_here([*flags, "--out", str(tmp_path)], monkeypatch, capsys)
   assert code == 2 and message in err, err
   assert not any(tmp_path.iterdir())
 
