@@ -11,9 +11,13 @@ from snac_jax.types import Metrics
 
 
 def make_evaluate(
-  env: EpisodeEnv, policy: Callable[[Any, jax.Array], jax.Array], episodes: int
+  env: EpisodeEnv,
+  policy: Callable[[Any, jax.Array], jax.Array],
+  episodes: int,
+  per_episode: bool = False,
 ) -> Callable:
-  """Returns `evaluate(actors, keys) -> {"eval/return", "eval/return_std", "eval/length"}`.
+  """Returns `evaluate(actors, keys) -> {"eval/return", "eval/return_std", "eval/length"}`
+  (and with `per_episode`, "eval/returns": each episode's return).
 
   Every run (one per key) plays `episodes` episodes side by side, each of at most
   `env.episode_length` steps; rewards after an episode's first end (termination or time
@@ -26,6 +30,7 @@ def make_evaluate(
       e.g. the mean action of each run's actor (`actors`: the runs' agent states, or a
       stacked `snac_jax.policy.Policy`).
     episodes: episodes per run.
+    per_episode: also return each episode's return, of shape (runs, episodes).
 
   Returns:
     `evaluate(actors, keys)`, whose metrics have one entry per key (run).
@@ -53,10 +58,11 @@ def make_evaluate(
     _, _, returns, lengths, _ = jax.lax.while_loop(
       any_running, step, (jnp.zeros((), jnp.int32), states, zeros, zeros, jnp.ones_like(zeros))
     )
-    return {
+    metrics = {
       "eval/return": jnp.mean(returns, -1),
       "eval/return_std": jnp.std(returns, -1),
       "eval/length": jnp.mean(lengths, -1),
     }
+    return metrics | {"eval/returns": returns} if per_episode else metrics
 
   return evaluate

@@ -9,15 +9,22 @@ action sizes, and where it came from (task, seed, step, preset name). The traine
     >>> import jax, jax.numpy as jnp, snac_jax as sj
     >>> agent = sj.make_agent(sj.preset("snac", width=16), obs_size=3, action_size=2)
     >>> policy = from_agent_state(agent.init(jax.random.key(0)), sj.preset("snac", width=16), 3, 2)
-    >>> jax.jit(policy.act)(jnp.zeros(3)).shape
+    >>> policy.act(jnp.zeros(3)).shape
     (2,)
+
+`act` and `evaluate` compile once per network (`Policy.network`) and serve every seed and
+run of it. A jitted function of your own that takes a policy as its argument compiles once
+per policy file, since its config and info (seed, step) are static; stack the seeds
+(`stack`) to act with all of them in one compiled call.
 """
 
+import functools
 import json
 import os
 import pathlib
 import re
 import zlib
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +40,39 @@ from snac_jax.networks import NetState
 FORMAT, VERSION = "snac_jax.policy", 2
 
 
+class Network(NamedTuple):
+  """What acting computes with besides a policy's arrays: policies of one network (every
+  seed of a run, runs that differ in learning rates or c) share one compiled `act` and
+  one compiled evaluation."""
+
+  algo: str
+  obs_size: int
+  action_size: int
+  hidden_layers: int
+  width: int
+  sn_positions: frozenset  # linear-layer positions that keep power-iteration state
+  power_steps: int
+  log_std_min: float | None  # SAC's (None for TD3/DDPG)
+  log_std_max: float | None
+  exploration_noise: float | None  # TD3/DDPG's (None for SAC)
+
+
+def _module(network: Network):
+  trunk = dict(
+    hidden_layers=network.hidden_layers,
+    width=network.width,
+    sn_positions=network.sn_positions,
+    power_steps=network.power_steps,
+  )
+  return common.actor_module(network, network.action_size, trunk)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 5))
+def _act(network: Network, actor: NetState, lipschitz, obs, key, deterministic: bool):
+  out, _ = networks.apply(_module(network), actor, obs, update_stats=False, lipschitz=lipschitz)
+  return common.action(network.algo, out, key, deterministic, network.exploration_noise)
+
+
 @struct.dataclass
 class Policy:
   """The actor of one trained run; `act` is pure and jit-able, vmap it over observations."""
@@ -45,28 +85,42 @@ class Policy:
   info: tuple = struct.field(pytree_node=False, default=())  # (key, value) pairs: task, seed...
 
   @property
+  def network(self) -> Network:
+    """The network `act` computes with (its config's acting fields and the sizes)."""
+    c = self.config
+    return Network(
+      c.algo,
+      self.obs_size,
+      self.action_size,
+      c.hidden_layers,
+      c.width,
+      frozenset(networks.position(n, c.hidden_layers) for n in self.actor.spectral),
+      c.sn_power_steps,
+      *(
+        (c.log_std_min, c.log_std_max, None)
+        if c.algo == "sac"
+        else (None, None, c.exploration_noise)
+      ),
+    )
+
+  @property
   def module(self):
     """The actor network, with power-iteration state where this actor keeps one."""
-    hidden_layers = self.config.hidden_layers
-    trunk = dict(
-      hidden_layers=hidden_layers,
-      width=self.config.width,
-      sn_positions=frozenset(networks.position(n, hidden_layers) for n in self.actor.spectral),
-      power_steps=self.config.sn_power_steps,
-    )
-    return common.actor_module(self.config, self.action_size, trunk)
+    return _module(self.network)
 
   def act(self, obs: jax.Array, key: jax.Array | None = None, deterministic: bool = True):
     """The action for `obs` (one observation or a batch): the mean action with
     `deterministic` (as the trainer evaluates), else SAC's sample or TD3/DDPG's action
     with its Gaussian exploration noise, drawn from `key`. `deterministic` is a Python
-    bool (static under jit). A one-line ValueError where `obs` is not of `obs_size`, or
-    where `key` is None and `deterministic` False."""
+    bool (static under jit). A one-line ValueError where `obs` is not of `obs_size`, where
+    `key` is None and `deterministic` False, or for a stacked policy (vmap act over it)."""
     common.check_act(obs, self.obs_size, key, deterministic)
-    out, _ = networks.apply(
-      self.module, self.actor, obs, update_stats=False, lipschitz=self.lipschitz
-    )
-    return common.action(self.config.algo, out, key, deterministic, self.config.exploration_noise)
+    if jnp.ndim(self.lipschitz):
+      raise ValueError(
+        f"this policy is stacked ({jnp.shape(self.lipschitz)[0]} policies): act with "
+        "jax.vmap(Policy.act) over it"
+      )
+    return _act(self.network, self.actor, self.lipschitz, obs, key, deterministic)
 
 
 def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int, **info):
@@ -88,6 +142,8 @@ def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int
   layers = sorted([f"layer{i}" for i in range(config.hidden_layers + 1)] + list(heads))
   normalised = set(np.flatnonzero(np.asarray(actor.normalised)).tolist())
   try:
+    if jnp.ndim(c):
+      raise ValueError(f"its arrays have a leading axis of {jnp.shape(c)[0]} runs")
     shape = jax.eval_shape(policy.act, jax.ShapeDtypeStruct((obs_size,), jnp.float32)).shape
     error = None if shape == (action_size,) else f"its actions have shape {shape}"
     if sorted(actor.params) != layers:  # Flax ignores parameters a module does not use
@@ -109,22 +165,39 @@ def from_agent_state(state, config: AgentConfig, obs_size: int, action_size: int
 
 def stack(policies) -> Policy:
   """Policies of one config and sizes (e.g. every seed's of a run) as one, each array with a
-  leading axis over them: `jax.vmap(Policy.act)` acts with all at once. Its info keeps what
-  they all share. A one-line ValueError for policies that are not of one network."""
+  leading axis over them: `jax.vmap(Policy.act)` acts with all at once, `evaluate` plays
+  each. Its info keeps what they all share, and `members`: each one's own info. A one-line
+  ValueError for policies that are not of one config and network, naming what differs."""
   policies = list(policies)
   if not policies:
     raise ValueError("stack needs at least one policy")
   first = policies[0]
-  network = lambda p: (p.config, p.obs_size, p.action_size, jax.tree.structure(p.actor))
-  for p in policies[1:]:
-    if network(p) != network(first):
+  for i, p in enumerate(policies[1:], 1):
+    if p.config != first.config:
+      a, b = first.config.to_dict(), p.config.to_dict()
+      fields = ", ".join(f"{k} ({a[k]!r} and {b[k]!r})" for k in a if a[k] != b[k])
       raise ValueError(
-        "stack takes policies of one agent config, obs_size and action_size: "
-        f"{dict(first.info) or 'the first'} and {dict(p.info) or 'another'} differ"
+        f"stack takes policies of one agent config: policies 0 and {i} differ in {fields}"
+      )
+    if p.network != first.network or jax.tree.structure(p.actor) != jax.tree.structure(first.actor):
+      raise ValueError(
+        f"stack takes policies of one network: policies 0 and {i} differ ({first.network} and "
+        f"{p.network})"
       )
   shared = tuple(item for item in first.info if all(item in p.info for p in policies))
   arrays = jax.tree.map(lambda *x: jnp.stack(x), *[p.replace(info=()) for p in policies])
-  return arrays.replace(info=shared)
+  return arrays.replace(info=shared + (("members", tuple(p.info for p in policies)),))
+
+
+@functools.lru_cache(maxsize=16)
+def _evaluation(env_name: str, episode_length: int, fast_solver: bool, episodes: int, network):
+  """The compiled evaluation of policies of `network` on a task, shared by every call."""
+  from snac_jax import envs
+  from snac_jax.evaluation import make_evaluate
+
+  env = envs.make_env(env_name, episode_length, auto_reset=False, fast_solver=fast_solver)
+  act = lambda nets, obs: jax.vmap(lambda a, c, o: _act(network, a, c, o, None, True))(*nets, obs)
+  return jax.jit(make_evaluate(env, act, episodes, per_episode=True))
 
 
 def evaluate(policy: Policy, episodes: int | None = None, key: jax.Array | None = None) -> dict:
@@ -132,38 +205,52 @@ def evaluate(policy: Policy, episodes: int | None = None, key: jax.Array | None 
   as the trainer evaluates: by default as many as the trainer's evaluation (its info's
   eval_episodes; 10 where a file written before 2026-12-20 lacks it), from the resets of
   the trainer's evaluation of this seed at this step, else from `key`. Returns the return's
-  mean and std over the episodes and the mean length (floats). A one-line ValueError for
-  `episodes` not a positive integer, or a policy whose info lacks what this needs (a
-  trainer's policy file has it)."""
-  from snac_jax import envs, trainer
-  from snac_jax.evaluation import make_evaluate
+  mean and std over the episodes, the mean length (floats) and each episode's return
+  (`eval/returns`, a list). Of a stacked policy (`stack`), each member's: lists over the
+  members, each from its own seed's resets (or from `key` split among them). Compiled once
+  per task, episode count and network. A one-line ValueError for `episodes` not a positive
+  integer, or a policy whose info lacks what this needs (a trainer's policy file has it)."""
+  from snac_jax import trainer
 
   info = dict(policy.info)
+  members = [dict(m) for m in info.get("members", (policy.info,))]
+  stacked = "members" in info
   if episodes is None:
     episodes = info.get("eval_episodes", 10)
   if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes <= 0:
     raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-  needs = ("env", "episode_length", "fast_solver") + (("seed", "step") if key is None else ())
-  if missing := [name for name in needs if name not in info]:
+  needs = ("env", "episode_length", "fast_solver")
+  lacks = [name for name in needs if name not in info]
+  if key is None:
+    needs += ("seed", "step")
+    lacks += [n for n in ("seed", "step") if any(n not in m for m in members)]
+  if lacks:
     raise ValueError(
       f"evaluate needs the policy's {', '.join(needs)} in its info (a trainer's policy file "
-      f"has them); this one lacks {', '.join(missing)}"
+      f"has them); this one lacks {', '.join(lacks)}"
     )
-  env = envs.make_env(
-    info["env"], info["episode_length"], auto_reset=False, fast_solver=info["fast_solver"]
-  )
   if key is None:
-    key = trainer.evaluation_key(jax.random.PRNGKey(info["seed"]), info["step"])
-  run = make_evaluate(env, lambda p, obs: jax.vmap(Policy.act)(p, obs), episodes)
-  stacked = jax.tree.map(lambda x: x[None], policy)
-  metrics = jax.jit(run)(stacked, key[None])
-  return {k: float(v[0]) for k, v in metrics.items()}
+    keys = jnp.stack(
+      [trainer.evaluation_key(jax.random.PRNGKey(m["seed"]), m["step"]) for m in members]
+    )
+  else:
+    keys = jax.random.split(key, len(members)) if stacked else key[None]
+  run = _evaluation(
+    info["env"], info["episode_length"], info["fast_solver"], episodes, policy.network
+  )
+  nets = (policy.actor, policy.lipschitz)
+  metrics = jax.device_get(run(nets if stacked else jax.tree.map(lambda x: x[None], nets), keys))
+  out = {k: np.asarray(v).tolist() for k, v in metrics.items()}
+  return out if stacked else {k: v[0] for k, v in out.items()}
 
 
 def save(policy: Policy, path) -> pathlib.Path:
   """Writes `policy` to `path` atomically (a temporary file, then a rename); on an OSError
-  (a full disk) the temporary file is removed and the error names `path`."""
+  (a full disk) the temporary file is removed and the error names `path`. A stacked policy
+  is a one-line ValueError: a file holds one."""
   path = pathlib.Path(path)
+  if jnp.ndim(policy.lipschitz):
+    raise ValueError(f"{path}: a policy file holds one policy; this one is stacked (save each)")
   record = {
     "config": json.dumps(policy.config.to_dict()),
     "obs_size": policy.obs_size,

@@ -43,7 +43,10 @@ def test_a_state_that_is_not_the_configs_is_refused_before_a_file_is_written():
   td3 = sj.make_agent(sj.preset("td3", width=8), obs_size=3, action_size=2)
   sac = sj.preset("sac", width=8)
   for args, cause in [
-    ((seeds, config, 3, 2), r"expected to generate shape \(3, 8\), .* has shape \(2, 3, 8\)\.$"),
+    (
+      (seeds, config, 3, 2),
+      r"\(one run's state, not vmapped\?\): its arrays have a leading axis of 2 runs$",
+    ),
     ((state, sj.preset("snac", width=8, hidden_layers=2), 3, 2), '"/layer2"'),
     ((state, config, 4, 2), "expected to generate shape"),
     ((td3.init(jax.random.key(0)), config, 3, 2), '"/log_std"'),
@@ -136,16 +139,55 @@ def test_stacked_seeds_act_as_each_alone():
     for s in (0, 1, 2)
   ]
   stacked = policy.stack(seeds)
-  assert stacked.info == (("env", "hopper"),)  # what the seeds share, not their seeds
+  # What the seeds share, then each one's own info.
+  assert stacked.info == (("env", "hopper"), ("members", tuple(p.info for p in seeds)))
   obs = jax.random.normal(jax.random.key(9), (3, 5, 2))
   together = jax.jit(jax.vmap(policy.Policy.act))(stacked, obs)
   for i, p in enumerate(seeds):
     np.testing.assert_allclose(together[i], p.act(obs[i]), rtol=1e-6, atol=1e-7)
   assert not np.allclose(together[0], together[1])
-  other = sj.preset("sac", width=8)
-  sac = sj.make_agent(other, obs_size=2, action_size=1).init(jax.random.key(0))
-  with pytest.raises(ValueError, match="^stack takes policies of one agent config, obs_size"):
-    policy.stack([seeds[0], policy.from_agent_state(sac, other, 2, 1)])
+  with pytest.raises(ValueError, match=r"^this policy is stacked \(3 policies\): act with jax"):
+    stacked.act(obs[0])  # was Flax's ScopeParamShapeError
+  with pytest.raises(ValueError, match="a policy file holds one policy; this one is stacked"):
+    policy.save(stacked, "unwritten.msgpack")
+  other = sj.preset("snac", width=8, actor_lr=1e-3)  # one of a sweep: the same network
+  swept = sj.make_agent(other, obs_size=2, action_size=1).init(jax.random.key(0))
+  differ = r"^stack takes policies of one agent config: policies 0 and 1 differ in actor_lr "
+  with pytest.raises(ValueError, match=differ + r"\(0.0003 and 0.001\)$"):
+    policy.stack([seeds[0], policy.from_agent_state(swept, other, 2, 1)])
+
+
+def test_evaluate_compiles_once_per_network_and_plays_stacked_seeds_each_alone():
+  # Seeds and sweep runs of one network share one compiled act and evaluation; a stack of
+  # seeds plays each from its own resets; every episode's return comes back.
+  config = sj.preset("snac", width=8)
+  agent = sj.make_agent(config, obs_size=4, action_size=1)
+  task = dict(env="inverted_pendulum", episode_length=30, fast_solver=True, step=0)
+  seeds = [
+    policy.from_agent_state(agent.init(jax.random.key(s)), config, 4, 1, seed=s, **task)
+    for s in (0, 1)
+  ]
+  swept = sj.preset("snac", width=8, actor_lr=1e-3, lipschitz=2.0)
+  runs = seeds + [
+    policy.from_agent_state(agent.init(jax.random.key(5)), swept, 4, 1, seed=5, **task)
+  ]
+  assert len({p.network for p in runs}) == 1 and len({p.config for p in runs}) == 2
+  before = policy._evaluation.cache_info()
+  alone = [policy.evaluate(p, 3) for p in runs]
+  after = policy._evaluation.cache_info()
+  assert (after.misses - before.misses, after.hits - before.hits) == (1, 2)
+  acts = policy._act._cache_size()
+  for p in runs:
+    p.act(np.zeros(4, np.float32))
+  assert policy._act._cache_size() == acts + 1
+  for one in alone:
+    assert len(one["eval/returns"]) == 3 and all(0 < r <= 30 for r in one["eval/returns"])
+    np.testing.assert_allclose(np.mean(one["eval/returns"]), one["eval/return"], rtol=1e-6)
+    np.testing.assert_allclose(np.std(one["eval/returns"]), one["eval/return_std"], rtol=1e-5)
+  assert alone[0]["eval/returns"] != alone[1]["eval/returns"]  # their own resets and actors
+  together = policy.evaluate(policy.stack(seeds), 3)
+  for name, values in together.items():
+    np.testing.assert_allclose(values, [one[name] for one in alone[:2]], rtol=1e-6)
 
 
 def test_evaluate_names_what_it_lacks_before_building_the_task():
