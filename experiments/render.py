@@ -45,6 +45,11 @@ def choose_seed(run_dir: pathlib.Path, args) -> int:
     int(p.stem.removeprefix("seed")) for p in (run_dir / "policy").glob("seed*.msgpack")
   )
   if not seeds:
+    runs = sorted(d.name for d in run_dir.iterdir() if (d / "policy").is_dir())
+    if runs:
+      raise ValueError(
+        f"{run_dir} is a program directory: give one of its runs ({', '.join(runs)})"
+      )
     raise ValueError(f"{run_dir} holds no policy files (policy/seed<N>.msgpack)")
   if args.best:
     path = run_dir / "summary.json"

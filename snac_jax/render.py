@@ -84,6 +84,18 @@ def camera(env, name: str | None) -> str | int:
   raise ValueError(f"--camera {name}: the task's model has the cameras {have}, and -1 (free)")
 
 
+def wrap(text: str, width: float, length: Callable[[str], float]) -> list[str]:
+  """`text` in lines of whole words, each at most `width` long by `length` (a word longer
+  than that is a line of its own)."""
+  lines = []
+  for word in text.split(" "):
+    if lines and length(f"{lines[-1]} {word}") <= width:
+      lines[-1] += f" {word}"
+    else:
+      lines.append(word)
+  return lines
+
+
 def frames(
   episode: Episode,
   every: int = 1,
@@ -93,7 +105,8 @@ def frames(
   progress: Callable[[Iterable], Iterable] = iter,
 ) -> list[np.ndarray]:
   """RGB frames (height, width, 3) of every `every`-th state, with `caption` drawn in the
-  corner. A one-line RuntimeError when MuJoCo has no OpenGL context here."""
+  bottom corner (over as many lines as the width needs). A one-line RuntimeError when
+  MuJoCo has no OpenGL context here."""
   import mujoco
   from PIL import Image, ImageDraw
 
@@ -117,7 +130,10 @@ def frames(
       renderer.update_scene(data, camera=camera)
       frame = Image.fromarray(renderer.render())
       if caption:
-        ImageDraw.Draw(frame).text((6, height - 16), caption, fill=(255, 255, 255))
+        draw = ImageDraw.Draw(frame)
+        lines = wrap(caption, width - 12, draw.textlength)
+        for j, line in enumerate(lines):
+          draw.text((6, height - 16 - 12 * (len(lines) - 1 - j)), line, fill=(255, 255, 255))
       out.append(np.asarray(frame))
   return out
 

@@ -67,6 +67,20 @@ def test_renders_an_episode_to_a_gif_headless(tmp_path):
   assert np.abs(frames[-1].astype(int) - frames[0]).mean() > 0.01  # the pole moved
 
 
+def test_a_long_caption_is_wrapped_to_the_frame_not_cut():
+  # A sweep run's caption was cut after "seed 0, step" at 320 px.
+  from PIL import Image, ImageDraw
+
+  from snac_jax.render import wrap
+
+  length = ImageDraw.Draw(Image.new("RGB", (320, 240))).textlength
+  caption = "snac[lipschitz=2,actor_lr=3e-4] on inverted_pendulum, seed 0, step 400: return 10.5"
+  lines = wrap(caption, 308, length)
+  assert len(lines) == 2 and " ".join(lines) == caption
+  assert all(length(line) <= 308 for line in lines)
+  assert wrap("short", 308, length) == ["short"]
+
+
 def test_an_mp4_is_written_without_jaxs_fork_warning(tmp_path):
   from snac_jax import render
 
@@ -103,6 +117,7 @@ def test_errors_are_one_line(tmp_path, capsys, monkeypatch):
       f"--out: {tmp_path / 'afile'} is a file, not a directory",
     ),
     ([str(tmp_path / "nothing")], "does not exist"),
+    ([str(tmp_path)], f"{tmp_path} is a program directory: give one of its runs (sac)"),
     ([str(run), "--out", str(tmp_path / "a.avi")], "must end in .gif or .mp4"),
     ([str(run), "--seed", "5"], "has policies of seeds [0, 1]"),
     ([str(run), "--seed", "1", "--best"], "argument --best: not allowed with argument"),
