@@ -177,6 +177,16 @@ def test_bad_flags_exit_fast_with_one_line(flags, message, tmp_path, monkeypatch
   assert not any(tmp_path.iterdir())
 
 
+def test_python_m_snac_jax_is_the_training_command():
+  done = subprocess.run(
+    [sys.executable, "-m", "snac_jax", "--env", "nope"],
+    capture_output=True,
+    text=True,
+    env=checkout_env(),
+  )
+  assert done.returncode == 2 and done.stderr.startswith("error: unknown env 'nope'"), done.stderr
+
+
 @pytest.mark.parametrize(
   "script, argv, message",
   [
