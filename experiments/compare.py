@@ -30,6 +30,7 @@ import sys
 import numpy as np
 
 from snac_jax import cli, plots, results, stats, studies
+from snac_jax.presets import split_settings
 
 EXIT_ERROR = 2
 TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 10% of training
@@ -98,23 +99,49 @@ def by_task(runs: list[results.RunData]) -> dict[str, list[results.RunData]]:
 
 
 def reference_run(task: str, runs: list[results.RunData], name: str | None) -> results.RunData:
-  """The run the others of `task` are tested against: `name`, else sac, else the first."""
+  """The run the others of `task` are tested against: `name`, else sac, else the first; a
+  preset's name without settings names its first run of a sweep (sac: sac[actor_lr=1e-3])."""
   algos = [r.algo for r in runs]
-  if name is not None and name not in algos:
-    raise ValueError(f"--reference {name}: {task} has no {name} run (it has {', '.join(algos)})")
-  name = name or ("sac" if "sac" in algos else algos[0])
-  return runs[algos.index(name)]
+  presets = [split_settings(a)[0] for a in algos]
+  name = name or ("sac" if "sac" in presets else algos[0])
+  if name in algos:
+    return runs[algos.index(name)]
+  if name in presets:
+    return runs[presets.index(name)]
+  raise ValueError(f"--reference {name}: {task} has no {name} run (it has {', '.join(algos)})")
+
+
+def counterpart(run: results.RunData, runs: list[results.RunData], base: results.RunData):
+  """The run `run` is tested against: of the reference's preset, the one whose per-run
+  settings `run` shares where there is one (a sweep's snac[lipschitz=2,actor_lr=1e-3]
+  against sac[actor_lr=1e-3]), else `base`."""
+  preset, own = split_settings(run.algo)
+  reference = split_settings(base.algo)[0]
+  if preset == reference:
+    return base
+  matches = [
+    r
+    for r in runs
+    if split_settings(r.algo)[0] == reference
+    and all(own.get(k) == v for k, v in split_settings(r.algo)[1].items())
+  ]
+  return matches[0] if len(matches) == 1 else base
 
 
 def pairs_of(
   task: str, runs: list[results.RunData], reference: str | None, claims: tuple
 ) -> list[tuple[results.RunData, results.RunData, studies.Claim]]:
   """The pairs of `task` to test, first against second, each with its claim: a study's
-  `claims`, else every run against the reference run (`reference_run`) claiming a higher
-  return and less spread. A one-line ValueError for a claim's algorithm without a run."""
+  `claims`, else every run against the reference run (`reference_run`; in a sweep, its
+  counterpart of the same settings) claiming a higher return and less spread. A one-line
+  ValueError for a claim's algorithm without a run."""
   if not claims:
     base = reference_run(task, runs, reference)
-    return [(r, base, studies.Claim(r.algo, base.algo, +1, -1, "")) for r in runs if r is not base]
+    return [
+      (r, other, studies.Claim(r.algo, other.algo, +1, -1, ""))
+      for r in runs
+      if r is not base and (other := counterpart(r, runs, base)) is not r
+    ]
   by_algo = {r.algo: r for r in runs}
   for algo in dict.fromkeys(a for c in claims for a in (c.first, c.second)):
     if algo not in by_algo:

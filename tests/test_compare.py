@@ -920,3 +920,27 @@ def test_a_sweep_gets_a_row_per_combination_and_a_figure_of_its_values(tmp_path)
   finals = [returns[f"snac[lipschitz={c}]"][:, -1].mean() for c in ("0.5", "1", "2")]
   np.testing.assert_allclose(line.get_ydata(), finals)
   assert (tmp_path / "out" / "sweep_lipschitz_hopper.png").is_file()
+
+
+def test_a_mixed_sweep_tests_each_run_against_the_reference_of_its_settings(tmp_path):
+  # --algo sac,snac[lipschitz=2] --sweep actor_lr=3e-4,1e-3: snac at 1e-3 against sac at
+  # 1e-3, not against the first sac; --reference sac names the preset of the sweep.
+  rng = np.random.default_rng(1)
+  names = [
+    f"{p}[{s}actor_lr={lr}]"
+    for p, s in (("sac", ""), ("snac", "lipschitz=2,"))
+    for lr in ("3e-4", "1e-3")
+  ]
+  paths = write_synthetic(
+    tmp_path / "runs", {n: rng.normal(500.0, 50.0, size=(3, 10)) for n in names}
+  )
+  for extra in ([], ["--reference", "sac"]):
+    out = tmp_path / f"out{len(extra)}"
+    assert compare.main([*map(str, paths), "--out", str(out), *extra]) == 0
+    t = json.loads((out / "comparison.json").read_text())["tasks"]["hopper"]
+    assert t["reference"] == "sac[actor_lr=3e-4]"
+    assert list(t["comparisons"]) == [
+      "sac[actor_lr=1e-3] vs sac[actor_lr=3e-4]",
+      "snac[lipschitz=2,actor_lr=3e-4] vs sac[actor_lr=3e-4]",
+      "snac[lipschitz=2,actor_lr=1e-3] vs sac[actor_lr=1e-3]",
+    ]
