@@ -514,8 +514,22 @@ def make_program(
   flags = derived(DEFAULTS | {k: v for k, v in flags.items() if v is not None})
   train = TrainConfig(**{k: flags[k] for k in TRAIN_FLAGS}, fast_solver=fast_solver)
   overrides = {k: v for k, v in (agent or {}).items() if v is not None}
-  algos = swept(list(algos), sweep or {}, agent)
-  agents = tuple(preset(name, **overrides) for name in algos)
+  given, algos = list(algos), swept(list(algos), sweep or {}, agent)
+  agents = []
+  for name in algos:
+    try:
+      agents.append(preset(name, **overrides))
+    except AsWritten as e:
+      base = next((a for a in given if name.startswith(a + "[")), None)
+      if base is None or len(given) == 1:
+        raise
+      runs = swept([a for a in given if a != base], sweep)
+      example = ",".join([base, *runs[:2]]) + (",..." if len(runs) > 2 else "")
+      raise AsWritten(
+        f"{e} (--sweep sets its fields for every --algo preset; to leave {base} out of the "
+        f"sweep, name each run in --algo: {example})"
+      ) from None
+  agents = tuple(agents)
   directory = pathlib.Path(directory)
   if directory.exists() and not directory.is_dir():
     raise ValueError(f"{directory} is a file, not a directory")

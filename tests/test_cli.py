@@ -477,7 +477,9 @@ def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
     (["--algo", "snac[tau=0]"], "error: snac[tau=0]: tau must be in (0, 1]"),
     (
       ["--algo", "sac,snac", "--sweep", "lipschitz=1,2"],
-      "error: sac[lipschitz=1]: sac normalises no layer, so it never reads lipschitz",
+      "error: sac[lipschitz=1]: sac normalises no layer, so it never reads lipschitz (--sweep "
+      "sets its fields for every --algo preset; to leave sac out of the sweep, name each run "
+      "in --algo: sac,snac[lipschitz=1],snac[lipschitz=2])",
     ),
     (["--sweep", "policy_delay=1,2"], "policy_delay=1 is never read here"),
     (["--sweep", "foo=1,2"], "per-run fields: lipschitz, lipschitz_final, lipschitz_schedule,"),
