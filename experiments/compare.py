@@ -517,60 +517,76 @@ def _mean_std(final: dict) -> str:
   return f"{final['mean']:.1f} ± {final['std']:.1f}"
 
 
+def _pair_cells(c: dict) -> list[str]:
+  """A pair's test cells of table.md: Welch, Brown-Forsythe, the paper's Wilcoxon."""
+  w, bf = c["wilcoxon"], c["spread"]["final"]["brown_forsythe"]
+  return [
+    _num(c["welch"]["statistic"]),
+    _num(c["welch"]["pvalue"], p=True),
+    _num(bf["statistic"]),
+    _num(bf["pvalue"], p=True),
+    _spread_found(c, bf) or "–",
+    _num(w["statistic"]),
+    _num(w["pvalue"], p=True),
+    _span_text(w["samples"]["steps"]),
+    _wilcoxon_found(c, w) or "–",
+  ]
+
+
+_TESTS = [
+  "Welch t",
+  "p-value",
+  "Brown-Forsythe F",
+  "p-value",
+  "spreads less (per seed)",
+  "Wilcoxon by step, anti-conservative",
+  "p-value",
+  "Wilcoxon steps",
+  "spreads less (by step)",
+]
+
+
 def table(comparison: dict) -> str:
-  """table.md: the paper's Table 1 layout, then the samples each test used."""
+  """table.md: the paper's Table 1 layout (a row per task) where every task has one pair,
+  else a row per pair; then the samples each test used."""
   tasks = comparison["tasks"]
   algos = list(dict.fromkeys(a for t in tasks.values() for a in t["algorithms"]))
   pairs = list(dict.fromkeys(p for t in tasks.values() for p in t["comparisons"]))
-  header = ["task", *algos, "seeds", "final step"]
-  for pair in pairs:
-    header += [
-      f"Welch t ({pair})",
-      "p-value",
-      f"Brown-Forsythe F ({pair})",
-      "p-value",
-      "spreads less (per seed)",
-      f"Wilcoxon by step, anti-conservative ({pair})",
-      "p-value",
-      "Wilcoxon steps",
-      "spreads less (by step)",
-    ]
-  rows = [header, ["---"] * len(header)]
-  for task, t in tasks.items():
-    row = [task]
-    for algo in algos:
-      a = t["algorithms"].get(algo)
-      row.append("–" if a is None else _mean_std(a))
-    first = next(iter(t["algorithms"].values()))
-    row += [
-      " / ".join(str(len(a["seeds"])) if a else "–" for a in map(t["algorithms"].get, algos)),
-      _span_text(first["samples"]["steps"]),
-    ]
-    for pair in pairs:
-      c = t["comparisons"].get(pair)
-      if c is None:
-        row += ["–"] * 9
-      else:
-        w, bf = c["wilcoxon"], c["spread"]["final"]["brown_forsythe"]
-        row += [
-          _num(c["welch"]["statistic"]),
-          _num(c["welch"]["pvalue"], p=True),
-          _num(bf["statistic"]),
-          _num(bf["pvalue"], p=True),
-          _spread_found(c, bf) or "–",
-          _num(w["statistic"]),
-          _num(w["pvalue"], p=True),
-          _span_text(w["samples"]["steps"]),
-          _wilcoxon_found(c, w) or "–",
+  if len(pairs) == 1:
+    (pair,) = pairs
+    header = ["task", *algos, "seeds", "final step"]
+    named = ("Welch t", "Brown-Forsythe F", "Wilcoxon by step, anti-conservative")
+    header += [f"{name} ({pair})" if name in named else name for name in _TESTS]
+    rows = [header, ["---"] * len(header)]
+    for task, t in tasks.items():
+      first = next(iter(t["algorithms"].values()))
+      rows.append(
+        [
+          task,
+          *("–" if a is None else _mean_std(a) for a in map(t["algorithms"].get, algos)),
+          " / ".join(str(len(a["seeds"])) if a else "–" for a in map(t["algorithms"].get, algos)),
+          _span_text(first["samples"]["steps"]),
+          *(_pair_cells(t["comparisons"][pair]) if pair in t["comparisons"] else ["–"] * 9),
         ]
-    rows.append(row)
+      )
+    seeds = "each algorithm's, in the order of its column"
+  else:  # a sweep, a study of several pairs: one row each, the two algorithms beside it
+    header = ["task", "pair", "first", "second", "seeds", "final step", *_TESTS]
+    rows = [header, ["---"] * len(header)]
+    for task, t in tasks.items():
+      steps = _span_text(next(iter(t["algorithms"].values()))["samples"]["steps"])
+      for pair, c in t["comparisons"].items():
+        a, b = t["algorithms"][c["first"]], t["algorithms"][c["second"]]
+        seeds_ab = f"{len(a['seeds'])} / {len(b['seeds'])}"
+        rows.append([task, pair, _mean_std(a), _mean_std(b), seeds_ab, steps, *_pair_cells(c)])
+    seeds = "the first's and the second's"
   lines = ["| " + " | ".join(r) + " |" for r in rows]
   s = comparison["samples"]
   lines += [
     "",
     f"mean ± std: {s['final']} (the IQM is in comparison.json only).",
-    "seeds: each algorithm's, in the order of its column; final step: the evaluation steps "
-    "of final performance (common to the task's runs).",
+    f"seeds: {seeds}; final step: the evaluation steps of final performance (common to "
+    "the task's runs).",
     f"Welch: {s['welch']}.",
     f"Brown-Forsythe and spreads less (per seed): {s['spread']}; here the final values, "
     "the primary test of the spread claim.",

@@ -944,3 +944,9 @@ def test_a_mixed_sweep_tests_each_run_against_the_reference_of_its_settings(tmp_
       "snac[lipschitz=2,actor_lr=3e-4] vs sac[actor_lr=3e-4]",
       "snac[lipschitz=2,actor_lr=1e-3] vs sac[actor_lr=1e-3]",
     ]
+  # Several pairs: table.md gives a row to each, not a column block to each.
+  lines = (out / "table.md").read_text().splitlines()
+  assert lines[0].startswith("| task | pair | first | second | seeds | final step | Welch t |")
+  rows = lines[2:5]
+  assert [r.split(" | ")[1] for r in rows] == list(t["comparisons"])
+  assert all(len(r.split(" | ")) == len(lines[0].split(" | ")) for r in rows)
