@@ -1,5 +1,7 @@
-"""Shared by the trainer tests: one tiny run (so the compilation cache serves it) and a logger."""
+"""Shared by the tests: one tiny run (so the compilation cache serves it), a logger, in-process
+script mains, and runs built by hand for the statistics tests."""
 
+import json
 import os
 import pathlib
 import sys
@@ -8,6 +10,7 @@ import jax
 import numpy as np
 
 import snac_jax as sj
+from snac_jax import results
 
 # A pendulum run small enough for a CPU; every test that trains this agent with these
 # settings (any seed, steps or checkpointing) builds the same programs.
@@ -108,3 +111,28 @@ def run_here(flags, monkeypatch, capsys) -> tuple[int, str]:
 
   monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("it went on to train"))
   return main_here("run", flags, capsys)
+
+
+def make_run(returns, steps=None, seeds=None, algo="sac", env="hopper") -> results.RunData:
+  """A RunData of evaluation returns (S, E) only."""
+  returns = np.asarray(returns, dtype=float)
+  steps = np.arange(1, returns.shape[1] + 1) * 1000 if steps is None else np.asarray(steps)
+  seeds = np.arange(returns.shape[0]) if seeds is None else np.asarray(seeds)
+  return results.RunData(
+    path=pathlib.Path(f"/runs/{env}/{algo}"),
+    algo=algo,
+    env=env,
+    config={"algo": algo, "train": {"env": env}},
+    seeds=seeds,
+    eval_steps=steps,
+    eval_return=returns,
+    log_steps=steps,
+    metrics={},
+  )
+
+
+def write_run(path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="") -> None:
+  """A run directory: config.json and metrics.jsonl of `lines` (then `tail`, unterminated)."""
+  path.mkdir(parents=True)
+  (path / "config.json").write_text(json.dumps({"algo": algo, "agent": {}, "train": {"env": env}}))
+  (path / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines) + tail)

@@ -18,8 +18,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import compare  # noqa: E402
 import run  # noqa: E402
-from helpers import TINY_SHARED, as_flags  # noqa: E402
-from test_stats import make_run, write_run  # noqa: E402
+from helpers import TINY_SHARED, as_flags, make_run, write_run  # noqa: E402
 
 from snac_jax import ENV_NAMES, plots, results, stats, studies  # noqa: E402
 

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_agent import ACT, OBS, random_batch
+from references import ACT, OBS, random_batch
 
 import snac_jax as sj
 from snac_jax import policy

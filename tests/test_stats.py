@@ -8,35 +8,10 @@ import warnings
 
 import numpy as np
 import pytest
+from helpers import make_run, write_run  # noqa: E402
 from scipy import stats as sps
 
 from snac_jax import results, stats
-
-
-def make_run(returns, steps=None, seeds=None, algo="sac", env="hopper") -> results.RunData:
-  """A RunData of evaluation returns (S, E) only."""
-  returns = np.asarray(returns, dtype=float)
-  steps = np.arange(1, returns.shape[1] + 1) * 1000 if steps is None else np.asarray(steps)
-  seeds = np.arange(returns.shape[0]) if seeds is None else np.asarray(seeds)
-  return results.RunData(
-    path=pathlib.Path(f"/runs/{env}/{algo}"),
-    algo=algo,
-    env=env,
-    config={"algo": algo, "train": {"env": env}},
-    seeds=seeds,
-    eval_steps=steps,
-    eval_return=returns,
-    log_steps=steps,
-    metrics={},
-  )
-
-
-def write_run(path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="") -> None:
-  """A run directory: config.json and metrics.jsonl of `lines` (then `tail`, unterminated)."""
-  path.mkdir(parents=True)
-  (path / "config.json").write_text(json.dumps({"algo": algo, "agent": {}, "train": {"env": env}}))
-  (path / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines) + tail)
-
 
 # Seeds 0 and 1 reach the end; seed 2 was dropped after step 200. Seed 1 has no evaluation
 # at step 200, so that step is not an evaluation step of the run; step 100 precedes learning.

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import TINY, Recorder
-from test_agent import ACT, OBS, _np, random_batch, ref_critics, ref_layer
+from references import ACT, OBS, _np, random_batch, ref_critics, ref_layer
 
 import snac_jax as sj
 from snac_jax.agents import common
