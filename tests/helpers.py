@@ -113,8 +113,11 @@ def run_here(flags, monkeypatch, capsys) -> tuple[int, str]:
   return main_here("run", flags, capsys)
 
 
-def make_run(returns, steps=None, seeds=None, algo="sac", env="hopper") -> results.RunData:
-  """A RunData of evaluation returns (S, E) only."""
+def make_run(
+  returns, steps=None, seeds=None, algo="sac", env="hopper", metrics=None
+) -> results.RunData:
+  """A RunData of evaluation returns (S, E), and `metrics` (name -> (S, E)) logged at the
+  same steps."""
   returns = np.asarray(returns, dtype=float)
   steps = np.arange(1, returns.shape[1] + 1) * 1000 if steps is None else np.asarray(steps)
   seeds = np.arange(returns.shape[0]) if seeds is None else np.asarray(seeds)
@@ -127,7 +130,7 @@ def make_run(returns, steps=None, seeds=None, algo="sac", env="hopper") -> resul
     eval_steps=steps,
     eval_return=returns,
     log_steps=steps,
-    metrics={},
+    metrics=metrics or {},
   )
 
 

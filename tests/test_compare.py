@@ -246,17 +246,7 @@ def test_layer_figures_have_one_panel_per_logged_layer():
   metrics = {n: np.arange(6.0).reshape(2, 3) for n in names}
   metrics |= {"sigma/actor/mean": np.ones((2, 3)), "sigma/actor/log_std": np.ones((2, 3))}
   metrics["grad/critic0/layer0/norm"][:, 0] = np.nan  # before learning: drawn from step 2000
-  r = results.RunData(
-    path=pathlib.Path("/r"),
-    algo="snac_one",
-    env="ant",
-    config={},
-    seeds=np.array([0, 1]),
-    eval_steps=steps,
-    eval_return=np.ones((2, 3)),
-    log_steps=steps,
-    metrics=metrics,
-  )
+  r = make_run(np.ones((2, 3)), steps, algo="snac_one", env="ant", metrics=metrics)
   fig = plots.gradient_dynamics([r], "norm")
   assert [ax.get_title() for ax in fig.axes] == [
     "critic0 layer0 (input)",
@@ -359,15 +349,11 @@ def test_step_axes_have_few_short_tick_labels(last, label):
   steps = np.arange(1, 101) * (last // 100)
   names = [f"grad/critic0/layer{i}/norm" for i in range(4)] + ["sigma/critic0/layer1"]
   runs = [
-    results.RunData(
-      path=pathlib.Path(f"/r/{algo}"),
+    make_run(
+      np.random.default_rng(i).normal(size=(3, 100)),
+      steps,
       algo=algo,
       env="ant",
-      config={},
-      seeds=np.arange(3),
-      eval_steps=steps,
-      eval_return=np.random.default_rng(i).normal(size=(3, 100)),
-      log_steps=steps,
       metrics={n: np.ones((3, 100)) for n in names},
     )
     for i, algo in enumerate(("sac", "snac"))
