@@ -13,8 +13,9 @@ IQM, and the same over the last 10% of training; per algorithm against the refer
 test on both, the spread tests on one value per seed (Brown-Forsythe, a permutation test)
 beside the paper's Wilcoxon test paired by step, Welch's test at every evaluation step
 corrected for their number, paired tests, the probability of improvement and each claim's
-verdict, each with the samples it used), table.md (Table 1's layout, then both
-final-performance definitions, the claims and the step-by-step comparison), curves.json
+verdict, the primary tests' also Holm-adjusted over all of them, each with the samples it
+used), table.md (Table 1's layout where each task has one pair, else a row per pair, then
+both final-performance definitions, the claims and the step-by-step comparison), curves.json
 (per-seed evaluation curves) and PNG figures (returns.png, curve_tests_<task>.png,
 gradients_mean_<task>.png, gradients_norm_<task>.png, sigma_<task>.png and, for a sweep,
 sweep_<field>_<task>.png).
@@ -236,10 +237,11 @@ def claims(pair: dict) -> list[dict]:
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
-  found), found (that direction in words), verdict, note and primary (the one test per
-  claim whose verdict is the claim's: on one value per seed of final performance, the
-  final window's, or the last 10%'s where the final values are pooled; the others are
-  reported beside it). Final return: Welch's t.
+  found), expected_sign (the claim's), found (that direction in words), verdict, note and
+  primary (the one test per claim whose verdict is the claim's: on one value per seed of
+  final performance, the final window's, or the last 10%'s where the final values are
+  pooled; the others are reported beside it; `study_holm` adds their correction for
+  number). Final return: Welch's t.
   Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
   value per seed, then the paper's Wilcoxon test paired by step (by W+ - W-).
@@ -262,6 +264,7 @@ def claims(pair: dict) -> list[dict]:
         "statistic": result["statistic"],
         "pvalue": result["pvalue"],
         "signed": signed,
+        "expected_sign": sign,
         "found": found,
         "verdict": stats.verdict(result["pvalue"], signed, sign),
         "note": note,
@@ -461,7 +464,25 @@ def compare(
       "algorithms": algorithms,
       "comparisons": pairs,
     }
+  study_holm(out)
   return out
+
+
+def study_holm(comparison: dict) -> None:
+  """Adds `holm` to every primary claim row with a p-value: its p-value adjusted by Holm's
+  method over all of them (every task's and pair's: the family of the comparison's
+  claims), their number m, and the verdict at the adjusted p-value. Beside the claim's own
+  verdict, which the paper's tests, made one claim at a time, correspond to."""
+  rows = [
+    r
+    for t in comparison["tasks"].values()
+    for c in t["comparisons"].values()
+    for r in c["claims"]
+    if r["primary"] and r["pvalue"] is not None and math.isfinite(r["pvalue"])
+  ]
+  for r, p in zip(rows, stats.holm([r["pvalue"] for r in rows]) if rows else []):
+    verdict = stats.verdict(float(p), r["signed"], r["expected_sign"])
+    r["holm"] = {"pvalue": float(p), "m": len(rows), "verdict": verdict}
 
 
 def curves(runs: list[results.RunData]) -> dict:
@@ -667,6 +688,7 @@ def claims_table(comparison: dict) -> list[str]:
             _num(r["pvalue"], p=True),
             r["found"] or "–",
             f"**{r['verdict']}**" + (f" ({r['note']})" if r["note"] else ""),
+            f"{_num(r['holm']['pvalue'], p=True)}: {r['holm']['verdict']}" if "holm" in r else "–",
           ]
         )
       k = c["curves"]
@@ -694,6 +716,7 @@ def claims_table(comparison: dict) -> list[str]:
     "p-value",
     "found",
     "verdict",
+    "Holm over the primary tests",
   ]
   curve_header = [
     "task",
@@ -726,7 +749,11 @@ def claims_table(comparison: dict) -> list[str]:
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
     f"direction: each algorithm's mean absolute deviation from its median), the "
     f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (its "
-    f"direction from W+ - W-; found: each algorithm's mean std across seeds over the steps).",
+    f"direction from W+ - W-; found: each algorithm's mean std across seeds over the steps). "
+    f"Holm over the primary tests: the primary p-value adjusted by Holm's method over "
+    f"{_primary_count(comparison)} (every claim of this comparison with a p-value), "
+    f"and the verdict at it; the verdict column tests each claim alone (the paper names no "
+    f"correction for number).",
     "",
     "## Learning curves compared at each evaluation step",
     "",
@@ -735,6 +762,21 @@ def claims_table(comparison: dict) -> list[str]:
     f"{s['curves']}; the steps where the adjusted p < 0.05, by the sign of the difference "
     f"of means (count, first-last step).",
   ]
+
+
+def _primary_count(comparison: dict) -> str:
+  """'the 2 primary tests': how many the Holm column's family holds."""
+  m = next(
+    (
+      r["holm"]["m"]
+      for t in comparison["tasks"].values()
+      for c in t["comparisons"].values()
+      for r in c["claims"]
+      if "holm" in r
+    ),
+    0,
+  )
+  return f"the {m} primary test{'s' if m != 1 else ''}"
 
 
 def paired_text(paired: dict) -> str:

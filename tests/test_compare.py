@@ -929,9 +929,31 @@ def test_a_mixed_sweep_tests_each_run_against_the_reference_of_its_settings(tmp_
       "snac[lipschitz=2,actor_lr=3e-4] vs sac[actor_lr=3e-4]",
       "snac[lipschitz=2,actor_lr=1e-3] vs sac[actor_lr=1e-3]",
     ]
+  # Holm over the comparison's primary tests: 3 pairs, a return and a spread claim each.
+  primary = [r for c in t["comparisons"].values() for r in c["claims"] if r["primary"]]
+  assert len(primary) == 6 and all(r["holm"]["m"] == 6 for r in primary)
+  adjusted = stats.holm([r["pvalue"] for r in primary])
+  np.testing.assert_allclose([r["holm"]["pvalue"] for r in primary], adjusted)
+  assert all(
+    "holm" not in r for c in t["comparisons"].values() for r in c["claims"] if not r["primary"]
+  )
   # Several pairs: table.md gives a row to each, not a column block to each.
   lines = (out / "table.md").read_text().splitlines()
   assert lines[0].startswith("| task | pair | first | second | seeds | final step | Welch t |")
   rows = lines[2:5]
   assert [r.split(" | ")[1] for r in rows] == list(t["comparisons"])
   assert all(len(r.split(" | ")) == len(lines[0].split(" | ")) for r in rows)
+
+
+def test_study_holm_gives_the_verdict_at_the_adjusted_p_value():
+  # Two claims confirmed one at a time (p 0.03, 0.04) are not confirmed together (0.06).
+  row = lambda p, primary=True: {"primary": primary, "pvalue": p, "signed": 1.0, "expected_sign": 1}
+  rows = [row(0.03), row(0.04), row(0.001, primary=False), row(None)]
+  comparison = {"tasks": {"hopper": {"comparisons": {"a vs b": {"claims": rows}}}}}
+  compare.study_holm(comparison)
+  assert [r.get("holm") for r in rows] == [
+    {"pvalue": pytest.approx(0.06), "m": 2, "verdict": "not confirmed"},
+    {"pvalue": pytest.approx(0.06), "m": 2, "verdict": "not confirmed"},
+    None,
+    None,
+  ]
