@@ -31,7 +31,7 @@ import sys
 import numpy as np
 
 from snac_jax import cli, plots, results, stats, studies
-from snac_jax.presets import split_settings
+from snac_jax.presets import setting, split_settings
 
 EXIT_ERROR = 2
 TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 10% of training
@@ -65,7 +65,9 @@ def parse(argv):
     "--reference",
     metavar="ALGO",
     help="the algorithm every other one is tested against (default sac if a "
-    "task has it, else the task's first run)",
+    "task has it, else the task's first run); a preset's name that no run has as it is "
+    "(sac, in a sweep of sac[actor_lr=...]) tests each run against that preset's run of its "
+    "own settings, as the default does",
   )
   p.add_argument(
     "--study",
@@ -112,36 +114,51 @@ def reference_run(task: str, runs: list[results.RunData], name: str | None) -> r
   raise ValueError(f"--reference {name}: {task} has no {name} run (it has {', '.join(algos)})")
 
 
+def _settings(algo: str) -> tuple[str, dict]:
+  """A run name's preset and its per-run settings as values (1e-3 and 0.001 are one)."""
+  base, written = split_settings(algo)
+  values = {}
+  for k, v in written.items():
+    try:
+      values[k] = setting(k, v)
+    except ValueError:  # a field this version does not take per run: as written
+      values[k] = v
+  return base, values
+
+
 def counterpart(run: results.RunData, runs: list[results.RunData], base: results.RunData):
-  """The run `run` is tested against: of the reference's preset, the one whose per-run
-  settings `run` shares where there is one (a sweep's snac[lipschitz=2,actor_lr=1e-3]
-  against sac[actor_lr=1e-3]), else `base`."""
-  preset, own = split_settings(run.algo)
-  reference = split_settings(base.algo)[0]
+  """The run `run` is tested against in a sweep: of the reference's preset, the one whose
+  per-run settings `run` shares, the most of them where several do (snac[lipschitz=2,
+  actor_lr=1e-3] against sac[actor_lr=1e-3], not sac); else `base`."""
+  preset, own = _settings(run.algo)
+  reference = _settings(base.algo)[0]
   if preset == reference:
     return base
-  matches = [
-    r
-    for r in runs
-    if split_settings(r.algo)[0] == reference
-    and all(own.get(k) == v for k, v in split_settings(r.algo)[1].items())
-  ]
-  return matches[0] if len(matches) == 1 else base
+  shared = {}
+  for r in runs:
+    name, theirs = _settings(r.algo)
+    if name == reference and all(k in own and own[k] == v for k, v in theirs.items()):
+      shared.setdefault(len(theirs), []).append(r)
+  best = shared.get(max(shared, default=-1), [])
+  return best[0] if len(best) == 1 else base
 
 
 def pairs_of(
   task: str, runs: list[results.RunData], reference: str | None, claims: tuple
 ) -> list[tuple[results.RunData, results.RunData, studies.Claim]]:
   """The pairs of `task` to test, first against second, each with its claim: a study's
-  `claims`, else every run against the reference run (`reference_run`; in a sweep, its
-  counterpart of the same settings) claiming a higher return and less spread. A one-line
-  ValueError for a claim's algorithm without a run."""
+  `claims`, else every run against the reference run (`reference_run`) claiming a higher
+  return and less spread; where no run is named as the reference (none, or a preset's
+  name), each run of a sweep against the reference preset's run of its settings
+  (`counterpart`). A one-line ValueError for a claim's algorithm without a run."""
   if not claims:
     base = reference_run(task, runs, reference)
+    named = reference is not None and reference in [r.algo for r in runs]
     return [
       (r, other, studies.Claim(r.algo, other.algo, +1, -1, ""))
       for r in runs
-      if r is not base and (other := counterpart(r, runs, base)) is not r
+      if r is not base
+      for other in [base if named else counterpart(r, runs, base)]
     ]
   by_algo = {r.algo: r for r in runs}
   for algo in dict.fromkeys(a for c in claims for a in (c.first, c.second)):
@@ -600,6 +617,10 @@ def table(comparison: dict) -> str:
         a, b = t["algorithms"][c["first"]], t["algorithms"][c["second"]]
         seeds_ab = f"{len(a['seeds'])} / {len(b['seeds'])}"
         rows.append([task, pair, _mean_std(a), _mean_std(b), seeds_ab, steps, *_pair_cells(c)])
+      if not t["comparisons"]:  # a task of one run: its row, with nothing to test
+        ((algo, a),) = t["algorithms"].items()
+        rows.append([task, f"{algo} alone", _mean_std(a), "–", str(len(a["seeds"])), steps])
+        rows[-1] += ["–"] * len(_TESTS)
     seeds = "the first's and the second's"
   lines = ["| " + " | ".join(r) + " |" for r in rows]
   s = comparison["samples"]

@@ -957,3 +957,51 @@ def test_study_holm_gives_the_verdict_at_the_adjusted_p_value():
     None,
     None,
   ]
+
+
+@pytest.mark.parametrize(
+  "algos, reference, want",
+  [
+    # the counterpart with the most settings in common, values compared (1e-3 is 0.001)
+    (
+      ["sac", "sac[actor_lr=0.001]", "snac[actor_lr=1e-3]"],
+      None,
+      [("sac[actor_lr=0.001]", "sac"), ("snac[actor_lr=1e-3]", "sac[actor_lr=0.001]")],
+    ),
+    # a run named as the reference is every run's
+    (
+      ["sac[actor_lr=3e-4]", "sac[actor_lr=1e-3]", "snac[actor_lr=3e-4]"],
+      "sac[actor_lr=1e-3]",
+      [
+        ("sac[actor_lr=3e-4]", "sac[actor_lr=1e-3]"),
+        ("snac[actor_lr=3e-4]", "sac[actor_lr=1e-3]"),
+      ],
+    ),
+    # no run of the reference preset shares the settings: the reference run
+    (
+      ["sac", "snac[lipschitz=1]", "snac[lipschitz=2]"],
+      None,
+      [("snac[lipschitz=1]", "sac"), ("snac[lipschitz=2]", "sac")],
+    ),
+  ],
+)
+def test_sweep_pairs(algos, reference, want):
+  runs = [make_run(np.ones((2, 3)), algo=a) for a in algos]
+  pairs = compare.pairs_of("hopper", runs, reference, ())
+  assert [(a.algo, b.algo) for a, b, _ in pairs] == want
+
+
+def test_a_task_of_one_run_keeps_its_row_where_rows_are_pairs(tmp_path):
+  rng = np.random.default_rng(2)
+  hopper = write_synthetic(
+    tmp_path / "h", {a: rng.normal(size=(3, 10)) for a in ("sac", "snac", "snac_one")}
+  )
+  ant = write_synthetic(tmp_path / "a", {"sac": rng.normal(size=(3, 10))}, env="ant")
+  assert compare.main([*map(str, hopper + ant), "--out", str(tmp_path / "out")]) == 0
+  lines = (tmp_path / "out" / "table.md").read_text().splitlines()
+  assert lines[0].startswith("| task | pair |")
+  assert [l.split(" | ")[:2] for l in lines[2:5]] == [
+    ["| hopper", "snac vs sac"],
+    ["| hopper", "snac_one vs sac"],
+    ["| ant", "sac alone"],
+  ]
