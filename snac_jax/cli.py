@@ -515,20 +515,23 @@ def make_program(
   train = TrainConfig(**{k: flags[k] for k in TRAIN_FLAGS}, fast_solver=fast_solver)
   overrides = {k: v for k, v in (agent or {}).items() if v is not None}
   given, algos = list(algos), swept(list(algos), sweep or {}, agent)
-  agents = []
-  for name in algos:
+  agents, refused = [], {}  # refused: the given presets the grid does not fit, their errors
+  for i, name in enumerate(algos):
     try:
       agents.append(preset(name, **overrides))
     except AsWritten as e:
-      base = next((a for a in given if name.startswith(a + "[")), None)
-      if base is None or len(given) == 1:
-        raise
-      runs = swept([a for a in given if a != base], sweep)
-      example = ",".join([base, *runs[:2]]) + (",..." if len(runs) > 2 else "")
-      raise AsWritten(
-        f"{e} (--sweep sets its fields for every --algo preset; to leave {base} out of the "
-        f"sweep, name each run in --algo: {example})"
-      ) from None
+      refused.setdefault(given[i * len(given) // len(algos)], e)
+  if refused:
+    first = next(iter(refused.values()))
+    if not sweep or len(refused) == len(given):
+      raise first
+    # --sweep sets its fields for every --algo preset: name the others' runs instead.
+    runs = swept([a for a in given if a not in refused], sweep)
+    example = ",".join([*refused, *runs[:2]]) + (",..." if len(runs) > 2 else "")
+    raise AsWritten(
+      f"{first} (--sweep sets its fields for every --algo preset; to sweep only some, "
+      f"drop --sweep and name each run in --algo: {example})"
+    )
   agents = tuple(agents)
   directory = pathlib.Path(directory)
   if directory.exists() and not directory.is_dir():

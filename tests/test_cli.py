@@ -478,8 +478,14 @@ def test_a_sweep_trains_every_combination_in_one_program(tmp_path, capsys):
     (
       ["--algo", "sac,snac", "--sweep", "lipschitz=1,2"],
       "error: sac[lipschitz=1]: sac normalises no layer, so it never reads lipschitz (--sweep "
-      "sets its fields for every --algo preset; to leave sac out of the sweep, name each run "
-      "in --algo: sac,snac[lipschitz=1],snac[lipschitz=2])",
+      "sets its fields for every --algo preset; to sweep only some, drop --sweep and name "
+      "each run in --algo: sac,snac[lipschitz=1],snac[lipschitz=2])",
+    ),
+    (  # every preset the grid does not fit is left as it is, one given with settings too
+      ["--algo", "sac[actor_lr=1e-3],td3,snac", "--sweep", "lipschitz=1,2,4"],
+      "lipschitz (--sweep sets its fields for every --algo preset; to sweep only some, drop "
+      "--sweep and name each run in --algo: sac[actor_lr=1e-3],td3,snac[lipschitz=1],"
+      "snac[lipschitz=2],...)",
     ),
     (["--sweep", "policy_delay=1,2"], "policy_delay=1 is never read here"),
     (["--sweep", "foo=1,2"], "per-run fields: lipschitz, lipschitz_final, lipschitz_schedule,"),
