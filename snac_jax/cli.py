@@ -424,8 +424,10 @@ def sets(agent, name: str, value) -> bool:
   lists by the layers they name (of 3 linear layers, -2 and 1 are one layer)."""
   if name.endswith("_sn_layers"):
     n = num_linear_layers(agent)
-    in_range = all(-n <= i < n for i in value)
-    return in_range and positions(agent, value) == positions(agent, acting(agent, name))
+    named = positions(agent, value)
+    if not all(-n <= i < n for i in value) or len(named) != len(value):
+      return False  # a list a new run refuses (no such layer, a layer twice)
+    return named == positions(agent, acting(agent, name))
   return acting(agent, name) == value
 
 

@@ -116,8 +116,9 @@ class Policy:
     `key` is None and `deterministic` False, or for a stacked policy (vmap act over it)."""
     common.check_act(obs, self.obs_size, key, deterministic)
     if jnp.ndim(self.lipschitz):
+      n = jnp.shape(self.lipschitz)[0]
       raise ValueError(
-        f"this policy is stacked ({jnp.shape(self.lipschitz)[0]} policies): act with "
+        f"this policy is stacked ({n} polic{'y' if n == 1 else 'ies'}): act with "
         "jax.vmap(Policy.act) over it"
       )
     return _act(self.network, self.actor, self.lipschitz, obs, key, deterministic)
@@ -204,42 +205,47 @@ def evaluate(policy: Policy, episodes: int | None = None, key: jax.Array | None 
   """`episodes` episodes of the deterministic policy on its task (as its info names it),
   as the trainer evaluates: by default as many as the trainer's evaluation (its info's
   eval_episodes; 10 where a file written before 2026-12-20 lacks it), from the resets of
-  the trainer's evaluation of this seed at this step, else from `key`. Returns the return's
-  mean and std over the episodes, the mean length (floats) and each episode's return
-  (`eval/returns`, a list). Of a stacked policy (`stack`), each member's: lists over the
-  members, each from its own seed's resets (or from `key` split among them). Compiled once
-  per task, episode count and network. A one-line ValueError for `episodes` not a positive
-  integer, or a policy whose info lacks what this needs (a trainer's policy file has it)."""
+  the trainer's evaluation of this seed at this step, else from `key`'s. Returns the
+  return's mean and std over the episodes, the mean length (floats) and each episode's
+  return (`eval/returns`, a list). Of a stacked policy (`stack`), each member's: lists over
+  the members, each from its own seed's resets (or all from `key`'s, as each alone). Compiled
+  once per task, episode count and network. A one-line ValueError for `episodes` not a
+  positive integer, or a policy whose info lacks what this needs (a trainer's policy file
+  has it) or whose members differ in it."""
   from snac_jax import trainer
 
-  info = dict(policy.info)
-  members = [dict(m) for m in info.get("members", (policy.info,))]
-  stacked = "members" in info
-  if episodes is None:
-    episodes = info.get("eval_episodes", 10)
-  if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes <= 0:
+  if episodes is not None and (
+    not isinstance(episodes, int) or isinstance(episodes, bool) or episodes <= 0
+  ):
     raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-  needs = ("env", "episode_length", "fast_solver")
-  lacks = [name for name in needs if name not in info]
-  if key is None:
-    needs += ("seed", "step")
-    lacks += [n for n in ("seed", "step") if any(n not in m for m in members)]
-  if lacks:
+  info = dict(policy.info)
+  stacked = bool(jnp.ndim(policy.lipschitz))
+  n = jnp.shape(policy.lipschitz)[0] if stacked else 1
+  members = [dict(m) for m in info["members"]] if "members" in info else [info] * n
+  task = ("env", "episode_length", "fast_solver")
+  needs = task + (("seed", "step") if key is None else ())
+  if lacks := [k for k in needs if any(k not in m for m in members)]:
     raise ValueError(
       f"evaluate needs the policy's {', '.join(needs)} in its info (a trainer's policy file "
       f"has them); this one lacks {', '.join(lacks)}"
     )
+  for k in task + (("eval_episodes",) if episodes is None else ()):
+    if len(values := list(dict.fromkeys(m.get(k) for m in members))) > 1:
+      raise ValueError(
+        f"evaluate plays a stacked policy's members alike; they differ in {k}: {values}"
+      )
+  if episodes is None:
+    episodes = members[0].get("eval_episodes", 10)
   if key is None:
-    keys = jnp.stack(
-      [trainer.evaluation_key(jax.random.PRNGKey(m["seed"]), m["step"]) for m in members]
-    )
+    keys = [trainer.evaluation_key(jax.random.PRNGKey(m["seed"]), m["step"]) for m in members]
   else:
-    keys = jax.random.split(key, len(members)) if stacked else key[None]
-  run = _evaluation(
-    info["env"], info["episode_length"], info["fast_solver"], episodes, policy.network
-  )
+    keys = [key] * n
+  # Deterministic actions never read TD3's exploration noise: one compile for any.
+  network = policy.network._replace(exploration_noise=None)
+  run = _evaluation(*(members[0][k] for k in task), episodes, network)
   nets = (policy.actor, policy.lipschitz)
-  metrics = jax.device_get(run(nets if stacked else jax.tree.map(lambda x: x[None], nets), keys))
+  nets = nets if stacked else jax.tree.map(lambda x: x[None], nets)
+  metrics = jax.device_get(run(nets, jnp.stack(keys)))
   out = {k: np.asarray(v).tolist() for k, v in metrics.items()}
   return out if stacked else {k: v[0] for k, v in out.items()}
 

@@ -26,15 +26,16 @@ def random_batch(key, size, obs=OBS, act=ACT):
 # NumPy reference of one network pass (float64), one power step from the stored u.
 
 
-def _np(x):
+def f64(x):
+  """`x` as a float64 NumPy array."""
   return np.asarray(x, np.float64)
 
 
 def ref_layer(x, params, spectral, name):
-  w, b = _np(params[name]["kernel"]), _np(params[name]["bias"])
+  w, b = f64(params[name]["kernel"]), f64(params[name]["bias"])
   sn = spectral.get(name)
   if sn is not None:
-    u = _np(sn["u"])
+    u = f64(sn["u"])
     v = u @ w.T
     v /= np.linalg.norm(v)
     u = v @ w
@@ -65,7 +66,7 @@ def ref_critics(net, obs, action, hidden, n_critics):
 
 
 def ref_sample(mean, log_std, key):
-  eps = _np(jax.random.normal(key, mean.shape))
+  eps = f64(jax.random.normal(key, mean.shape))
   u = mean + np.exp(log_std) * eps
   log_prob = np.sum(
     -0.5 * eps**2 - log_std - 0.5 * math.log(2 * math.pi) - np.log(1 - np.tanh(u) ** 2), -1

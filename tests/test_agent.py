@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from references import ACT, OBS, _np, random_batch, ref_actor, ref_critics, ref_sample  # noqa: E402
+from references import ACT, OBS, f64, random_batch, ref_actor, ref_critics, ref_sample  # noqa: E402
 
 import snac_jax as sj
 
@@ -26,11 +26,11 @@ def test_update_matches_numpy_reference(name):
 
   h, n = cfg.hidden_layers, cfg.n_critics
   _, key_next, key_actor = jax.random.split(state.key, 3)
-  obs, next_obs = _np(batch.obs), _np(batch.next_obs)
+  obs, next_obs = f64(batch.obs), f64(batch.next_obs)
   next_action, next_log_prob = ref_sample(*ref_actor(state.actor, next_obs, h), key_next)
   next_q = ref_critics(state.target_critic, next_obs, next_action, h, n)
-  target = _np(batch.reward) + 0.99 * (1 - _np(batch.done)) * (next_q.min(0) - 0.2 * next_log_prob)
-  q = ref_critics(state.critic, obs, _np(batch.action), h, n)
+  target = f64(batch.reward) + 0.99 * (1 - f64(batch.done)) * (next_q.min(0) - 0.2 * next_log_prob)
+  q = ref_critics(state.critic, obs, f64(batch.action), h, n)
   critic_loss = 0.5 * np.sum(np.mean((q - target) ** 2, -1))
   np.testing.assert_allclose(metrics["q/target"], target.mean(), rtol=1e-4, atol=1e-5)
   np.testing.assert_allclose(metrics["loss/critic"], critic_loss, rtol=1e-4)
@@ -47,7 +47,7 @@ def test_update_matches_numpy_reference(name):
   # Polyak: θ̄' = τθ' + (1 − τ)θ̄, with θ' the critics after this step.
   jax.tree.map(
     lambda t, c, t0: np.testing.assert_allclose(
-      t, 0.005 * _np(c) + 0.995 * _np(t0), rtol=1e-5, atol=1e-7
+      t, 0.005 * f64(c) + 0.995 * f64(t0), rtol=1e-5, atol=1e-7
     ),
     new.target_critic.params,
     new.critic.params,
@@ -78,14 +78,14 @@ def test_each_network_takes_one_power_step_per_update():
   u_actor = state.actor.spectral["layer1"]["u"]
   np.testing.assert_allclose(
     new.actor.spectral["layer1"]["u"],
-    stepped(_np(u_actor), _np(state.actor.params["layer1"]["kernel"])),
+    stepped(f64(u_actor), f64(state.actor.params["layer1"]["kernel"])),
     rtol=1e-4,
     atol=1e-6,
   )
   for c in range(2):
     for net_old, net_new in ((state.critic, new.critic), (state.target_critic, new.target_critic)):
-      u_old = _np(net_old.spectral["layer1"]["u"][c])
-      w_old = _np(net_old.params["layer1"]["kernel"][c])
+      u_old = f64(net_old.spectral["layer1"]["u"][c])
+      w_old = f64(net_old.params["layer1"]["kernel"][c])
       np.testing.assert_allclose(
         net_new.spectral["layer1"]["u"][c], stepped(u_old, w_old), rtol=1e-4, atol=1e-6
       )
@@ -110,7 +110,7 @@ def test_init_keeps_raw_draws_and_first_sigma_is_their_estimate():
   jax.tree.map(
     np.testing.assert_array_equal, state.critic.params, sac.init(jax.random.key(0)).critic.params
   )
-  kernel = _np(state.actor.params["layer1"]["kernel"])
+  kernel = f64(state.actor.params["layer1"]["kernel"])
   assert np.abs(kernel).max() <= math.sqrt(6 / 32)  # Xavier-uniform bound for 16 x 16
   assert np.linalg.svd(kernel, compute_uv=False)[0] > 1.2  # not normalised
   # The policy at step 0 is W/σ̂ with σ̂ from the stored u (the same function as before).
@@ -124,7 +124,7 @@ def test_init_keeps_raw_draws_and_first_sigma_is_their_estimate():
   )
   # The first logged σ is one power step from the stored u on the raw kernel.
   _, metrics = jax.jit(snac.update)(state, random_batch(jax.random.key(1), 8))
-  u = _np(state.actor.spectral["layer1"]["u"])
+  u = f64(state.actor.spectral["layer1"]["u"])
   v = u @ kernel.T
   v /= np.linalg.norm(v)
   u_new = v @ kernel
@@ -150,7 +150,7 @@ def test_sigma_converges_to_largest_singular_value_and_grads_reach_raw_weights()
   new, metrics = run(state, jax.random.key(1))
   for net_name, net in (("actor", new.actor), ("critic0", new.critic)):
     for layer in ("layer1", "layer2"):
-      kernel = _np(net.params[layer]["kernel"])
+      kernel = f64(net.params[layer]["kernel"])
       sigma = float(metrics[f"sigma/{net_name}/{layer}"][-1])
       if net_name == "critic0":
         kernel = kernel[0]

@@ -412,6 +412,8 @@ def test_a_resume_takes_an_agent_flag_equal_to_what_the_configs_train_with(tmp_p
     ValueError, match=r"^--actor-sn-layers \(6,\) conflicts with the program's \(-2,\)$"
   ):
     cli.resumed_program(alone, {}, agent={"actor_sn_layers": (6,)})
+  with pytest.raises(ValueError, match=r"^--actor-sn-layers \(1, -2\) conflicts"):
+    cli.resumed_program(alone, {}, agent={"actor_sn_layers": (1, -2)})  # one layer twice
   with pytest.raises(ValueError) as info:
     cli.resumed_program(program.dir, {}, agent={"actor_sn_layers": (-2,)})
   assert str(info.value) == "--actor-sn-layers (-2,) conflicts with the program's (), (-2,)"

@@ -37,7 +37,7 @@ def test_no_time_left_is_estimated_from_warm_up_steps_alone(tmp_path):
   assert re.fullmatch(r"snac: step 300/300, [\d,]+ steps/s per seed, ETA 0:00:00", printed[2])
 
 
-def test_a_float32_is_written_with_its_shortestshortest(tmp_path):
+def test_a_float32_is_written_with_its_shortest_decimal(tmp_path):
   # alpha 0.2 as float32 was written 0.19999998807907104; the same float32 reads back.
   logger = RunLogger(tmp_path / "run", CONFIG, seeds=[0, 1], progress=plain()[0])
   logger.start(SCHED)

@@ -188,6 +188,33 @@ def test_evaluate_compiles_once_per_network_and_plays_stacked_seeds_each_alone()
   together = policy.evaluate(policy.stack(seeds), 3)
   for name, values in together.items():
     np.testing.assert_allclose(values, [one[name] for one in alone[:2]], rtol=1e-6)
+  # From one key, every member plays the resets it plays alone from that key.
+  key = jax.random.key(7)
+  keyed = policy.evaluate(policy.stack(seeds), 3, key)["eval/returns"]
+  np.testing.assert_allclose(keyed, [policy.evaluate(p, 3, key)["eval/returns"] for p in seeds])
+  with pytest.raises(ValueError, match=r"they differ in eval_episodes: \[3, 5\]$"):
+    policy.evaluate(
+      policy.stack(
+        [p.replace(info=p.info + (("eval_episodes", e),)) for p, e in zip(seeds, (3, 5))]
+      )
+    )
+  with pytest.raises(ValueError, match=r"^this policy is stacked \(1 policy\)"):
+    policy.stack(seeds[:1]).act(np.zeros(4, np.float32))
+
+
+def test_td3_policies_of_any_exploration_noise_share_one_evaluation():
+  # Their deterministic actions never read the noise (a TD3 sweep over it).
+  task = dict(env="inverted_pendulum", episode_length=30, fast_solver=True, step=0, seed=0)
+  runs = []
+  for noise in (0.1, 0.2):
+    config = sj.preset("td3", width=8, exploration_noise=noise)
+    state = sj.make_agent(config, obs_size=4, action_size=1).init(jax.random.key(0))
+    runs.append(policy.from_agent_state(state, config, 4, 1, **task))
+  before = policy._evaluation.cache_info()
+  returns = [policy.evaluate(p, 1)["eval/returns"] for p in runs]
+  after = policy._evaluation.cache_info()
+  assert (after.misses - before.misses, after.hits - before.hits) == (1, 1)
+  assert returns[0] == returns[1]  # one actor, deterministic: the noise changes nothing
 
 
 def test_evaluate_names_what_it_lacks_before_building_the_task():

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import TINY, Recorder
-from references import ACT, OBS, _np, random_batch, ref_critics, ref_layer
+from references import ACT, OBS, f64, random_batch, ref_critics, ref_layer
 
 import snac_jax as sj
 from snac_jax.agents import common
@@ -36,24 +36,24 @@ def test_update_matches_numpy_reference(name):
 
   h, n = cfg.hidden_layers, cfg.n_critics
   _, key_noise = jax.random.split(state.key)
-  next_obs = _np(batch.next_obs)
+  next_obs = f64(batch.next_obs)
   next_action = ref_deterministic(state.target_actor, next_obs, h)
   eps = np.clip(
-    cfg.policy_noise * _np(jax.random.normal(key_noise, next_action.shape)),
+    cfg.policy_noise * f64(jax.random.normal(key_noise, next_action.shape)),
     -cfg.noise_clip,
     cfg.noise_clip,
   )
   next_action = np.clip(next_action + eps, -1, 1)
   next_q = ref_critics(state.target_critic, next_obs, next_action, h, n)
-  target = _np(batch.reward) + 0.99 * (1 - _np(batch.done)) * next_q.min(0)
-  q = ref_critics(state.critic, _np(batch.obs), _np(batch.action), h, n)
+  target = f64(batch.reward) + 0.99 * (1 - f64(batch.done)) * next_q.min(0)
+  q = ref_critics(state.critic, f64(batch.obs), f64(batch.action), h, n)
   np.testing.assert_allclose(metrics["q/target"], target.mean(), rtol=1e-4, atol=1e-5)
   np.testing.assert_allclose(
     metrics["loss/critic"], 0.5 * np.sum(np.mean((q - target) ** 2, -1)), rtol=1e-4
   )
   # The actor's loss is against the first critic just updated.
-  action = ref_deterministic(state.actor, _np(batch.obs), h)
-  q_pi = ref_critics(new.critic, _np(batch.obs), action, h, n)
+  action = ref_deterministic(state.actor, f64(batch.obs), h)
+  q_pi = ref_critics(new.critic, f64(batch.obs), action, h, n)
   np.testing.assert_allclose(metrics["loss/actor"], -q_pi[0].mean(), rtol=1e-4, atol=1e-6)
   # The second update is an actor step (Fujimoto's TD3: total_it += 1, then the actor and
   # the targets move if total_it % policy_freq == 0): both targets move by Polyak.
@@ -63,7 +63,7 @@ def test_update_matches_numpy_reference(name):
   ):
     jax.tree.map(
       lambda t, c, t0: np.testing.assert_allclose(
-        t, 0.005 * _np(c) + 0.995 * _np(t0), rtol=1e-5, atol=1e-7
+        t, 0.005 * f64(c) + 0.995 * f64(t0), rtol=1e-5, atol=1e-7
       ),
       target_net.params,
       net.params,
@@ -169,7 +169,7 @@ def test_lipschitz_two_gives_effective_kernels_of_spectral_norm_two():
   )
   assert float(metrics["lipschitz"]) == 2.0
   for layer in ("layer1", "layer2"):
-    kernel = _np(state.actor.params[layer]["kernel"])
+    kernel = f64(state.actor.params[layer]["kernel"])
     sigma = float(state.actor.spectral[layer]["sigma"])
     effective = 2.0 * kernel / sigma  # what the layer multiplies by
     assert abs(np.linalg.svd(effective, compute_uv=False)[0] / 2.0 - 1) < 0.01, layer
@@ -177,16 +177,16 @@ def test_lipschitz_two_gives_effective_kernels_of_spectral_norm_two():
   obs = np.linspace(-1, 1, 2 * OBS).reshape(2, OBS)
   x = obs
   for i in range(3):
-    w = _np(state.actor.params[f"layer{i}"]["kernel"])
+    w = f64(state.actor.params[f"layer{i}"]["kernel"])
     if f"layer{i}" in state.actor.spectral:
-      u = _np(state.actor.spectral[f"layer{i}"]["u"])
+      u = f64(state.actor.spectral[f"layer{i}"]["u"])
       v = u @ w.T
       v /= np.linalg.norm(v)
       u = v @ w
       u /= np.linalg.norm(u)
       w = 2.0 * w / (v @ w @ u.T)[0, 0]  # one more power step: converged, it is the same
-    x = np.maximum(x @ w + _np(state.actor.params[f"layer{i}"]["bias"]), 0)
-  mean = x @ _np(state.actor.params["mean"]["kernel"]) + _np(state.actor.params["mean"]["bias"])
+    x = np.maximum(x @ w + f64(state.actor.params[f"layer{i}"]["bias"]), 0)
+  mean = x @ f64(state.actor.params["mean"]["kernel"]) + f64(state.actor.params["mean"]["bias"])
   np.testing.assert_allclose(
     agent.act(state, jnp.asarray(obs), jax.random.key(2), True), np.tanh(mean), rtol=1e-4, atol=1e-5
   )
