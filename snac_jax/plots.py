@@ -387,7 +387,8 @@ def _number(text: str) -> float | None:
 
 def sweep(runs: Sequence[RunData], field: str) -> Figure:
   """Final return (each seed's last evaluation: mean ± std over seeds, and the seeds
-  themselves) against the value of `field`, one line per preset and other settings."""
+  themselves) against the value of `field`, one line per preset and other settings; on a
+  log axis where the values are positive and span a factor of 10 or more."""
   from snac_jax.presets import split_settings, with_settings
 
   task = _one_task(runs)
@@ -407,6 +408,9 @@ def sweep(runs: Sequence[RunData], field: str) -> Figure:
     ax.errorbar(x, mean, yerr=std, color=f"C{i % 10}", label=name, capsize=3, lw=1.2)
     for value, finals in points:
       ax.scatter(np.full(len(finals), value), finals, color=f"C{i % 10}", s=8, alpha=0.5)
+  values = [p[0] for points in lines.values() for p in points]
+  if min(values) > 0 and max(values) >= 10 * min(values):  # learning rates: a log axis
+    ax.set_xscale("log")
   ax.set_xlabel(field, fontsize=8)
   ax.set_ylabel("final return", fontsize=8)
   ax.tick_params(labelsize=7)

@@ -905,6 +905,11 @@ def test_a_sweep_gets_a_row_per_combination_and_a_figure_of_its_values(tmp_path)
   finals = [returns[f"snac[lipschitz={c}]"][:, -1].mean() for c in ("0.5", "1", "2")]
   np.testing.assert_allclose(line.get_ydata(), finals)
   assert (tmp_path / "out" / "sweep_lipschitz_hopper.png").is_file()
+  assert fig.axes[0].get_xscale() == "linear"  # 0.5 to 2
+  rates = [
+    make_run(np.ones((2, 3)), algo=f"snac[actor_lr={lr}]") for lr in ("1e-4", "3e-4", "1e-3")
+  ]
+  assert plots.sweep(rates, "actor_lr").axes[0].get_xscale() == "log"
 
 
 def test_a_mixed_sweep_tests_each_run_against_the_reference_of_its_settings(tmp_path):
