@@ -8,6 +8,7 @@ figure has exactly one axes per panel. An algorithm keeps its colour across pane
 """
 
 import pathlib
+import textwrap
 from collections.abc import Sequence
 
 import numpy as np
@@ -22,6 +23,11 @@ _PANEL_SIZE = (3.0, 2.2)  # inches per panel of a layer figure
 _CURVE_SIZE = (4.5, 3.2)  # inches per panel of the learning curves
 _MIN_WIDTH = 6.5  # inches: room for the title and legend above and below one column
 _HEADS = ("mean", "log_std")  # the actor's output heads, after its trunk layers
+_TITLE_CHARS = 40  # characters of a 9-point title line that fit a panel's 3 inches
+_LEGEND_CHAR, _LEGEND_HANDLE = (
+  0.075,
+  0.6,
+)  # inches per character of an 8-point entry, and its marker
 
 
 # Each preset's colour in every figure, so an algorithm reads the same across studies.
@@ -144,13 +150,23 @@ def layer_metrics(runs: Sequence[RunData], family: str, stat: str | None = None)
 
 def _title(network: str, place: tuple, names: dict, runs: Sequence[RunData]) -> str:
   """'critic0 layer2 (output)': the network, its layer and the layer's place; where runs
-  of different depths share the panel, the place, then which layer each algorithm's is."""
+  of different depths share the panel, the place, then which layer it is of which
+  algorithms ('layer1 of sac, snac; layer2 of snac_2[-1]'), wrapped to the panel."""
   heads = any(k.startswith(f"grad/{network}/log_std/") for r in runs for k in r.metrics)
   where = _place_text(place, heads)
   layers = {algo: k.split("/")[2] for algo, k in names.items()}
   if len(set(layers.values())) == 1:
     return f"{network} {next(iter(layers.values()))} ({where})"
-  return f"{network} {where}\n" + ", ".join(f"{a}: {l}" for a, l in layers.items())
+  by_layer = {}
+  for algo, layer in layers.items():
+    by_layer.setdefault(layer, []).append(algo)
+  lines = []  # whole groups to a line where they fit
+  for group in (f"{layer} of {', '.join(algos)}" for layer, algos in by_layer.items()):
+    if lines and len(lines[-1]) + 2 + len(group) <= _TITLE_CHARS:
+      lines[-1] += f"; {group}"
+    else:
+      lines += textwrap.wrap(group, _TITLE_CHARS)
+  return "\n".join([f"{network} {where}", *lines])
 
 
 def _figure(rows: int, cols: int, size: tuple[float, float] = _PANEL_SIZE) -> Figure:
@@ -200,7 +216,10 @@ def _finish(fig: Figure, axes: list, suptitle: str, ncols: int | None = None) ->
       if l not in labels:
         handles.append(h)
         labels.append(l)
-  fig.legend(handles, labels, loc="outside lower center", ncols=ncols or len(labels), fontsize=8)
+  if ncols is None:  # one row, or as many columns as the figure's width holds
+    entry = _LEGEND_CHAR * max(map(len, labels), default=1) + _LEGEND_HANDLE
+    ncols = max(1, min(len(labels), int(fig.get_figwidth() // entry)))
+  fig.legend(handles, labels, loc="outside lower center", ncols=ncols, fontsize=8)
   fig.suptitle(suptitle, fontsize=10)
   return fig
 

@@ -292,9 +292,9 @@ def test_runs_of_several_depths_share_a_panel_per_place_not_per_layer_name():
     "critic0 layer0 (input)",
     "critic0 layer1 (hidden -5)",
     "critic0 layer2 (hidden -4)",
-    "critic0 hidden -3\nsnac_2[-3,-2]: layer1, snac_4: layer3",
-    "critic0 hidden -2\nsac: layer1, snac_2[-3,-2]: layer2, snac_4: layer4",
-    "critic0 output\nsac: layer2, snac_2[-3,-2]: layer3, snac_4: layer5",
+    "critic0 hidden -3\nlayer1 of snac_2[-3,-2]\nlayer3 of snac_4",
+    "critic0 hidden -2\nlayer1 of sac; layer2 of snac_2[-3,-2]\nlayer4 of snac_4",
+    "critic0 output\nlayer2 of sac; layer3 of snac_2[-3,-2]\nlayer5 of snac_4",
   ]
   assert len(fig.axes) == 6 + 6 + 7  # two critics; the actor: input, 4 hidden, 2 heads
   output = fig.axes[5]  # each algorithm's own output layer, at its own value
@@ -304,6 +304,12 @@ def test_runs_of_several_depths_share_a_panel_per_place_not_per_layer_name():
     "snac_2[-3,-2] (2 seeds)",
     "snac_4 (1 seed)",
   ]
+  # Algorithms of one layer share its name; each title line fits its panel.
+  two = plots.gradient_dynamics([layered_run("sac", 1), layered_run("snac", 1), runs[1]], "norm")
+  assert (
+    two.axes[2].get_title() == "critic0 hidden -2\nlayer1 of sac, snac\nlayer2 of snac_2[-3,-2]"
+  )
+  assert all(len(line) <= 40 for ax in fig.axes for line in ax.get_title().split("\n")[1:])
   ends = plots.gradient_dynamics(runs, "norm", ends=True)
   assert [ax.get_title().split("\n")[0] for ax in ends.axes] == [
     "critic0 layer0 (input)",
@@ -1010,3 +1016,14 @@ def test_a_task_of_one_run_keeps_its_row_where_rows_are_pairs(tmp_path):
     ["| hopper", "snac_one vs sac"],
     ["| ant", "sac alone"],
   ]
+
+
+def test_a_legend_of_six_algorithms_fits_its_figure():
+  # Table 2's six: one row of entries was wider than the figure, cutting sac and
+  # snac_2[-3,-2] off at its edges.
+  names = ["sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]", "snac_2[-3,-2]"]
+  fig = plots.learning_curves([make_run(np.ones((3, 4)), algo=a) for a in names])
+  fig.canvas.draw()
+  (legend,) = fig.legends
+  box = legend.get_window_extent()
+  assert len(legend.get_texts()) == 6 and 0 <= box.x0 and box.x1 <= fig.bbox.x1
