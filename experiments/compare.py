@@ -254,7 +254,8 @@ def claims(pair: dict) -> list[dict]:
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
-  found), expected_sign (the claim's), found (that direction in words), verdict, note and
+  found), expected_sign (the claim's), found (that direction in words), direction ("as
+  claimed", "the other way", or None without one, whatever the p-value), verdict, note and
   primary (the one test per claim whose verdict is the claim's: on one value per seed of
   final performance, the final window's, or the last 10%'s where the final values are
   pooled; the others are reported beside it; `study_holm` adds their correction for
@@ -283,6 +284,9 @@ def claims(pair: dict) -> list[dict]:
         "signed": signed,
         "expected_sign": sign,
         "found": found,
+        "direction": None
+        if not signed
+        else ("as claimed" if signed * sign > 0 else "the other way"),
         "verdict": stats.verdict(result["pvalue"], signed, sign),
         "note": note,
       }
@@ -452,6 +456,7 @@ def compare(
         **stats.final_performance(r, window, samples),
         "iqm": stats.iqm(r, window, samples),
         "tail": stats.final_performance(r, stats.tail_window(r, TAIL_FRACTION)),
+        "paper": paper_return(task, r.algo),
       }
       for r in task_runs
     }
@@ -483,6 +488,15 @@ def compare(
     }
   study_holm(out)
   return out
+
+
+def paper_return(task: str, algo: str) -> dict | None:
+  """The final return the paper reports for `algo` on `task` (`studies.PAPER_RETURNS`), or
+  None where it reports none."""
+  if (task, algo) not in studies.PAPER_RETURNS:
+    return None
+  mean, std, table = studies.PAPER_RETURNS[task, algo]
+  return {"mean": mean, "std": std, "table": table, "steps": studies.PAPER["steps"], "seeds": 5}
 
 
 def study_holm(comparison: dict) -> None:
@@ -673,16 +687,29 @@ def final_table(comparison: dict) -> list[str]:
           _span_text(a["samples"]["steps"]),
           _mean_std(a["tail"]),
           _span_text(a["tail"]["samples"]["steps"]),
+          "–"
+          if a.get("paper") is None
+          else f"{a['paper']['mean']:.1f} ± {a['paper']['std']:.1f} ({a['paper']['table']})",
         ]
       )
-  header = ["task", "algorithm", "final", "steps", "last 10% of training", "steps"]
+  header = [
+    "task",
+    "algorithm",
+    "final",
+    "steps",
+    "last 10% of training",
+    "steps",
+    "the paper (3M steps)",
+  ]
   return [
     "",
     "## Final performance, two definitions",
     "",
     *_rows(header, rows),
     "",
-    f"final: {s['final']}. last 10%: {s['tail']}.",
+    f"final: {s['final']}. last 10%: {s['tail']}. The paper: the final return it reports "
+    "(mean ± std over 5 seeds at 3M steps, on Gym's -v2 tasks, whose humanoid observes 376 "
+    "numbers to Brax's 244: comparable in kind, not to the digit).",
   ]
 
 
@@ -707,7 +734,7 @@ def claims_table(comparison: dict) -> list[str]:
             r["steps"],
             _num(r["statistic"]),
             _num(r["pvalue"], p=True),
-            r["found"] or "–",
+            (r["found"] or "–") + (f" ({r['direction']})" if r.get("direction") else ""),
             f"**{r['verdict']}**" + (f" ({r['note']})" if r["note"] else ""),
             f"{_num(r['holm']['pvalue'], p=True)}: {r['holm']['verdict']}" if "holm" in r else "–",
           ]
@@ -761,6 +788,8 @@ def claims_table(comparison: dict) -> list[str]:
     "",
     "## Claims",
     "",
+    tally(comparison),
+    "",
     *_rows(header, rows),
     *sources,
     "",
@@ -783,6 +812,33 @@ def claims_table(comparison: dict) -> list[str]:
     f"{s['curves']}; the steps where the adjusted p < 0.05, by the sign of the difference "
     f"of means (count, first-last step).",
   ]
+
+
+def tally(comparison: dict) -> str:
+  """'Of 6 claims, each by its primary test: 1 confirmed, 0 opposite, 5 not confirmed (3 of
+  them found the way claimed, not significantly); at the Holm-adjusted p-values: ...'."""
+  primary = [
+    r
+    for t in comparison["tasks"].values()
+    for c in t["comparisons"].values()
+    for r in c["claims"]
+    if r["primary"]
+  ]
+
+  def counts(verdicts):
+    n = {v: verdicts.count(v) for v in ("confirmed", "opposite", "not confirmed")}
+    return (
+      f"{n['confirmed']} confirmed, {n['opposite']} opposite, {n['not confirmed']} not confirmed"
+    )
+
+  way = sum(r["verdict"] == "not confirmed" and r["direction"] == "as claimed" for r in primary)
+  holm = [r["holm"]["verdict"] if "holm" in r else "not confirmed" for r in primary]
+  return (
+    f"Of {len(primary)} claims, each by its primary test: {counts([r['verdict'] for r in primary])}"
+    f" ({way} of them found the way claimed, not significantly); at the Holm-adjusted "
+    f"p-values: "
+    f"{counts(holm)}."
+  )
 
 
 def _primary_count(comparison: dict) -> str:

@@ -201,6 +201,31 @@ STUDIES = {
 # signed-rank test across seeds cannot reach p < 0.05; the unpaired tests can).
 PAPER = dict(steps=3_000_000, num_envs=1, seeds=5)
 
+# The final returns the paper reports (mean ± std over 5 seeds, at 3M steps, on Gym's -v2
+# tasks: comparable in kind, not to the digit), by task and preset, with the table.
+PAPER_RETURNS = {
+  ("hopper", "snac"): (3260.2, 46.5, "Table 1"),
+  ("hopper", "sac"): (2980.6, 546.1, "Table 1"),
+  ("walker2d", "snac"): (5428.6, 169.7, "Tables 1-3"),
+  ("walker2d", "sac"): (5524.9, 726.9, "Tables 1-3"),
+  ("halfcheetah", "snac"): (15212.8, 697.3, "Table 1"),
+  ("halfcheetah", "sac"): (14263.0, 608.1, "Table 1"),
+  ("ant", "snac"): (6716.6, 225.41, "Table 1"),
+  ("ant", "sac"): (4911.7, 1638.6, "Table 1"),
+  ("humanoid", "snac"): (7765.1, 256.42, "Tables 1-3"),
+  ("humanoid", "sac"): (5701.4, 1286.0, "Tables 1-3"),
+  ("humanoid", "snac_2[-1]"): (7571.8, 312.5, "Table 2"),
+  ("humanoid", "snac_2[-2]"): (7761.3, 161.3, "Table 2"),
+  ("humanoid", "snac_2[-3]"): (7552.0, 179.5, "Table 2"),
+  ("humanoid", "snac_2[-3,-2]"): (8390.4, 187.1, "Table 2"),
+  ("walker2d", "snac_2[-1]"): (5325.7, 233.5, "Table 2"),
+  ("walker2d", "snac_2[-2]"): (5384.9, 479.1, "Table 2"),
+  ("walker2d", "snac_2[-3]"): (5214.3, 243.4, "Table 2"),
+  ("walker2d", "snac_2[-3,-2]"): (5560.1, 204.6, "Table 2"),
+  ("humanoid", "snac_one"): (4524.8, 1312.2, "Table 3"),
+  ("walker2d", "snac_one"): (4391.5, 618.4, "Table 3"),
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class Plan:

@@ -584,7 +584,7 @@ def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
   assert (
     f"| 6 vs 6 | 46000-50000 (5) | {bf.statistic:.2f} | {bf.pvalue:.3f} | snac spreads less "
     f"(mean abs. deviation from median: snac {mad(tail)['snac']:.1f}, sac "
-    f"{mad(tail)['sac']:.1f}) | **confirmed** |"
+    f"{mad(tail)['sac']:.1f}) (as claimed) | **confirmed** |"
   ) in table
   assert [r["found"].split(" (")[0] for r in pair["claims"]] == ["snac higher"] * 2 + [
     "snac spreads less"
@@ -1027,3 +1027,31 @@ def test_a_legend_of_six_algorithms_fits_its_figure():
   (legend,) = fig.legends
   box = legend.get_window_extent()
   assert len(legend.get_texts()) == 6 and 0 <= box.x0 and box.x1 <= fig.bbox.x1
+
+
+def test_the_papers_returns_stand_beside_ours_and_the_claims_are_tallied(tmp_path):
+  rng = np.random.default_rng(3)
+  returns = {a: rng.normal(1000.0, 100.0, size=(3, 10)) for a in ("sac", "snac", "snac[tau=0.01]")}
+  paths = write_synthetic(tmp_path / "runs", returns, env="humanoid")
+  assert compare.main([*map(str, paths), "--out", str(tmp_path / "out")]) == 0
+  t = json.loads((tmp_path / "out" / "comparison.json").read_text())["tasks"]["humanoid"]
+  assert t["algorithms"]["snac"]["paper"] == {
+    "mean": 7765.1,
+    "std": 256.42,
+    "table": "Tables 1-3",
+    "steps": 3_000_000,
+    "seeds": 5,
+  }
+  assert t["algorithms"]["snac[tau=0.01]"]["paper"] is None  # the paper ran no such run
+  table = (tmp_path / "out" / "table.md").read_text()
+  assert "| humanoid | sac | " in table and "| 5701.4 ± 1286.0 (Tables 1-3) |" in table
+  primary = [r for c in t["comparisons"].values() for r in c["claims"] if r["primary"]]
+  verdicts = [r["verdict"] for r in primary]
+  way = sum(
+    v == "not confirmed" and r["direction"] == "as claimed" for v, r in zip(verdicts, primary)
+  )
+  assert (
+    f"Of 4 claims, each by its primary test: {verdicts.count('confirmed')} confirmed, "
+    f"{verdicts.count('opposite')} opposite, {verdicts.count('not confirmed')} not confirmed "
+    f"({way} of them found the way claimed, not significantly)"
+  ) in table
