@@ -23,6 +23,7 @@ _PANEL_SIZE = (3.0, 2.2)  # inches per panel of a layer figure
 _CURVE_SIZE = (4.5, 3.2)  # inches per panel of the learning curves
 _MIN_WIDTH = 6.5  # inches: room for the title and legend above and below one column
 _HEADS = ("mean", "log_std")  # the actor's output heads, after its trunk layers
+_CURVE_TEST_COLUMNS = 3  # pairs side by side in curve_tests (Table 2 has nine)
 _TITLE_CHARS = 40  # characters of a 9-point title line that fit a panel's 3 inches
 _LEGEND_CHAR, _LEGEND_HANDLE = (
   0.075,
@@ -331,7 +332,9 @@ def sigma_curves(runs: Sequence[RunData]) -> Figure:
   panels = _panels(runs, "sigma")
   if not panels:
     raise ValueError(f"no run of {task} has a spectrally normalised layer")
-  return _layer_figure(runs, panels, f"{task}: σ of each normalised layer, mean ± std over seeds")
+  title = f"{task}: σ(W) of each normalised layer's raw kernel W (it applies c·W/σ(W))"
+  title += ", mean ± std over seeds"
+  return _layer_figure(runs, panels, title)
 
 
 def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
@@ -342,7 +345,8 @@ def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
     tests: pair name ("snac vs sac") -> `stats.curve_tests` of that pair.
 
   Returns:
-    A figure with two axes per pair, one column each: the difference of mean returns
+    A figure with two axes per pair, one above the other, the pairs in rows of up to
+    `_CURVE_TEST_COLUMNS`: the difference of mean returns
     (first minus second) at each common evaluation step, with the steps significant after
     Holm's correction (filled) and Benjamini-Hochberg's (open) marked; and the p-values on
     a log axis, raw and both adjusted, with the significance level.
@@ -352,12 +356,15 @@ def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
   """
   if not tests:
     raise ValueError(f"{task} has no pair of runs to compare step by step")
-  fig = _figure(2, len(tests), _CURVE_SIZE)
-  grid = fig.add_gridspec(2, len(tests))
+  cols = min(len(tests), _CURVE_TEST_COLUMNS)
+  rows = -(-len(tests) // cols)
+  fig = _figure(2 * rows, cols, _CURVE_SIZE)
+  grid = fig.add_gridspec(2 * rows, cols)
   axes = []
   for j, (pair, t) in enumerate(tests.items()):
+    row, col = 2 * (j // cols), j % cols
     steps, diff = np.array(t["steps"]), np.array(t["difference"])
-    ax = fig.add_subplot(grid[0, j])
+    ax = fig.add_subplot(grid[row, col])
     ax.axhline(0.0, color="0.6", lw=0.8)
     ax.plot(steps, diff, color="k", lw=1.2, label="difference of means")
     for method, style in (("bh", {"mfc": "none", "ms": 7}), ("holm", {"ms": 4})):
@@ -366,8 +373,8 @@ def curve_tests(task: str, tests: dict[str, dict]) -> Figure:
       if marked.any():  # no legend entry for markers that are not there
         ax.plot(steps[marked], diff[marked], "o", color="C3", ls="none", label=label, **style)
     ax.set_title(f"{pair}: difference of means", fontsize=9)
-    ax.set_ylabel("evaluation return", fontsize=8)
-    ax_p = fig.add_subplot(grid[1, j])
+    ax.set_ylabel("return, first - second", fontsize=8)
+    ax_p = fig.add_subplot(grid[row + 1, col])
     for key, colour, label in (
       ("pvalue", "0.45", "Welch p"),
       ("holm", "C3", "Holm-adjusted p"),

@@ -1055,3 +1055,16 @@ def test_the_papers_returns_stand_beside_ours_and_the_claims_are_tallied(tmp_pat
     f"{verdicts.count('opposite')} opposite, {verdicts.count('not confirmed')} not confirmed "
     f"({way} of them found the way claimed, not significantly)"
   ) in table
+
+
+def test_curve_tests_of_many_pairs_are_rows_of_three():
+  # Table 2's nine pairs were one strip 40 inches wide.
+  rng = np.random.default_rng(4)
+  runs = [make_run(rng.normal(size=(3, 6)), algo=f"a{i}") for i in range(5)]
+  tests = {f"a{i} vs a0": stats.curve_tests(runs[i], runs[0]) for i in range(1, 5)}
+  fig = plots.curve_tests("ant", tests)
+  assert len(fig.axes) == 8 and fig.get_figwidth() == pytest.approx(3 * 4.5)
+  rows = [ax.get_subplotspec().rowspan.start for ax in fig.axes]
+  cols = [ax.get_subplotspec().colspan.start for ax in fig.axes]
+  assert rows == [0, 1, 0, 1, 0, 1, 2, 3] and cols == [0, 0, 1, 1, 2, 2, 0, 0]
+  assert fig.axes[0].get_ylabel() == "return, first - second"
