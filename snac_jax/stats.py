@@ -515,7 +515,8 @@ def seed_spread(
     A dict: primary ("brown_forsythe"), brown_forsythe (test, statistic, pvalue, note,
     difference, mean_abs_deviation per run; None for fewer than 2 seeds), permutation
     (test, statistic: the log variance ratio, pvalue, permutations, note; each test's note
-    says why it was not run), variance (var(x) and
+    says why it was not run, the permutation test's also where too few permutations exist
+    for p < 0.05), variance (var(x) and
     var(y), ddof 1; None for fewer than 2 seeds), variance_ratio (var(x) / var(y); None
     where var(y) is 0), less_spread (the algorithm with the smaller variance, None if
     equal), note (both tests' notes, or None) and samples (unpaired).
@@ -554,12 +555,18 @@ def seed_spread(
         alternative="two-sided",
         rng=np.random.default_rng(seed),
       )
+      count = int(np.size(result.null_distribution))
+      floor = 2 / count  # the observed split alone at one end, two-sided
       perm = {
         "statistic": float(result.statistic),
         "pvalue": float(result.pvalue),
-        "permutations": int(np.size(result.null_distribution)),
-        "note": None,
+        "permutations": count,
+        "note": None
+        if count == n_resamples or floor < 0.05
+        else f"with {x.size} seeds against {y.size} there are {count} permutations, so p "
+        f"cannot go below {floor:.2g}",
       }
+      notes += [perm["note"]] if perm["note"] else []
     if all(_equally_far(v) for v in (x, y)):  # levene would divide by 0 (or by rounding)
       bf["note"] = "Brown-Forsythe not run: in each run every seed is equally far from the median"
       notes.append(bf["note"])

@@ -476,8 +476,15 @@ def test_a_spread_test_not_run_has_its_own_note():
   out = stats.seed_spread(make_run([[0.0], [2.0]], algo="snac"), make_run([[5.0], [7.0]]))
   bf, perm = out["brown_forsythe"], out["permutation"]
   assert bf["pvalue"] is None and "equally far from the median" in bf["note"]
-  assert perm["pvalue"] is not None and perm["note"] is None
-  assert out["note"] == bf["note"]
+  # 2 seeds against 2: 6 permutations, so the permutation test's p cannot go below 2/6.
+  floor = "with 2 seeds against 2 there are 6 permutations, so p cannot go below 0.33"
+  assert perm["pvalue"] is not None and perm["note"] == floor
+  assert out["note"] == f"{floor}; {bf['note']}"
+  five = stats.seed_spread(
+    make_run(np.arange(5.0)[:, None], algo="snac"),
+    make_run(np.ones((5, 1)) * [[1], [2], [4], [8], [16]]),
+  )
+  assert five["permutation"]["permutations"] == 252 and five["permutation"]["note"] is None
 
 
 def test_brown_forsythe_is_not_run_on_two_seeds_whose_distances_differ_by_rounding():
