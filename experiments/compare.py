@@ -199,7 +199,9 @@ def selection_text(window: int, samples: str) -> dict:
     "welch_tail": f"Welch's t-test, two-sided, unpaired, on {tail}",
     "spread": f"Brown-Forsythe test (the primary one) and a permutation test of the variance "
     f"ratio, two-sided, unpaired, on {per_seed} (final) and on {tail} (tail); "
-    f"less_spread names the algorithm of the smaller variance",
+    f"less_spread names the algorithm of the smaller variance (ddof 1); table.md's "
+    f"'spreads less (per seed)' and Brown-Forsythe's direction, the one of the smaller mean "
+    f"absolute deviation from the median (the two measures can disagree)",
     "wilcoxon": "Wilcoxon signed-rank test, two-sided, on the standard deviation (ddof 0) "
     "across seeds of each algorithm at each evaluation step both have, "
     "paired by step (the paper's test; successive evaluations of a seed are "
