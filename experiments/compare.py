@@ -501,18 +501,24 @@ def paper_return(task: str, algo: str) -> dict | None:
   return {"mean": mean, "std": std, "table": table, "steps": studies.PAPER["steps"], "seeds": 5}
 
 
+def primary_claims(comparison: dict) -> list[dict]:
+  """Every task's and pair's primary claim rows (`claims`), in order."""
+  return [
+    r
+    for t in comparison["tasks"].values()
+    for c in t["comparisons"].values()
+    for r in c["claims"]
+    if r["primary"]
+  ]
+
+
 def study_holm(comparison: dict) -> None:
   """Adds `holm` to every primary claim row with a p-value: its p-value adjusted by Holm's
   method over all of them (every task's and pair's: the family of the comparison's
   claims), their number m, and the verdict at the adjusted p-value. Beside the claim's own
   verdict, which the paper's tests, made one claim at a time, correspond to."""
-  rows = [
-    r
-    for t in comparison["tasks"].values()
-    for c in t["comparisons"].values()
-    for r in c["claims"]
-    if r["primary"] and r["pvalue"] is not None and math.isfinite(r["pvalue"])
-  ]
+  rows = [r for r in primary_claims(comparison) if r["pvalue"] is not None]
+  rows = [r for r in rows if math.isfinite(r["pvalue"])]
   for r, p in zip(rows, stats.holm([r["pvalue"] for r in rows]) if rows else []):
     verdict = stats.verdict(float(p), r["signed"], r["expected_sign"])
     r["holm"] = {"pvalue": float(p), "m": len(rows), "verdict": verdict}
@@ -819,13 +825,7 @@ def claims_table(comparison: dict) -> list[str]:
 def tally(comparison: dict) -> str:
   """'Of 6 claims, each by its primary test: 1 confirmed, 0 opposite, 5 not confirmed (3 of
   them found the way claimed, not significantly); at the Holm-adjusted p-values: ...'."""
-  primary = [
-    r
-    for t in comparison["tasks"].values()
-    for c in t["comparisons"].values()
-    for r in c["claims"]
-    if r["primary"]
-  ]
+  primary = primary_claims(comparison)
 
   def counts(verdicts):
     n = {v: verdicts.count(v) for v in ("confirmed", "opposite", "not confirmed")}
@@ -838,23 +838,13 @@ def tally(comparison: dict) -> str:
   return (
     f"Of {len(primary)} claims, each by its primary test: {counts([r['verdict'] for r in primary])}"
     f" ({way} of them found the way claimed, not significantly); at the Holm-adjusted "
-    f"p-values: "
-    f"{counts(holm)}."
+    f"p-values: {counts(holm)}."
   )
 
 
 def _primary_count(comparison: dict) -> str:
   """'the 2 primary tests': how many the Holm column's family holds."""
-  m = next(
-    (
-      r["holm"]["m"]
-      for t in comparison["tasks"].values()
-      for c in t["comparisons"].values()
-      for r in c["claims"]
-      if "holm" in r
-    ),
-    0,
-  )
+  m = sum("holm" in r for r in primary_claims(comparison))
   return f"the {m} primary test{'s' if m != 1 else ''}"
 
 

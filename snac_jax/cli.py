@@ -33,10 +33,11 @@ from snac_jax.config import (
   AgentConfig,
   AsWritten,
   TrainConfig,
+  actor_positions,
   check_updates,
-  num_linear_layers,
-  positions,
+  critic_positions,
   schedule,
+  validate,
   validate_train,
 )
 
@@ -423,11 +424,12 @@ def sets(agent, name: str, value) -> bool:
   """Whether flag `name` (one of `AGENT_FLAGS`) at `value` gives `agent` what it has; layer
   lists by the layers they name (of 3 linear layers, -2 and 1 are one layer)."""
   if name.endswith("_sn_layers"):
-    n = num_linear_layers(agent)
-    named = positions(agent, value)
-    if not all(-n <= i < n for i in value) or len(named) != len(value):
+    try:
+      given = validate(dataclasses.replace(agent, **{name: value}))
+    except ValueError:
       return False  # a list a new run refuses (no such layer, a layer twice)
-    return named == positions(agent, acting(agent, name))
+    layers = actor_positions if name.startswith("actor") else critic_positions
+    return layers(given) == layers(agent)
   return acting(agent, name) == value
 
 

@@ -162,21 +162,19 @@ def num_linear_layers(cfg: AgentConfig) -> int:
   return cfg.hidden_layers + 2
 
 
-def positions(cfg: AgentConfig, layers: tuple[int, ...]) -> frozenset[int]:
-  """Non-negative positions of `layers` (indices, negative from the output) in `cfg`'s
-  networks."""
+def _positions(cfg: AgentConfig, layers: tuple[int, ...]) -> frozenset[int]:
   n = num_linear_layers(cfg)
   return frozenset(i % n for i in layers)
 
 
 def actor_positions(cfg: AgentConfig) -> frozenset[int]:
   """Non-negative positions of the actor's normalised layers (validated config)."""
-  return positions(cfg, cfg.sn_layers if cfg.actor_sn_layers is None else cfg.actor_sn_layers)
+  return _positions(cfg, cfg.sn_layers if cfg.actor_sn_layers is None else cfg.actor_sn_layers)
 
 
 def critic_positions(cfg: AgentConfig) -> frozenset[int]:
   """Non-negative positions of each critic's normalised layers (validated config)."""
-  return positions(cfg, cfg.sn_layers if cfg.critic_sn_layers is None else cfg.critic_sn_layers)
+  return _positions(cfg, cfg.sn_layers if cfg.critic_sn_layers is None else cfg.critic_sn_layers)
 
 
 # The number fields, each with whether it may be None instead (its default is None).
@@ -255,7 +253,7 @@ def validate(cfg: AgentConfig) -> AgentConfig:
           f"{name} index {i!r} is outside the network: with hidden_layers="
           f"{cfg.hidden_layers} there are {n} linear layers, valid indices {-n}..{n - 1}"
         )
-    if layers is not None and len(positions(cfg, layers)) != len(layers):
+    if layers is not None and len(_positions(cfg, layers)) != len(layers):
       raise ValueError(f"{name} {layers} names the same layer twice")
   for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "lipschitz"):
     if not getattr(cfg, name) > 0:

@@ -25,10 +25,8 @@ _MIN_WIDTH = 6.5  # inches: room for the title and legend above and below one co
 _HEADS = ("mean", "log_std")  # the actor's output heads, after its trunk layers
 _CURVE_TEST_COLUMNS = 3  # pairs side by side in curve_tests (Table 2 has nine)
 _TITLE_CHARS = 40  # characters of a 9-point title line that fit a panel's 3 inches
-_LEGEND_CHAR, _LEGEND_HANDLE = (
-  0.075,
-  0.6,
-)  # inches per character of an 8-point entry, and its marker
+_LEGEND_CHAR = 0.075  # inches per character of an 8-point legend entry
+_LEGEND_HANDLE = 0.6  # inches of its marker and padding
 
 
 # Each preset's colour in every figure, so an algorithm reads the same across studies.

@@ -103,11 +103,6 @@ class Policy:
       ),
     )
 
-  @property
-  def module(self):
-    """The actor network, with power-iteration state where this actor keeps one."""
-    return _module(self.network)
-
   def act(self, obs: jax.Array, key: jax.Array | None = None, deterministic: bool = True):
     """The action for `obs` (one observation or a batch): the mean action with
     `deterministic` (as the trainer evaluates), else SAC's sample or TD3/DDPG's action
