@@ -250,6 +250,15 @@ def _wilcoxon_found(pair: dict, w: dict) -> str | None:
   return _found(pair, w["mean_std"], False, "by W+ - W-; mean std", w["rank_difference"])
 
 
+def claim_words(first: str, second: str, returns: int, spread: int) -> tuple[str, str]:
+  """The return claim and the spread claim of a pair, in words (either unused where its
+  sign is 0)."""
+  return (
+    f"{first}'s final return is {'higher' if returns > 0 else 'lower'} than {second}'s",
+    f"{first} spreads {'less' if spread < 0 else 'more'} across seeds than {second}",
+  )
+
+
 def claims(pair: dict) -> list[dict]:
   """The claims of a pair, first against second, in its claim's directions (`pair["claim"]`:
   returns +1 higher, -1 lower; spread -1 less, +1 more; 0 none), under every test made.
@@ -268,8 +277,7 @@ def claims(pair: dict) -> list[dict]:
   """
   first, second = pair["first"], pair["second"]
   returns, spread_sign = pair["claim"]["returns"], pair["claim"]["spread"]
-  higher = f"{first}'s final return is {'higher' if returns > 0 else 'lower'} than {second}'s"
-  less = f"{first} spreads {'less' if spread_sign < 0 else 'more'} across seeds than {second}"
+  higher, less = claim_words(first, second, returns, spread_sign)
   rows = []
 
   def row(claim, test, result, signed, sign, found, samples, seeds, steps, note, primary=False):
@@ -481,7 +489,8 @@ def compare(
         "paired": paired_or_note(r, base_, window),
         "probability_of_improvement": stats.probability_of_improvement(r, base_, window, samples),
       }
-      pairs[f"{r.algo} vs {base_.algo}"] = pair | {"claims": claims(pair)}
+      paper = paper_claims(task, r.algo, base_.algo, claim.returns, claim.spread)
+      pairs[f"{r.algo} vs {base_.algo}"] = pair | {"claims": claims(pair), "paper": paper}
     out["tasks"][task] = {
       "reference": None if claims_of else base.algo,
       "evaluation_steps": steps,
@@ -499,6 +508,41 @@ def paper_return(task: str, algo: str) -> dict | None:
     return None
   mean, std, table = studies.PAPER_RETURNS[task, algo]
   return {"mean": mean, "std": std, "table": table, "steps": studies.PAPER["steps"], "seeds": 5}
+
+
+def paper_claims(task: str, first: str, second: str, returns: int, spread: int) -> list[dict]:
+  """A pair's claims tested on the paper's own final returns (`paper_return`: mean ± std
+  over its 5 seeds): Welch's test for the return claim, the F-test of the variance ratio
+  for the spread claim (`stats.*_from_summary`); none where the paper reports neither
+  algorithm on `task`. Each row: claim, test, first and second (the paper's mean ± std),
+  statistic, pvalue, signed, expected_sign, direction, verdict. Whether the paper's table
+  itself supports each claim, at 3M steps on Gym's tasks, beside our runs' verdicts."""
+  a, b = paper_return(task, first), paper_return(task, second)
+  if a is None or b is None:
+    return []
+  x, y = ((p["mean"], p["std"], p["seeds"]) for p in (a, b))
+  higher, less = claim_words(first, second, returns, spread)
+  rows = []
+  for claim, sign, result, signed in (
+    (higher, returns, returns and stats.welch_from_summary(x, y), "statistic"),
+    (less, spread, spread and stats.variance_ratio_from_summary(x, y), "log_ratio"),
+  ):
+    if sign:
+      rows.append(
+        {
+          "claim": claim,
+          "test": result["test"],
+          "first": f"{a['mean']:.1f} ± {a['std']:.1f} ({a['table']})",
+          "second": f"{b['mean']:.1f} ± {b['std']:.1f} ({b['table']})",
+          "statistic": result["statistic"],
+          "pvalue": result["pvalue"],
+          "signed": result[signed],
+          "expected_sign": sign,
+          "direction": "as claimed" if result[signed] * sign > 0 else "the other way",
+          "verdict": stats.verdict(result["pvalue"], result[signed], sign),
+        }
+      )
+  return rows
 
 
 def primary_claims(comparison: dict) -> list[dict]:
@@ -668,7 +712,20 @@ def table(comparison: dict) -> str:
     lines += [f"- {task}, {algo}: {n}." for algo, a in t["algorithms"].items() for n in a["notes"]]
     if t["evaluation_steps"]["note"]:
       lines += [f"- {task}: {t['evaluation_steps']['note']}."]
-  return "\n".join(lines + final_table(comparison) + claims_table(comparison)) + "\n"
+  entries = [
+    (
+      task,
+      r,
+      next(
+        (c["verdict"] for c in pair["claims"] if c["primary"] and c["claim"] == r["claim"]), None
+      ),
+    )
+    for task, t in tasks.items()
+    for pair in t["comparisons"].values()
+    for r in pair["paper"]
+  ]
+  lines += final_table(comparison) + claims_table(comparison) + paper_table(entries)
+  return "\n".join(lines) + "\n"
 
 
 def _rows(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -819,6 +876,52 @@ def claims_table(comparison: dict) -> list[str]:
     "",
     f"{s['curves']}; the steps where the adjusted p < 0.05, by the sign of the difference "
     f"of means (count, first-last step).",
+  ]
+
+
+def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
+  """table.md's section of the paper's own numbers: each (task, `paper_claims` row, our
+  primary test's verdict of the claim or None) a row, with a tally; our column only where
+  some entry has one."""
+  if not entries:
+    return []
+  ours = any(v is not None for _, _, v in entries)
+  header = ["task", "claim", "test", "first", "second", "statistic", "p-value", "found"]
+  header += ["verdict on the paper's numbers"] + (["our primary verdict"] if ours else [])
+  rows = [
+    [
+      task,
+      r["claim"],
+      "Welch's t" if r["test"].startswith("Welch") else "F-test, variance ratio",
+      r["first"],
+      r["second"],
+      _num(r["statistic"]),
+      _num(r["pvalue"], p=True),
+      r["direction"],
+      f"**{r['verdict']}**",
+    ]
+    + ([v or "–"] if ours else [])
+    for task, r, v in entries
+  ]
+  verdicts = [r["verdict"] for _, r, _ in entries]
+  n = {v: verdicts.count(v) for v in stats.VERDICTS}
+  return [
+    "",
+    "## The paper's own numbers, tested alike",
+    "",
+    f"Of {len(entries)} claims, on the final returns the paper reports: {n['confirmed']} "
+    f"confirmed, {n['opposite']} opposite, {n['not confirmed']} not confirmed.",
+    "",
+    *_rows(header, rows),
+    "",
+    "first, second: the paper's final return, mean ± std over its 5 seeds at 3M steps on "
+    "Gym's -v2 tasks (its table). Welch's t: "
+    "`scipy.stats.ttest_ind_from_stats` (std read as ddof 1), two-sided; F-test: the ratio "
+    "of the two variances on (4, 4) degrees of freedom, two-sided and assuming normal "
+    "returns (a reported std allows no other spread test; the paper tested spread with its "
+    "Wilcoxon test over the learning curve, which its tables cannot give). found: the "
+    "direction of the difference (of means; of variances, log F). Whether the paper's own "
+    "table supports each claim at 0.05, each alone.",
   ]
 
 

@@ -15,6 +15,7 @@ evaluations used is a one-line ValueError naming the run, seed and step.
 """
 
 import contextlib
+import math
 import numbers
 import warnings
 
@@ -287,6 +288,58 @@ def welch(a: RunData, b: RunData, window: int = 1, samples: str = "per_seed") ->
     **_welch(x.ravel(), y.ravel(), (a.algo, b.algo)),
     "mean": [float(np.mean(x)), float(np.mean(y))],
     "samples": _pair_samples(a, b, window, samples, False),
+  }
+
+
+def _check_summary(summary, name: str) -> None:
+  """A reported (mean, std, n): finite mean, positive finite std, n of 2 or more."""
+  mean, std, n = summary
+  if not (math.isfinite(mean) and math.isfinite(std) and std > 0 and _count(n) and n >= 2):
+    raise ValueError(
+      f"{name} must be a reported (mean, std, n) with a positive std and n >= 2, got {summary}"
+    )
+
+
+def welch_from_summary(first, second) -> dict:
+  """Welch's two-sided t-test from two samples' reported (mean, std, n), std with ddof 1
+  (`scipy.stats.ttest_ind_from_stats`, equal_var=False): statistic (t, positive when the
+  first mean is higher), pvalue. For claims made of published means ± stds.
+
+  Example:
+    >>> r = welch_from_summary((7765.1, 256.42, 5), (5701.4, 1286.0, 5))
+    >>> round(r["statistic"], 2), round(r["pvalue"], 4)
+    (3.52, 0.0216)
+  """
+  _check_summary(first, "first")
+  _check_summary(second, "second")
+  result = stats.ttest_ind_from_stats(*first, *second, equal_var=False)
+  return {
+    "test": "Welch's t-test from mean, std and n (scipy.stats.ttest_ind_from_stats), two-sided",
+    "statistic": float(result.statistic),
+    "pvalue": float(result.pvalue),
+  }
+
+
+def variance_ratio_from_summary(first, second) -> dict:
+  """The F-test of equal variances from two samples' reported (mean, std, n), two-sided
+  and assuming normal samples (the one spread test a reported std allows): statistic
+  F = std1² / std2² on (n1 - 1, n2 - 1) degrees of freedom, `scipy.stats.f`; log_ratio,
+  log F, is negative when the first spreads less.
+
+  Example:
+    >>> r = variance_ratio_from_summary((7765.1, 256.42, 5), (5701.4, 1286.0, 5))
+    >>> round(r["statistic"], 4), round(r["pvalue"], 5)
+    (0.0398, 0.00855)
+  """
+  _check_summary(first, "first")
+  _check_summary(second, "second")
+  ratio = (first[1] / second[1]) ** 2
+  f = stats.f(first[2] - 1, second[2] - 1)
+  return {
+    "test": "F-test of the variance ratio from std and n (scipy.stats.f), two-sided, normal",
+    "statistic": float(ratio),
+    "pvalue": float(min(1.0, 2 * min(f.cdf(ratio), f.sf(ratio)))),
+    "log_ratio": float(np.log(ratio)),
   }
 
 

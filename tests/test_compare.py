@@ -1068,3 +1068,49 @@ def test_curve_tests_of_many_pairs_are_rows_of_three():
   cols = [ax.get_subplotspec().colspan.start for ax in fig.axes]
   assert rows == [0, 1, 0, 1, 0, 1, 2, 3] and cols == [0, 0, 1, 1, 2, 2, 0, 0]
   assert fig.axes[0].get_ylabel() == "return, first - second"
+
+
+def test_each_claim_is_also_tested_on_the_papers_own_final_returns(tmp_path):
+  # Table 3 on humanoid: the paper's snac_one against sac is not significant, against snac
+  # it is; on inverted_pendulum the paper reports nothing, so nothing is tested.
+  r = synthetic_returns()
+  one = np.random.default_rng(6).normal(-1000.0, 400.0, size=(6, 50))
+  returns = {"sac": r["sac"], "snac": r["snac"], "snac_one": one}
+  paths = write_synthetic(tmp_path / "h", returns, env="humanoid")
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, paths), "--study", "table3", "--out", str(out)]) == 0
+  pairs = json.loads((out / "comparison.json").read_text())["tasks"]["humanoid"]["comparisons"]
+  paper = {name: p["paper"] for name, p in pairs.items()}
+  assert [r["claim"] for r in paper["snac_one vs snac"]] == [
+    "snac_one's final return is lower than snac's",
+    "snac_one spreads more across seeds than snac",
+  ]
+  one_ = (4524.8, 1312.2)  # the paper's Table 3
+  for name, other in (
+    ("snac_one vs snac", (7765.1, 256.42)),
+    ("snac_one vs sac", (5701.4, 1286.0)),
+  ):
+    returns_row, spread_row = paper[name]
+    t = (one_[0] - other[0]) / math.hypot(one_[1], other[1]) * math.sqrt(5)
+    assert returns_row["statistic"] == pytest.approx(t)
+    assert spread_row["statistic"] == pytest.approx((one_[1] / other[1]) ** 2)
+  verdicts = lambda name: [(r["direction"], r["verdict"]) for r in paper[name]]
+  assert verdicts("snac vs sac") == [("as claimed", "confirmed")] * 2
+  assert verdicts("snac_one vs snac") == [("as claimed", "confirmed")] * 2
+  assert verdicts("snac_one vs sac") == [("as claimed", "not confirmed")] * 2
+  table = (out / "table.md").read_text()
+  assert (
+    "Of 6 claims, on the final returns the paper reports: 4 confirmed, 0 opposite, 2 not" in table
+  )
+  row = "| humanoid | snac_one spreads more across seeds than snac | F-test, variance ratio |"
+  ours = next(
+    r for r in pairs["snac_one vs snac"]["claims"] if r["primary"] and "spreads" in r["claim"]
+  )
+  assert row in table and table.split(row)[1].split("\n")[0].endswith(f"| {ours['verdict']} |")
+  path = write_synthetic(
+    tmp_path / "p", {"sac": r["sac"], "snac": r["snac"]}, env="inverted_pendulum"
+  )
+  assert compare.main([*map(str, path), "--out", str(tmp_path / "none")]) == 0
+  none = json.loads((tmp_path / "none" / "comparison.json").read_text())["tasks"]
+  assert none["inverted_pendulum"]["comparisons"]["snac vs sac"]["paper"] == []
+  assert "own numbers" not in (tmp_path / "none" / "table.md").read_text()

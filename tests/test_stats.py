@@ -684,3 +684,54 @@ def test_an_unreadable_run_file_is_a_one_line_value_error(name, tmp_path, monkey
     ValueError, match=f"^{re.escape(str(tmp_path / 'sac' / name))} cannot be read"
   ):
     results.load_run(tmp_path / "sac")
+
+
+def welch_by_hand(first, second):
+  """Welch's t and two-sided p from (mean, std ddof 1, n): the textbook formulas."""
+  (m1, s1, n1), (m2, s2, n2) = first, second
+  v1, v2 = s1**2 / n1, s2**2 / n2
+  t = (m1 - m2) / np.sqrt(v1 + v2)
+  df = (v1 + v2) ** 2 / (v1**2 / (n1 - 1) + v2**2 / (n2 - 1))
+  return t, 2 * sps.t.sf(abs(t), df)
+
+
+def f_test_by_hand(first, second):
+  """The two-sided F-test of two variances through the incomplete beta function."""
+  from scipy.special import betainc
+
+  (_, s1, n1), (_, s2, n2) = first, second
+  d1, d2, f = n1 - 1, n2 - 1, (s1 / s2) ** 2
+  cdf = betainc(d1 / 2, d2 / 2, d1 * f / (d1 * f + d2))
+  return f, min(1.0, 2 * min(cdf, 1 - cdf))
+
+
+@pytest.mark.parametrize(
+  "first, second",
+  [
+    ((7765.1, 256.42, 5), (5701.4, 1286.0, 5)),  # the paper's humanoid snac, sac
+    ((3260.2, 46.5, 5), (2980.6, 546.1, 5)),  # hopper: a std twelve times the other
+    ((10.0, 3.0, 4), (12.0, 1.0, 7)),  # unequal n, the second spreading less
+  ],
+)
+def test_tests_from_reported_means_and_stds_are_the_textbook_formulas(first, second):
+  w, f = stats.welch_from_summary(first, second), stats.variance_ratio_from_summary(first, second)
+  np.testing.assert_allclose([w["statistic"], w["pvalue"]], welch_by_hand(first, second))
+  np.testing.assert_allclose([f["statistic"], f["pvalue"]], f_test_by_hand(first, second))
+  assert np.sign(f["log_ratio"]) == np.sign(first[1] - second[1])
+  back = stats.variance_ratio_from_summary(second, first)  # two-sided: the same p reversed
+  assert back["pvalue"] == pytest.approx(f["pvalue"]) and back["log_ratio"] == -f["log_ratio"]
+
+
+@pytest.mark.parametrize(
+  "first, message",
+  [
+    ((1.0, 0.0, 5), "first must be a reported (mean, std, n) with a positive std and n >= 2"),
+    ((1.0, 2.0, 1), "n >= 2, got (1.0, 2.0, 1)"),
+    ((float("nan"), 2.0, 5), "first must be"),
+    ((1.0, 2.0, 5.0), "first must be"),
+  ],
+)
+def test_a_bad_reported_summary_is_a_one_line_value_error(first, message):
+  for test in (stats.welch_from_summary, stats.variance_ratio_from_summary):
+    with pytest.raises(ValueError, match=re.escape(message)):
+      test(first, (1.0, 1.0, 5))
