@@ -512,11 +512,12 @@ def paper_return(task: str, algo: str) -> dict | None:
 
 def paper_claims(task: str, first: str, second: str, returns: int, spread: int) -> list[dict]:
   """A pair's claims tested on the paper's own final returns (`paper_return`: mean ± std
-  over its 5 seeds): Welch's test for the return claim, the F-test of the variance ratio
-  for the spread claim (`stats.*_from_summary`); none where the paper reports neither
-  algorithm on `task`. Each row: claim, test, first and second (the paper's mean ± std),
-  statistic, pvalue, signed, expected_sign, direction, verdict. Whether the paper's table
-  itself supports each claim, at 3M steps on Gym's tasks, beside our runs' verdicts."""
+  over its 5 seeds, its std read as ddof 0 like ours): Welch's test for the return claim,
+  the F-test of the variance ratio for the spread claim (`stats.*_from_summary`); none
+  where the paper reports no return of one of the two on `task`. Each row: claim, test,
+  first and second (the paper's mean ± std), statistic, pvalue, signed, expected_sign,
+  direction, verdict. Whether the paper's table itself supports each claim, at 3M steps
+  on Gym's tasks, beside our runs' verdicts."""
   a, b = paper_return(task, first), paper_return(task, second)
   if a is None or b is None:
     return []
@@ -524,8 +525,8 @@ def paper_claims(task: str, first: str, second: str, returns: int, spread: int) 
   higher, less = claim_words(first, second, returns, spread)
   rows = []
   for claim, sign, result, signed in (
-    (higher, returns, returns and stats.welch_from_summary(x, y), "statistic"),
-    (less, spread, spread and stats.variance_ratio_from_summary(x, y), "log_ratio"),
+    (higher, returns, returns and stats.welch_from_summary(x, y, ddof=0), "statistic"),
+    (less, spread, spread and stats.variance_ratio_from_summary(x, y, ddof=0), "log_ratio"),
   ):
     if sign:
       rows.append(
@@ -879,6 +880,22 @@ def claims_table(comparison: dict) -> list[str]:
   ]
 
 
+def study_paper_claims(study: str, tasks: tuple[str, ...]) -> list[tuple[str, dict, None]]:
+  """`paper_table`'s entries of a study's claims on `tasks`, task by task (a study of
+  parts: each part's, a claim of two parts once), tested on the paper's own final returns
+  alone: no run needed."""
+  parts = studies.STUDIES[study].parts or (study,)
+  entries = {
+    (task, row["claim"]): (task, row, None)
+    for task in tasks
+    for part in parts
+    if task in studies.STUDIES[part].tasks
+    for c in studies.claims_on(task, studies.STUDIES[part].claims)
+    for row in paper_claims(task, c.first, c.second, c.returns, c.spread)
+  }
+  return list(entries.values())
+
+
 def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
   """table.md's section of the paper's own numbers: each (task, `paper_claims` row, our
   primary test's verdict of the claim or None) a row, with a tally; our column only where
@@ -895,7 +912,7 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
       "Welch's t" if r["test"].startswith("Welch") else "F-test, variance ratio",
       r["first"],
       r["second"],
-      _num(r["statistic"]),
+      f"{r['statistic']:.3g}",
       _num(r["pvalue"], p=True),
       r["direction"],
       f"**{r['verdict']}**",
@@ -915,8 +932,9 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
     *_rows(header, rows),
     "",
     "first, second: the paper's final return, mean ± std over its 5 seeds at 3M steps on "
-    "Gym's -v2 tasks (its table). Welch's t: "
-    "`scipy.stats.ttest_ind_from_stats` (std read as ddof 1), two-sided; F-test: the ratio "
+    "Gym's -v2 tasks (its table), its std read as ddof 0, like ours (as ddof 1, each t "
+    "would be √(5/4) = 1.12 times larger). Welch's t: "
+    "`scipy.stats.ttest_ind_from_stats`, two-sided; F-test: the ratio "
     "of the two variances on (4, 4) degrees of freedom, two-sided and assuming normal "
     "returns (a reported std allows no other spread test; the paper tested spread with its "
     "Wilcoxon test over the learning curve, which its tables cannot give). found: the "

@@ -65,6 +65,12 @@ def parse(argv):
     "are skipped, the others continue or start, then the comparison runs again; "
     "it may change only --steps, --checkpoint-every, --keep, --nan-policy and --devices",
   )
+  p.add_argument(
+    "--paper-numbers",
+    action="store_true",
+    help="print the study's claims tested on the final returns the paper reports (its mean "
+    "± std over 5 seeds) and exit: nothing is trained or written",
+  )
   return p.parse_args(argv)
 
 
@@ -73,6 +79,8 @@ def main(argv=None) -> int:
   args = parse(argv)
   flags = {k: getattr(args, k) for k in (*cli.TRAIN_FLAGS, *cli.AGENT_FLAGS) if k != "env"}
   flags["brax_solver"] = args.brax_solver or None  # a switch: None when not given
+  if args.paper_numbers:
+    return paper_numbers(args)
   try:
     if args.resume:
       if args.out is not None:
@@ -88,6 +96,23 @@ def main(argv=None) -> int:
   if not args.resume and args.steps is None and (note := cli.cpu_note(plan.programs[0])):
     print(note, file=sys.stderr)  # the paper's protocol, on a CPU
   return studies.run(plan, compare.main, progress=not args.no_progress)
+
+
+def paper_numbers(args) -> int:
+  """--paper-numbers: the study's claims on the paper's own final returns, as markdown."""
+  try:
+    if args.study is None or args.resume:
+      raise ValueError("--paper-numbers needs a study and takes no --resume")
+    if args.study not in studies.STUDIES:
+      raise ValueError(f"unknown study {args.study!r}; valid: {', '.join(studies.STUDIES)}")
+    tasks = studies.parse_tasks(args.tasks, args.study)
+  except ValueError as e:
+    print(f"error: {e}", file=sys.stderr)
+    return cli.EXIT_ERROR
+  lines = compare.paper_table(compare.study_paper_claims(args.study, tasks))
+  none = f"{args.study}: the paper reports no final returns that its claims could be tested on"
+  print("\n".join(lines[1:]) if lines else none)
+  return 0
 
 
 if __name__ == "__main__":

@@ -300,10 +300,18 @@ def _check_summary(summary, name: str) -> None:
     )
 
 
-def welch_from_summary(first, second) -> dict:
-  """Welch's two-sided t-test from two samples' reported (mean, std, n), std with ddof 1
-  (`scipy.stats.ttest_ind_from_stats`, equal_var=False): statistic (t, positive when the
-  first mean is higher), pvalue. For claims made of published means ± stds.
+def _sample_std(summary, ddof: int) -> tuple:
+  """(mean, std, n) with its std as ddof 1: a reported std of ddof 0 times sqrt(n / (n - 1))."""
+  if ddof not in (0, 1):
+    raise ValueError(f"ddof must be 0 or 1, got {ddof!r}")
+  mean, std, n = summary
+  return mean, std * math.sqrt(n / (n - 1)) if ddof == 0 else std, n
+
+
+def welch_from_summary(first, second, ddof: int = 1) -> dict:
+  """Welch's two-sided t-test from two samples' reported (mean, std, n), the stds of
+  `ddof` (`scipy.stats.ttest_ind_from_stats`, equal_var=False): statistic (t, positive
+  when the first mean is higher), pvalue. For claims made of published means ± stds.
 
   Example:
     >>> r = welch_from_summary((7765.1, 256.42, 5), (5701.4, 1286.0, 5))
@@ -312,19 +320,22 @@ def welch_from_summary(first, second) -> dict:
   """
   _check_summary(first, "first")
   _check_summary(second, "second")
+  first, second = _sample_std(first, ddof), _sample_std(second, ddof)
   result = stats.ttest_ind_from_stats(*first, *second, equal_var=False)
   return {
-    "test": "Welch's t-test from mean, std and n (scipy.stats.ttest_ind_from_stats), two-sided",
+    "test": f"Welch's t-test from mean, std (ddof {ddof}) and n "
+    "(scipy.stats.ttest_ind_from_stats), two-sided",
     "statistic": float(result.statistic),
     "pvalue": float(result.pvalue),
   }
 
 
-def variance_ratio_from_summary(first, second) -> dict:
-  """The F-test of equal variances from two samples' reported (mean, std, n), two-sided
-  and assuming normal samples (the one spread test a reported std allows): statistic
-  F = std1² / std2² on (n1 - 1, n2 - 1) degrees of freedom, `scipy.stats.f`; log_ratio,
-  log F, is negative when the first spreads less.
+def variance_ratio_from_summary(first, second, ddof: int = 1) -> dict:
+  """The F-test of equal variances from two samples' reported (mean, std, n), the stds of
+  `ddof`, two-sided and assuming normal samples (the one spread test a reported std
+  allows): statistic F, the ratio of the sample variances (ddof 1), on (n1 - 1, n2 - 1)
+  degrees of freedom, `scipy.stats.f`; log_ratio, log F, is negative when the first
+  spreads less.
 
   Example:
     >>> r = variance_ratio_from_summary((7765.1, 256.42, 5), (5701.4, 1286.0, 5))
@@ -333,10 +344,12 @@ def variance_ratio_from_summary(first, second) -> dict:
   """
   _check_summary(first, "first")
   _check_summary(second, "second")
+  first, second = _sample_std(first, ddof), _sample_std(second, ddof)
   ratio = (first[1] / second[1]) ** 2
   f = stats.f(first[2] - 1, second[2] - 1)
   return {
-    "test": "F-test of the variance ratio from std and n (scipy.stats.f), two-sided, normal",
+    "test": f"F-test of the variance ratio from std (ddof {ddof}) and n (scipy.stats.f), "
+    "two-sided, normal",
     "statistic": float(ratio),
     "pvalue": float(min(1.0, 2 * min(f.cdf(ratio), f.sf(ratio)))),
     "log_ratio": float(np.log(ratio)),

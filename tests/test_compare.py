@@ -1091,7 +1091,7 @@ def test_each_claim_is_also_tested_on_the_papers_own_final_returns(tmp_path):
     ("snac_one vs sac", (5701.4, 1286.0)),
   ):
     returns_row, spread_row = paper[name]
-    t = (one_[0] - other[0]) / math.hypot(one_[1], other[1]) * math.sqrt(5)
+    t = (one_[0] - other[0]) / math.hypot(one_[1], other[1]) * math.sqrt(4)  # ddof 0
     assert returns_row["statistic"] == pytest.approx(t)
     assert spread_row["statistic"] == pytest.approx((one_[1] / other[1]) ** 2)
   verdicts = lambda name: [(r["direction"], r["verdict"]) for r in paper[name]]

@@ -720,6 +720,20 @@ def test_tests_from_reported_means_and_stds_are_the_textbook_formulas(first, sec
   assert np.sign(f["log_ratio"]) == np.sign(first[1] - second[1])
   back = stats.variance_ratio_from_summary(second, first)  # two-sided: the same p reversed
   assert back["pvalue"] == pytest.approx(f["pvalue"]) and back["log_ratio"] == -f["log_ratio"]
+  # Stds of ddof 0 are those of ddof 1 times sqrt((n - 1) / n): the same test of ddof 1.
+  as_1 = [(m, s * np.sqrt(n / (n - 1)), n) for m, s, n in (first, second)]
+  w0 = stats.welch_from_summary(first, second, ddof=0)
+  np.testing.assert_allclose([w0["statistic"], w0["pvalue"]], welch_by_hand(*as_1))
+  f0 = stats.variance_ratio_from_summary(first, second, ddof=0)
+  np.testing.assert_allclose([f0["statistic"], f0["pvalue"]], f_test_by_hand(*as_1))
+
+
+def test_samples_with_their_ddof_0_stds_give_scipys_welch_test():
+  x, y = np.random.default_rng(0).normal(size=(2, 6)) * [[1.0], [3.0]]
+  summary = lambda v: (v.mean(), v.std(), v.size)  # NumPy's std: ddof 0
+  r = stats.welch_from_summary(summary(x), summary(y), ddof=0)
+  want = sps.ttest_ind(x, y, equal_var=False)
+  np.testing.assert_allclose([r["statistic"], r["pvalue"]], [want.statistic, want.pvalue])
 
 
 @pytest.mark.parametrize(
@@ -735,3 +749,5 @@ def test_a_bad_reported_summary_is_a_one_line_value_error(first, message):
   for test in (stats.welch_from_summary, stats.variance_ratio_from_summary):
     with pytest.raises(ValueError, match=re.escape(message)):
       test(first, (1.0, 1.0, 5))
+    with pytest.raises(ValueError, match=re.escape("ddof must be 0 or 1, got 2")):
+      test((1.0, 1.0, 5), (1.0, 1.0, 5), ddof=2)
