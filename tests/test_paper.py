@@ -447,3 +447,30 @@ def test_the_command_line_script_reports_a_bad_study(tmp_path):
     "error: unknown study 'tabel1'; valid: table1, table2, table3, depth, paper, lipschitz"
   ]
   assert not any(tmp_path.iterdir())
+
+
+def test_paper_numbers_tests_the_claims_on_the_papers_table_alone(monkeypatch, capsys):
+  monkeypatch.setattr(cli, "train_program", lambda *a, **k: pytest.fail("trained"))
+  assert paper.main(["table3", "--tasks", "walker2d", "--paper-numbers"]) == 0
+  out = capsys.readouterr().out
+  # walker2d's Table 3: snac against sac (spread only, Section 5.1), snac_one against
+  # sac (return only, Table 3's row) and against snac (return and spread).
+  assert "Of 4 claims, on the final returns the paper reports: 4 confirmed, 0 opposite" in out
+  rows = [line.split(" | ")[1] for line in out.splitlines() if line.startswith("| walker2d")]
+  assert rows == [
+    "snac spreads less across seeds than sac",
+    "snac_one's final return is lower than sac's",
+    "snac_one's final return is lower than snac's",
+    "snac_one spreads more across seeds than snac",
+  ]
+  # The paper study: its parts' claims, a claim two parts share once.
+  assert paper.main(["paper", "--tasks", "humanoid", "--paper-numbers"]) == 0
+  rows = [l.split(" | ")[1] for l in capsys.readouterr().out.splitlines() if l.startswith("| h")]
+  assert len(rows) == len(set(rows)) and rows[:2] == [
+    "snac's final return is higher than sac's",
+    "snac spreads less across seeds than sac",
+  ]
+  assert paper.main(["lipschitz", "--paper-numbers"]) == 0
+  assert "lipschitz: the paper reports no final returns" in capsys.readouterr().out
+  assert paper.main(["tabel3", "--paper-numbers"]) == 2
+  assert capsys.readouterr().err.startswith("error: unknown study 'tabel3'; valid: table1")
