@@ -474,3 +474,12 @@ def test_paper_numbers_tests_the_claims_on_the_papers_table_alone(monkeypatch, c
   assert "lipschitz: the paper reports no final returns" in capsys.readouterr().out
   assert paper.main(["tabel3", "--paper-numbers"]) == 2
   assert capsys.readouterr().err.startswith("error: unknown study 'tabel3'; valid: table1")
+
+
+@pytest.mark.parametrize("study", ["table1", "paper"])
+def test_the_results_readme_gives_the_papers_numbers_as_the_command_prints_them(study, capsys):
+  assert paper.main([study, "--paper-numbers"]) == 0
+  printed = capsys.readouterr().out.splitlines()
+  readme = (ROOT / "experiments" / "results" / "README.md").read_text()
+  block = "\n".join(printed[2 : printed.index("", 4)])  # the tally, then the table
+  assert f"`paper.py {study} --paper-numbers`" in readme and block in readme
