@@ -26,6 +26,7 @@ _HEADS = ("mean", "log_std")  # the actor's output heads, after its trunk layers
 _CURVE_TEST_COLUMNS = 3  # pairs side by side in curve_tests (Table 2 has nine)
 _TITLE_CHARS = 40  # characters of a 9-point title line that fit a panel's 3 inches
 _LEGEND_CHAR = 0.075  # inches per character of an 8-point legend entry
+_SUPTITLE_CHAR = 0.09  # inches per character of the 10-point figure title
 _LEGEND_HANDLE = 0.6  # inches of its marker and padding
 
 
@@ -201,7 +202,7 @@ def _mean_std_band(ax, steps: np.ndarray, values: np.ndarray, colour: str, label
 
 def _finish(fig: Figure, axes: list, suptitle: str, ncols: int | None = None) -> Figure:
   """Axis labels, short step ticks, one legend for the figure (in `ncols` columns, default
-  one row), and the title."""
+  one row), and the title, wrapped to the figure's width."""
   for ax in axes:
     ax.set_xlabel("environment steps", fontsize=8)
     # Short step labels ("250k", "1M"), few enough not to run together in a narrow panel.
@@ -219,7 +220,8 @@ def _finish(fig: Figure, axes: list, suptitle: str, ncols: int | None = None) ->
     entry = _LEGEND_CHAR * max(map(len, labels), default=1) + _LEGEND_HANDLE
     ncols = max(1, min(len(labels), int(fig.get_figwidth() // entry)))
   fig.legend(handles, labels, loc="outside lower center", ncols=ncols, fontsize=8)
-  fig.suptitle(suptitle, fontsize=10)
+  width = int(fig.get_figwidth() / _SUPTITLE_CHAR)
+  fig.suptitle("\n".join(textwrap.wrap(suptitle, width)), fontsize=10)
   return fig
 
 

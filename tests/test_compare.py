@@ -350,7 +350,7 @@ def test_curve_tests_legend_only_the_markers_drawn():
 
 
 @pytest.mark.parametrize("last, label", [(20_000, "20k"), (1_000_000, "1M")])
-def test_step_axes_have_few_short_tick_labels(last, label):
+def test_step_axes_have_few_short_tick_labels_and_titles_fit(last, label):
   # Plain labels in narrow panels ran together ("1000012500150001750020000").
   steps = np.arange(1, 101) * (last // 100)
   names = [f"grad/critic0/layer{i}/norm" for i in range(4)] + ["sigma/critic0/layer1"]
@@ -372,6 +372,9 @@ def test_step_axes_have_few_short_tick_labels(last, label):
   ]
   for fig in figs:
     fig.canvas.draw()
+    (title,) = fig.texts  # the suptitle, wrapped (sigma's ran off both edges of one column)
+    box = title.get_window_extent()
+    assert 0 <= box.x0 and box.x1 <= fig.bbox.x1, title.get_text()
     for ax in fig.axes:
       low, high = ax.get_xlim()
       ticks = [t for t in ax.get_xticklabels() if low <= t.get_position()[0] <= high]
