@@ -35,6 +35,7 @@ from snac_jax.presets import setting, split_settings
 
 EXIT_ERROR = 2
 TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 10% of training
+EARLY_STEPS = 500_000  # early performance: the paper's "early part of the training (500k steps)"
 
 
 def parse(argv):
@@ -77,6 +78,15 @@ def parse(argv):
     "lower than sac's and snac's, its spread larger, but for none against sac on "
     "walker2d); without it every algorithm is tested against --reference, "
     "claiming a higher return and less spread",
+  )
+  p.add_argument(
+    "--early-steps",
+    type=cli.positive_int,
+    default=EARLY_STEPS,
+    metavar="N",
+    help="early performance, tested where a claim says one algorithm learns faster: each "
+    "seed's mean return over its evaluations at steps <= N (default "
+    f"{EARLY_STEPS:,}, the paper's 'early part of the training')",
   )
   p.add_argument(
     "--allow-different-steps",
@@ -170,7 +180,7 @@ def pairs_of(
   return [(by_algo[c.first], by_algo[c.second], c) for c in claims]
 
 
-def selection_text(window: int, samples: str) -> dict:
+def selection_text(window: int, samples: str, early: int = EARLY_STEPS) -> dict:
   """The sample selection of every test, in words (comparison.json's top-level samples)."""
   if window == 1:
     final = "each seed's last evaluation, one value per seed"
@@ -197,6 +207,11 @@ def selection_text(window: int, samples: str) -> dict:
     "welch": f"Welch's t-test, two-sided, unpaired, on final performance ({final}); "
     f"statistic > 0 when the first algorithm of the pair has the higher mean",
     "welch_tail": f"Welch's t-test, two-sided, unpaired, on {tail}",
+    "early_steps": early,
+    "welch_early": f"Welch's t-test, two-sided, unpaired, on early performance: the mean of "
+    f"each seed's evaluations at steps t <= {early:,} (the paper's 'early part of the "
+    f"training (500k steps)' by default; a run that ends sooner: all of it), one value per "
+    f"seed; statistic > 0 when the first learns faster",
     "spread": f"Brown-Forsythe test (the primary one) and a permutation test of the variance "
     f"ratio, two-sided, unpaired, on {per_seed} (final) and on {tail} (tail); "
     f"less_spread names the algorithm of the smaller variance (ddof 1); table.md's "
@@ -259,9 +274,18 @@ def claim_words(first: str, second: str, returns: int, spread: int) -> tuple[str
   )
 
 
+def early_words(first: str, second: str, early: int, steps: int) -> str:
+  """The early-learning claim of a pair, in words."""
+  return (
+    f"{first} learns {'faster' if early > 0 else 'slower'} than {second} (mean return "
+    f"over the first {steps:,} steps)"
+  )
+
+
 def claims(pair: dict) -> list[dict]:
   """The claims of a pair, first against second, in its claim's directions (`pair["claim"]`:
-  returns +1 higher, -1 lower; spread -1 less, +1 more; 0 none), under every test made.
+  returns +1 higher, -1 lower; spread -1 less, +1 more; early +1 faster, -1 slower; 0
+  none), under every test made.
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
@@ -270,7 +294,8 @@ def claims(pair: dict) -> list[dict]:
   primary (the one test per claim whose verdict is the claim's: on one value per seed of
   final performance, the final window's, or the last 10%'s where the final values are
   pooled; the others are reported beside it; `study_holm` adds their correction for
-  number). Final return: Welch's t.
+  number). Final return: Welch's t. Early learning: Welch's t on each seed's mean return
+  up to `pair["early_steps"]` (the only test, so primary).
   Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
   value per seed, then the paper's Wilcoxon test paired by step (by W+ - W-).
@@ -324,6 +349,22 @@ def claims(pair: dict) -> list[dict]:
       runs[0]["steps"],
       note_of(t["note"], welch_one),
       t is (pair["welch"] if per_seed else pair["welch_tail"]),
+    )
+  if pair["claim"]["early"]:
+    t, sign = pair["welch_early"], pair["claim"]["early"]
+    runs = t["samples"]["runs"]
+    row(
+      early_words(first, second, sign, pair["early_steps"]),
+      "Welch's t-test",
+      t,
+      t["statistic"],
+      sign,
+      _found(pair, t["mean"], True, "mean early return"),
+      t["samples"]["description"],
+      [len(r["seeds"]) for r in runs],
+      runs[0]["steps"],
+      t["note"],
+      True,
     )
   if not spread_sign:
     return rows
@@ -430,6 +471,7 @@ def compare(
   reference: str | None = None,
   allow_different_steps: bool = False,
   study: str | None = None,
+  early_steps: int = EARLY_STEPS,
 ) -> dict:
   """Everything comparison.json holds but the figures; one-line ValueError on bad input.
 
@@ -449,7 +491,7 @@ def compare(
       f"nothing to compare: every task has one run ({each}); a comparison needs two "
       f"algorithms on one task"
     )
-  out = {"samples": selection_text(window, samples), "study": study, "tasks": {}}
+  out = {"samples": selection_text(window, samples, early_steps), "study": study, "tasks": {}}
   for task, task_runs in tasks.items():
     base = reference_run(task, task_runs, None if claims_of else reference)
     task_runs, steps = common_steps(task, task_runs, base, allow_different_steps)
@@ -477,9 +519,16 @@ def compare(
       pair = {
         "first": r.algo,
         "second": base_.algo,
-        "claim": {"returns": claim.returns, "spread": claim.spread, "source": claim.source},
+        "claim": {
+          "returns": claim.returns,
+          "spread": claim.spread,
+          "early": claim.early,
+          "source": claim.source,
+        },
         "welch": stats.welch(r, base_, window, samples),
         "welch_tail": stats.welch(r, base_, k),
+        "early_steps": early_steps,
+        "welch_early": stats.welch_early(r, base_, early_steps),
         "spread": {
           "final": stats.seed_spread(r, base_, window),
           "tail": stats.seed_spread(r, base_, k),
@@ -860,7 +909,8 @@ def claims_table(comparison: dict) -> list[str]:
     *sources,
     "",
     f"Verdicts: {s['verdicts']}. (primary): the test whose verdict is the claim's, on one "
-    f"value per seed of final performance; the others are reported beside it. "
+    f"value per seed of final performance (of early performance, for a claim of learning "
+    f"faster: {s['welch_early']}); the others are reported beside it. "
     f"seeds: first vs second; steps: the evaluation steps of "
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
     f"direction: each algorithm's mean absolute deviation from its median), the "
@@ -1013,6 +1063,7 @@ def main(argv=None) -> int:
       args.reference,
       args.allow_different_steps,
       args.study,
+      args.early_steps,
     )
     figs = figures(runs, comparison)
   except ValueError as e:

@@ -134,6 +134,66 @@ def tail_window(run: RunData, fraction: float = 0.1) -> int:
   return int(np.sum(run.eval_steps > last - fraction * last))
 
 
+def early_performance(run: RunData, steps: int) -> dict:
+  """Early performance of one run: each seed's mean return over its evaluations at steps
+  t <= `steps` (at least its first evaluation), the area under its early learning curve
+  per evaluation.
+
+  Args:
+    run: the run.
+    steps: the end of the early part of training, in environment steps (positive).
+
+  Returns:
+    A dict: returns (one value per seed), seeds, mean and std (ddof 0) over them, n, and
+    samples (steps, seeds, description).
+
+  Example:
+    >>> import pathlib
+    >>> steps = np.arange(1, 13) * 250_000
+    >>> run = RunData(pathlib.Path("r"), "sac", "ant", {}, np.arange(2), steps,
+    ...               np.arange(24.0).reshape(2, 12), steps, {})
+    >>> early_performance(run, 500_000)["returns"]
+    [0.5, 12.5]
+  """
+  if not _count(steps) or steps < 1:
+    raise ValueError(f"the early part of training must be a positive step count, got {steps!r}")
+  if not len(run.eval_steps):
+    raise ValueError(f"{run.path} has no evaluations")
+  k = max(1, int(np.sum(run.eval_steps <= steps)))
+  values = _finite(run, slice(0, k)).mean(axis=1)
+  used, seeds = run.eval_steps[:k].tolist(), run.seeds.tolist()
+  what = "evaluation" if k == 1 else f"{k} evaluations"
+  what = f"the mean of the first {what} ({_span(used)}) of each of {len(seeds)} seeds"
+  what += f": {len(seeds)} values"
+  return {
+    "returns": values.tolist(),
+    "seeds": seeds,
+    "mean": float(np.mean(values)),
+    "std": float(np.std(values)),
+    "n": values.size,
+    "samples": {"steps": used, "seeds": seeds, "what": what, "description": f"{run.algo}: {what}"},
+  }
+
+
+def welch_early(a: RunData, b: RunData, steps: int) -> dict:
+  """Welch's two-sided t-test on early performance (`early_performance` up to `steps`),
+  one value per seed, unpaired: the statistic is positive when `a` learns faster (the
+  higher mean return early in training). Returns the keys of `welch`."""
+  _same_task(a, b)
+  x, y = early_performance(a, steps), early_performance(b, steps)
+  runs = [x["samples"], y["samples"]]
+  return {
+    "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided",
+    **_welch(np.array(x["returns"]), np.array(y["returns"]), (a.algo, b.algo)),
+    "mean": [x["mean"], y["mean"]],
+    "samples": {
+      "paired": False,
+      "runs": runs,
+      "description": f"{_both(a, b, runs[0]['what'], runs[1]['what'], runs)}; unpaired",
+    },
+  }
+
+
 def _what(steps: list, seeds: int, samples: str, n: int) -> str:
   """The sample of `describe_samples` in words, without the algorithm."""
   if len(steps) == 1:
@@ -180,13 +240,15 @@ def _pair_samples(a: RunData, b: RunData, window: int, samples: str, paired: boo
   """The samples of a two-run test on final performance."""
   runs = [describe_samples(a, window, samples), describe_samples(b, window, samples)]
   what = [_what(r["steps"], len(r["seeds"]), samples, r["n"]) for r in runs]
-  text = (
-    f"{a.algo} and {b.algo} each: {what[0]}"
-    if what[0] == what[1]
-    else "; ".join(r["description"] for r in runs)
-  )
   how = "paired by seed" if paired else "unpaired"
-  return {"paired": paired, "runs": runs, "description": f"{text}; {how}"}
+  return {"paired": paired, "runs": runs, "description": f"{_both(a, b, *what, runs)}; {how}"}
+
+
+def _both(a: RunData, b: RunData, what_a: str, what_b: str, runs: list) -> str:
+  """'sac and snac each: ...' where both samples are alike, else each run's description."""
+  if what_a == what_b:
+    return f"{a.algo} and {b.algo} each: {what_a}"
+  return "; ".join(r["description"] for r in runs)
 
 
 def final_performance(run: RunData, window: int = 1, samples: str = "per_seed") -> dict:

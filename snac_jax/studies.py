@@ -18,8 +18,9 @@ from snac_jax import cli, results
 
 
 class Claim(NamedTuple):
-  """What the paper says of two algorithms' final returns and spreads, as compare.py tests
-  it: the sign it gives first minus second (+1, -1, or 0 where it says nothing)."""
+  """What the paper says of two algorithms' final returns, spreads and early learning, as
+  compare.py tests it: the sign it gives first minus second (+1, -1, or 0 where it says
+  nothing)."""
 
   first: str
   second: str
@@ -27,6 +28,7 @@ class Claim(NamedTuple):
   spread: int  # -1: first spreads less across seeds; +1: more
   source: str  # where the paper says it, in its words
   tasks: tuple[str, ...] = ()  # the tasks it is said of; none: every task of its study
+  early: int = 0  # +1: first learns faster (a higher mean return early in training); -1: slower
 
 
 def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
@@ -45,6 +47,17 @@ def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
 # Section 5.1 makes two exceptions to the table's caption.
 _SNAC = (
   Claim("snac", "sac", +1, -1, "Table 1: SNAC outperforms SAC, with less variance"),
+  Claim(
+    "snac",
+    "sac",
+    +1,
+    -1,
+    "Table 1: SNAC outperforms SAC, with less variance; Section 5.1: SNAC outperforms SAC "
+    "on high dimensional tasks like Ant-v2 ... and Humanoid-v2 ..., achieving "
+    "state-of-the-art final performance and sample efficiency",
+    ("ant", "humanoid"),
+    early=+1,
+  ),
   Claim(
     "snac",
     "sac",
@@ -83,6 +96,16 @@ class Study(NamedTuple):
   claims: tuple[Claim, ...] = ()
 
 
+_FASTER = (
+  "Section 5.2.1: All versions of SNAC_2 learn a reasonably performant policy faster than "
+  "SAC and SNAC"
+)
+_EARLY_4 = (
+  "Section 5.2.2: SNAC_4 quickly learns meaningful behaviour and is more sample efficient "
+  "and stable than the other two implementations during the early part of the training "
+  "(500k steps)"
+)
+
 # Algorithms in the order of the paper's tables (Table 1 has SNAC first).
 STUDIES = {
   "table1": Study(
@@ -98,7 +121,15 @@ STUDIES = {
     claims=(
       *_SNAC,
       *(
-        Claim("snac_2[-3,-2]", other, +1, 0, "Table 2: SNAC_2[-3,-2] outperforms all algorithms")
+        Claim(
+          "snac_2[-3,-2]",
+          other,
+          +1,
+          0,
+          "Table 2: SNAC_2[-3,-2] outperforms all algorithms"
+          + ("; " + _FASTER if other in ("sac", "snac") else ""),
+          early=+1 if other in ("sac", "snac") else 0,
+        )
         for other in ("sac", "snac", "snac_2[-1]", "snac_2[-2]", "snac_2[-3]")
       ),
       *(
@@ -108,8 +139,13 @@ STUDIES = {
           -1,
           0,
           "Section 5.2.1: except for SNAC_2[-3,-2], all implementations of SNAC_2 have "
-          "poorer asymptotic performance compared to SNAC",
+          "poorer asymptotic performance compared to SNAC; " + _FASTER,
+          early=+1,
         )
+        for variant in ("snac_2[-1]", "snac_2[-2]", "snac_2[-3]")
+      ),
+      *(
+        Claim(variant, "sac", 0, 0, _FASTER, early=+1)
         for variant in ("snac_2[-1]", "snac_2[-2]", "snac_2[-3]")
       ),
     ),
@@ -150,17 +186,24 @@ STUDIES = {
     "Figures 5-6: spectral norm on every hidden layer of deeper networks",
     claims=(
       *_SNAC,
-      *(
-        Claim(
-          "snac_2[-3,-2]",
-          other,
-          +1,
-          0,
-          "Section 5.2.2: SNAC_2 has the best asymptotic performance among different "
-          "implementations of SNAC (SNAC_4 plateaus below it)",
-        )
-        for other in ("snac", "snac_4")
+      Claim(
+        "snac_2[-3,-2]",
+        "snac",
+        +1,
+        0,
+        "Section 5.2.2: SNAC_2 has the best asymptotic performance among different "
+        "implementations of SNAC",
       ),
+      Claim(
+        "snac_2[-3,-2]",
+        "snac_4",
+        +1,
+        0,
+        "Section 5.2.2: SNAC_2 has the best asymptotic performance among different "
+        "implementations of SNAC (SNAC_4 plateaus below it); " + _EARLY_4,
+        early=-1,
+      ),
+      Claim("snac_4", "snac", 0, 0, _EARLY_4, early=+1),
     ),
   ),
   # Tables 2 and 3 and the depth study in one program per task: every config is one agent

@@ -720,7 +720,7 @@ def test_studies_claims_name_their_algorithms_with_a_direction():
     assert len(set(pairs)) == len(pairs), name
     for c in study.claims:
       assert {c.first, c.second} <= set(study.algos) and c.first != c.second, name
-      assert c.returns in (1, -1, 0) and c.spread in (1, -1, 0) and (c.returns or c.spread)
+      assert {c.returns, c.spread, c.early} <= {1, -1, 0} and (c.returns or c.spread or c.early)
       assert c.source and set(c.tasks) <= set(ENV_NAMES), name
     for task in study.tasks:
       on = studies.claims_on(task, study.claims)
@@ -1117,3 +1117,41 @@ def test_each_claim_is_also_tested_on_the_papers_own_final_returns(tmp_path):
   none = json.loads((tmp_path / "none" / "comparison.json").read_text())["tasks"]
   assert none["inverted_pendulum"]["comparisons"]["snac vs sac"]["paper"] == []
   assert "own numbers" not in (tmp_path / "none" / "table.md").read_text()
+
+
+def test_a_claim_of_faster_learning_is_tested_on_the_early_returns(tmp_path, capsys):
+  # Section 5.1 claims sample efficiency on ant and humanoid, not on hopper; snac of
+  # synthetic_returns pulls ahead from step 30000.
+  r = synthetic_returns()
+  for env in ("humanoid", "hopper"):
+    paths = write_synthetic(tmp_path / env, r, env=env)
+    out = tmp_path / f"{env}_cmp"
+    args = [*map(str, paths), "--study", "table1", "--early-steps", "20000", "--out", str(out)]
+    assert compare.main(args) == 0
+    pair = json.loads((out / "comparison.json").read_text())["tasks"][env]["comparisons"]
+    pair = pair["snac vs sac"]
+    early = [row for row in pair["claims"] if "learns" in row["claim"]]
+    if env == "hopper":
+      assert early == [] and pair["claim"]["early"] == 0
+      continue
+    (row,) = early
+    assert row["claim"] == "snac learns faster than sac (mean return over the first 20,000 steps)"
+    assert row["primary"] and row["steps"] == "1000-20000 (20)" and row["seeds"] == [6, 6]
+    want = sps.ttest_ind(r["snac"][:, :20].mean(1), r["sac"][:, :20].mean(1), equal_var=False)
+    assert row["statistic"] == pytest.approx(want.statistic)
+    assert row["verdict"] == stats.verdict(want.pvalue, want.statistic, +1)
+  # The default window, the paper's 500k, holds every step of these 50k-step runs.
+  ant = write_synthetic(tmp_path / "ant", r, env="ant")
+  assert compare.main([*map(str, ant), "--study", "table1", "--out", str(tmp_path / "a")]) == 0
+  c = json.loads((tmp_path / "a" / "comparison.json").read_text())
+  assert c["samples"]["early_steps"] == 500_000
+  early = c["tasks"]["ant"]["comparisons"]["snac vs sac"]["welch_early"]
+  assert early["samples"]["runs"][0]["steps"] == STEPS.tolist()
+  capsys.readouterr()
+  bad = tmp_path / "bad"
+  with pytest.raises(SystemExit) as exit_:
+    compare.main([*map(str, paths), "--early-steps", "0", "--out", str(bad)])
+  assert exit_.value.code == 2 and not bad.exists()
+  assert capsys.readouterr().err.endswith(
+    "error: argument --early-steps: must be a positive integer, got '0'\n"
+  )

@@ -751,3 +751,27 @@ def test_a_bad_reported_summary_is_a_one_line_value_error(first, message):
       test(first, (1.0, 1.0, 5))
     with pytest.raises(ValueError, match=re.escape("ddof must be 0 or 1, got 2")):
       test((1.0, 1.0, 5), (1.0, 1.0, 5), ddof=2)
+
+
+def test_early_performance_is_each_seeds_mean_up_to_the_step_and_welch_is_scipys():
+  rng = np.random.default_rng(7)
+  steps = np.arange(1, 21) * 50_000  # 1M steps: 500k is the 10th evaluation
+  a = make_run(rng.normal(size=(4, 20)), steps, algo="snac")
+  b = make_run(rng.normal(size=(3, 20)) + 1.0, steps)
+  early = stats.early_performance(a, 500_000)
+  np.testing.assert_allclose(early["returns"], a.eval_return[:, :10].mean(axis=1))
+  assert early["samples"]["steps"] == steps[:10].tolist()
+  assert early["samples"]["description"] == (
+    "snac: the mean of the first 10 evaluations (steps 50000-500000) of each of 4 seeds: 4 values"
+  )
+  w = stats.welch_early(a, b, 500_000)
+  want = sps.ttest_ind(
+    a.eval_return[:, :10].mean(1), b.eval_return[:, :10].mean(1), equal_var=False
+  )
+  np.testing.assert_allclose([w["statistic"], w["pvalue"]], [want.statistic, want.pvalue])
+  # A run that ends sooner is early all through; one before its first evaluation, that one.
+  np.testing.assert_allclose(stats.early_performance(a, 10**7)["returns"], a.eval_return.mean(1))
+  assert stats.early_performance(a, 1)["samples"]["steps"] == [50_000]
+  for bad in (0, 2.5, True):
+    with pytest.raises(ValueError, match="early part of training must be a positive step count"):
+      stats.early_performance(a, bad)
