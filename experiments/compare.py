@@ -503,6 +503,7 @@ def compare(
     algorithms = {
       r.algo: {
         "path": str(r.path),
+        "settings": {k: r.config.get("train", {}).get(k) for k in _SETTINGS},
         "dropped_seeds": list(r.dropped),
         "notes": list(r.notes),
         **stats.final_performance(r, window, samples),
@@ -700,6 +701,34 @@ _TESTS = [
 ]
 
 
+_SETTINGS = ("steps", "num_envs", "eval_every", "eval_episodes")  # each run's, in table.md
+
+
+def runs_header(comparison: dict) -> list[str]:
+  """table.md's title (the study, if any) and the runs compared, with their settings."""
+  study = comparison["study"]
+  title = f"# {study}: {studies.STUDIES[study].about}" if study else "# Comparison"
+  n = lambda x: "–" if x is None else f"{x:,}"
+  rows = [
+    [
+      task,
+      algo,
+      str(len(a["seeds"])),
+      n(a["settings"]["steps"]),
+      n(a["settings"]["num_envs"]),
+      "–"
+      if a["settings"]["eval_every"] is None
+      else f"every {n(a['settings']['eval_every'])} steps, {n(a['settings']['eval_episodes'])} "
+      "episodes",
+      a["path"],
+    ]
+    for task, t in comparison["tasks"].items()
+    for algo, a in t["algorithms"].items()
+  ]
+  cells = ["task", "algorithm", "seeds", "steps", "environments per seed", "evaluation", "run"]
+  return [title, "", "## Runs", "", *_rows(cells, rows), "", "## Final return and spread", ""]
+
+
 def table(comparison: dict) -> str:
   """table.md: the paper's Table 1 layout (a row per task) where every task has one pair,
   else a row per pair; then the samples each test used."""
@@ -738,7 +767,7 @@ def table(comparison: dict) -> str:
         rows.append([task, f"{algo} alone", _mean_std(a), "–", str(len(a["seeds"])), steps])
         rows[-1] += ["–"] * len(_TESTS)
     seeds = "the first's and the second's"
-  lines = ["| " + " | ".join(r) + " |" for r in rows]
+  lines = runs_header(comparison) + ["| " + " | ".join(r) + " |" for r in rows]
   s = comparison["samples"]
   lines += [
     "",

@@ -138,7 +138,15 @@ def test_compare_writes_every_output(program, tmp_path):
   assert {tuple(p.split()[:2]) for p in c["figures"][f"sigma_{TASK}.png"]} == sigmas
   assert len(c["figures"][f"sigma_{TASK}.png"]) == 3 and c["figures"]["returns.png"] == [TASK]
 
-  table = (out / "table.md").read_text().splitlines()
+  text = (out / "table.md").read_text()
+  assert text.startswith("# Comparison\n\n## Runs\n\n| task | algorithm | seeds | steps |")
+  runs = dict(zip(c["tasks"][TASK]["algorithms"], text.splitlines()[6:8]))
+  settings = run_settings(program / "snac")
+  assert runs["snac"] == (
+    f"| {TASK} | snac | 2 | {settings['steps']:,} | {settings['num_envs']} | every "
+    f"{settings['eval_every']:,} steps, {settings['eval_episodes']} episodes | {program / 'snac'} |"
+  )
+  table = table_lines(out / "table.md")
   assert table[0] == (
     "| task | sac | snac | seeds | final step | Welch t (snac vs sac) | p-value | "
     "Brown-Forsythe F (snac vs sac) | p-value | spreads less (per seed) | "
@@ -204,7 +212,7 @@ def test_runs_of_two_tasks_are_compared_within_their_task(program, tmp_path):
   assert c["tasks"]["hopper"]["comparisons"] == {}
   assert c["figures"]["returns.png"] == [TASK, "hopper"]
   assert (out / "gradients_norm_hopper.png").is_file()
-  table = (out / "table.md").read_text().splitlines()
+  table = table_lines(out / "table.md")
   assert table[3].startswith("| hopper | – |") and table[3].endswith(
     " | – / 2 | 400" + " | –" * 9 + " |"
   )
@@ -446,6 +454,17 @@ def test_unwritable_out_fails_in_one_line_before_loading(tmp_path, capsys):
 STEPS = np.arange(1, 51) * 1000
 
 
+def table_lines(path: pathlib.Path) -> list[str]:
+  """table.md's lines from its first table of results on (after the runs it compares)."""
+  lines = path.read_text().splitlines()
+  return lines[lines.index("## Final return and spread") + 2 :]
+
+
+def run_settings(run_dir: pathlib.Path) -> dict:
+  """A run's training settings (config.json's train)."""
+  return json.loads((run_dir / "config.json").read_text())["train"]
+
+
 def synthetic_returns():
   rng = np.random.default_rng(5)
   sac = rng.normal(1000.0, 300.0, size=(6, 50))
@@ -631,7 +650,7 @@ def test_the_wilcoxon_rows_direction_is_its_tests_not_the_mean_std(tmp_path):
   assert row["verdict"] == "confirmed"
   assert (
     "| snac spreads less (by W+ - W-; mean std: snac 176.3, sac 11.0) |"
-    in ((out / "table.md").read_text().splitlines()[2])
+    in table_lines(out / "table.md")[2]
   )
 
 
@@ -695,6 +714,7 @@ def test_a_studys_claims_are_tested_in_the_papers_direction(tmp_path, capsys):
   assert [r["verdict"] for r in spread if r["test"].startswith("Brown")][0] == "confirmed"
   assert "opposite" not in {r["verdict"] for r in spread}
   table = (out / "table.md").read_text()
+  assert table.startswith("# table3: Table 3: SNAC with one critic (over-estimation bias)\n")
   assert "- snac_one vs sac (hopper): Table 3: SNAC_One performs worse than SNAC and" in table
   # The same runs against sac by default claim a higher return: there it is opposite.
   assert compare.main([*map(str, paths), "--out", str(tmp_path / "default")]) == 0
@@ -952,7 +972,7 @@ def test_a_mixed_sweep_tests_each_run_against_the_reference_of_its_settings(tmp_
     "holm" not in r for c in t["comparisons"].values() for r in c["claims"] if not r["primary"]
   )
   # Several pairs: table.md gives a row to each, not a column block to each.
-  lines = (out / "table.md").read_text().splitlines()
+  lines = table_lines(out / "table.md")
   assert lines[0].startswith("| task | pair | first | second | seeds | final step | Welch t |")
   rows = lines[2:5]
   assert [r.split(" | ")[1] for r in rows] == list(t["comparisons"])
@@ -1012,7 +1032,7 @@ def test_a_task_of_one_run_keeps_its_row_where_rows_are_pairs(tmp_path):
   )
   ant = write_synthetic(tmp_path / "a", {"sac": rng.normal(size=(3, 10))}, env="ant")
   assert compare.main([*map(str, hopper + ant), "--out", str(tmp_path / "out")]) == 0
-  lines = (tmp_path / "out" / "table.md").read_text().splitlines()
+  lines = table_lines(tmp_path / "out" / "table.md")
   assert lines[0].startswith("| task | pair |")
   assert [l.split(" | ")[:2] for l in lines[2:5]] == [
     ["| hopper", "snac vs sac"],
