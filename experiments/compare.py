@@ -335,36 +335,32 @@ def claims(pair: dict) -> list[dict]:
   both = "the final window is the last 10% of training: one test for both"
   note_of = lambda note, same: "; ".join(n for n in (note, both if same else None) if n) or None
   welch_one = one and per_seed
-  for t in (pair["welch"],) + (() if welch_one else (pair["welch_tail"],)) if returns else ():
+
+  def welch_row(claim, t, sign, what, note, primary):
     runs = t["samples"]["runs"]
+    found = _found(pair, t["mean"], True, what)
+    seeds = [len(r["seeds"]) for r in runs]
     row(
-      higher,
-      "Welch's t-test",
-      t,
-      t["statistic"],
-      returns,
-      _found(pair, t["mean"], True, "mean"),
-      t["samples"]["description"],
-      [len(r["seeds"]) for r in runs],
-      runs[0]["steps"],
-      note_of(t["note"], welch_one),
-      t is (pair["welch"] if per_seed else pair["welch_tail"]),
-    )
-  if pair["claim"]["early"]:
-    t, sign = pair["welch_early"], pair["claim"]["early"]
-    runs = t["samples"]["runs"]
-    row(
-      early_words(first, second, sign, pair["early_steps"]),
+      claim,
       "Welch's t-test",
       t,
       t["statistic"],
       sign,
-      _found(pair, t["mean"], True, "mean early return"),
+      found,
       t["samples"]["description"],
-      [len(r["seeds"]) for r in runs],
+      seeds,
       runs[0]["steps"],
-      t["note"],
-      True,
+      note,
+      primary,
+    )
+
+  for t in (pair["welch"],) + (() if welch_one else (pair["welch_tail"],)) if returns else ():
+    primary = t is (pair["welch"] if per_seed else pair["welch_tail"])
+    welch_row(higher, t, returns, "mean", note_of(t["note"], welch_one), primary)
+  if early := pair["claim"]["early"]:
+    claim = early_words(first, second, early, pair["early_steps"])
+    welch_row(
+      claim, pair["welch_early"], early, "mean early return", pair["welch_early"]["note"], True
     )
   if not spread_sign:
     return rows

@@ -362,12 +362,15 @@ def _check_summary(summary, name: str) -> None:
     )
 
 
-def _sample_std(summary, ddof: int) -> tuple:
-  """(mean, std, n) with its std as ddof 1: a reported std of ddof 0 times sqrt(n / (n - 1))."""
+def _summaries(first, second, ddof: int) -> tuple:
+  """Both reported (mean, std, n), checked, with their stds as ddof 1: a reported std of
+  ddof 0 times sqrt(n / (n - 1))."""
+  _check_summary(first, "first")
+  _check_summary(second, "second")
   if ddof not in (0, 1):
     raise ValueError(f"ddof must be 0 or 1, got {ddof!r}")
-  mean, std, n = summary
-  return mean, std * math.sqrt(n / (n - 1)) if ddof == 0 else std, n
+  scale = lambda n: math.sqrt(n / (n - 1)) if ddof == 0 else 1.0
+  return tuple((mean, std * scale(n), n) for mean, std, n in (first, second))
 
 
 def welch_from_summary(first, second, ddof: int = 1) -> dict:
@@ -380,9 +383,7 @@ def welch_from_summary(first, second, ddof: int = 1) -> dict:
     >>> round(r["statistic"], 2), round(r["pvalue"], 4)
     (3.52, 0.0216)
   """
-  _check_summary(first, "first")
-  _check_summary(second, "second")
-  first, second = _sample_std(first, ddof), _sample_std(second, ddof)
+  first, second = _summaries(first, second, ddof)
   result = stats.ttest_ind_from_stats(*first, *second, equal_var=False)
   return {
     "test": f"Welch's t-test from mean, std (ddof {ddof}) and n "
@@ -404,9 +405,7 @@ def variance_ratio_from_summary(first, second, ddof: int = 1) -> dict:
     >>> round(r["statistic"], 4), round(r["pvalue"], 5)
     (0.0398, 0.00855)
   """
-  _check_summary(first, "first")
-  _check_summary(second, "second")
-  first, second = _sample_std(first, ddof), _sample_std(second, ddof)
+  first, second = _summaries(first, second, ddof)
   ratio = (first[1] / second[1]) ** 2
   f = stats.f(first[2] - 1, second[2] - 1)
   return {
