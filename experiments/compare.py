@@ -35,7 +35,9 @@ from snac_jax.presets import setting, split_settings
 
 EXIT_ERROR = 2
 TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 10% of training
-EARLY_STEPS = 500_000  # early performance: the paper's "early part of the training (500k steps)"
+# Early performance: Section 5.2.2's "early part of the training (500k steps)", the one
+# window the paper names (of its 3M steps; half of our 1M-step runs).
+EARLY_STEPS = 500_000
 
 
 def parse(argv):
@@ -86,7 +88,8 @@ def parse(argv):
     metavar="N",
     help="early performance, tested where a claim says one algorithm learns faster: each "
     "seed's mean return over its evaluations at steps <= N (default "
-    f"{EARLY_STEPS:,}, the paper's 'early part of the training')",
+    f"{EARLY_STEPS:,}: Section 5.2.2's 'early part of the training', the one window the "
+    "paper names)",
   )
   p.add_argument(
     "--allow-different-steps",
@@ -275,7 +278,7 @@ def claim_words(first: str, second: str, returns: int, spread: int) -> tuple[str
 
 
 def early_words(first: str, second: str, early: int, steps: int) -> str:
-  """The early-learning claim of a pair, in words."""
+  """The early-learning claim of a pair, in words, with the last step its test used."""
   return (
     f"{first} learns {'faster' if early > 0 else 'slower'} than {second} (mean return "
     f"over the first {steps:,} steps)"
@@ -358,7 +361,9 @@ def claims(pair: dict) -> list[dict]:
     primary = t is (pair["welch"] if per_seed else pair["welch_tail"])
     welch_row(higher, t, returns, "mean", note_of(t["note"], welch_one), primary)
   if early := pair["claim"]["early"]:
-    claim = early_words(first, second, early, pair["early_steps"])
+    claim = early_words(
+      first, second, early, pair["welch_early"]["samples"]["runs"][0]["steps"][-1]
+    )
     welch_row(
       claim, pair["welch_early"], early, "mean early return", pair["welch_early"]["note"], True
     )
@@ -579,8 +584,8 @@ def paper_claims(task: str, first: str, second: str, returns: int, spread: int) 
         {
           "claim": claim,
           "test": result["test"],
-          "first": f"{a['mean']:.1f} ± {a['std']:.1f} ({a['table']})",
-          "second": f"{b['mean']:.1f} ± {b['std']:.1f} ({b['table']})",
+          "first": f"{a['mean']} ± {a['std']} ({a['table']})",
+          "second": f"{b['mean']} ± {b['std']} ({b['table']})",
           "statistic": result["statistic"],
           "pvalue": result["pvalue"],
           "signed": result[signed],
@@ -829,7 +834,7 @@ def final_table(comparison: dict) -> list[str]:
           _span_text(a["tail"]["samples"]["steps"]),
           "–"
           if a.get("paper") is None
-          else f"{a['paper']['mean']:.1f} ± {a['paper']['std']:.1f} ({a['paper']['table']})",
+          else f"{a['paper']['mean']} ± {a['paper']['std']} ({a['paper']['table']})",
         ]
       )
   header = [

@@ -80,7 +80,7 @@ def main(argv=None) -> int:
   flags = {k: getattr(args, k) for k in (*cli.TRAIN_FLAGS, *cli.AGENT_FLAGS) if k != "env"}
   flags["brax_solver"] = args.brax_solver or None  # a switch: None when not given
   if args.paper_numbers:
-    return paper_numbers(args)
+    return paper_numbers(args, [k for k, v in flags.items() if v is not None])
   try:
     if args.resume:
       if args.out is not None:
@@ -98,11 +98,17 @@ def main(argv=None) -> int:
   return studies.run(plan, compare.main, progress=not args.no_progress)
 
 
-def paper_numbers(args) -> int:
-  """--paper-numbers: the study's claims on the paper's own final returns, as markdown."""
+def paper_numbers(args, given: list[str]) -> int:
+  """--paper-numbers: the study's claims on the paper's own final returns, as markdown;
+  `given`: the training flags given, which it refuses (it trains nothing)."""
   try:
-    if args.study is None or args.resume:
-      raise ValueError("--paper-numbers needs a study and takes no --resume")
+    if args.study is None or args.resume or args.out or given:
+      flags = ", ".join(f"--{k.replace('_', '-')}" for k in given) or "--resume or --out"
+      raise ValueError(
+        f"--paper-numbers takes a study and --tasks only, not {flags}: it trains nothing"
+        if args.study
+        else "--paper-numbers needs a study"
+      )
     if args.study not in studies.STUDIES:
       raise ValueError(f"unknown study {args.study!r}; valid: {', '.join(studies.STUDIES)}")
     tasks = studies.parse_tasks(args.tasks, args.study)

@@ -144,8 +144,9 @@ def early_performance(run: RunData, steps: int) -> dict:
     steps: the end of the early part of training, in environment steps (positive).
 
   Returns:
-    A dict: returns (one value per seed), seeds, mean and std (ddof 0) over them, n, and
-    samples (steps, seeds, description).
+    A dict: returns (one value per seed), seeds, mean and std (ddof 0) over them, n,
+    samples (steps, seeds, description) and note (None, or that the run ends before
+    `steps` or has no evaluation by then).
 
   Example:
     >>> import pathlib
@@ -162,6 +163,11 @@ def early_performance(run: RunData, steps: int) -> dict:
   k = max(1, int(np.sum(run.eval_steps <= steps)))
   values = _finite(run, slice(0, k)).mean(axis=1)
   used, seeds = run.eval_steps[:k].tolist(), run.seeds.tolist()
+  note = None
+  if used[0] > steps:
+    note = f"no evaluation by step {steps:,}: its first one, at {used[0]:,}, stands in"
+  elif k == len(run.eval_steps) and used[-1] < steps:
+    note = f"the run ends at step {used[-1]:,}, before {steps:,}: all of it is early"
   what = "evaluation" if k == 1 else f"{k} evaluations"
   what = f"the mean of the first {what} ({_span(used)}) of each of {len(seeds)} seeds"
   what += f": {len(seeds)} values"
@@ -172,19 +178,24 @@ def early_performance(run: RunData, steps: int) -> dict:
     "std": float(np.std(values)),
     "n": values.size,
     "samples": {"steps": used, "seeds": seeds, "what": what, "description": f"{run.algo}: {what}"},
+    "note": note,
   }
 
 
 def welch_early(a: RunData, b: RunData, steps: int) -> dict:
   """Welch's two-sided t-test on early performance (`early_performance` up to `steps`),
   one value per seed, unpaired: the statistic is positive when `a` learns faster (the
-  higher mean return early in training). Returns the keys of `welch`."""
+  higher mean return early in training). Returns the keys of `welch`; the note also says
+  where a run ends before `steps`."""
   _same_task(a, b)
   x, y = early_performance(a, steps), early_performance(b, steps)
   runs = [x["samples"], y["samples"]]
+  welch = _welch(np.array(x["returns"]), np.array(y["returns"]), (a.algo, b.algo))
+  notes = dict.fromkeys(n for n in (x["note"], y["note"], welch["note"]) if n)
   return {
     "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided",
-    **_welch(np.array(x["returns"]), np.array(y["returns"]), (a.algo, b.algo)),
+    **welch,
+    "note": "; ".join(notes) or None,
     "mean": [x["mean"], y["mean"]],
     "samples": {
       "paired": False,

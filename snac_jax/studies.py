@@ -54,8 +54,8 @@ _SNAC = (
     -1,
     "Table 1: SNAC outperforms SAC, with less variance; Section 5.1: SNAC outperforms SAC "
     "on high dimensional tasks like Ant-v2 ... and Humanoid-v2 ..., achieving "
-    "state-of-the-art final performance and sample efficiency",
-    ("ant", "humanoid"),
+    "state-of-the-art final performance and sample efficiency on Humanoid-v2",
+    ("humanoid",),
     early=+1,
   ),
   Claim(

@@ -1140,7 +1140,7 @@ def test_each_claim_is_also_tested_on_the_papers_own_final_returns(tmp_path):
 
 
 def test_a_claim_of_faster_learning_is_tested_on_the_early_returns(tmp_path, capsys):
-  # Section 5.1 claims sample efficiency on ant and humanoid, not on hopper; snac of
+  # Section 5.1 claims sample efficiency on humanoid, not on hopper; snac of
   # synthetic_returns pulls ahead from step 30000.
   r = synthetic_returns()
   for env in ("humanoid", "hopper"):
@@ -1160,6 +1160,16 @@ def test_a_claim_of_faster_learning_is_tested_on_the_early_returns(tmp_path, cap
     want = sps.ttest_ind(r["snac"][:, :20].mean(1), r["sac"][:, :20].mean(1), equal_var=False)
     assert row["statistic"] == pytest.approx(want.statistic)
     assert row["verdict"] == stats.verdict(want.pvalue, want.statistic, +1)
+    # By 40000 snac has led for 11 evaluations by 2000: confirmed.
+    args[args.index("20000")] = "40000"
+    assert compare.main(args[:-1] + [str(out) + "40"]) == 0
+    pairs = json.loads(pathlib.Path(str(out) + "40", "comparison.json").read_text())
+    (row,) = [
+      r
+      for r in pairs["tasks"][env]["comparisons"]["snac vs sac"]["claims"]
+      if "learns" in r["claim"]
+    ]
+    assert row["verdict"] == "confirmed" and row["direction"] == "as claimed"
   # The default window, the paper's 500k, holds every step of these 50k-step runs.
   ant = write_synthetic(tmp_path / "ant", r, env="ant")
   assert compare.main([*map(str, ant), "--study", "table1", "--out", str(tmp_path / "a")]) == 0
@@ -1175,3 +1185,40 @@ def test_a_claim_of_faster_learning_is_tested_on_the_early_returns(tmp_path, cap
   assert capsys.readouterr().err.endswith(
     "error: argument --early-steps: must be a positive integer, got '0'\n"
   )
+
+
+def test_a_claim_of_slower_learning_reads_the_other_way(tmp_path):
+  # The depth study: snac_2[-3,-2] is claimed to learn slower than snac_4 (SNAC_4's early
+  # lead); here snac_4 leads early and the run ends before the default 500k window.
+  rng = np.random.default_rng(8)
+  early_lead = np.where(STEPS <= 25_000, 1500.0, 0.0)
+  returns = {
+    "sac": rng.normal(1000.0, 50.0, size=(5, 50)),
+    "snac": rng.normal(1000.0, 50.0, size=(5, 50)),
+    "snac_2[-3,-2]": rng.normal(1000.0, 50.0, size=(5, 50)),
+    "snac_4": rng.normal(1000.0, 50.0, size=(5, 50)) + early_lead,
+  }
+  paths = write_synthetic(tmp_path, returns, env="humanoid")
+  args = [*map(str, paths), "--study", "depth", "--early-steps", "25000"]
+  assert compare.main([*args, "--out", str(tmp_path / "cmp")]) == 0
+  pairs = json.loads((tmp_path / "cmp" / "comparison.json").read_text())["tasks"]["humanoid"]
+  pairs = pairs["comparisons"]
+  rows = {
+    name: next(r for r in p["claims"] if "learns" in r["claim"])
+    for name, p in pairs.items()
+    if p["claim"]["early"]
+  }
+  assert set(rows) == {"snac vs sac", "snac_2[-3,-2] vs snac_4", "snac_4 vs snac"}
+  slower = rows["snac_2[-3,-2] vs snac_4"]
+  assert slower["claim"] == (
+    "snac_2[-3,-2] learns slower than snac_4 (mean return over the first 25,000 steps)"
+  )
+  assert slower["expected_sign"] == -1 and slower["statistic"] < 0
+  assert (slower["direction"], slower["verdict"]) == ("as claimed", "confirmed")
+  assert rows["snac_4 vs snac"]["verdict"] == "confirmed"
+  # At the default window the runs end first: the claim names the steps used, with a note.
+  assert compare.main([*args[:-2], "--out", str(tmp_path / "d")]) == 0
+  pairs = json.loads((tmp_path / "d" / "comparison.json").read_text())["tasks"]["humanoid"]
+  row = next(r for r in pairs["comparisons"]["snac_4 vs snac"]["claims"] if "learns" in r["claim"])
+  assert row["claim"] == "snac_4 learns faster than snac (mean return over the first 50,000 steps)"
+  assert row["note"] == "the run ends at step 50,000, before 500,000: all of it is early"

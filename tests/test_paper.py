@@ -474,6 +474,11 @@ def test_paper_numbers_tests_the_claims_on_the_papers_table_alone(monkeypatch, c
   assert "lipschitz: the paper reports no final returns" in capsys.readouterr().out
   assert paper.main(["tabel3", "--paper-numbers"]) == 2
   assert capsys.readouterr().err.startswith("error: unknown study 'tabel3'; valid: table1")
+  assert paper.main(["table1", "--paper-numbers", "--seeds", "3", "--steps", "10"]) == 2
+  assert capsys.readouterr().err == (
+    "error: --paper-numbers takes a study and --tasks only, not --steps, --seeds: it trains "
+    "nothing\n"
+  )
 
 
 @pytest.mark.parametrize("study", ["table1", "paper"])

@@ -728,12 +728,17 @@ def test_tests_from_reported_means_and_stds_are_the_textbook_formulas(first, sec
   np.testing.assert_allclose([f0["statistic"], f0["pvalue"]], f_test_by_hand(*as_1))
 
 
-def test_samples_with_their_ddof_0_stds_give_scipys_welch_test():
-  x, y = np.random.default_rng(0).normal(size=(2, 6)) * [[1.0], [3.0]]
+def test_samples_with_their_ddof_0_stds_give_scipys_welch_test_and_their_variance_ratio():
+  rng = np.random.default_rng(0)
+  x, y = rng.normal(size=6), 3.0 * rng.normal(size=9)
   summary = lambda v: (v.mean(), v.std(), v.size)  # NumPy's std: ddof 0
   r = stats.welch_from_summary(summary(x), summary(y), ddof=0)
   want = sps.ttest_ind(x, y, equal_var=False)
   np.testing.assert_allclose([r["statistic"], r["pvalue"]], [want.statistic, want.pvalue])
+  f = stats.variance_ratio_from_summary(summary(x), summary(y), ddof=0)
+  ratio = np.var(x, ddof=1) / np.var(y, ddof=1)
+  assert f["statistic"] == pytest.approx(ratio)
+  assert f["pvalue"] == pytest.approx(2 * sps.f.cdf(ratio, 5, 8))  # x spreads less
 
 
 @pytest.mark.parametrize(
@@ -769,9 +774,15 @@ def test_early_performance_is_each_seeds_mean_up_to_the_step_and_welch_is_scipys
     a.eval_return[:, :10].mean(1), b.eval_return[:, :10].mean(1), equal_var=False
   )
   np.testing.assert_allclose([w["statistic"], w["pvalue"]], [want.statistic, want.pvalue])
+  assert early["note"] is None and w["note"] is None
   # A run that ends sooner is early all through; one before its first evaluation, that one.
-  np.testing.assert_allclose(stats.early_performance(a, 10**7)["returns"], a.eval_return.mean(1))
-  assert stats.early_performance(a, 1)["samples"]["steps"] == [50_000]
+  late = stats.early_performance(a, 10**7)
+  np.testing.assert_allclose(late["returns"], a.eval_return.mean(1))
+  assert late["note"] == "the run ends at step 1,000,000, before 10,000,000: all of it is early"
+  first = stats.early_performance(a, 1)
+  assert first["samples"]["steps"] == [50_000]
+  assert first["note"] == "no evaluation by step 1: its first one, at 50,000, stands in"
+  assert stats.welch_early(a, b, 10**7)["note"] == late["note"]  # said once for both
   for bad in (0, 2.5, True):
     with pytest.raises(ValueError, match="early part of training must be a positive step count"):
       stats.early_performance(a, bad)
