@@ -786,3 +786,24 @@ def test_early_performance_is_each_seeds_mean_up_to_the_step_and_welch_is_scipys
   for bad in (0, 2.5, True):
     with pytest.raises(ValueError, match="early part of training must be a positive step count"):
       stats.early_performance(a, bad)
+
+
+@pytest.mark.parametrize(
+  "first, note",
+  [
+    (np.ones((1, 4)), "not tested: Welch's test needs 2 or more values in each sample"),
+    (np.full((3, 4), 7.0), "not tested: variance 0 (all values equal) in snac and sac"),
+  ],
+)
+def test_an_early_test_it_cannot_make_says_why(first, note):
+  steps = np.arange(1, 5) * 1000
+  a = make_run(first, steps, algo="snac")
+  b = make_run(np.full((3, 4), 7.0), steps)
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")  # no SciPy warning escapes
+    w = stats.welch_early(a, b, 2000)
+  assert w["pvalue"] is None and w["note"] == note
+  assert stats.verdict(w["pvalue"], w["statistic"], +1) == "not confirmed"
+  bad = make_run(np.array([[1.0, np.nan, 3.0, 4.0]] * 2), steps)
+  with pytest.raises(ValueError, match="seed 0 has evaluation return nan at step 2000"):
+    stats.welch_early(bad, b, 2000)
