@@ -38,6 +38,7 @@ TAIL_FRACTION = 0.1  # final performance also over the evaluations of the last 1
 # Early performance: Section 5.2.2's "early part of the training (500k steps)", the one
 # window the paper names (of its 3M steps; half of our 1M-step runs).
 EARLY_STEPS = 500_000
+POWER_SEEDS = (5, 10)  # the paper's seeds, and issue 23's for Table 1
 
 
 def parse(argv):
@@ -567,19 +568,22 @@ def paper_claims(task: str, first: str, second: str, returns: int, spread: int) 
   the F-test of the variance ratio for the spread claim (`stats.*_from_summary`); none
   where the paper reports no return of one of the two on `task`. Each row: claim, test,
   first and second (the paper's mean ± std), statistic, pvalue, signed, expected_sign,
-  direction, verdict. Whether the paper's table itself supports each claim, at 3M steps
-  on Gym's tasks, beside our runs' verdicts."""
+  direction, verdict and power (per seed count of `POWER_SEEDS`, the chance the same test
+  confirms the claim on that many seeds per algorithm, were the paper's means and stds
+  the truth and returns normal). Whether the paper's table itself supports each claim, at
+  3M steps on Gym's tasks, beside our runs' verdicts, and what seeds could confirm it."""
   a, b = paper_return(task, first), paper_return(task, second)
   if a is None or b is None:
     return []
   x, y = ((p["mean"], p["std"], p["seeds"]) for p in (a, b))
   higher, less = claim_words(first, second, returns, spread)
   rows = []
-  for claim, sign, result, signed in (
-    (higher, returns, returns and stats.welch_from_summary(x, y, ddof=0), "statistic"),
-    (less, spread, spread and stats.variance_ratio_from_summary(x, y, ddof=0), "log_ratio"),
+  for claim, sign, test, power, signed in (
+    (higher, returns, stats.welch_from_summary, stats.welch_power, "statistic"),
+    (less, spread, stats.variance_ratio_from_summary, stats.variance_ratio_power, "log_ratio"),
   ):
     if sign:
+      result = test(x, y, ddof=0)
       rows.append(
         {
           "claim": claim,
@@ -592,6 +596,7 @@ def paper_claims(task: str, first: str, second: str, returns: int, spread: int) 
           "expected_sign": sign,
           "direction": "as claimed" if result[signed] * sign > 0 else "the other way",
           "verdict": stats.verdict(result["pvalue"], result[signed], sign),
+          "power": {str(n): power(x, y, n, sign, ddof=0) for n in POWER_SEEDS},
         }
       )
   return rows
@@ -984,7 +989,9 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
     return []
   ours = any(v is not None for _, _, v in entries)
   header = ["task", "claim", "test", "first", "second", "statistic", "p-value", "found"]
-  header += ["verdict on the paper's numbers"] + (["our primary verdict"] if ours else [])
+  header += ["verdict on the paper's numbers"]
+  header += [f"power at {' / '.join(map(str, POWER_SEEDS))} seeds"]
+  header += ["our primary verdict"] if ours else []
   rows = [
     [
       task,
@@ -996,6 +1003,7 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
       _num(r["pvalue"], p=True),
       r["direction"],
       f"**{r['verdict']}**",
+      " / ".join(f"{r['power'][str(n)]:.2f}" for n in POWER_SEEDS),
     ]
     + ([v or "–"] if ours else [])
     for task, r, v in entries
@@ -1019,7 +1027,12 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
     "returns (a reported std allows no other spread test; the paper tested spread with its "
     "Wilcoxon test over the learning curve, which its tables cannot give). found: the "
     "direction of the difference (of means; of variances, log F). Whether the paper's own "
-    "table supports each claim at 0.05, each alone.",
+    "table supports each claim at 0.05, each alone. power: the chance that the same test "
+    f"confirms the claim with {' or '.join(map(str, POWER_SEEDS))} seeds per algorithm, were "
+    "the paper's means and stds the truth and returns normal (`stats.welch_power`, "
+    "`stats.variance_ratio_power`): what a run of ours of that many seeds can be expected "
+    "to show, at the paper's effect (for spread, the F-test's: Brown-Forsythe, our primary "
+    "spread test, robust where the F-test is not, has less).",
   ]
 
 

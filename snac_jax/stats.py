@@ -134,6 +134,59 @@ def tail_window(run: RunData, fraction: float = 0.1) -> int:
   return int(np.sum(run.eval_steps > last - fraction * last))
 
 
+def _planned(n) -> None:
+  if not _count(n) or n < 2:
+    raise ValueError(f"n must be an integer of 2 or more, got {n!r}")
+
+
+def _tails(above: float, below: float, sign: int) -> float:
+  """The power counted in `sign`'s direction: +1 above, -1 below, 0 both."""
+  if sign not in (1, -1, 0):
+    raise ValueError(f"sign must be +1, -1 or 0, got {sign!r}")
+  return float({1: above, -1: below, 0: above + below}[sign])
+
+
+def welch_power(first, second, n: int, sign: int = 0, alpha: float = 0.05, ddof: int = 1):
+  """The chance that Welch's two-sided test at level `alpha`, with `n` values per sample,
+  is significant (with `sign` +1 or -1: significant with the first mean higher, or
+  lower, as `verdict` confirms a claim of that sign; 0: either way), were the two
+  populations normal with the reported (mean, std, n) as their truth: the noncentral t's
+  mass beyond the critical values on Welch-Satterthwaite's degrees of freedom
+  (`scipy.stats.nct`).
+
+  Example:
+    >>> round(welch_power((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 10, sign=+1), 2)
+    0.99
+  """
+  _check_alpha(alpha)
+  _planned(n)
+  (m1, s1, _), (m2, s2, _) = _summaries(first, second, ddof)
+  v1, v2 = s1**2 / n, s2**2 / n
+  df = (v1 + v2) ** 2 / ((v1**2 + v2**2) / (n - 1))
+  ncp, critical = (m1 - m2) / math.sqrt(v1 + v2), stats.t.isf(alpha / 2, df)
+  return _tails(stats.nct.sf(critical, df, ncp), stats.nct.cdf(-critical, df, ncp), sign)
+
+
+def variance_ratio_power(
+  first, second, n: int, sign: int = 0, alpha: float = 0.05, ddof: int = 1
+) -> float:
+  """The chance that the two-sided F-test of equal variances
+  (`variance_ratio_from_summary`) at level `alpha`, with `n` values per sample, is
+  significant (`sign` +1: with the first spreading more; -1: less; 0: either way), were
+  the two populations normal with the reported stds as their truth: the sample variance
+  ratio over the true one is F(n - 1, n - 1).
+
+  Example:
+    >>> round(variance_ratio_power((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 5, -1), 2)
+    0.81
+  """
+  _check_alpha(alpha)
+  _planned(n)
+  (_, s1, _), (_, s2, _) = _summaries(first, second, ddof)
+  ratio, f = (s1 / s2) ** 2, stats.f(n - 1, n - 1)
+  return _tails(f.sf(f.isf(alpha / 2) / ratio), f.cdf(f.ppf(alpha / 2) / ratio), sign)
+
+
 def early_performance(run: RunData, steps: int) -> dict:
   """Early performance of one run: each seed's mean return over its evaluations at steps
   t <= `steps` (at least its first evaluation), the area under its early learning curve

@@ -1117,6 +1117,11 @@ def test_each_claim_is_also_tested_on_the_papers_own_final_returns(tmp_path):
     t = (one_[0] - other[0]) / math.hypot(one_[1], other[1]) * math.sqrt(4)  # ddof 0
     assert returns_row["statistic"] == pytest.approx(t)
     assert spread_row["statistic"] == pytest.approx((one_[1] / other[1]) ** 2)
+    x, y = (*one_, 5), (*other, 5)
+    assert returns_row["power"] == {
+      str(n): stats.welch_power(x, y, n, -1, ddof=0) for n in compare.POWER_SEEDS
+    }
+    assert spread_row["power"]["10"] == stats.variance_ratio_power(x, y, 10, +1, ddof=0)
   verdicts = lambda name: [(r["direction"], r["verdict"]) for r in paper[name]]
   assert verdicts("snac vs sac") == [("as claimed", "confirmed")] * 2
   assert verdicts("snac_one vs snac") == [("as claimed", "confirmed")] * 2

@@ -807,3 +807,35 @@ def test_an_early_test_it_cannot_make_says_why(first, note):
   bad = make_run(np.array([[1.0, np.nan, 3.0, 4.0]] * 2), steps)
   with pytest.raises(ValueError, match="seed 0 has evaluation return nan at step 2000"):
     stats.welch_early(bad, b, 2000)
+
+
+@pytest.mark.parametrize(
+  "first, second, n, sign",
+  [
+    ((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 5, +1),  # humanoid's return claim
+    ((6716.6, 225.41, 5), (4911.7, 1638.6, 5), 10, +1),  # ant's, at Table 1's 10 seeds
+    ((10.0, 1.0, 5), (10.5, 1.0, 5), 8, -1),  # a small effect, the first lower
+  ],
+)
+def test_power_is_the_share_of_simulated_normal_samples_that_confirm(first, second, n, sign):
+  # Monte Carlo with SciPy's own tests on normal samples of the reported means and stds.
+  rng = np.random.default_rng(9)
+  trials = 4000
+  x = rng.normal(first[0], first[1], size=(trials, n))
+  y = rng.normal(second[0], second[1], size=(trials, n))
+  t = sps.ttest_ind(x, y, axis=1, equal_var=False)
+  confirmed = np.mean((t.pvalue < 0.05) & (np.sign(t.statistic) == sign))
+  power = stats.welch_power(first, second, n, sign)
+  assert power == pytest.approx(confirmed, abs=4 * np.sqrt(power * (1 - power) / trials) + 0.01)
+  ratio = np.var(x, axis=1, ddof=1) / np.var(y, axis=1, ddof=1)
+  f = sps.f(n - 1, n - 1)
+  p = 2 * np.minimum(f.cdf(ratio), f.sf(ratio))
+  less = np.mean((p < 0.05) & (ratio < 1))
+  power = stats.variance_ratio_power(first, second, n, -1)
+  assert power == pytest.approx(less, abs=4 * np.sqrt(power * (1 - power) / trials) + 0.01)
+  both = stats.welch_power(first, second, n, +1) + stats.welch_power(first, second, n, -1)
+  assert stats.welch_power(first, second, n) == pytest.approx(both)
+  with pytest.raises(ValueError, match="n must be an integer of 2 or more, got 1"):
+    stats.welch_power(first, second, 1)
+  with pytest.raises(ValueError, match="sign must be"):
+    stats.variance_ratio_power(first, second, n, 2)
