@@ -595,7 +595,7 @@ def test_compare_both_final_definitions_curves_and_spread_are_scipy(tmp_path):
   std = {a: r.std(axis=0).mean() for a, r in returns.items()}
   final_bf = sps.levene(last["snac"], last["sac"], center="median")
   mad = lambda x: {a: np.mean(np.abs(v - np.median(v))) for a, v in x.items()}
-  assert table.splitlines()[2].endswith(
+  assert table_lines(out / "table.md")[2].endswith(
     f"| 6 / 6 | 50000 | {pair['welch']['statistic']:.2f} | < 0.001 | "
     f"{final_bf.statistic:.2f} | {final_bf.pvalue:.3f} | snac spreads less (mean abs. "
     f"deviation from median: snac {mad(last)['snac']:.1f}, sac {mad(last)['sac']:.1f}) | "
