@@ -568,10 +568,11 @@ def paper_claims(task: str, first: str, second: str, returns: int, spread: int) 
   the F-test of the variance ratio for the spread claim (`stats.*_from_summary`); none
   where the paper reports no return of one of the two on `task`. Each row: claim, test,
   first and second (the paper's mean ± std), statistic, pvalue, signed, expected_sign,
-  direction, verdict and power (per seed count of `POWER_SEEDS`, the chance the same test
-  confirms the claim on that many seeds per algorithm, were the paper's means and stds
-  the truth and returns normal). Whether the paper's table itself supports each claim, at
-  3M steps on Gym's tasks, beside our runs' verdicts, and what seeds could confirm it."""
+  direction, verdict and power (per seed count of `POWER_SEEDS`, the chance our primary
+  test, Welch's or Brown-Forsythe's, confirms the claim on that many seeds per algorithm,
+  were the paper's means and stds the truth and returns normal). Whether the paper's
+  table itself supports each claim, at 3M steps on Gym's tasks, beside our runs' verdicts,
+  and what seeds could confirm it."""
   a, b = paper_return(task, first), paper_return(task, second)
   if a is None or b is None:
     return []
@@ -580,7 +581,7 @@ def paper_claims(task: str, first: str, second: str, returns: int, spread: int) 
   rows = []
   for claim, sign, test, power, signed in (
     (higher, returns, stats.welch_from_summary, stats.welch_power, "statistic"),
-    (less, spread, stats.variance_ratio_from_summary, stats.variance_ratio_power, "log_ratio"),
+    (less, spread, stats.variance_ratio_from_summary, stats.brown_forsythe_power, "log_ratio"),
   ):
     if sign:
       result = test(x, y, ddof=0)
@@ -1029,10 +1030,11 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
     "of variances, log F). Whether the paper's own table supports each claim at 0.05, "
     "each alone. power: the chance that the same test confirms the claim with "
     f"{' or '.join(map(str, POWER_SEEDS))} seeds per algorithm, were the paper's means and "
-    "stds the truth and returns normal (`stats.welch_power`, "
-    "`stats.variance_ratio_power`): what a run of ours of that many seeds can be expected "
-    "to show, at the paper's effect (for spread, the F-test's: Brown-Forsythe, our primary "
-    "spread test, robust where the F-test is not, has less).",
+    "stds the truth and returns normal, by the test that gives our runs' verdict: Welch's t "
+    "for a return (`stats.welch_power`), Brown-Forsythe for spread (`stats."
+    "brown_forsythe_power`, 20,000 simulated pairs of samples; it has much less power than "
+    "the F-test at 5 seeds): what a run of ours of that many seeds can be expected to show, "
+    "at the paper's effect.",
   ]
 
 

@@ -167,24 +167,42 @@ def welch_power(first, second, n: int, sign: int = 0, alpha: float = 0.05, ddof:
   return _tails(stats.nct.sf(critical, df, ncp), stats.nct.cdf(-critical, df, ncp), sign)
 
 
-def variance_ratio_power(
-  first, second, n: int, sign: int = 0, alpha: float = 0.05, ddof: int = 1
+def brown_forsythe_power(
+  first,
+  second,
+  n: int,
+  sign: int = 0,
+  alpha: float = 0.05,
+  ddof: int = 1,
+  trials: int = 20_000,
+  seed: int = 0,
 ) -> float:
-  """The chance that the two-sided F-test of equal variances
-  (`variance_ratio_from_summary`) at level `alpha`, with `n` values per sample, is
-  significant (`sign` +1: with the first spreading more; -1: less; 0: either way), were
-  the two populations normal with the reported stds as their truth: the sample variance
-  ratio over the true one is F(n - 1, n - 1).
+  """The chance that the Brown-Forsythe test (`seed_spread`'s primary test), with `n`
+  values per sample, is significant at `alpha` (`sign` -1: with the first's mean absolute
+  deviation from its median the smaller, +1 the larger, 0 either way), were the two
+  populations normal with the reported (mean, std, n) as their truth: the share of
+  `trials` simulated pairs of samples (NumPy's generator of `seed`) in which it is, by
+  `scipy.stats.f_oneway` on each sample's absolute deviations from its median.
 
   Example:
-    >>> round(variance_ratio_power((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 5, -1), 2)
-    0.81
+    >>> round(brown_forsythe_power((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 10, -1), 2)
+    0.9
   """
   _check_alpha(alpha)
   _planned(n)
-  (_, s1, _), (_, s2, _) = _summaries(first, second, ddof)
-  ratio, f = (s1 / s2) ** 2, stats.f(n - 1, n - 1)
-  return _tails(f.sf(f.isf(alpha / 2) / ratio), f.cdf(f.ppf(alpha / 2) / ratio), sign)
+  if not _count(trials) or trials < 1:
+    raise ValueError(f"trials must be a positive integer, got {trials!r}")
+  if not _count(seed) or seed < 0:
+    raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+  (m1, s1, _), (m2, s2, _) = _summaries(first, second, ddof)
+  rng = np.random.default_rng(seed)
+  deviations = []
+  for mean, std in ((m1, s1), (m2, s2)):
+    x = rng.normal(mean, std, size=(trials, n))
+    deviations.append(np.abs(x - np.median(x, axis=1, keepdims=True)))
+  significant = stats.f_oneway(*deviations, axis=1).pvalue < alpha
+  first_less = deviations[0].mean(axis=1) < deviations[1].mean(axis=1)
+  return _tails(np.mean(significant & ~first_less), np.mean(significant & first_less), sign)
 
 
 def early_performance(run: RunData, steps: int) -> dict:

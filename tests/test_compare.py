@@ -1121,7 +1121,7 @@ def test_each_claim_is_also_tested_on_the_papers_own_final_returns(tmp_path):
     assert returns_row["power"] == {
       str(n): stats.welch_power(x, y, n, -1, ddof=0) for n in compare.POWER_SEEDS
     }
-    assert spread_row["power"]["10"] == stats.variance_ratio_power(x, y, 10, +1, ddof=0)
+    assert spread_row["power"]["10"] == stats.brown_forsythe_power(x, y, 10, +1, ddof=0)
   verdicts = lambda name: [(r["direction"], r["verdict"]) for r in paper[name]]
   assert verdicts("snac vs sac") == [("as claimed", "confirmed")] * 2
   assert verdicts("snac_one vs snac") == [("as claimed", "confirmed")] * 2

@@ -827,15 +827,16 @@ def test_power_is_the_share_of_simulated_normal_samples_that_confirm(first, seco
   confirmed = np.mean((t.pvalue < 0.05) & (np.sign(t.statistic) == sign))
   power = stats.welch_power(first, second, n, sign)
   assert power == pytest.approx(confirmed, abs=4 * np.sqrt(power * (1 - power) / trials) + 0.01)
-  ratio = np.var(x, axis=1, ddof=1) / np.var(y, axis=1, ddof=1)
-  f = sps.f(n - 1, n - 1)
-  p = 2 * np.minimum(f.cdf(ratio), f.sf(ratio))
-  less = np.mean((p < 0.05) & (ratio < 1))
-  power = stats.variance_ratio_power(first, second, n, -1)
+  bf = [sps.levene(u, v, center="median") for u, v in zip(x, y)]
+  mad = lambda v: np.mean(np.abs(v - np.median(v)))
+  less = np.mean([r.pvalue < 0.05 and mad(u) < mad(v) for r, u, v in zip(bf, x, y)])
+  power = stats.brown_forsythe_power(first, second, n, -1)
   assert power == pytest.approx(less, abs=4 * np.sqrt(power * (1 - power) / trials) + 0.01)
   both = stats.welch_power(first, second, n, +1) + stats.welch_power(first, second, n, -1)
   assert stats.welch_power(first, second, n) == pytest.approx(both)
   with pytest.raises(ValueError, match="n must be an integer of 2 or more, got 1"):
     stats.welch_power(first, second, 1)
   with pytest.raises(ValueError, match="sign must be"):
-    stats.variance_ratio_power(first, second, n, 2)
+    stats.brown_forsythe_power(first, second, n, 2)
+  with pytest.raises(ValueError, match="trials must be a positive integer, got 0"):
+    stats.brown_forsythe_power(first, second, n, trials=0)
