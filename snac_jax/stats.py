@@ -12,6 +12,12 @@ values that give the direction. A sample of variance 0 (all its values equal) th
 uses is stated in the result's note (in `curve_tests`, per step); a test it leaves undefined
 has p-value None, and no SciPy warning escapes. A NaN or infinite return among the
 evaluations used is a one-line ValueError naming the run, seed and step.
+
+Early performance (`early_performance`, `welch_early`) is each seed's mean return over its
+evaluations up to a step, for claims of learning faster. The `*_from_summary` tests and
+the powers (`welch_power`, `brown_forsythe_power`) take reported (mean, std, n) instead of
+runs: a paper's own numbers, and what a run of a planned seed count can be expected to
+show were they the truth.
 """
 
 import contextlib
@@ -132,77 +138,6 @@ def tail_window(run: RunData, fraction: float = 0.1) -> int:
     raise ValueError(f"{run.path} has no evaluations")
   last = run.eval_steps[-1]
   return int(np.sum(run.eval_steps > last - fraction * last))
-
-
-def _planned(n) -> None:
-  if not _count(n) or n < 2:
-    raise ValueError(f"n must be an integer of 2 or more, got {n!r}")
-
-
-def _tails(above: float, below: float, sign: int) -> float:
-  """The power counted in `sign`'s direction: +1 above, -1 below, 0 both."""
-  if sign not in (1, -1, 0):
-    raise ValueError(f"sign must be +1, -1 or 0, got {sign!r}")
-  return float({1: above, -1: below, 0: above + below}[sign])
-
-
-def welch_power(first, second, n: int, sign: int = 0, alpha: float = 0.05, ddof: int = 1):
-  """The chance that Welch's two-sided test at level `alpha`, with `n` values per sample,
-  is significant (with `sign` +1 or -1: significant with the first mean higher, or
-  lower, as `verdict` confirms a claim of that sign; 0: either way), were the two
-  populations normal with the reported (mean, std, n) as their truth: the noncentral t's
-  mass beyond the critical values on Welch-Satterthwaite's degrees of freedom
-  (`scipy.stats.nct`).
-
-  Example:
-    >>> round(welch_power((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 10, sign=+1), 2)
-    0.99
-  """
-  _check_alpha(alpha)
-  _planned(n)
-  (m1, s1, _), (m2, s2, _) = _summaries(first, second, ddof)
-  v1, v2 = s1**2 / n, s2**2 / n
-  df = (v1 + v2) ** 2 / ((v1**2 + v2**2) / (n - 1))
-  ncp, critical = (m1 - m2) / math.sqrt(v1 + v2), stats.t.isf(alpha / 2, df)
-  return _tails(stats.nct.sf(critical, df, ncp), stats.nct.cdf(-critical, df, ncp), sign)
-
-
-def brown_forsythe_power(
-  first,
-  second,
-  n: int,
-  sign: int = 0,
-  alpha: float = 0.05,
-  ddof: int = 1,
-  trials: int = 20_000,
-  seed: int = 0,
-) -> float:
-  """The chance that the Brown-Forsythe test (`seed_spread`'s primary test), with `n`
-  values per sample, is significant at `alpha` (`sign` -1: with the first's mean absolute
-  deviation from its median the smaller, +1 the larger, 0 either way), were the two
-  populations normal with the reported (mean, std, n) as their truth: the share of
-  `trials` simulated pairs of samples (NumPy's generator of `seed`) in which it is, by
-  `scipy.stats.f_oneway` on each sample's absolute deviations from its median.
-
-  Example:
-    >>> round(brown_forsythe_power((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 10, -1), 2)
-    0.9
-  """
-  _check_alpha(alpha)
-  _planned(n)
-  if not _count(trials) or trials < 1:
-    raise ValueError(f"trials must be a positive integer, got {trials!r}")
-  if not _count(seed) or seed < 0:
-    raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-  (m1, s1, _), (m2, s2, _) = _summaries(first, second, ddof)
-  rng = np.random.default_rng(seed)
-  deviations = []
-  for mean, std in ((m1, s1), (m2, s2)):
-    x = rng.normal(mean, std, size=(trials, n))
-    deviations.append(np.abs(x - np.median(x, axis=1, keepdims=True)))
-  significant = stats.f_oneway(*deviations, axis=1).pvalue < alpha
-  first_less = deviations[0].mean(axis=1) < deviations[1].mean(axis=1)
-  return _tails(np.mean(significant & ~first_less), np.mean(significant & first_less), sign)
 
 
 def early_performance(run: RunData, steps: int) -> dict:
@@ -497,6 +432,78 @@ def variance_ratio_from_summary(first, second, ddof: int = 1) -> dict:
     "pvalue": float(min(1.0, 2 * min(f.cdf(ratio), f.sf(ratio)))),
     "log_ratio": float(np.log(ratio)),
   }
+
+
+def _planned(n) -> None:
+  """A one-line ValueError for a planned sample size below 2."""
+  if not _count(n) or n < 2:
+    raise ValueError(f"n must be an integer of 2 or more, got {n!r}")
+
+
+def _tails(above: float, below: float, sign: int) -> float:
+  """The power counted in `sign`'s direction: +1 above, -1 below, 0 both."""
+  if sign not in (1, -1, 0):
+    raise ValueError(f"sign must be +1, -1 or 0, got {sign!r}")
+  return float({1: above, -1: below, 0: above + below}[sign])
+
+
+def welch_power(first, second, n: int, sign: int = 0, alpha: float = 0.05, ddof: int = 1):
+  """The chance that Welch's two-sided test at level `alpha`, with `n` values per sample,
+  is significant (with `sign` +1 or -1: significant with the first mean higher, or
+  lower, as `verdict` confirms a claim of that sign; 0: either way), were the two
+  populations normal with the reported (mean, std, n) as their truth: the noncentral t's
+  mass beyond the critical values on Welch-Satterthwaite's degrees of freedom
+  (`scipy.stats.nct`).
+
+  Example:
+    >>> round(welch_power((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 10, sign=+1), 2)
+    0.99
+  """
+  _check_alpha(alpha)
+  _planned(n)
+  (m1, s1, _), (m2, s2, _) = _summaries(first, second, ddof)
+  v1, v2 = s1**2 / n, s2**2 / n
+  df = (v1 + v2) ** 2 / ((v1**2 + v2**2) / (n - 1))
+  ncp, critical = (m1 - m2) / math.sqrt(v1 + v2), stats.t.isf(alpha / 2, df)
+  return _tails(stats.nct.sf(critical, df, ncp), stats.nct.cdf(-critical, df, ncp), sign)
+
+
+def brown_forsythe_power(
+  first,
+  second,
+  n: int,
+  sign: int = 0,
+  alpha: float = 0.05,
+  ddof: int = 1,
+  trials: int = 20_000,
+  seed: int = 0,
+) -> float:
+  """The chance that the Brown-Forsythe test (`seed_spread`'s primary test), with `n`
+  values per sample, is significant at `alpha` (`sign` -1: with the first's mean absolute
+  deviation from its median the smaller, +1 the larger, 0 either way), were the two
+  populations normal with the reported (mean, std, n) as their truth: the share of
+  `trials` simulated pairs of samples (NumPy's generator of `seed`) in which it is, by
+  `scipy.stats.f_oneway` on each sample's absolute deviations from its median.
+
+  Example:
+    >>> round(brown_forsythe_power((7765.1, 256.42, 5), (5701.4, 1286.0, 5), 10, -1), 2)
+    0.9
+  """
+  _check_alpha(alpha)
+  _planned(n)
+  if not _count(trials) or trials < 1:
+    raise ValueError(f"trials must be a positive integer, got {trials!r}")
+  if not _count(seed) or seed < 0:
+    raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+  (m1, s1, _), (m2, s2, _) = _summaries(first, second, ddof)
+  rng = np.random.default_rng(seed)
+  deviations = []
+  for mean, std in ((m1, s1), (m2, s2)):
+    x = rng.normal(mean, std, size=(trials, n))
+    deviations.append(np.abs(x - np.median(x, axis=1, keepdims=True)))
+  significant = stats.f_oneway(*deviations, axis=1).pvalue < alpha
+  first_less = deviations[0].mean(axis=1) < deviations[1].mean(axis=1)
+  return _tails(np.mean(significant & ~first_less), np.mean(significant & first_less), sign)
 
 
 def common_steps(a: RunData, b: RunData) -> np.ndarray:
