@@ -12,10 +12,13 @@ Writes into --out: comparison.json (per task and algorithm the final returns, me
 IQM, and the same over the last 10% of training; per algorithm against the reference Welch's
 test on both, the spread tests on one value per seed (Brown-Forsythe, a permutation test)
 beside the paper's Wilcoxon test paired by step, Welch's test at every evaluation step
-corrected for their number, paired tests, the probability of improvement and each claim's
-verdict, the primary tests' also Holm-adjusted over all of them, each with the samples it
-used), table.md (Table 1's layout where each task has one pair, else a row per pair, then
-both final-performance definitions, the claims and the step-by-step comparison), curves.json
+corrected for their number, paired tests, the probability of improvement, Welch's test on
+each seed's mean return up to --early-steps, each claim's verdict, the primary tests' also
+Holm-adjusted over all of them, each with the samples it used, and each claim tested on the
+paper's own final returns with its power at 5 and 10 seeds), table.md (the runs compared,
+Table 1's layout where each task has one pair, else a row per pair, then both
+final-performance definitions, the claims, the step-by-step comparison and the paper's
+own numbers), curves.json
 (per-seed evaluation curves) and PNG figures (returns.png, curve_tests_<task>.png,
 gradients_mean_<task>.png, gradients_norm_<task>.png, sigma_<task>.png and, for a sweep,
 sweep_<field>_<task>.png).
