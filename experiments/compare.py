@@ -272,6 +272,14 @@ def _wilcoxon_found(pair: dict, w: dict) -> str | None:
   return _found(pair, w["mean_std"], False, "by W+ - W-; mean std", w["rank_difference"])
 
 
+def _direction(signed: float | None, sign: int) -> str | None:
+  """'as claimed' where `signed` has the claim's `sign`, 'the other way' where it has the
+  other, None without a direction (0 or no value), whatever the p-value."""
+  if not signed:
+    return None
+  return "as claimed" if signed * sign > 0 else "the other way"
+
+
 def claim_words(first: str, second: str, returns: int, spread: int) -> tuple[str, str]:
   """The return claim and the spread claim of a pair, in words (either unused where its
   sign is 0)."""
@@ -302,7 +310,7 @@ def claims(pair: dict) -> list[dict]:
   final performance, the final window's, or the last 10%'s where the final values are
   pooled; the others are reported beside it; `study_holm` adds their correction for
   number). Final return: Welch's t. Early learning: Welch's t on each seed's mean return
-  up to `pair["early_steps"]` (the only test, so primary).
+  up to `compare`'s early_steps (the only test, so primary).
   Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
   value per seed, then the paper's Wilcoxon test paired by step (by W+ - W-).
@@ -326,9 +334,7 @@ def claims(pair: dict) -> list[dict]:
         "signed": signed,
         "expected_sign": sign,
         "found": found,
-        "direction": None
-        if not signed
-        else ("as claimed" if signed * sign > 0 else "the other way"),
+        "direction": _direction(signed, sign),
         "verdict": stats.verdict(result["pvalue"], signed, sign),
         "note": note,
       }
@@ -533,7 +539,6 @@ def compare(
         },
         "welch": stats.welch(r, base_, window, samples),
         "welch_tail": stats.welch(r, base_, k),
-        "early_steps": early_steps,
         "welch_early": stats.welch_early(r, base_, early_steps),
         "spread": {
           "final": stats.seed_spread(r, base_, window),
@@ -562,7 +567,8 @@ def paper_return(task: str, algo: str) -> dict | None:
   if (task, algo) not in studies.PAPER_RETURNS:
     return None
   mean, std, table = studies.PAPER_RETURNS[task, algo]
-  return {"mean": mean, "std": std, "table": table, "steps": studies.PAPER["steps"], "seeds": 5}
+  seeds, steps = studies.PAPER["seeds"], studies.PAPER["steps"]
+  return {"mean": mean, "std": std, "table": table, "steps": steps, "seeds": seeds}
 
 
 def paper_claims(task: str, first: str, second: str, returns: int, spread: int) -> list[dict]:
@@ -598,7 +604,7 @@ def paper_claims(task: str, first: str, second: str, returns: int, spread: int) 
           "pvalue": result["pvalue"],
           "signed": result[signed],
           "expected_sign": sign,
-          "direction": "as claimed" if result[signed] * sign > 0 else "the other way",
+          "direction": _direction(result[signed], sign),
           "verdict": stats.verdict(result["pvalue"], result[signed], sign),
           "power": {str(n): power(x, y, n, sign, ddof=0) for n in POWER_SEEDS},
         }
@@ -1012,14 +1018,12 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
     + ([v or "–"] if ours else [])
     for task, r, v in entries
   ]
-  verdicts = [r["verdict"] for _, r, _ in entries]
-  n = {v: verdicts.count(v) for v in stats.VERDICTS}
+  verdicts = _counts([r["verdict"] for _, r, _ in entries])
   return [
     "",
     "## The paper's own numbers, tested alike",
     "",
-    f"Of {len(entries)} claims, on the final returns the paper reports: {n['confirmed']} "
-    f"confirmed, {n['opposite']} opposite, {n['not confirmed']} not confirmed.",
+    f"Of {len(entries)} claims, on the final returns the paper reports: {verdicts}.",
     "",
     *_rows(header, rows),
     "",
@@ -1045,20 +1049,20 @@ def tally(comparison: dict) -> str:
   """'Of 6 claims, each by its primary test: 1 confirmed, 0 opposite, 5 not confirmed (3 of
   them found the way claimed, not significantly); at the Holm-adjusted p-values: ...'."""
   primary = primary_claims(comparison)
-
-  def counts(verdicts):
-    n = {v: verdicts.count(v) for v in ("confirmed", "opposite", "not confirmed")}
-    return (
-      f"{n['confirmed']} confirmed, {n['opposite']} opposite, {n['not confirmed']} not confirmed"
-    )
-
   way = sum(r["verdict"] == "not confirmed" and r["direction"] == "as claimed" for r in primary)
   holm = [r["holm"]["verdict"] if "holm" in r else "not confirmed" for r in primary]
+  own = _counts([r["verdict"] for r in primary])
   return (
-    f"Of {len(primary)} claims, each by its primary test: {counts([r['verdict'] for r in primary])}"
+    f"Of {len(primary)} claims, each by its primary test: {own}"
     f" ({way} of them found the way claimed, not significantly); at the Holm-adjusted "
-    f"p-values: {counts(holm)}."
+    f"p-values: {_counts(holm)}."
   )
+
+
+def _counts(verdicts: list[str]) -> str:
+  """'1 confirmed, 0 opposite, 5 not confirmed'."""
+  n = {v: verdicts.count(v) for v in stats.VERDICTS}
+  return f"{n['confirmed']} confirmed, {n['opposite']} opposite, {n['not confirmed']} not confirmed"
 
 
 def _primary_count(comparison: dict) -> str:

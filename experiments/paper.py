@@ -109,8 +109,6 @@ def paper_numbers(args, given: list[str]) -> int:
         if args.study
         else "--paper-numbers needs a study"
       )
-    if args.study not in studies.STUDIES:
-      raise ValueError(f"unknown study {args.study!r}; valid: {', '.join(studies.STUDIES)}")
     tasks = studies.parse_tasks(args.tasks, args.study)
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)

@@ -76,12 +76,13 @@ def _check_alpha(alpha) -> None:
     raise ValueError(f"alpha must be a number in (0, 1), got {alpha!r}")
 
 
-def _check_resampling(seed, n_resamples) -> None:
-  """A one-line ValueError for a generator seed or a resample count SciPy cannot use."""
+def _check_resampling(seed, n_resamples, name: str = "n_resamples") -> None:
+  """A one-line ValueError for a generator seed or a resample count (`name`) that cannot
+  be used."""
   if not _count(seed) or seed < 0:
     raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
   if not _count(n_resamples) or n_resamples < 1:
-    raise ValueError(f"n_resamples must be a positive integer, got {n_resamples!r}")
+    raise ValueError(f"{name} must be a positive integer, got {n_resamples!r}")
 
 
 def _same_task(a: RunData, b: RunData) -> None:
@@ -491,10 +492,7 @@ def brown_forsythe_power(
   """
   _check_alpha(alpha)
   _planned(n)
-  if not _count(trials) or trials < 1:
-    raise ValueError(f"trials must be a positive integer, got {trials!r}")
-  if not _count(seed) or seed < 0:
-    raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+  _check_resampling(seed, trials, "trials")
   (m1, s1, _), (m2, s2, _) = _summaries(first, second, ddof)
   rng = np.random.default_rng(seed)
   deviations = []

@@ -289,9 +289,12 @@ def settings(flags: dict) -> dict:
 
 
 def parse_tasks(text: str | None, study: str) -> tuple[str, ...]:
-  """--tasks (comma-separated task names), or the study's own tasks when None."""
+  """--tasks (comma-separated task names), or the study's own tasks when None; a one-line
+  ValueError for an unknown study or task."""
   from snac_jax.config import ENV_NAMES
 
+  if study not in STUDIES:
+    raise ValueError(f"unknown study {study!r}; valid: {', '.join(STUDIES)}")
   if text is None:
     return STUDIES[study].tasks
   tasks = tuple(t.strip() for t in text.split(",") if t.strip())
@@ -329,8 +332,6 @@ def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
   """A new study `out/<name>_<date-time>/`; `flags` (`cli.TRAIN_FLAGS` less env,
   `cli.AGENT_FLAGS` and brax_solver) are None where not given. Every task's program is
   checked, nothing is created."""
-  if name not in STUDIES:
-    raise ValueError(f"unknown study {name!r}; valid: {', '.join(STUDIES)}")
   tasks = parse_tasks(tasks, name)
   stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
   directory = pathlib.Path(out) / f"{name}_{stamp}"
