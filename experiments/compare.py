@@ -297,10 +297,10 @@ def early_words(first: str, second: str, early: int, steps: int) -> str:
   )
 
 
-def claims(pair: dict) -> list[dict]:
-  """The claims of a pair, first against second, in its claim's directions (`pair["claim"]`:
-  returns +1 higher, -1 lower; spread -1 less, +1 more; early +1 faster, -1 slower; 0
-  none), under every test made.
+def claims(pair: dict, task: str) -> list[dict]:
+  """The claims of a pair on `task`, first against second, in its claim's directions
+  (`pair["claim"]`: returns +1 higher, -1 lower; spread -1 less, +1 more; early +1 faster,
+  -1 slower; 0 none), under every test made.
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
@@ -320,7 +320,9 @@ def claims(pair: dict) -> list[dict]:
   higher, less = claim_words(first, second, returns, spread_sign)
   rows = []
 
-  def row(claim, test, result, signed, sign, found, samples, seeds, steps, note, primary=False):
+  def row(
+    claim, test, result, signed, sign, found, samples, seeds, steps, note, primary=False, why=None
+  ):
     rows.append(
       {
         "claim": claim,
@@ -337,6 +339,7 @@ def claims(pair: dict) -> list[dict]:
         "direction": _direction(signed, sign),
         "verdict": stats.verdict(result["pvalue"], signed, sign),
         "note": note,
+        "exploratory": why,
       }
     )
 
@@ -349,7 +352,7 @@ def claims(pair: dict) -> list[dict]:
   note_of = lambda note, same: "; ".join(n for n in (note, both if same else None) if n) or None
   welch_one = one and per_seed
 
-  def welch_row(claim, t, sign, what, note, primary):
+  def welch_row(claim, t, sign, what, note, primary, why=None):
     runs = t["samples"]["runs"]
     found = _found(pair, t["mean"], True, what)
     seeds = [len(r["seeds"]) for r in runs]
@@ -365,6 +368,7 @@ def claims(pair: dict) -> list[dict]:
       runs[0]["steps"],
       note,
       primary,
+      why,
     )
 
   for t in (pair["welch"],) + (() if welch_one else (pair["welch_tail"],)) if returns else ():
@@ -374,9 +378,10 @@ def claims(pair: dict) -> list[dict]:
     claim = early_words(
       first, second, early, pair["welch_early"]["samples"]["runs"][0]["steps"][-1]
     )
-    welch_row(
-      claim, pair["welch_early"], early, "mean early return", pair["welch_early"]["note"], True
-    )
+    t = pair["welch_early"]
+    seeds = dict(zip((first, second), (r["seeds"] for r in t["samples"]["runs"])))
+    why = studies.looked_at("early", task, seeds)
+    welch_row(claim, t, early, "mean early return", t["note"], True, why)
   if not spread_sign:
     return rows
   for spread in [pair["spread"]["final"]] + ([] if one else [pair["spread"]["tail"]]):
@@ -550,7 +555,7 @@ def compare(
         "probability_of_improvement": stats.probability_of_improvement(r, base_, window, samples),
       }
       paper = paper_claims(task, r.algo, base_.algo, claim.returns, claim.spread)
-      pairs[f"{r.algo} vs {base_.algo}"] = pair | {"claims": claims(pair), "paper": paper}
+      pairs[f"{r.algo} vs {base_.algo}"] = pair | {"claims": claims(pair, task), "paper": paper}
     out["tasks"][task] = {
       "reference": None if claims_of else base.algo,
       "evaluation_steps": steps,
@@ -873,6 +878,12 @@ def final_table(comparison: dict) -> list[str]:
   ]
 
 
+def _parenthesis(row: dict) -> str:
+  """' (exploratory; the note)' after a claim row's verdict, what of it there is."""
+  said = [w for w in ("exploratory" if row["exploratory"] else None, row["note"]) if w]
+  return f" ({'; '.join(said)})" if said else ""
+
+
 def _span_text(steps: list[int]) -> str:
   """'1000000' or '910000-1000000 (10)'."""
   return str(steps[0]) if len(steps) == 1 else f"{steps[0]}-{steps[-1]} ({len(steps)})"
@@ -895,7 +906,7 @@ def claims_table(comparison: dict) -> list[str]:
             _num(r["statistic"]),
             _num(r["pvalue"], p=True),
             (r["found"] or "–") + (f" ({r['direction']})" if r.get("direction") else ""),
-            f"**{r['verdict']}**" + (f" ({r['note']})" if r["note"] else ""),
+            f"**{r['verdict']}**" + _parenthesis(r),
             f"{_num(r['holm']['pvalue'], p=True)}: {r['holm']['verdict']}" if "holm" in r else "–",
           ]
         )
@@ -944,6 +955,15 @@ def claims_table(comparison: dict) -> list[str]:
   sources = [f"- {pair} ({', '.join(on)}): {words}." for (pair, words), on in sources.items()]
   if sources:
     sources = ["", f"The claims of {comparison['study']}, in the paper's words:", *sources]
+  looks = [
+    f"- {task}, {r['claim']}: {r['exploratory']}."
+    for task, t in comparison["tasks"].items()
+    for c in t["comparisons"].values()
+    for r in c["claims"]
+    if r["exploratory"]
+  ]
+  if looks:
+    sources += ["", "Exploratory verdicts (the test was chosen after its data were seen):", *looks]
   return [
     "",
     "## Claims",
@@ -1047,15 +1067,18 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
 
 def tally(comparison: dict) -> str:
   """'Of 6 claims, each by its primary test: 1 confirmed, 0 opposite, 5 not confirmed (3 of
-  them found the way claimed, not significantly); at the Holm-adjusted p-values: ...'."""
+  them found the way claimed, not significantly; exploratory, ...: 1 confirmed, ...); at the
+  Holm-adjusted p-values: ...', the exploratory clause only where a claim is."""
   primary = primary_claims(comparison)
   way = sum(r["verdict"] == "not confirmed" and r["direction"] == "as claimed" for r in primary)
   holm = [r["holm"]["verdict"] if "holm" in r else "not confirmed" for r in primary]
   own = _counts([r["verdict"] for r in primary])
+  looked = [r["verdict"] for r in primary if r["exploratory"]]
+  looked = f"; exploratory, their test chosen after a look: {_counts(looked)}" if looked else ""
   return (
     f"Of {len(primary)} claims, each by its primary test: {own}"
-    f" ({way} of them found the way claimed, not significantly); at the Holm-adjusted "
-    f"p-values: {_counts(holm)}."
+    f" ({way} of them found the way claimed, not significantly{looked}); at the "
+    f"Holm-adjusted p-values: {_counts(holm)}."
   )
 
 

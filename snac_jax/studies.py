@@ -270,6 +270,44 @@ PAPER_RETURNS = {
 }
 
 
+class Look(NamedTuple):
+  """A test chosen after its data were seen: on those seeds of those algorithms and task
+  its verdict is exploratory, whatever the study or program they were trained in (a seed's
+  number fixes its environment keys and warm-up data)."""
+
+  test: str  # the claim rows it covers: "early", the tests of learning faster
+  task: str
+  algos: tuple[str, ...]
+  seeds: tuple[int, ...]
+  why: str
+
+
+# Every test chosen after a look at its data (experiments/results/PREDICTIONS.md).
+LOOKS = (
+  Look(
+    "early",
+    "humanoid",
+    ("sac", "snac"),
+    (0, 1, 2, 3, 4),
+    "its window (500k steps) was chosen after humanoid's sac and snac seeds 0-4 were seen "
+    "(PREDICTIONS.md, 2026-12-21 07:55 UTC)",
+  ),
+)
+
+
+def looked_at(test: str, task: str, seeds: dict[str, list[int]]) -> str | None:
+  """Why a `test` row on `task` over `seeds` (algorithm: its seed numbers) is
+  exploratory: the `LOOKS` whose data it uses (any seed of theirs), or None."""
+  why = [
+    look.why
+    for look in LOOKS
+    if look.test == test
+    and look.task == task
+    and any(set(seeds.get(a, ())) & set(look.seeds) for a in look.algos)
+  ]
+  return "; ".join(why) or None
+
+
 @dataclasses.dataclass(frozen=True)
 class Plan:
   """A study ready to train: its directory, its record and one checked program per task."""

@@ -474,15 +474,16 @@ def synthetic_returns():
 
 
 def write_synthetic(
-  root: pathlib.Path, returns: dict, every: int = 1, env: str = "hopper"
+  root: pathlib.Path, returns: dict, every: int = 1, env: str = "hopper", first_seed: int = 0
 ) -> list[pathlib.Path]:
-  """One run directory per algorithm of `returns` (seed x step, from the first of STEPS),
-  evaluations only, on `env`; the last algorithm keeps every `every`-th evaluation."""
+  """One run directory per algorithm of `returns` (seed x step, from the first of STEPS;
+  seed numbers from `first_seed`), evaluations only, on `env`; the last algorithm keeps
+  every `every`-th evaluation."""
   paths = []
   for algo, r in returns.items():
     keep = slice(every - 1, None, every) if algo == list(returns)[-1] else slice(None)
     lines = [
-      {"step": int(t), "seed": s, "eval/return": float(r[s, j])}
+      {"step": int(t), "seed": first_seed + s, "eval/return": float(r[s, j])}
       for j, t in list(enumerate(STEPS[: r.shape[1]]))[keep]
       for s in range(r.shape[0])
     ]
@@ -1175,6 +1176,24 @@ def test_a_claim_of_faster_learning_is_tested_on_the_early_returns(tmp_path, cap
       if "learns" in r["claim"]
     ]
     assert row["verdict"] == "confirmed" and row["direction"] == "as claimed"
+    # Seeds 0-5 hold humanoid's seeds 0-4 that the window was chosen after: exploratory,
+    # in the row, the verdict's cell, its footnote and the tally.
+    assert row["exploratory"] == studies.LOOKS[0].why
+    table = pathlib.Path(str(out) + "40", "table.md").read_text()
+    assert "| **confirmed** (exploratory) |" in table
+    assert f"- humanoid, {row['claim']}: {row['exploratory']}." in table
+    assert "exploratory, their test chosen after a look: 1 confirmed, 0 opposite, 0 not" in table
+    assert all(
+      r["exploratory"] is None
+      for r in pairs["tasks"][env]["comparisons"]["snac vs sac"]["claims"]
+      if r is not row
+    )
+  # Seeds 6-11 are unseen: the same test, not exploratory.
+  later = write_synthetic(tmp_path / "later", r, env="humanoid", first_seed=6)
+  args = [*map(str, later), "--study", "table1", "--early-steps", "40000", "--out"]
+  assert compare.main([*args, str(tmp_path / "later_cmp")]) == 0
+  table = (tmp_path / "later_cmp" / "table.md").read_text()
+  assert "| **confirmed** |" in table and "exploratory" not in table
   # The default window, the paper's 500k, holds every step of these 50k-step runs.
   ant = write_synthetic(tmp_path / "ant", r, env="ant")
   assert compare.main([*map(str, ant), "--study", "table1", "--out", str(tmp_path / "a")]) == 0
