@@ -15,10 +15,13 @@ beside the paper's Wilcoxon test paired by step, Welch's test at every evaluatio
 corrected for their number, paired tests, the probability of improvement, Welch's test on
 each seed's mean return up to --early-steps, each claim's verdict, the primary tests' also
 Holm-adjusted over all of them, each with the samples it used, and each claim tested on the
-paper's own final returns with its power at 5 and 10 seeds), table.md (the runs compared,
-Table 1's layout where each task has one pair, else a row per pair, then both
-final-performance definitions, the claims, the step-by-step comparison and the paper's
-own numbers), curves.json
+paper's own final returns with its power at 5 and 10 seeds; with --study, the paper's
+claims of smaller gradients too, by Welch's test on each seed's gradient size, a family of
+their own; a verdict whose test was chosen after its data were seen is marked
+exploratory, `studies.LOOKS`), table.md (the runs compared, Table 1's layout where each
+task has one pair, else a row per pair, then both final-performance definitions, the
+claims, the gradient claims, the step-by-step comparison and the paper's own numbers),
+curves.json
 (per-seed evaluation curves) and PNG figures (returns.png, curve_tests_<task>.png,
 gradients_mean_<task>.png, gradients_norm_<task>.png, sigma_<task>.png and, for a sweep,
 sweep_<field>_<task>.png).
@@ -431,6 +434,82 @@ def claims(pair: dict, task: str) -> list[dict]:
   return rows
 
 
+def gradient_layers(run: results.RunData, network: str, metric: str) -> list[str]:
+  """The layers of `network` ("actor", or "critic": critic0's) whose `metric` gradients
+  `run` logs, in the order logged."""
+  net = "critic0" if network == "critic" else network
+  keys = [k.split("/") for k in run.metrics]
+  return [k[2] for k in keys if k[:2] == ["grad", net] and k[3:] == [metric]]
+
+
+def gradient_test(a: results.RunData, b: results.RunData, g: studies.Gradient) -> dict:
+  """Welch's test of the gradient claim `g` of a against b (`stats.welch_gradients`) over
+  its layers (`g.layers`, else every layer of the network that both log) and the layers
+  used; where one of them logs none of those, no test and a note saying so."""
+  logged = [gradient_layers(r, g.network, g.metric) for r in (a, b)]
+  layers = list(g.layers) or [layer for layer in logged[0] if layer in logged[1]]
+  lacking = [r.algo for r, have in zip((a, b), logged) if not layers or set(layers) - set(have)]
+  if lacking:
+    what = f"{g.metric} gradients of the {g.network}'s {', '.join(layers) or 'layers'}"
+    return {
+      "statistic": None,
+      "pvalue": None,
+      "note": f"not tested: {' and '.join(lacking)} log no {what}",
+      "mean": None,
+      "samples": None,
+      "layers": layers,
+    }
+  return stats.welch_gradients(a, b, g.metric, g.network, tuple(layers)) | {"layers": layers}
+
+
+def gradient_words(first: str, second: str, g: dict) -> str:
+  """A gradient claim in words: 'snac's actor gradients have a smaller norm than sac's'."""
+  size = "norm" if g["metric"] == "norm" else "mean magnitude"
+  return (
+    f"{first}'s {g['network']} gradients have a {'smaller' if g['sign'] < 0 else 'larger'} "
+    f"{size} than {second}'s"
+  )
+
+
+def gradient_claims(pair: dict, task: str) -> list[dict]:
+  """The gradient claims of a pair on `task` (`pair["claim"]["gradients"]`), each by
+  Welch's test on one value per seed (`stats.welch_gradients`; its own family, apart from
+  `claims`'): rows of `claims`' keys, with found giving the geometric means."""
+  rows = []
+  for g, t in zip(pair["claim"]["gradients"], pair["gradients"]):
+    first, second = pair["first"], pair["second"]
+    runs = (t["samples"] or {}).get("runs", [])
+    found = None
+    if t["mean"] is not None:
+      smaller = first if t["mean"][0] < t["mean"][1] else second
+      found = (
+        f"{smaller} smaller (geometric mean: {first} {t['mean'][0]:.3g}, "
+        f"{second} {t['mean'][1]:.3g})"
+      )
+    seeds = dict(zip((first, second), (r["seeds"] for r in runs)))
+    rows.append(
+      {
+        "claim": gradient_words(first, second, g),
+        "test": "Welch's t-test, on logs",
+        "primary": True,
+        "samples": t["samples"]["description"] if runs else None,
+        "seeds": [len(r["seeds"]) for r in runs],
+        "steps": _span_text(runs[0]["steps"]) if runs else None,
+        "statistic": t["statistic"],
+        "pvalue": t["pvalue"],
+        "signed": t["statistic"],
+        "expected_sign": g["sign"],
+        "found": found,
+        "direction": _direction(t["statistic"], g["sign"]),
+        "verdict": stats.verdict(t["pvalue"], t["statistic"], g["sign"]),
+        "note": t["note"],
+        "exploratory": studies.looked_at("gradients", task, seeds),
+        "source": g["source"],
+      }
+    )
+  return rows
+
+
 def paired_or_note(a: results.RunData, b: results.RunData, window: int) -> dict:
   """The paired tests, or why they were not run (different seed numbers)."""
   if a.seeds.tolist() != b.seeds.tolist():
@@ -541,10 +620,12 @@ def compare(
           "spread": claim.spread,
           "early": claim.early,
           "source": claim.source,
+          "gradients": [g._asdict() for g in claim.gradients],
         },
         "welch": stats.welch(r, base_, window, samples),
         "welch_tail": stats.welch(r, base_, k),
         "welch_early": stats.welch_early(r, base_, early_steps),
+        "gradients": [gradient_test(r, base_, g) for g in claim.gradients],
         "spread": {
           "final": stats.seed_spread(r, base_, window),
           "tail": stats.seed_spread(r, base_, k),
@@ -555,7 +636,11 @@ def compare(
         "probability_of_improvement": stats.probability_of_improvement(r, base_, window, samples),
       }
       paper = paper_claims(task, r.algo, base_.algo, claim.returns, claim.spread)
-      pairs[f"{r.algo} vs {base_.algo}"] = pair | {"claims": claims(pair, task), "paper": paper}
+      pairs[f"{r.algo} vs {base_.algo}"] = pair | {
+        "claims": claims(pair, task),
+        "gradient_claims": gradient_claims(pair, task),
+        "paper": paper,
+      }
     out["tasks"][task] = {
       "reference": None if claims_of else base.algo,
       "evaluation_steps": steps,
@@ -617,27 +702,34 @@ def paper_claims(task: str, first: str, second: str, returns: int, spread: int) 
   return rows
 
 
-def primary_claims(comparison: dict) -> list[dict]:
-  """Every task's and pair's primary claim rows (`claims`), in order."""
+# The families of claims, each corrected for number apart: the tables' claims of final and
+# early return and spread (`claims`), and the figures' of gradient size (`gradient_claims`).
+FAMILIES = ("claims", "gradient_claims")
+
+
+def primary_claims(comparison: dict, family: str = "claims") -> list[dict]:
+  """Every task's and pair's primary claim rows of `family` (of `FAMILIES`), in order."""
   return [
     r
     for t in comparison["tasks"].values()
     for c in t["comparisons"].values()
-    for r in c["claims"]
+    for r in c[family]
     if r["primary"]
   ]
 
 
 def study_holm(comparison: dict) -> None:
   """Adds `holm` to every primary claim row with a p-value: its p-value adjusted by Holm's
-  method over all of them (every task's and pair's: the family of the comparison's
-  claims), their number m, and the verdict at the adjusted p-value. Beside the claim's own
-  verdict, which the paper's tests, made one claim at a time, correspond to."""
-  rows = [r for r in primary_claims(comparison) if r["pvalue"] is not None]
-  rows = [r for r in rows if math.isfinite(r["pvalue"])]
-  for r, p in zip(rows, stats.holm([r["pvalue"] for r in rows]) if rows else []):
-    verdict = stats.verdict(float(p), r["signed"], r["expected_sign"])
-    r["holm"] = {"pvalue": float(p), "m": len(rows), "verdict": verdict}
+  method over all of its family's (every task's and pair's: the family of the comparison's
+  claims of that kind, `FAMILIES`), their number m, and the verdict at the adjusted
+  p-value. Beside the claim's own verdict, which the paper's tests, made one claim at a
+  time, correspond to."""
+  for family in FAMILIES:
+    rows = [r for r in primary_claims(comparison, family) if r["pvalue"] is not None]
+    rows = [r for r in rows if math.isfinite(r["pvalue"])]
+    for r, p in zip(rows, stats.holm([r["pvalue"] for r in rows]) if rows else []):
+      verdict = stats.verdict(float(p), r["signed"], r["expected_sign"])
+      r["holm"] = {"pvalue": float(p), "m": len(rows), "verdict": verdict}
 
 
 def curves(runs: list[results.RunData]) -> dict:
@@ -889,27 +981,98 @@ def _span_text(steps: list[int]) -> str:
   return str(steps[0]) if len(steps) == 1 else f"{steps[0]}-{steps[-1]} ({len(steps)})"
 
 
+_CLAIM_HEADER = [
+  "task",
+  "claim",
+  "test",
+  "samples",
+  "seeds",
+  "steps",
+  "statistic",
+  "p-value",
+  "found",
+  "verdict",
+  "Holm over the primary tests",
+]
+
+
+def _claim_cells(task: str, r: dict) -> list[str]:
+  """A claim row of `claims` or `gradient_claims` as the cells of `_CLAIM_HEADER`."""
+  return [
+    task,
+    r["claim"],
+    r["test"] + (" (primary)" if r["primary"] else ""),
+    r["samples"] or "–",
+    " vs ".join(map(str, r["seeds"])) or "–",
+    r["steps"] or "–",
+    _num(r["statistic"]),
+    _num(r["pvalue"], p=True),
+    (r["found"] or "–") + (f" ({r['direction']})" if r.get("direction") else ""),
+    f"**{r['verdict']}**" + _parenthesis(r),
+    f"{_num(r['holm']['pvalue'], p=True)}: {r['holm']['verdict']}" if "holm" in r else "–",
+  ]
+
+
+def _looks(comparison: dict, family: str) -> list[str]:
+  """The footnote of the exploratory verdicts of `family`, why each is; none without one."""
+  looks = {}
+  for task, t in comparison["tasks"].items():
+    for c in t["comparisons"].values():
+      for r in c[family]:
+        if r["exploratory"]:
+          looks.setdefault((task, r["exploratory"]), []).append(r["claim"])
+  if not looks:
+    return []
+  return [
+    "",
+    "Exploratory verdicts (the test was chosen after its data were seen):",
+    *(f"- {task}, {'; '.join(claims)}: {why}." for (task, why), claims in looks.items()),
+  ]
+
+
+def gradients_table(comparison: dict) -> list[str]:
+  """table.md's gradient claims (Figures 1, 2 and 6) with their verdicts; none without
+  one."""
+  tasks = comparison["tasks"].items()
+  rows = [
+    _claim_cells(task, r)
+    for task, t in tasks
+    for c in t["comparisons"].values()
+    for r in c["gradient_claims"]
+  ]
+  if not rows:
+    return []
+  sources = dict.fromkeys(
+    r["source"] for _, t in tasks for c in t["comparisons"].values() for r in c["gradient_claims"]
+  )
+  return [
+    "",
+    "## Gradient claims",
+    "",
+    tally(comparison, "gradient_claims"),
+    "",
+    *_rows(_CLAIM_HEADER, rows),
+    "",
+    "The claims, in the paper's words:",
+    *(f"- {words}." for words in sources),
+    *_looks(comparison, "gradient_claims"),
+    "",
+    "Each seed's value: the mean over the layers of the log of its average gradient norm, "
+    "or magnitude of the mean gradient, over its logged steps after learning starts; "
+    "found gives the geometric mean over seeds. Not tested: the paper's 'less variable', "
+    "'bounded' and the critics' 'statistically indistinguishable' gradients across depths "
+    "(a claim of no difference, which a test of difference cannot confirm). Holm over the "
+    f"primary tests: over {_primary_count(comparison, 'gradient_claims')} of these claims, "
+    "a family apart from the claims above.",
+  ]
+
+
 def claims_table(comparison: dict) -> list[str]:
   """table.md's claims with their verdicts, then the curves compared step by step."""
   rows, curve_rows = [], []
   for task, t in comparison["tasks"].items():
     for pair, c in t["comparisons"].items():
-      for r in c["claims"]:
-        rows.append(
-          [
-            task,
-            r["claim"],
-            r["test"] + (" (primary)" if r["primary"] else ""),
-            r["samples"],
-            " vs ".join(map(str, r["seeds"])),
-            r["steps"],
-            _num(r["statistic"]),
-            _num(r["pvalue"], p=True),
-            (r["found"] or "–") + (f" ({r['direction']})" if r.get("direction") else ""),
-            f"**{r['verdict']}**" + _parenthesis(r),
-            f"{_num(r['holm']['pvalue'], p=True)}: {r['holm']['verdict']}" if "holm" in r else "–",
-          ]
-        )
+      rows += [_claim_cells(task, r) for r in c["claims"]]
       k = c["curves"]
       diff = dict(zip(k["steps"], k["difference"]))
       cells = []
@@ -924,19 +1087,6 @@ def claims_table(comparison: dict) -> list[str]:
         why = "; ".join(dict.fromkeys(u["note"] for u in k["untested"]))  # "not tested: ..."
         tested += f" ({len(k['untested'])} {why})"
       curve_rows.append([task, pair, tested, *cells])
-  header = [
-    "task",
-    "claim",
-    "test",
-    "samples",
-    "seeds",
-    "steps",
-    "statistic",
-    "p-value",
-    "found",
-    "verdict",
-    "Holm over the primary tests",
-  ]
   curve_header = [
     "task",
     "pair",
@@ -955,22 +1105,14 @@ def claims_table(comparison: dict) -> list[str]:
   sources = [f"- {pair} ({', '.join(on)}): {words}." for (pair, words), on in sources.items()]
   if sources:
     sources = ["", f"The claims of {comparison['study']}, in the paper's words:", *sources]
-  looks = [
-    f"- {task}, {r['claim']}: {r['exploratory']}."
-    for task, t in comparison["tasks"].items()
-    for c in t["comparisons"].values()
-    for r in c["claims"]
-    if r["exploratory"]
-  ]
-  if looks:
-    sources += ["", "Exploratory verdicts (the test was chosen after its data were seen):", *looks]
+  sources += _looks(comparison, "claims")
   return [
     "",
     "## Claims",
     "",
     tally(comparison),
     "",
-    *_rows(header, rows),
+    *_rows(_CLAIM_HEADER, rows),
     *sources,
     "",
     f"Verdicts: {s['verdicts']}. (primary): the test whose verdict is the claim's, on one "
@@ -985,6 +1127,7 @@ def claims_table(comparison: dict) -> list[str]:
     f"{_primary_count(comparison)} (every claim of this comparison with a p-value), "
     f"and the verdict at it; the verdict column tests each claim alone (the paper names no "
     f"correction for number).",
+    *gradients_table(comparison),
     "",
     "## Learning curves compared at each evaluation step",
     "",
@@ -1065,11 +1208,12 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
   ]
 
 
-def tally(comparison: dict) -> str:
+def tally(comparison: dict, family: str = "claims") -> str:
   """'Of 6 claims, each by its primary test: 1 confirmed, 0 opposite, 5 not confirmed (3 of
   them found the way claimed, not significantly; exploratory, ...: 1 confirmed, ...); at the
-  Holm-adjusted p-values: ...', the exploratory clause only where a claim is."""
-  primary = primary_claims(comparison)
+  Holm-adjusted p-values: ...', over the claims of `family`; the exploratory clause only
+  where a claim is."""
+  primary = primary_claims(comparison, family)
   way = sum(r["verdict"] == "not confirmed" and r["direction"] == "as claimed" for r in primary)
   holm = [r["holm"]["verdict"] if "holm" in r else "not confirmed" for r in primary]
   own = _counts([r["verdict"] for r in primary])
@@ -1088,9 +1232,9 @@ def _counts(verdicts: list[str]) -> str:
   return f"{n['confirmed']} confirmed, {n['opposite']} opposite, {n['not confirmed']} not confirmed"
 
 
-def _primary_count(comparison: dict) -> str:
+def _primary_count(comparison: dict, family: str = "claims") -> str:
   """'the 2 primary tests': how many the Holm column's family holds."""
-  m = sum("holm" in r for r in primary_claims(comparison))
+  m = sum("holm" in r for r in primary_claims(comparison, family))
   return f"the {m} primary test{'s' if m != 1 else ''}"
 
 

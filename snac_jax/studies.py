@@ -17,10 +17,21 @@ from typing import NamedTuple
 from snac_jax import cli, results
 
 
+class Gradient(NamedTuple):
+  """What the paper says of two algorithms' gradient sizes over training, as compare.py
+  tests it (`stats.welch_gradients`): the sign of first minus second."""
+
+  metric: str  # "norm" (the gradient norm) or "mean" (the magnitude of the mean gradient)
+  network: str  # "actor", or "critic" (every critic)
+  sign: int  # -1: first's gradients are smaller; +1: larger
+  source: str  # where the paper says it, in its words
+  layers: tuple[str, ...] = ()  # none: every layer of the network that both runs log
+
+
 class Claim(NamedTuple):
-  """What the paper says of two algorithms' final returns, spreads and early learning, as
-  compare.py tests it: the sign it gives first minus second (+1, -1, or 0 where it says
-  nothing)."""
+  """What the paper says of two algorithms' final returns, spreads, early learning and
+  gradients, as compare.py tests it: the sign it gives first minus second (+1, -1, or 0
+  where it says nothing)."""
 
   first: str
   second: str
@@ -29,6 +40,7 @@ class Claim(NamedTuple):
   source: str  # where the paper says it, in its words
   tasks: tuple[str, ...] = ()  # the tasks it is said of; none: every task of its study
   early: int = 0  # +1: first learns faster (a higher mean return early in training); -1: slower
+  gradients: tuple[Gradient, ...] = ()
 
 
 def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
@@ -42,6 +54,29 @@ def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
         chosen[pair] = c
   return tuple(chosen.values())
 
+
+# Figures 1 and 2, of Humanoid: SNAC's gradients smaller than SAC's in every layer (their
+# "less variability" and "bounded" are not tested).
+_FIGURE_1 = (
+  "Figure 1: SAC has large gradient estimates with excessive noise. When spectral "
+  "normalization is applied (SNAC), the magnitudes of averaged gradient estimation is "
+  "largely reduced"
+)
+_FIGURE_2 = (
+  "Figure 2: SAC has large gradient norms. When spectral normalization is applied (SNAC), "
+  "the norms are bounded and less variable"
+)
+_SMALLER = tuple(
+  Gradient(metric, network, -1, source)
+  for metric, source in (("norm", _FIGURE_2), ("mean", _FIGURE_1))
+  for network in ("actor", "critic")
+)
+# Figure 6 shows the first and last layers; of the actor, those every depth has.
+_FIGURE_6 = (
+  "Section 5.2.2 and Figure 6: the average gradients of the policy network for SNAC_4 are "
+  "smaller than those of SNAC and SNAC_2"
+)
+_ACTOR_ENDS = ("layer0", "mean", "log_std")
 
 # Table 1's claims, which Tables 2 and 3 and the depth study (with sac and snac) also test:
 # Section 5.1 makes two exceptions to the table's caption.
@@ -57,6 +92,7 @@ _SNAC = (
     "state-of-the-art final performance and sample efficiency on Humanoid-v2",
     ("humanoid",),
     early=+1,
+    gradients=_SMALLER,
   ),
   Claim(
     "snac",
@@ -202,8 +238,17 @@ STUDIES = {
         "Section 5.2.2: SNAC_2 has the best asymptotic performance among different "
         "implementations of SNAC (SNAC_4 plateaus below it); " + _EARLY_4,
         early=-1,
+        gradients=(Gradient("mean", "actor", +1, _FIGURE_6, _ACTOR_ENDS),),
       ),
-      Claim("snac_4", "snac", 0, 0, _EARLY_4, early=+1),
+      Claim(
+        "snac_4",
+        "snac",
+        0,
+        0,
+        _EARLY_4,
+        early=+1,
+        gradients=(Gradient("mean", "actor", -1, _FIGURE_6, _ACTOR_ENDS),),
+      ),
     ),
   ),
   # Tables 2 and 3 and the depth study in one program per task: every config is one agent
@@ -275,7 +320,7 @@ class Look(NamedTuple):
   its verdict is exploratory, whatever the study or program they were trained in (a seed's
   number fixes its environment keys and warm-up data)."""
 
-  test: str  # the claim rows it covers: "early", the tests of learning faster
+  test: str  # the claim rows it covers: "early" (learning faster) or "gradients"
   task: str
   algos: tuple[str, ...]
   seeds: tuple[int, ...]
@@ -291,6 +336,14 @@ LOOKS = (
     (0, 1, 2, 3, 4),
     "its window (500k steps) was chosen after humanoid's sac and snac seeds 0-4 were seen "
     "(PREDICTIONS.md, 2026-12-21 07:55 UTC)",
+  ),
+  Look(
+    "gradients",
+    "humanoid",
+    ("sac", "snac"),
+    (0, 1, 2, 3, 4),
+    "the gradient claims were first tested (2026-12-21) after humanoid's sac and snac "
+    "gradients of seeds 0-4 had been plotted and described",
   ),
 )
 

@@ -984,7 +984,10 @@ def test_study_holm_gives_the_verdict_at_the_adjusted_p_value():
   # Two claims confirmed one at a time (p 0.03, 0.04) are not confirmed together (0.06).
   row = lambda p, primary=True: {"primary": primary, "pvalue": p, "signed": 1.0, "expected_sign": 1}
   rows = [row(0.03), row(0.04), row(0.001, primary=False), row(None)]
-  comparison = {"tasks": {"hopper": {"comparisons": {"a vs b": {"claims": rows}}}}}
+  # The gradient claims are a family apart: their p-values leave the others' unchanged.
+  gradients = [row(0.01), row(0.02), row(0.04)]
+  pair = {"claims": rows, "gradient_claims": gradients}
+  comparison = {"tasks": {"hopper": {"comparisons": {"a vs b": pair}}}}
   compare.study_holm(comparison)
   assert [r.get("holm") for r in rows] == [
     {"pvalue": pytest.approx(0.06), "m": 2, "verdict": "not confirmed"},
@@ -992,6 +995,8 @@ def test_study_holm_gives_the_verdict_at_the_adjusted_p_value():
     None,
     None,
   ]
+  assert [r["holm"]["pvalue"] for r in gradients] == pytest.approx([0.03, 0.04, 0.04])
+  assert [r["holm"]["m"] for r in gradients] == [3, 3, 3]
 
 
 @pytest.mark.parametrize(
@@ -1246,3 +1251,111 @@ def test_a_claim_of_slower_learning_reads_the_other_way(tmp_path):
   row = next(r for r in pairs["comparisons"]["snac_4 vs snac"]["claims"] if "learns" in r["claim"])
   assert row["claim"] == "snac_4 learns faster than snac (mean return over the first 50,000 steps)"
   assert row["note"] == "the run ends at step 50,000, before 500,000: all of it is early"
+
+
+def write_gradients(root, sizes: dict, env="humanoid", first_seed=0, layers=None) -> list:
+  """Runs of one evaluation and gradient metrics: `sizes` algo -> (seeds, 2) of each
+  seed's actor and critic gradient scale; norm = scale, mean = scale / 1000 (its
+  magnitude), at 3 logged steps, the first before learning starts (no gradients)."""
+  layers = layers or {"actor": ["layer0", "layer1", "mean", "log_std"]}
+  paths = []
+  for algo, size in sizes.items():
+    lines = []
+    for s, (actor, critic) in enumerate(size):
+      seed = first_seed + s
+      for step, wobble in ((1000, None), (2000, 0.9), (3000, 1.1)):
+        line = {"step": step, "seed": seed, "loss/critic": 1.0}
+        for net, scale in [("actor", actor), ("critic0", critic), ("critic1", critic)]:
+          for layer in layers.get(net[:6], ["layer0", "layer1", "layer2"]):
+            if wobble is not None:
+              line[f"grad/{net}/{layer}/norm"] = scale * wobble
+              line[f"grad/{net}/{layer}/mean"] = -scale * wobble / 1000
+        lines.append(line)
+      lines[-1]["eval/return"] = 100.0 + s
+    write_run(root / algo, lines, algo=algo, env=env)
+    paths.append(root / algo)
+  return paths
+
+
+def test_the_papers_gradient_claims_are_tested_as_a_family_of_their_own(tmp_path):
+  # Figures 1 and 2 (humanoid): snac's gradients smaller than sac's, in norm and mean
+  # magnitude, actor and critics. Here snac's actor gradients are a third of sac's, its
+  # critics' as large.
+  rng = np.random.default_rng(3)
+  sizes = {
+    "snac": np.column_stack([rng.normal(1.0, 0.1, 5), rng.normal(100.0, 10.0, 5)]),
+    "sac": np.column_stack([rng.normal(3.0, 0.3, 5), rng.normal(100.0, 10.0, 5)]),
+  }
+  for first_seed in (5, 0):
+    out = tmp_path / f"cmp{first_seed}"
+    paths = write_gradients(tmp_path / str(first_seed), sizes, first_seed=first_seed)
+    assert compare.main([*map(str, paths), "--study", "table1", "--out", str(out)]) == 0
+    pair = json.loads((out / "comparison.json").read_text())["tasks"]["humanoid"]
+    rows = {r["claim"]: r for r in pair["comparisons"]["snac vs sac"]["gradient_claims"]}
+    assert list(rows) == [
+      f"snac's {net} gradients have a smaller {size} than sac's"
+      for size in ("norm", "mean magnitude")
+      for net in ("actor", "critic")
+    ]
+    # Each seed's value is the log of its average over the logged steps (the wobble
+    # averages out), the mean of equal layers: the log of its scale.
+    want = sps.ttest_ind(np.log(sizes["snac"][:, 0]), np.log(sizes["sac"][:, 0]), equal_var=False)
+    actor = rows["snac's actor gradients have a smaller norm than sac's"]
+    assert actor["statistic"] == pytest.approx(want.statistic)
+    assert actor["pvalue"] == pytest.approx(want.pvalue)
+    assert actor["steps"] == "2000-3000 (2)" and actor["seeds"] == [5, 5]
+    assert (actor["verdict"], actor["direction"]) == ("confirmed", "as claimed")
+    geometric = np.exp(np.log(sizes["snac"][:, 0]).mean())
+    assert actor["found"].startswith(f"snac smaller (geometric mean: snac {geometric:.3g}, sac")
+    magnitude = rows["snac's actor gradients have a smaller mean magnitude than sac's"]
+    assert magnitude["statistic"] == pytest.approx(want.statistic)  # a thousandth: same logs
+    critic = rows["snac's critic gradients have a smaller norm than sac's"]
+    want = sps.ttest_ind(np.log(sizes["snac"][:, 1]), np.log(sizes["sac"][:, 1]), equal_var=False)
+    assert critic["statistic"] == pytest.approx(want.statistic) and want.pvalue > 0.05
+    assert critic["verdict"] == "not confirmed"
+    assert "of 2 critics (layer0, layer1, layer2)" in critic["samples"]
+    # Holm over these four alone; the return claims' family keeps its own m.
+    assert {r["holm"]["m"] for r in rows.values()} == {4}
+    returns = [r for r in pair["comparisons"]["snac vs sac"]["claims"] if "holm" in r]
+    assert {r["holm"]["m"] for r in returns} == {len(returns)}
+    table = (out / "table.md").read_text()
+    assert "## Gradient claims" in table and "Of 4 claims, each by its primary test: 2 con" in table
+    # Seeds 0-4 are those looked at before the claims were tested: exploratory.
+    looked = [r["exploratory"] for r in rows.values()]
+    if first_seed == 5:
+      assert looked == [None] * 4 and "exploratory" not in table.split("## Gradient")[1]
+    else:
+      assert looked == [studies.LOOKS[1].why] * 4
+      assert "| **confirmed** (exploratory) |" in table.split("## Gradient")[1]
+
+
+def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(tmp_path):
+  # Figure 6: snac_4's policy gradients smaller than snac's and snac_2[-3,-2]'s, over the
+  # actor's input and output layers; runs that log no gradients are not tested.
+  deep = ["layer0", "layer1", "layer2", "layer3", "layer4", "mean", "log_std"]
+  sizes = {a: np.full((3, 2), 1.0) + np.arange(3)[:, None] * 0.1 for a in ("sac", "snac")}
+  sizes |= {"snac_2[-3,-2]": sizes["sac"] * 2, "snac_4": sizes["sac"] / 2}
+  root = tmp_path / "runs"
+  paths = write_gradients(root, {a: sizes[a] for a in ("sac", "snac", "snac_2[-3,-2]")})
+  paths += write_gradients(tmp_path / "deep", {"snac_4": sizes["snac_4"]}, layers={"actor": deep})
+  assert compare.main([*map(str, paths), "--study", "depth", "--out", str(tmp_path / "c")]) == 0
+  pairs = json.loads((tmp_path / "c" / "comparison.json").read_text())["tasks"]["humanoid"]
+  pairs = pairs["comparisons"]
+  ((row,),) = [p["gradient_claims"] for name, p in pairs.items() if name == "snac_4 vs snac"]
+  assert row["claim"] == "snac_4's actor gradients have a smaller mean magnitude than snac's"
+  assert "3 layers (layer0, mean, log_std)" in row["samples"]
+  logs = {a: np.log(sizes[a][:, 0]) for a in ("snac_4", "snac")}
+  want = sps.ttest_ind(logs["snac_4"], logs["snac"], equal_var=False)
+  assert row["statistic"] == pytest.approx(want.statistic) and row["verdict"] == "confirmed"
+  (row,) = pairs["snac_2[-3,-2] vs snac_4"]["gradient_claims"]
+  assert row["claim"].endswith("have a larger mean magnitude than snac_4's")
+  assert row["direction"] == "as claimed"
+  # Runs of evaluations alone: each claim's row says it was not tested, and why.
+  paths = write_synthetic(tmp_path / "bare", synthetic_returns(), env="humanoid", first_seed=5)
+  assert compare.main([*map(str, paths), "--study", "table1", "--out", str(tmp_path / "b")]) == 0
+  pair = json.loads((tmp_path / "b" / "comparison.json").read_text())["tasks"]["humanoid"]
+  rows = pair["comparisons"]["snac vs sac"]["gradient_claims"]
+  assert [r["verdict"] for r in rows] == ["not confirmed"] * 4
+  assert rows[0]["note"] == "not tested: snac and sac log no norm gradients of the actor's layers"
+  cells = "| – | – | – | n/a | n/a | – | **not confirmed** (not tested: snac and sac log no norm"
+  assert cells in (tmp_path / "b" / "table.md").read_text()

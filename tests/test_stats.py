@@ -840,3 +840,50 @@ def test_power_is_the_share_of_simulated_normal_samples_that_confirm(first, seco
     stats.brown_forsythe_power(first, second, n, 2)
   with pytest.raises(ValueError, match="trials must be a positive integer, got 0"):
     stats.brown_forsythe_power(first, second, n, trials=0)
+
+
+def test_gradient_size_is_the_mean_log_of_each_layers_average_and_says_what_it_lacks():
+  # Two seeds, three logged steps, the first before learning starts (NaN); the critic's
+  # value pools every critic's layers.
+  nan = np.nan
+  norm = lambda *rows: np.array(rows, dtype=float)
+  metrics = {
+    "grad/actor/layer0/norm": norm([nan, 1.0, 3.0], [nan, 4.0, 4.0]),
+    "grad/actor/mean/norm": norm([nan, 8.0, 8.0], [nan, 1.0, 3.0]),
+    "grad/actor/layer0/mean": norm([nan, -1.0, 3.0], [nan, 2.0, -2.0]),
+    "grad/critic0/layer0/norm": norm([nan, 2.0, 2.0], [nan, 2.0, 2.0]),
+    "grad/critic1/layer0/norm": norm([nan, 8.0, 8.0], [nan, 2.0, 2.0]),
+  }
+  run = make_run(np.zeros((2, 3)), seeds=[3, 4], algo="snac", metrics=metrics)
+  size = stats.gradient_size(run, "norm", "actor", ("layer0", "mean"))
+  np.testing.assert_allclose(size["values"], [np.log(2 * 8) / 2, np.log(4 * 2) / 2])
+  assert size["geometric_mean"] == pytest.approx(np.exp(np.mean(size["values"])))
+  assert size["samples"]["steps"] == [2000, 3000] and size["seeds"] == [3, 4]
+  assert size["samples"]["description"] == (
+    "snac: the mean over 2 layers (layer0, mean) of the log of each seed's average norm of "
+    "the actor's gradients over its logged steps (steps 2000-3000), each of 2 seeds: 2 values"
+  )
+  mean = stats.gradient_size(run, "mean", "actor", ("layer0",))  # magnitudes: |-1|, |3|
+  np.testing.assert_allclose(mean["values"], np.log([2.0, 2.0]))
+  critic = stats.gradient_size(run, "norm", "critic", ("layer0",))
+  np.testing.assert_allclose(critic["values"], [np.log(2 * 8) / 2, np.log(2.0)])
+  assert "over 1 layers of 2 critics (layer0)" in critic["samples"]["what"]
+  with pytest.raises(ValueError, match=r"^/runs/hopper/snac logs no grad/actor/layer1/norm: "):
+    stats.gradient_size(run, "norm", "actor", ("layer0", "layer1"))
+  with pytest.raises(ValueError, match="logs no grad/critic/layer0/mean"):
+    stats.gradient_size(make_run(np.zeros((2, 3))), "mean", "critic", ("layer0",))
+  with pytest.raises(ValueError, match="metric must be one of norm, mean, got 'max'"):
+    stats.gradient_size(run, "max", "actor", ("layer0",))
+  with pytest.raises(ValueError, match="needs one layer or more"):
+    stats.gradient_size(run, "norm", "actor", ())
+  lost = metrics | {"grad/actor/mean/norm": norm([nan, nan, nan], [nan, 1.0, 3.0])}
+  with pytest.raises(ValueError, match="seed 3 has no finite grad/actor/mean/norm"):
+    stats.gradient_size(
+      make_run(np.zeros((2, 3)), seeds=[3, 4], metrics=lost), "norm", "actor", ("mean",)
+    )
+  # Welch's test on those values: negative where the first's gradients are smaller.
+  other = make_run(np.zeros((2, 3)), seeds=[3, 4], metrics={k: v * 4 for k, v in metrics.items()})
+  w = stats.welch_gradients(run, other, "norm", "actor", ("layer0", "mean"))
+  want = sps.ttest_ind(size["values"], np.array(size["values"]) + np.log(4), equal_var=False)
+  assert w["statistic"] == pytest.approx(want.statistic) and w["statistic"] < 0
+  assert w["mean"] == pytest.approx([size["geometric_mean"], 4 * size["geometric_mean"]])
