@@ -300,16 +300,17 @@ def early_words(first: str, second: str, early: int, steps: int) -> str:
   )
 
 
-def claims(pair: dict, task: str) -> list[dict]:
-  """The claims of a pair on `task`, first against second, in its claim's directions
+def claims(pair: dict) -> list[dict]:
+  """The claims of a pair, first against second, in its claim's directions
   (`pair["claim"]`: returns +1 higher, -1 lower; spread -1 less, +1 more; early +1 faster,
   -1 slower; 0 none), under every test made.
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
   found), expected_sign (the claim's), found (that direction in words), direction ("as
-  claimed", "the other way", or None without one, whatever the p-value), verdict, note and
-  primary (the one test per claim whose verdict is the claim's: on one value per seed of
+  claimed", "the other way", or None without one, whatever the p-value), verdict, note,
+  exploratory (why the test was chosen after a look at its data, `pair["looks"]`, or None)
+  and primary (the one test per claim whose verdict is the claim's: on one value per seed of
   final performance, the final window's, or the last 10%'s where the final values are
   pooled; the others are reported beside it; `study_holm` adds their correction for
   number). Final return: Welch's t. Early learning: Welch's t on each seed's mean return
@@ -382,9 +383,7 @@ def claims(pair: dict, task: str) -> list[dict]:
       first, second, early, pair["welch_early"]["samples"]["runs"][0]["steps"][-1]
     )
     t = pair["welch_early"]
-    seeds = dict(zip((first, second), (r["seeds"] for r in t["samples"]["runs"])))
-    why = studies.looked_at("early", task, seeds)
-    welch_row(claim, t, early, "mean early return", t["note"], True, why)
+    welch_row(claim, t, early, "mean early return", t["note"], True, pair["looks"]["early"])
   if not spread_sign:
     return rows
   for spread in [pair["spread"]["final"]] + ([] if one else [pair["spread"]["tail"]]):
@@ -443,70 +442,105 @@ def gradient_layers(run: results.RunData, network: str, metric: str) -> list[str
 
 
 def gradient_test(a: results.RunData, b: results.RunData, g: studies.Gradient) -> dict:
-  """Welch's test of the gradient claim `g` of a against b (`stats.welch_gradients`) over
-  its layers (`g.layers`, else every layer of the network that both log) and the layers
-  used; where one of them logs none of those, no test and a note saying so."""
+  """The gradient claim `g` of a against b tested layer by layer (`stats.welch_gradients`)
+  over its layers (`g.layers`, else every layer of the network that both log): layers and
+  tests, one per layer; where one of them logs none of those, no tests and a note saying
+  so."""
   logged = [gradient_layers(r, g.network, g.metric) for r in (a, b)]
   layers = list(g.layers) or [layer for layer in logged[0] if layer in logged[1]]
   lacking = [r.algo for r, have in zip((a, b), logged) if not layers or set(layers) - set(have)]
   if lacking:
     what = f"{g.metric} gradients of the {g.network}'s {', '.join(layers) or 'layers'}"
     return {
-      "statistic": None,
-      "pvalue": None,
-      "note": f"not tested: {' and '.join(lacking)} log no {what}",
-      "mean": None,
-      "samples": None,
       "layers": layers,
+      "tests": [],
+      "note": f"not tested: {' and '.join(lacking)} log no {what}",
     }
-  return stats.welch_gradients(a, b, g.metric, g.network, tuple(layers)) | {"layers": layers}
+  tests = [stats.welch_gradients(a, b, g.metric, g.network, layer) for layer in layers]
+  return {"layers": layers, "tests": tests, "note": None}
 
 
 def gradient_words(first: str, second: str, g: dict) -> str:
-  """A gradient claim in words: 'snac's actor gradients have a smaller norm than sac's'."""
+  """A gradient claim in words: 'snac's actor gradients have a smaller norm than sac's,
+  in every layer'."""
   size = "norm" if g["metric"] == "norm" else "mean magnitude"
   return (
     f"{first}'s {g['network']} gradients have a {'smaller' if g['sign'] < 0 else 'larger'} "
-    f"{size} than {second}'s"
+    f"{size} than {second}'s, in every layer"
   )
 
 
-def gradient_claims(pair: dict, task: str) -> list[dict]:
-  """The gradient claims of a pair on `task` (`pair["claim"]["gradients"]`), each by
-  Welch's test on one value per seed (`stats.welch_gradients`; its own family, apart from
-  `claims`'): rows of `claims`' keys, with found giving the geometric means."""
+def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
+  """The gradient claims of a pair (`pair["claim"]["gradients"]`), each tested by
+  `gradient_test` (`tested`, in their order): rows of `claims`' keys, and the claim's
+  source and each run's values (the per-seed logs). Each claim's primary row is the
+  intersection-union test of its layers: the test of the layer least in the claim's
+  direction (the smallest t times the claim's sign), confirmed only where every layer's
+  is; beside it one row per layer (Welch's test on one value per seed,
+  `stats.welch_gradients`). Their own family, apart from `claims`'."""
+  first, second = pair["first"], pair["second"]
   rows = []
-  for g, t in zip(pair["claim"]["gradients"], pair["gradients"]):
-    first, second = pair["first"], pair["second"]
-    runs = (t["samples"] or {}).get("runs", [])
+
+  def row(claim, test, t, sign, primary, note, why, source):
+    runs = (t.get("samples") or {}).get("runs", [])
     found = None
-    if t["mean"] is not None:
+    if t.get("mean") is not None:
       smaller = first if t["mean"][0] < t["mean"][1] else second
       found = (
-        f"{smaller} smaller (geometric mean: {first} {t['mean'][0]:.3g}, "
+        f"{smaller} smaller (geometric mean over seeds: {first} {t['mean'][0]:.3g}, "
         f"{second} {t['mean'][1]:.3g})"
       )
-    seeds = dict(zip((first, second), (r["seeds"] for r in runs)))
     rows.append(
       {
-        "claim": gradient_words(first, second, g),
-        "test": "Welch's t-test, on logs",
-        "primary": True,
+        "claim": claim,
+        "test": test,
+        "primary": primary,
         "samples": t["samples"]["description"] if runs else None,
         "seeds": [len(r["seeds"]) for r in runs],
         "steps": _span_text(runs[0]["steps"]) if runs else None,
-        "statistic": t["statistic"],
-        "pvalue": t["pvalue"],
-        "signed": t["statistic"],
-        "expected_sign": g["sign"],
+        "statistic": t.get("statistic"),
+        "pvalue": t.get("pvalue"),
+        "signed": t.get("statistic"),
+        "values": t.get("values"),
+        "expected_sign": sign,
         "found": found,
-        "direction": _direction(t["statistic"], g["sign"]),
-        "verdict": stats.verdict(t["pvalue"], t["statistic"], g["sign"]),
-        "note": t["note"],
-        "exploratory": studies.looked_at("gradients", task, seeds),
-        "source": g["source"],
+        "direction": _direction(t.get("statistic"), sign),
+        "verdict": stats.verdict(t.get("pvalue"), t.get("statistic"), sign),
+        "note": note,
+        "exploratory": why,
+        "source": source,
       }
     )
+
+  for g, result in zip(pair["claim"]["gradients"], tested):
+    claim, sign, tests = gradient_words(first, second, g), g["sign"], result["tests"]
+    why, layers, source = pair["looks"]["gradients"], result["layers"], g["source"]
+    signed = [t["statistic"] for t in tests]
+    weakest, note = {}, result["note"]
+    if None in signed:
+      note = f"not tested: {tests[signed.index(None)]['note']} ({layers[signed.index(None)]})"
+    elif tests:
+      k = min(range(len(tests)), key=lambda i: signed[i] * sign)
+      weakest, note = tests[k], tests[k]["note"]
+    row(
+      claim,
+      f"Welch's t-test per layer, the weakest of {len(layers)}",
+      weakest,
+      sign,
+      True,
+      note,
+      why,
+      source,
+    )
+    if weakest:
+      ways = sum(_direction(t, sign) == "as claimed" for t in signed)
+      a, b = weakest["mean"]
+      rows[-1]["found"] = (
+        f"{ways} of {len(layers)} layers the way claimed; the weakest, {layers[k]}: {first} "
+        f"{a:.3g}, {second} {b:.3g} (geometric mean over seeds)"
+      )
+    for layer, t in zip(layers, tests):
+      row(claim, f"Welch's t-test, on logs, {layer}", t, sign, False, t["note"], why, source)
   return rows
 
 
@@ -625,7 +659,7 @@ def compare(
         "welch": stats.welch(r, base_, window, samples),
         "welch_tail": stats.welch(r, base_, k),
         "welch_early": stats.welch_early(r, base_, early_steps),
-        "gradients": [gradient_test(r, base_, g) for g in claim.gradients],
+        "looks": {k: studies.looked_at(k, [r, base_]) for k in ("early", "gradients")},
         "spread": {
           "final": stats.seed_spread(r, base_, window),
           "tail": stats.seed_spread(r, base_, k),
@@ -637,8 +671,10 @@ def compare(
       }
       paper = paper_claims(task, r.algo, base_.algo, claim.returns, claim.spread)
       pairs[f"{r.algo} vs {base_.algo}"] = pair | {
-        "claims": claims(pair, task),
-        "gradient_claims": gradient_claims(pair, task),
+        "claims": claims(pair),
+        "gradient_claims": gradient_claims(
+          pair, [gradient_test(r, base_, g) for g in claim.gradients]
+        ),
         "paper": paper,
       }
     out["tasks"][task] = {
@@ -1009,8 +1045,16 @@ def _claim_cells(task: str, r: dict) -> list[str]:
     _num(r["pvalue"], p=True),
     (r["found"] or "–") + (f" ({r['direction']})" if r.get("direction") else ""),
     f"**{r['verdict']}**" + _parenthesis(r),
-    f"{_num(r['holm']['pvalue'], p=True)}: {r['holm']['verdict']}" if "holm" in r else "–",
+    _holm_cell(r),
   ]
+
+
+def _holm_cell(r: dict) -> str:
+  """'0.011: confirmed (exploratory)'; '–' without a Holm-adjusted p-value."""
+  if "holm" not in r:
+    return "–"
+  mark = " (exploratory)" if r["exploratory"] else ""
+  return f"{_num(r['holm']['pvalue'], p=True)}: {r['holm']['verdict']}{mark}"
 
 
 def _looks(comparison: dict, family: str) -> list[str]:
@@ -1020,7 +1064,7 @@ def _looks(comparison: dict, family: str) -> list[str]:
     for c in t["comparisons"].values():
       for r in c[family]:
         if r["exploratory"]:
-          looks.setdefault((task, r["exploratory"]), []).append(r["claim"])
+          looks.setdefault((task, r["exploratory"]), {})[r["claim"]] = None
   if not looks:
     return []
   return [
@@ -1057,13 +1101,19 @@ def gradients_table(comparison: dict) -> list[str]:
     *(f"- {words}." for words in sources),
     *_looks(comparison, "gradient_claims"),
     "",
-    "Each seed's value: the mean over the layers of the log of its average gradient norm, "
-    "or magnitude of the mean gradient, over its logged steps after learning starts; "
-    "found gives the geometric mean over seeds. Not tested: the paper's 'less variable', "
-    "'bounded' and the critics' 'statistically indistinguishable' gradients across depths "
-    "(a claim of no difference, which a test of difference cannot confirm). Holm over the "
-    f"primary tests: over {_primary_count(comparison, 'gradient_claims')} of these claims, "
-    "a family apart from the claims above.",
+    "A claim holds of every layer: its primary test (the weakest of its layers, "
+    "intersection-union) is Welch's test of the layer least the way claimed, and confirms "
+    "the claim only where every layer's test does; each layer's test is beside it. A "
+    "seed's value in a layer: the log of its average, over the logged steps both runs "
+    "have after learning starts, of the gradient norm, or of the magnitude of the mean "
+    "gradient (how far the mean swings from 0, step by step; not the mean averaged over "
+    "time first); a critic's layer: the mean of those logs over the critics. found: the "
+    "geometric means over seeds. Not tested: the paper's 'less variable', 'bounded', "
+    "'decrease as training progresses' and the critics' 'statistically indistinguishable' "
+    "gradients across depths (a claim of no difference, which a test of difference cannot "
+    "confirm). Holm over the primary tests: over "
+    f"{_primary_count(comparison, 'gradient_claims')} of these claims, a family apart from "
+    "the claims above.",
   ]
 
 
@@ -1124,7 +1174,8 @@ def claims_table(comparison: dict) -> list[str]:
     f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (its "
     f"direction from W+ - W-; found: each algorithm's mean std across seeds over the steps). "
     f"Holm over the primary tests: the primary p-value adjusted by Holm's method over "
-    f"{_primary_count(comparison)} (every claim of this comparison with a p-value), "
+    f"{_primary_count(comparison)} (every claim of return, spread and early learning of this "
+    f"comparison with a p-value; the gradient claims are a family apart), "
     f"and the verdict at it; the verdict column tests each claim alone (the paper names no "
     f"correction for number).",
     *gradients_table(comparison),
@@ -1210,19 +1261,19 @@ def paper_table(entries: list[tuple[str, dict, str | None]]) -> list[str]:
 
 def tally(comparison: dict, family: str = "claims") -> str:
   """'Of 6 claims, each by its primary test: 1 confirmed, 0 opposite, 5 not confirmed (3 of
-  them found the way claimed, not significantly; exploratory, ...: 1 confirmed, ...); at the
-  Holm-adjusted p-values: ...', over the claims of `family`; the exploratory clause only
-  where a claim is."""
+  them found the way claimed, not significantly); at the Holm-adjusted p-values: ...
+  Exploratory ...: 1 confirmed, ...', over the claims of `family`; the last sentence only
+  where a claim is exploratory."""
   primary = primary_claims(comparison, family)
   way = sum(r["verdict"] == "not confirmed" and r["direction"] == "as claimed" for r in primary)
   holm = [r["holm"]["verdict"] if "holm" in r else "not confirmed" for r in primary]
   own = _counts([r["verdict"] for r in primary])
   looked = [r["verdict"] for r in primary if r["exploratory"]]
-  looked = f"; exploratory, their test chosen after a look: {_counts(looked)}" if looked else ""
+  looked = f" Exploratory (the test chosen after a look): {_counts(looked)}." if looked else ""
   return (
     f"Of {len(primary)} claims, each by its primary test: {own}"
-    f" ({way} of them found the way claimed, not significantly{looked}); at the "
-    f"Holm-adjusted p-values: {_counts(holm)}."
+    f" ({way} of them found the way claimed, not significantly); at the Holm-adjusted "
+    f"p-values: {_counts(holm)}.{looked}"
   )
 
 

@@ -217,45 +217,50 @@ def welch_early(a: RunData, b: RunData, steps: int) -> dict:
 GRADIENT_METRICS = {"norm": "norm", "mean": "magnitude of the mean"}
 
 
-def gradient_size(run: RunData, metric: str, network: str, layers: tuple[str, ...]) -> dict:
-  """Each seed's gradient size over training, for claims of smaller gradients (the
-  paper's Figures 1, 2 and 6): the mean over `layers` of the log of the seed's average, over
-  its logged steps after learning starts, of `grad/<net>/<layer>/norm` (metric "norm") or
-  of the absolute value of `grad/<net>/<layer>/mean` ("mean"), for net `network` ("actor")
-  or every critic of the run ("critic": critic0, critic1, ...). The exponential of its mean
-  over seeds is the geometric mean of those averages.
+def gradient_size(
+  run: RunData, metric: str, network: str, layer: str, steps: np.ndarray | None = None
+) -> dict:
+  """Each seed's gradient size in one layer over training, for claims of smaller gradients
+  (the paper's Figures 1, 2 and 6): the log of the seed's average, over its logged steps
+  after learning starts (those of `steps` alone, where given), of
+  `grad/<net>/<layer>/norm` (metric "norm") or of the absolute value of
+  `grad/<net>/<layer>/mean` ("mean": how far the mean gradient swings from 0, step by
+  step), for net `network` ("actor"), or the mean of those logs over every critic of the
+  run ("critic": critic0, critic1, ...). The exponential of its mean over seeds is their
+  geometric mean.
 
   Returns:
     A dict: values (one per seed, on the log scale), seeds, geometric_mean, n, and samples
-    (steps, seeds, what, description). A one-line ValueError where the run logs none of
-    those metrics or a seed has no finite value of one.
+    (steps, seeds, what, description). A one-line ValueError where the run logs no such
+    metric or a seed has no finite value of one.
   """
   if metric not in GRADIENT_METRICS:
     raise ValueError(f"metric must be one of {', '.join(GRADIENT_METRICS)}, got {metric!r}")
   nets = [network]
   if network == "critic":
     nets = sorted({k.split("/")[1] for k in run.metrics if k.startswith("grad/critic")})
-  names = [f"grad/{net}/{layer}/{metric}" for net in nets or [network] for layer in layers]
-  if not layers:
-    raise ValueError("gradient_size needs one layer or more")
+  names = [f"grad/{net}/{layer}/{metric}" for net in nets or [network]]
   if missing := [n for n in names if n not in run.metrics]:
     raise ValueError(
       f"{run.path} logs no {missing[0]}: its gradients were not logged, or its networks "
       f"have other layers"
     )
-  logged = np.stack([np.abs(run.metrics[n]) for n in names])  # (metrics, seeds, steps)
+  kept = np.ones(len(run.log_steps), bool) if steps is None else np.isin(run.log_steps, steps)
+  logged = np.stack([np.abs(run.metrics[n][:, kept]) for n in names])  # (nets, seeds, steps)
   counts = np.isfinite(logged).sum(axis=2)
   if (counts == 0).any():
     m, s = np.argwhere(counts == 0)[0]
     raise ValueError(f"{run.path}: seed {run.seeds[s]} has no finite {names[m]}")
   values = np.log(np.nanmean(logged, axis=2)).mean(axis=0)
-  used = run.log_steps[np.isfinite(logged).any(axis=(0, 1))].tolist()
+  used = run.log_steps[kept][np.isfinite(logged).any(axis=(0, 1))].tolist()
   seeds = run.seeds.tolist()
-  where = f"{len(layers)} layers" + (f" of {len(nets)} critics" if network == "critic" else "")
+  where = f"{network}'s {layer}" + (
+    f" (the mean over {len(nets)} critics)" if len(nets) > 1 else ""
+  )
   what = (
-    f"the mean over {where} ({', '.join(layers)}) of the log of each seed's average "
-    f"{GRADIENT_METRICS[metric]} of the {network}'s gradients over its logged steps "
-    f"({_span(used)}), each of {len(seeds)} seeds: {len(seeds)} values"
+    f"the log of each seed's average {GRADIENT_METRICS[metric]} of the gradient of the "
+    f"{where} over its logged steps ({_span(used)}), each of {len(seeds)} seeds: "
+    f"{len(seeds)} values"
   )
   return {
     "values": values.tolist(),
@@ -266,20 +271,21 @@ def gradient_size(run: RunData, metric: str, network: str, layers: tuple[str, ..
   }
 
 
-def welch_gradients(
-  a: RunData, b: RunData, metric: str, network: str, layers: tuple[str, ...]
-) -> dict:
-  """Welch's two-sided t-test on gradient size (`gradient_size`), one value per seed,
-  unpaired: the statistic is negative when `a`'s gradients are the smaller. Returns the
-  keys of `welch_early`, with the geometric means for `mean`."""
+def welch_gradients(a: RunData, b: RunData, metric: str, network: str, layer: str) -> dict:
+  """Welch's two-sided t-test on one layer's gradient size (`gradient_size`) over the
+  logged steps both runs have, one value per seed, unpaired: the statistic is negative
+  when `a`'s gradients are the smaller. Returns the keys of `welch_early`, with the
+  geometric means for `mean` and both runs' `values`."""
   _same_task(a, b)
-  x, y = (gradient_size(r, metric, network, layers) for r in (a, b))
+  common = np.intersect1d(a.log_steps, b.log_steps)
+  x, y = (gradient_size(r, metric, network, layer, common) for r in (a, b))
   runs = [x["samples"], y["samples"]]
   welch = _welch(np.array(x["values"]), np.array(y["values"]), (a.algo, b.algo))
   return {
     "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided, on logs",
     **welch,
     "mean": [x["geometric_mean"], y["geometric_mean"]],
+    "values": [x["values"], y["values"]],
     "samples": {
       "paired": False,
       "runs": runs,

@@ -316,47 +316,57 @@ PAPER_RETURNS = {
 
 
 class Look(NamedTuple):
-  """A test chosen after its data were seen: on those seeds of those algorithms and task
-  its verdict is exploratory, whatever the study or program they were trained in (a seed's
-  number fixes its environment keys and warm-up data)."""
+  """A test chosen after its data were seen: its verdict is exploratory on any run of those
+  algorithms and task that shares a seen seed's number and the `train` settings that, with
+  it, fix the seed's environment keys and warm-up data, whatever the study or program."""
 
   test: str  # the claim rows it covers: "early" (learning faster) or "gradients"
   task: str
   algos: tuple[str, ...]
   seeds: tuple[int, ...]
+  train: dict  # the runs' config["train"] settings the seen data had
   why: str
 
 
 # Every test chosen after a look at its data (experiments/results/PREDICTIONS.md).
+_HUMANOID_RUN = dict(num_envs=16, warmup=10_000)  # 2026-12-14_humanoid_sac_snac
 LOOKS = (
   Look(
     "early",
     "humanoid",
     ("sac", "snac"),
     (0, 1, 2, 3, 4),
-    "its window (500k steps) was chosen after humanoid's sac and snac seeds 0-4 were seen "
-    "(PREDICTIONS.md, 2026-12-21 07:55 UTC)",
+    _HUMANOID_RUN,
+    "the test's window (500k steps) was chosen after a look at these seeds' data (humanoid's "
+    "sac and snac seeds 0-4 at 16 environments per seed; PREDICTIONS.md, 2026-12-21 07:55 "
+    "UTC)",
   ),
   Look(
     "gradients",
     "humanoid",
     ("sac", "snac"),
     (0, 1, 2, 3, 4),
-    "the gradient claims were first tested (2026-12-21) after humanoid's sac and snac "
-    "gradients of seeds 0-4 had been plotted and described",
+    _HUMANOID_RUN,
+    "the test was chosen (2026-12-21) after these seeds' gradients had been plotted and "
+    "described (humanoid's sac and snac seeds 0-4 at 16 environments per seed)",
   ),
 )
 
 
-def looked_at(test: str, task: str, seeds: dict[str, list[int]]) -> str | None:
-  """Why a `test` row on `task` over `seeds` (algorithm: its seed numbers) is
-  exploratory: the `LOOKS` whose data it uses (any seed of theirs), or None."""
+def looked_at(test: str, runs: list[results.RunData]) -> str | None:
+  """Why a `test` row over `runs` (a pair's) is exploratory: the `LOOKS` whose data one
+  of them shares (a seed and its settings), or None."""
   why = [
     look.why
     for look in LOOKS
     if look.test == test
-    and look.task == task
-    and any(set(seeds.get(a, ())) & set(look.seeds) for a in look.algos)
+    and any(
+      r.env == look.task
+      and r.algo in look.algos
+      and set(r.seeds.tolist()) & set(look.seeds)
+      and all(r.config.get("train", {}).get(k) == v for k, v in look.train.items())
+      for r in runs
+    )
   ]
   return "; ".join(why) or None
 

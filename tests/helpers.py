@@ -134,8 +134,12 @@ def make_run(
   )
 
 
-def write_run(path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="") -> None:
-  """A run directory: config.json and metrics.jsonl of `lines` (then `tail`, unterminated)."""
+def write_run(
+  path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="", train=None
+) -> None:
+  """A run directory: config.json (train: env and `train`) and metrics.jsonl of `lines`
+  (then `tail`, unterminated)."""
   path.mkdir(parents=True)
-  (path / "config.json").write_text(json.dumps({"algo": algo, "agent": {}, "train": {"env": env}}))
+  config = {"algo": algo, "agent": {}, "train": {"env": env, **(train or {})}}
+  (path / "config.json").write_text(json.dumps(config))
   (path / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines) + tail)

@@ -473,12 +473,21 @@ def synthetic_returns():
   return {"snac": snac, "sac": sac}
 
 
+# The default environments per seed and warm-up, which the looked-at humanoid run had.
+DEFAULT_TRAIN = {"num_envs": 16, "warmup": 10_000}
+
+
 def write_synthetic(
-  root: pathlib.Path, returns: dict, every: int = 1, env: str = "hopper", first_seed: int = 0
+  root: pathlib.Path,
+  returns: dict,
+  every: int = 1,
+  env: str = "hopper",
+  first_seed: int = 0,
+  train: dict = DEFAULT_TRAIN,
 ) -> list[pathlib.Path]:
   """One run directory per algorithm of `returns` (seed x step, from the first of STEPS;
-  seed numbers from `first_seed`), evaluations only, on `env`; the last algorithm keeps
-  every `every`-th evaluation."""
+  seed numbers from `first_seed`), evaluations only, on `env` with `train`'s settings;
+  the last algorithm keeps every `every`-th evaluation."""
   paths = []
   for algo, r in returns.items():
     keep = slice(every - 1, None, every) if algo == list(returns)[-1] else slice(None)
@@ -487,7 +496,7 @@ def write_synthetic(
       for j, t in list(enumerate(STEPS[: r.shape[1]]))[keep]
       for s in range(r.shape[0])
     ]
-    write_run(root / algo, lines, algo=algo, env=env)
+    write_run(root / algo, lines, algo=algo, env=env, train=train)
     paths.append(root / algo)
   return paths
 
@@ -1187,18 +1196,20 @@ def test_a_claim_of_faster_learning_is_tested_on_the_early_returns(tmp_path, cap
     table = pathlib.Path(str(out) + "40", "table.md").read_text()
     assert "| **confirmed** (exploratory) |" in table
     assert f"- humanoid, {row['claim']}: {row['exploratory']}." in table
-    assert "exploratory, their test chosen after a look: 1 confirmed, 0 opposite, 0 not" in table
+    assert "Exploratory (the test chosen after a look): 1 confirmed, 0 opposite, 0 not" in table
     assert all(
       r["exploratory"] is None
       for r in pairs["tasks"][env]["comparisons"]["snac vs sac"]["claims"]
       if r is not row
     )
-  # Seeds 6-11 are unseen: the same test, not exploratory.
-  later = write_synthetic(tmp_path / "later", r, env="humanoid", first_seed=6)
-  args = [*map(str, later), "--study", "table1", "--early-steps", "40000", "--out"]
-  assert compare.main([*args, str(tmp_path / "later_cmp")]) == 0
-  table = (tmp_path / "later_cmp" / "table.md").read_text()
-  assert "| **confirmed** |" in table and "exploratory" not in table
+  # Seeds 6-11 are unseen, and so are seeds 0-5 at one environment per seed (other
+  # environment keys and warm-up data): the same test, not exploratory.
+  for name, seed, train in (("later", 6, DEFAULT_TRAIN), ("one", 0, {"num_envs": 1})):
+    later = write_synthetic(tmp_path / name, r, env="humanoid", first_seed=seed, train=train)
+    args = [*map(str, later), "--study", "table1", "--early-steps", "40000", "--out"]
+    assert compare.main([*args, str(tmp_path / f"{name}_cmp")]) == 0
+    table = (tmp_path / f"{name}_cmp" / "table.md").read_text()
+    assert "| **confirmed** |" in table and "exploratory" not in table
   # The default window, the paper's 500k, holds every step of these 50k-step runs.
   ant = write_synthetic(tmp_path / "ant", r, env="ant")
   assert compare.main([*map(str, ant), "--study", "table1", "--out", str(tmp_path / "a")]) == 0
@@ -1254,102 +1265,140 @@ def test_a_claim_of_slower_learning_reads_the_other_way(tmp_path):
 
 
 def write_gradients(root, sizes: dict, env="humanoid", first_seed=0, layers=None) -> list:
-  """Runs of one evaluation and gradient metrics: `sizes` algo -> (seeds, 2) of each
-  seed's actor and critic gradient scale; norm = scale, mean = scale / 1000 (its
-  magnitude), at 3 logged steps, the first before learning starts (no gradients)."""
-  layers = layers or {"actor": ["layer0", "layer1", "mean", "log_std"]}
+  """Runs of one evaluation and gradient metrics: `sizes` algo -> (seeds, 4), each seed's
+  actor norm, actor mean magnitude, critic norm and critic mean magnitude (every layer
+  alike; the mean's sign alternating), at 3 logged steps, the first before learning
+  starts (no gradients); `layers` network -> its layers."""
+  layers = {"actor": ["layer0", "layer1", "mean", "log_std"]} | (layers or {})
   paths = []
   for algo, size in sizes.items():
     lines = []
-    for s, (actor, critic) in enumerate(size):
-      seed = first_seed + s
+    for s, (actor, actor_mean, critic, critic_mean) in enumerate(size):
       for step, wobble in ((1000, None), (2000, 0.9), (3000, 1.1)):
-        line = {"step": step, "seed": seed, "loss/critic": 1.0}
-        for net, scale in [("actor", actor), ("critic0", critic), ("critic1", critic)]:
+        line = {"step": step, "seed": first_seed + s, "loss/critic": 1.0}
+        for net, norm, mean in [
+          ("actor", actor, actor_mean),
+          ("critic0", critic, critic_mean),
+          ("critic1", critic, critic_mean),
+        ]:
           for layer in layers.get(net[:6], ["layer0", "layer1", "layer2"]):
             if wobble is not None:
-              line[f"grad/{net}/{layer}/norm"] = scale * wobble
-              line[f"grad/{net}/{layer}/mean"] = -scale * wobble / 1000
+              line[f"grad/{net}/{layer}/norm"] = norm * wobble
+              line[f"grad/{net}/{layer}/mean"] = mean * wobble * (-1) ** (step // 1000)
         lines.append(line)
       lines[-1]["eval/return"] = 100.0 + s
-    write_run(root / algo, lines, algo=algo, env=env)
+    write_run(root / algo, lines, algo=algo, env=env, train=DEFAULT_TRAIN)
     paths.append(root / algo)
   return paths
 
 
-def test_the_papers_gradient_claims_are_tested_as_a_family_of_their_own(tmp_path):
-  # Figures 1 and 2 (humanoid): snac's gradients smaller than sac's, in norm and mean
-  # magnitude, actor and critics. Here snac's actor gradients are a third of sac's, its
-  # critics' as large.
+def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_their_own(
+  tmp_path,
+):
+  # Figures 1 and 2 (humanoid): snac's gradients smaller than sac's in norm and mean
+  # magnitude, actor and critics. Here snac's actor norms are a third of sac's, its
+  # actor mean magnitudes as large, its critics' norms larger, their mean magnitudes half.
   rng = np.random.default_rng(3)
-  sizes = {
-    "snac": np.column_stack([rng.normal(1.0, 0.1, 5), rng.normal(100.0, 10.0, 5)]),
-    "sac": np.column_stack([rng.normal(3.0, 0.3, 5), rng.normal(100.0, 10.0, 5)]),
-  }
+  scale = lambda *means: np.column_stack([rng.normal(m, m / 10, 5) for m in means])
+  sizes = {"snac": scale(1.0, 0.01, 300.0, 0.05), "sac": scale(3.0, 0.01, 100.0, 0.1)}
   for first_seed in (5, 0):
     out = tmp_path / f"cmp{first_seed}"
     paths = write_gradients(tmp_path / str(first_seed), sizes, first_seed=first_seed)
     assert compare.main([*map(str, paths), "--study", "table1", "--out", str(out)]) == 0
     pair = json.loads((out / "comparison.json").read_text())["tasks"]["humanoid"]
-    rows = {r["claim"]: r for r in pair["comparisons"]["snac vs sac"]["gradient_claims"]}
+    gradient_rows = pair["comparisons"]["snac vs sac"]["gradient_claims"]
+    rows = {r["claim"]: r for r in gradient_rows if r["primary"]}
     assert list(rows) == [
-      f"snac's {net} gradients have a smaller {size} than sac's"
+      f"snac's {net} gradients have a smaller {size} than sac's, in every layer"
       for size in ("norm", "mean magnitude")
       for net in ("actor", "critic")
     ]
     # Each seed's value is the log of its average over the logged steps (the wobble
-    # averages out), the mean of equal layers: the log of its scale.
-    want = sps.ttest_ind(np.log(sizes["snac"][:, 0]), np.log(sizes["sac"][:, 0]), equal_var=False)
-    actor = rows["snac's actor gradients have a smaller norm than sac's"]
-    assert actor["statistic"] == pytest.approx(want.statistic)
-    assert actor["pvalue"] == pytest.approx(want.pvalue)
+    # averages out): the log of its scale, in every layer alike.
+    want = {}
+    for i, name in enumerate(("actor norm", "actor mean", "critic norm", "critic mean")):
+      want[name] = sps.ttest_ind(
+        np.log(sizes["snac"][:, i]), np.log(sizes["sac"][:, i]), equal_var=False
+      )
+    for claim, name, verdict in (
+      ("actor gradients have a smaller norm", "actor norm", "confirmed"),
+      ("actor gradients have a smaller mean magnitude", "actor mean", "not confirmed"),
+      ("critic gradients have a smaller norm", "critic norm", "opposite"),
+      ("critic gradients have a smaller mean magnitude", "critic mean", "confirmed"),
+    ):
+      row = rows[f"snac's {claim} than sac's, in every layer"]
+      assert row["statistic"] == pytest.approx(want[name].statistic), claim
+      assert row["pvalue"] == pytest.approx(want[name].pvalue) and row["verdict"] == verdict
+      layers = [r for r in gradient_rows if r["claim"] == row["claim"] and not r["primary"]]
+      assert len(layers) == (4 if name.startswith("actor") else 3)
+      assert [r["statistic"] for r in layers] == pytest.approx([want[name].statistic] * len(layers))
+    actor = rows["snac's actor gradients have a smaller norm than sac's, in every layer"]
     assert actor["steps"] == "2000-3000 (2)" and actor["seeds"] == [5, 5]
-    assert (actor["verdict"], actor["direction"]) == ("confirmed", "as claimed")
     geometric = np.exp(np.log(sizes["snac"][:, 0]).mean())
-    assert actor["found"].startswith(f"snac smaller (geometric mean: snac {geometric:.3g}, sac")
-    magnitude = rows["snac's actor gradients have a smaller mean magnitude than sac's"]
-    assert magnitude["statistic"] == pytest.approx(want.statistic)  # a thousandth: same logs
-    critic = rows["snac's critic gradients have a smaller norm than sac's"]
-    want = sps.ttest_ind(np.log(sizes["snac"][:, 1]), np.log(sizes["sac"][:, 1]), equal_var=False)
-    assert critic["statistic"] == pytest.approx(want.statistic) and want.pvalue > 0.05
-    assert critic["verdict"] == "not confirmed"
-    assert "of 2 critics (layer0, layer1, layer2)" in critic["samples"]
+    assert actor["found"].startswith(
+      f"4 of 4 layers the way claimed; the weakest, layer0: snac {geometric:.3g}, sac"
+    )
+    critic = rows["snac's critic gradients have a smaller norm than sac's, in every layer"]
+    assert "layer0 (the mean over 2 critics)" in critic["samples"]
     # Holm over these four alone; the return claims' family keeps its own m.
     assert {r["holm"]["m"] for r in rows.values()} == {4}
     returns = [r for r in pair["comparisons"]["snac vs sac"]["claims"] if "holm" in r]
     assert {r["holm"]["m"] for r in returns} == {len(returns)}
     table = (out / "table.md").read_text()
-    assert "## Gradient claims" in table and "Of 4 claims, each by its primary test: 2 con" in table
+    gradients = table.split("## Gradient claims")[1].split("## Learning")[0]
+    assert "Of 4 claims, each by its primary test: 2 confirmed, 1 opposite, 1 not" in gradients
     # Seeds 0-4 are those looked at before the claims were tested: exploratory.
     looked = [r["exploratory"] for r in rows.values()]
     if first_seed == 5:
-      assert looked == [None] * 4 and "exploratory" not in table.split("## Gradient")[1]
+      assert looked == [None] * 4 and "exploratory" not in gradients
     else:
       assert looked == [studies.LOOKS[1].why] * 4
-      assert "| **confirmed** (exploratory) |" in table.split("## Gradient")[1]
+      assert "| **confirmed** (exploratory) | < 0.001: confirmed (exploratory) |" in gradients
+      assert "Exploratory (the test chosen after a look): 2 confirmed, 1 opposite" in gradients
+  # One layer the other way is enough to leave "every layer" unconfirmed: the weakest.
+  one = write_gradients(tmp_path / "one", sizes, first_seed=5)
+  lines = [json.loads(l) for l in (one[0] / "metrics.jsonl").read_text().splitlines()]
+  for l in lines:
+    if "grad/actor/layer1/norm" in l:
+      l["grad/actor/layer1/norm"] *= 10
+  (one[0] / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines))
+  assert compare.main([*map(str, one), "--study", "table1", "--out", str(tmp_path / "o")]) == 0
+  pair = json.loads((tmp_path / "o" / "comparison.json").read_text())["tasks"]["humanoid"]
+  (row,) = [
+    r
+    for r in pair["comparisons"]["snac vs sac"]["gradient_claims"]
+    if r["primary"] and "actor gradients have a smaller norm" in r["claim"]
+  ]
+  assert row["verdict"] == "opposite" and row["found"].startswith(
+    "3 of 4 layers the way claimed; the weakest, layer1"
+  )
 
 
 def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(tmp_path):
   # Figure 6: snac_4's policy gradients smaller than snac's and snac_2[-3,-2]'s, over the
   # actor's input and output layers; runs that log no gradients are not tested.
   deep = ["layer0", "layer1", "layer2", "layer3", "layer4", "mean", "log_std"]
-  sizes = {a: np.full((3, 2), 1.0) + np.arange(3)[:, None] * 0.1 for a in ("sac", "snac")}
-  sizes |= {"snac_2[-3,-2]": sizes["sac"] * 2, "snac_4": sizes["sac"] / 2}
+  base = np.array([1.0, 0.01, 100.0, 0.1]) * (1 + np.arange(3)[:, None] / 10)
+  sizes = {"sac": base, "snac": base, "snac_2[-3,-2]": base * 2, "snac_4": base / 2}
   root = tmp_path / "runs"
   paths = write_gradients(root, {a: sizes[a] for a in ("sac", "snac", "snac_2[-3,-2]")})
   paths += write_gradients(tmp_path / "deep", {"snac_4": sizes["snac_4"]}, layers={"actor": deep})
   assert compare.main([*map(str, paths), "--study", "depth", "--out", str(tmp_path / "c")]) == 0
   pairs = json.loads((tmp_path / "c" / "comparison.json").read_text())["tasks"]["humanoid"]
   pairs = pairs["comparisons"]
-  ((row,),) = [p["gradient_claims"] for name, p in pairs.items() if name == "snac_4 vs snac"]
-  assert row["claim"] == "snac_4's actor gradients have a smaller mean magnitude than snac's"
-  assert "3 layers (layer0, mean, log_std)" in row["samples"]
-  logs = {a: np.log(sizes[a][:, 0]) for a in ("snac_4", "snac")}
+  row, *layers = pairs["snac_4 vs snac"]["gradient_claims"]
+  assert row["claim"] == (
+    "snac_4's actor gradients have a smaller mean magnitude than snac's, in every layer"
+  )
+  assert [r["test"] for r in layers] == [
+    f"Welch's t-test, on logs, {layer}" for layer in ("layer0", "mean", "log_std")
+  ]
+  logs = {a: np.log(sizes[a][:, 1]) for a in ("snac_4", "snac")}
   want = sps.ttest_ind(logs["snac_4"], logs["snac"], equal_var=False)
   assert row["statistic"] == pytest.approx(want.statistic) and row["verdict"] == "confirmed"
-  (row,) = pairs["snac_2[-3,-2] vs snac_4"]["gradient_claims"]
-  assert row["claim"].endswith("have a larger mean magnitude than snac_4's")
-  assert row["direction"] == "as claimed"
+  row, *_ = pairs["snac_2[-3,-2] vs snac_4"]["gradient_claims"]
+  assert row["claim"].endswith("have a larger mean magnitude than snac_4's, in every layer")
+  assert (row["direction"], row["verdict"]) == ("as claimed", "confirmed")
   # Runs of evaluations alone: each claim's row says it was not tested, and why.
   paths = write_synthetic(tmp_path / "bare", synthetic_returns(), env="humanoid", first_seed=5)
   assert compare.main([*map(str, paths), "--study", "table1", "--out", str(tmp_path / "b")]) == 0

@@ -842,48 +842,52 @@ def test_power_is_the_share_of_simulated_normal_samples_that_confirm(first, seco
     stats.brown_forsythe_power(first, second, n, trials=0)
 
 
-def test_gradient_size_is_the_mean_log_of_each_layers_average_and_says_what_it_lacks():
-  # Two seeds, three logged steps, the first before learning starts (NaN); the critic's
-  # value pools every critic's layers.
+def test_gradient_size_is_the_log_of_each_seeds_average_over_the_steps_both_runs_logged():
+  # Two seeds, three logged steps, the first before learning starts (NaN); a critic's
+  # layer pools every critic's.
   nan = np.nan
-  norm = lambda *rows: np.array(rows, dtype=float)
+  rows = lambda *rows: np.array(rows, dtype=float)
   metrics = {
-    "grad/actor/layer0/norm": norm([nan, 1.0, 3.0], [nan, 4.0, 4.0]),
-    "grad/actor/mean/norm": norm([nan, 8.0, 8.0], [nan, 1.0, 3.0]),
-    "grad/actor/layer0/mean": norm([nan, -1.0, 3.0], [nan, 2.0, -2.0]),
-    "grad/critic0/layer0/norm": norm([nan, 2.0, 2.0], [nan, 2.0, 2.0]),
-    "grad/critic1/layer0/norm": norm([nan, 8.0, 8.0], [nan, 2.0, 2.0]),
+    "grad/actor/layer0/norm": rows([nan, 1.0, 3.0], [nan, 4.0, 4.0]),
+    "grad/actor/layer0/mean": rows([nan, -1.0, 3.0], [nan, 2.0, -2.0]),
+    "grad/critic0/layer0/norm": rows([nan, 2.0, 2.0], [nan, 2.0, 2.0]),
+    "grad/critic1/layer0/norm": rows([nan, 8.0, 8.0], [nan, 2.0, 2.0]),
   }
   run = make_run(np.zeros((2, 3)), seeds=[3, 4], algo="snac", metrics=metrics)
-  size = stats.gradient_size(run, "norm", "actor", ("layer0", "mean"))
-  np.testing.assert_allclose(size["values"], [np.log(2 * 8) / 2, np.log(4 * 2) / 2])
-  assert size["geometric_mean"] == pytest.approx(np.exp(np.mean(size["values"])))
+  size = stats.gradient_size(run, "norm", "actor", "layer0")
+  np.testing.assert_allclose(size["values"], np.log([2.0, 4.0]))
+  assert size["geometric_mean"] == pytest.approx(np.sqrt(8.0))
   assert size["samples"]["steps"] == [2000, 3000] and size["seeds"] == [3, 4]
   assert size["samples"]["description"] == (
-    "snac: the mean over 2 layers (layer0, mean) of the log of each seed's average norm of "
-    "the actor's gradients over its logged steps (steps 2000-3000), each of 2 seeds: 2 values"
+    "snac: the log of each seed's average norm of the gradient of the actor's layer0 over "
+    "its logged steps (steps 2000-3000), each of 2 seeds: 2 values"
   )
-  mean = stats.gradient_size(run, "mean", "actor", ("layer0",))  # magnitudes: |-1|, |3|
+  # The mean's magnitude, step by step (|-1| and |3|), not the mean over steps (1).
+  mean = stats.gradient_size(run, "mean", "actor", "layer0")
   np.testing.assert_allclose(mean["values"], np.log([2.0, 2.0]))
-  critic = stats.gradient_size(run, "norm", "critic", ("layer0",))
+  critic = stats.gradient_size(run, "norm", "critic", "layer0")
   np.testing.assert_allclose(critic["values"], [np.log(2 * 8) / 2, np.log(2.0)])
-  assert "over 1 layers of 2 critics (layer0)" in critic["samples"]["what"]
-  with pytest.raises(ValueError, match=r"^/runs/hopper/snac logs no grad/actor/layer1/norm: "):
-    stats.gradient_size(run, "norm", "actor", ("layer0", "layer1"))
+  assert "critic's layer0 (the mean over 2 critics)" in critic["samples"]["what"]
+  last = stats.gradient_size(run, "norm", "actor", "layer0", steps=np.array([3000]))
+  np.testing.assert_allclose(last["values"], np.log([3.0, 4.0]))
+  assert last["samples"]["steps"] == [3000]
+  with pytest.raises(ValueError, match=r"^/runs/hopper/snac logs no grad/actor/mean/norm: "):
+    stats.gradient_size(run, "norm", "actor", "mean")
   with pytest.raises(ValueError, match="logs no grad/critic/layer0/mean"):
-    stats.gradient_size(make_run(np.zeros((2, 3))), "mean", "critic", ("layer0",))
+    stats.gradient_size(make_run(np.zeros((2, 3))), "mean", "critic", "layer0")
   with pytest.raises(ValueError, match="metric must be one of norm, mean, got 'max'"):
-    stats.gradient_size(run, "max", "actor", ("layer0",))
-  with pytest.raises(ValueError, match="needs one layer or more"):
-    stats.gradient_size(run, "norm", "actor", ())
-  lost = metrics | {"grad/actor/mean/norm": norm([nan, nan, nan], [nan, 1.0, 3.0])}
-  with pytest.raises(ValueError, match="seed 3 has no finite grad/actor/mean/norm"):
+    stats.gradient_size(run, "max", "actor", "layer0")
+  lost = metrics | {"grad/actor/layer0/norm": rows([nan, nan, nan], [nan, 1.0, 3.0])}
+  with pytest.raises(ValueError, match="seed 3 has no finite grad/actor/layer0/norm"):
     stats.gradient_size(
-      make_run(np.zeros((2, 3)), seeds=[3, 4], metrics=lost), "norm", "actor", ("mean",)
+      make_run(np.zeros((2, 3)), seeds=[3, 4], metrics=lost), "norm", "actor", "layer0"
     )
-  # Welch's test on those values: negative where the first's gradients are smaller.
-  other = make_run(np.zeros((2, 3)), seeds=[3, 4], metrics={k: v * 4 for k, v in metrics.items()})
-  w = stats.welch_gradients(run, other, "norm", "actor", ("layer0", "mean"))
+  # Welch's test on those values, at the steps both runs logged: negative where the
+  # first's gradients are the smaller. The other run logs a 4th step, left out.
+  more = {k: np.column_stack([v * 4, [1e6, 1e6]]) for k, v in metrics.items()}
+  other = make_run(np.zeros((2, 4)), seeds=[3, 4], metrics=more)
+  w = stats.welch_gradients(run, other, "norm", "actor", "layer0")
   want = sps.ttest_ind(size["values"], np.array(size["values"]) + np.log(4), equal_var=False)
   assert w["statistic"] == pytest.approx(want.statistic) and w["statistic"] < 0
   assert w["mean"] == pytest.approx([size["geometric_mean"], 4 * size["geometric_mean"]])
+  assert [r["steps"] for r in w["samples"]["runs"]] == [[2000, 3000]] * 2
