@@ -5,9 +5,11 @@ r"""Compare runs: statistics, the paper's Table 1 and figures from saved metrics
       --final-window 10 --samples pooled
 
 Takes run directories and program directories (which stand for their algorithms' run
-directories), of one or several tasks. The runs of a task are compared at the evaluation
-steps they all have, and only where their last evaluation steps agree (else an error; with
---allow-different-steps at their common steps, said so in comparison.json and table.md).
+directories), of one or several tasks; the runs of one algorithm and task given apart
+(seeds trained in several programs) are joined into one (`results.join_runs`). The runs
+of a task are compared at the evaluation steps they all have, and only where their last
+evaluation steps agree (else an error; with --allow-different-steps at their common steps,
+said so in comparison.json and table.md).
 Writes into --out: comparison.json (per task and algorithm the final returns, mean, std and
 IQM, and the same over the last 10% of training; per algorithm against the reference Welch's
 test on both, the spread tests on one value per seed (Brown-Forsythe, a permutation test)
@@ -108,17 +110,15 @@ def parse(argv):
 
 
 def by_task(runs: list[results.RunData]) -> dict[str, list[results.RunData]]:
-  """Runs grouped by task, in order of first appearance; one run per algorithm and task."""
-  tasks = {}
+  """Runs grouped by task, in order of first appearance, one per algorithm: the runs of
+  an algorithm and task given apart (their seeds trained in several programs) joined
+  (`results.join_runs`)."""
+  groups = {}
   for run in runs:
-    for other in tasks.setdefault(run.env, []):
-      if other.algo == run.algo:
-        raise ValueError(
-          f"{other.path} and {run.path} are both {run.algo} on {run.env}; "
-          f"give one run per algorithm and task"
-        )
-    tasks[run.env].append(run)
-  return tasks
+    groups.setdefault(run.env, {}).setdefault(run.algo, []).append(run)
+  return {
+    task: [results.join_runs(same) for same in algos.values()] for task, algos in groups.items()
+  }
 
 
 def reference_run(task: str, runs: list[results.RunData], name: str | None) -> results.RunData:

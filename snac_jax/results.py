@@ -265,6 +265,69 @@ def at_steps(run: RunData, steps) -> RunData:
   )
 
 
+# Train settings that do not change a seed's data: its number and count, checkpointing.
+_NOT_DATA = ("seed", "seeds", "checkpoint_every", "keep")
+
+
+def _span(seeds) -> str:
+  """'0-4', or '0, 2' where the numbers are not consecutive."""
+  seeds = sorted(seeds)
+  if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
+    return f"{seeds[0]}-{seeds[-1]}"
+  return ", ".join(map(str, seeds))
+
+
+def _data_settings(config: dict) -> dict:
+  """A run config's settings that shape its seeds' data, flat ("agent.tau", "train.utd",
+  "solver")."""
+  flat = {f"agent.{k}": v for k, v in (config.get("agent") or {}).items()}
+  train = (config.get("train") or {}).items()
+  flat |= {f"train.{k}": v for k, v in train if k not in _NOT_DATA}
+  return flat | {"solver": config.get("solver")}
+
+
+def join_runs(runs: list[RunData]) -> RunData:
+  """One run of the seeds of several: runs of one algorithm and task trained apart (e.g.
+  `--seed 0 --seeds 5` and `--seed 5 --seeds 5`, one program each) with the same settings
+  but their seeds, which must differ, and the same evaluation and logging steps. Seeds in
+  increasing order; the path, config and summary are the first run's; the notes say which
+  seeds came from which run. A one-line ValueError naming the runs where they cannot be
+  joined."""
+  first, *others = runs
+  if not others:
+    return first
+  seen = set(first.seeds.tolist())
+  for run in others:
+    where = f"{first.path} and {run.path} ({first.algo} on {first.env})"
+    if (first.algo, first.env) != (run.algo, run.env):
+      raise ValueError(f"{first.path} and {run.path} are not runs of one algorithm and task")
+    a, b = _data_settings(first.config), _data_settings(run.config)
+    if differ := sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k)):
+      raise ValueError(f"{where} differ in {', '.join(differ)}: only seeds of one setting join")
+    if shared := sorted(seen & set(run.seeds.tolist())):
+      word = "seed" if len(shared) == 1 else "seeds"
+      raise ValueError(
+        f"{run.path} has {word} {_span(shared)} of another run given: give each seed once"
+      )
+    seen |= set(run.seeds.tolist())
+    for steps in ("eval_steps", "log_steps"):
+      if not np.array_equal(getattr(first, steps), getattr(run, steps)):
+        raise ValueError(f"{where} have different {steps}: only runs of the same steps join")
+    if set(first.metrics) != set(run.metrics):
+      raise ValueError(f"{where} log different metrics: only runs of the same metrics join")
+  order = np.argsort(np.concatenate([r.seeds for r in runs]), kind="stable")
+  stack = lambda arrays: np.concatenate(arrays)[order]
+  whence = "; ".join(f"seeds {_span(r.seeds.tolist())} from {r.path}" for r in runs)
+  return dataclasses.replace(
+    first,
+    seeds=stack([r.seeds for r in runs]),
+    eval_return=stack([r.eval_return for r in runs]),
+    metrics={k: stack([r.metrics[k] for r in runs]) for k in first.metrics},
+    dropped=tuple(sorted(s for r in runs for s in r.dropped)),
+    notes=tuple(n for r in runs for n in r.notes) + (f"joined: {whence}",),
+  )
+
+
 def run_paths(path) -> list[pathlib.Path]:
   """The run directories of `path`: itself, or a program directory's, in config order."""
   path = pathlib.Path(path)

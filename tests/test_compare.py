@@ -412,7 +412,9 @@ def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   err = run_compare_expecting_error(capsys, out, program / "sac", shifted)
   assert "share no evaluation step" in err
   err = run_compare_expecting_error(capsys, out, program, program / "sac")
-  assert "are both sac on inverted_pendulum" in err
+  assert (
+    err == f"error: {program / 'sac'} has seeds 0, 1 of another run given: give each seed once\n"
+  )
   err = run_compare_expecting_error(capsys, out, program, "--reference", "td3")
   assert "--reference td3: inverted_pendulum has no td3 run" in err
   err = run_compare_expecting_error(capsys, out, program, "--final-window", "3")
@@ -1408,3 +1410,49 @@ def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(
   assert rows[0]["note"] == "not tested: snac and sac log no norm gradients of the actor's layers"
   cells = "| – | – | – | n/a | n/a | – | **not confirmed** (not tested: snac and sac log no norm"
   assert cells in (tmp_path / "b" / "table.md").read_text()
+
+
+def test_seeds_trained_in_two_programs_are_compared_as_one_run(tmp_path, capsys):
+  # Table 1 at 10 seeds: seeds 0-4 in one program, 5-9 in another (--seed 5).
+  rng = np.random.default_rng(11)
+  returns = [
+    {a: rng.normal(m, 100.0, size=(5, 50)) for a, m in (("snac", 1100.0), ("sac", 1000.0))}
+    for _ in range(2)
+  ]
+  paths = [
+    p
+    for k, r in enumerate(returns)
+    for p in write_synthetic(tmp_path / f"part{k}", r, env="walker2d", first_seed=5 * k)
+  ]
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, paths), "--study", "table1", "--out", str(out)]) == 0
+  task = json.loads((out / "comparison.json").read_text())["tasks"]["walker2d"]
+  snac = task["algorithms"]["snac"]
+  assert snac["seeds"] == list(range(10))
+  assert snac["notes"][-1] == (
+    f"joined: seeds 0-4 from {tmp_path / 'part0' / 'snac'}; seeds 5-9 from "
+    f"{tmp_path / 'part1' / 'snac'}"
+  )
+  final = {a: np.concatenate([r[a][:, -1] for r in returns]) for a in ("snac", "sac")}
+  (pair,) = task["comparisons"].values()
+  spread = pair["spread"]["final"]["brown_forsythe"]
+  want = sps.levene(final["snac"], final["sac"], center="median")
+  assert spread["statistic"] == pytest.approx(want.statistic)
+  want = sps.ttest_rel(final["snac"], final["sac"])
+  assert pair["paired"]["ttest_rel"]["statistic"] == pytest.approx(want.statistic)
+  # Seeds given twice, runs of other settings or other steps: one-line errors, nothing written.
+  again = run_compare_expecting_error(capsys, tmp_path / "x", *paths, paths[0])
+  assert again == f"error: {paths[0]} has seeds 0-4 of another run given: give each seed once\n"
+  other = write_synthetic(
+    tmp_path / "other", returns[0], env="walker2d", first_seed=10, train={"num_envs": 1}
+  )
+  err = run_compare_expecting_error(capsys, tmp_path / "x", *paths[:2], other[0])
+  assert err == (
+    f"error: {paths[0]} and {other[0]} (snac on walker2d) differ in train.num_envs, "
+    "train.warmup: only seeds of one setting join\n"
+  )
+  short = write_synthetic(
+    tmp_path / "short", {"snac": returns[0]["snac"][:, :40]}, env="walker2d", first_seed=10
+  )
+  err = run_compare_expecting_error(capsys, tmp_path / "x", *paths[:2], short[0])
+  assert "(snac on walker2d) have different eval_steps: only runs of the same steps join" in err
