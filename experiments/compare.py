@@ -1069,7 +1069,8 @@ def _looks(comparison: dict, family: str) -> list[str]:
     return []
   return [
     "",
-    "Exploratory verdicts (the test was chosen after its data were seen):",
+    "Exploratory verdicts (the test was chosen after its data were seen; the runs of other "
+    "seeds, compared alone, give the confirmatory test):",
     *(f"- {task}, {'; '.join(claims)}: {why}." for (task, why), claims in looks.items()),
   ]
 
