@@ -632,6 +632,7 @@ def compare(
     algorithms = {
       r.algo: {
         "path": str(r.path),
+        "parts": list(map(str, r.parts)),
         "settings": {k: r.config.get("train", {}).get(k) for k in _SETTINGS},
         "dropped_seeds": list(r.dropped),
         "notes": list(r.notes),
@@ -869,7 +870,7 @@ def runs_header(comparison: dict) -> list[str]:
       if a["settings"]["eval_every"] is None
       else f"every {n(a['settings']['eval_every'])} steps, {n(a['settings']['eval_episodes'])} "
       "episodes",
-      a["path"],
+      " + ".join(a["parts"]) + " (joined)" if a["parts"] else a["path"],
     ]
     for task, t in comparison["tasks"].items()
     for algo, a in t["algorithms"].items()
@@ -1326,7 +1327,7 @@ def main(argv=None) -> int:
   try:
     cli.creatable(out)  # before any run is loaded
     cli.not_results(out)
-    runs = results.load_runs(args.runs)
+    runs = [r for rs in by_task(results.load_runs(args.runs)).values() for r in rs]
     comparison = compare(
       runs,
       args.final_window,

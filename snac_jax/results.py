@@ -18,6 +18,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from snac_jax.config import RESUMABLE
+
 _EVAL_PREFIX = "eval/"
 
 
@@ -41,6 +43,7 @@ class RunData:
     summary: the run's `summary.json`; None if it has none (the run has not finished).
     notes: what was noticed while loading: a last line left out, no `summary.json` or
       one older than the metrics (a run being continued to more steps), seeds dropped.
+    parts: the run directories a joined run's seeds came from (`join_runs`); () for one.
   """
 
   path: pathlib.Path
@@ -55,6 +58,7 @@ class RunData:
   dropped: tuple[int, ...] = ()
   summary: dict | None = None
   notes: tuple[str, ...] = ()
+  parts: tuple[pathlib.Path, ...] = ()
 
   def __post_init__(self):
     """A one-line ValueError for arrays whose shapes do not match (seeds x steps)."""
@@ -265,8 +269,9 @@ def at_steps(run: RunData, steps) -> RunData:
   )
 
 
-# Train settings that do not change a seed's data: its number and count, checkpointing.
-_NOT_DATA = ("seed", "seeds", "checkpoint_every", "keep")
+# Train settings that do not change a seed's data: its number and count, and what a
+# resumed run may change but its steps.
+_NOT_DATA = ("seed", "seeds", *(k for k in RESUMABLE if k != "steps"))
 
 
 def _span(seeds) -> str:
@@ -286,45 +291,62 @@ def _data_settings(config: dict) -> dict:
   return flat | {"solver": config.get("solver")}
 
 
+def _seeds_text(seeds) -> str:
+  """'seed 3' or 'seeds 0-4'."""
+  return f"seed{'s' if len(seeds) > 1 else ''} {_span(seeds)}"
+
+
 def join_runs(runs: list[RunData]) -> RunData:
   """One run of the seeds of several: runs of one algorithm and task trained apart (e.g.
   `--seed 0 --seeds 5` and `--seed 5 --seeds 5`, one program each) with the same settings
-  but their seeds, which must differ, and the same evaluation and logging steps. Seeds in
-  increasing order; the path, config and summary are the first run's; the notes say which
-  seeds came from which run. A one-line ValueError naming the runs where they cannot be
-  joined."""
+  but their seeds, which must differ (a seed dropped in one run included), and the same
+  evaluation and logging steps. Seeds in increasing order; the path, config and summary
+  are the first run's, `parts` every run's path; the notes say which seeds came from
+  which run. A one-line ValueError naming the runs where they cannot be joined."""
   first, *others = runs
   if not others:
     return first
-  seen = set(first.seeds.tolist())
+  owner = {s: first.path for s in [*first.seeds.tolist(), *first.dropped]}
+  settings = _data_settings(first.config)
   for run in others:
     where = f"{first.path} and {run.path} ({first.algo} on {first.env})"
     if (first.algo, first.env) != (run.algo, run.env):
       raise ValueError(f"{first.path} and {run.path} are not runs of one algorithm and task")
-    a, b = _data_settings(first.config), _data_settings(run.config)
-    if differ := sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k)):
-      raise ValueError(f"{where} differ in {', '.join(differ)}: only seeds of one setting join")
-    if shared := sorted(seen & set(run.seeds.tolist())):
-      word = "seed" if len(shared) == 1 else "seeds"
+    other = _data_settings(run.config)
+    if differ := sorted(
+      k for k in settings.keys() | other.keys() if settings.get(k) != other.get(k)
+    ):
+      shown = lambda c, k: json.dumps(c[k]) if k in c else "absent"
+      values = ", ".join(f"{k} ({shown(settings, k)} against {shown(other, k)})" for k in differ)
+      raise ValueError(f"{where} differ in {values}: only seeds of one setting join")
+    trained = [*run.seeds.tolist(), *run.dropped]
+    if shared := sorted(set(trained) & set(owner)):
       raise ValueError(
-        f"{run.path} has {word} {_span(shared)} of another run given: give each seed once"
+        f"{run.path} and {owner[shared[0]]} both have {_seeds_text(shared)} ({first.algo} on "
+        f"{first.env}): give each seed once"
       )
-    seen |= set(run.seeds.tolist())
+    owner |= {s: run.path for s in trained}
     for steps in ("eval_steps", "log_steps"):
-      if not np.array_equal(getattr(first, steps), getattr(run, steps)):
-        raise ValueError(f"{where} have different {steps}: only runs of the same steps join")
+      a, b = getattr(first, steps), getattr(run, steps)
+      if not np.array_equal(a, b):
+        ends = lambda x: f"{len(x)} ending at {x[-1]:,}" if len(x) else "none"
+        raise ValueError(
+          f"{where} have different {steps} ({ends(a)} against {ends(b)}): only runs of the "
+          f"same steps join, each finished"
+        )
     if set(first.metrics) != set(run.metrics):
       raise ValueError(f"{where} log different metrics: only runs of the same metrics join")
   order = np.argsort(np.concatenate([r.seeds for r in runs]), kind="stable")
   stack = lambda arrays: np.concatenate(arrays)[order]
-  whence = "; ".join(f"seeds {_span(r.seeds.tolist())} from {r.path}" for r in runs)
+  whence = "; ".join(f"{_seeds_text(r.seeds.tolist())} from {r.path}" for r in runs)
   return dataclasses.replace(
     first,
     seeds=stack([r.seeds for r in runs]),
     eval_return=stack([r.eval_return for r in runs]),
     metrics={k: stack([r.metrics[k] for r in runs]) for k in first.metrics},
     dropped=tuple(sorted(s for r in runs for s in r.dropped)),
-    notes=tuple(n for r in runs for n in r.notes) + (f"joined: {whence}",),
+    notes=tuple(n for r in runs for n in r.notes) + (f"joined: {whence}: {len(order)} seeds",),
+    parts=tuple(r.path for r in runs),
   )
 
 

@@ -412,8 +412,9 @@ def test_bad_inputs_fail_before_writing(program, tmp_path, capsys):
   err = run_compare_expecting_error(capsys, out, program / "sac", shifted)
   assert "share no evaluation step" in err
   err = run_compare_expecting_error(capsys, out, program, program / "sac")
+  sac = program / "sac"
   assert (
-    err == f"error: {program / 'sac'} has seeds 0, 1 of another run given: give each seed once\n"
+    err == f"error: {sac} and {sac} both have seeds 0, 1 (sac on {TASK}): give each seed once\n"
   )
   err = run_compare_expecting_error(capsys, out, program, "--reference", "td3")
   assert "--reference td3: inverted_pendulum has no td3 run" in err
@@ -1425,34 +1426,75 @@ def test_seeds_trained_in_two_programs_are_compared_as_one_run(tmp_path, capsys)
     for p in write_synthetic(tmp_path / f"part{k}", r, env="walker2d", first_seed=5 * k)
   ]
   out = tmp_path / "cmp"
-  assert compare.main([*map(str, paths), "--study", "table1", "--out", str(out)]) == 0
-  task = json.loads((out / "comparison.json").read_text())["tasks"]["walker2d"]
+  # Given in any order: the later seeds first.
+  assert (
+    compare.main([*map(str, paths[2:] + paths[:2]), "--study", "table1", "--out", str(out)]) == 0
+  )
+  comparison = json.loads((out / "comparison.json").read_text())
+  task = comparison["tasks"]["walker2d"]
   snac = task["algorithms"]["snac"]
   assert snac["seeds"] == list(range(10))
-  assert snac["notes"][-1] == (
-    f"joined: seeds 0-4 from {tmp_path / 'part0' / 'snac'}; seeds 5-9 from "
-    f"{tmp_path / 'part1' / 'snac'}"
+  parts = [str(tmp_path / f"part{k}" / "snac") for k in (1, 0)]
+  assert snac["parts"] == parts
+  assert (
+    snac["notes"][-1] == f"joined: seeds 5-9 from {parts[0]}; seeds 0-4 from {parts[1]}: 10 seeds"
   )
+  assert f"| {parts[0]} + {parts[1]} (joined) |" in (out / "table.md").read_text()
   final = {a: np.concatenate([r[a][:, -1] for r in returns]) for a in ("snac", "sac")}
+  np.testing.assert_allclose(snac["returns"], final["snac"])
   (pair,) = task["comparisons"].values()
   spread = pair["spread"]["final"]["brown_forsythe"]
   want = sps.levene(final["snac"], final["sac"], center="median")
   assert spread["statistic"] == pytest.approx(want.statistic)
   want = sps.ttest_rel(final["snac"], final["sac"])
   assert pair["paired"]["ttest_rel"]["statistic"] == pytest.approx(want.statistic)
-  # Seeds given twice, runs of other settings or other steps: one-line errors, nothing written.
-  again = run_compare_expecting_error(capsys, tmp_path / "x", *paths, paths[0])
-  assert again == f"error: {paths[0]} has seeds 0-4 of another run given: give each seed once\n"
+  # The curves and the learning-curve figure are the joined runs': one line of 10 seeds.
+  curves = json.loads((out / "curves.json").read_text())["walker2d"]["snac"]
+  assert curves["seeds"] == list(range(10))
+  assert comparison["figures"]["returns.png"] == ["walker2d"]
+  # Seeds given twice (one dropped in its run included), runs of other settings or other
+  # steps: one-line errors, nothing written.
+  err = run_compare_expecting_error(capsys, tmp_path / "x", *paths, paths[0])
+  assert err == (
+    f"error: {paths[0]} and {paths[0]} both have seeds 0-4 (snac on walker2d): give each "
+    "seed once\n"
+  )
+  lines = [json.loads(l) for l in (paths[0] / "metrics.jsonl").read_text().splitlines()]
+  dropped = tmp_path / "dropped" / "snac"
+  write_run(
+    dropped,
+    [l for l in lines if l["seed"] != 3 or l["step"] < 20_000],
+    "snac",
+    "walker2d",
+    train=DEFAULT_TRAIN,
+  )
+  again = write_synthetic(
+    tmp_path / "again", {"snac": returns[0]["snac"][3:4]}, env="walker2d", first_seed=3
+  )
+  err = run_compare_expecting_error(capsys, tmp_path / "x", dropped, again[0], *paths[1:])
+  assert f"error: {again[0]} and {dropped} both have seed 3 (snac on walker2d)" in err
   other = write_synthetic(
     tmp_path / "other", returns[0], env="walker2d", first_seed=10, train={"num_envs": 1}
   )
   err = run_compare_expecting_error(capsys, tmp_path / "x", *paths[:2], other[0])
   assert err == (
-    f"error: {paths[0]} and {other[0]} (snac on walker2d) differ in train.num_envs, "
-    "train.warmup: only seeds of one setting join\n"
+    f"error: {paths[0]} and {other[0]} (snac on walker2d) differ in train.num_envs (16 "
+    "against 1), train.warmup (10000 against absent): only seeds of one setting join\n"
   )
   short = write_synthetic(
     tmp_path / "short", {"snac": returns[0]["snac"][:, :40]}, env="walker2d", first_seed=10
   )
   err = run_compare_expecting_error(capsys, tmp_path / "x", *paths[:2], short[0])
-  assert "(snac on walker2d) have different eval_steps: only runs of the same steps join" in err
+  assert (
+    "(snac on walker2d) have different eval_steps (50 ending at 50,000 against 40 ending at 40,000)"
+    in err
+  )
+  # What a resumed run may change but its steps (nan_policy, devices, checkpoints) joins.
+  resumed = write_synthetic(
+    tmp_path / "resumed",
+    returns[1],
+    env="walker2d",
+    first_seed=5,
+    train=DEFAULT_TRAIN | {"devices": 1, "nan_policy": "stop", "keep": 1},
+  )
+  assert compare.main([*map(str, paths[:2] + resumed), "--out", str(tmp_path / "r")]) == 0
