@@ -445,7 +445,7 @@ def gradient_test(a: results.RunData, b: results.RunData, g: studies.Gradient) -
   """The gradient claim `g` of a against b tested layer by layer (`stats.welch_gradients`)
   over its layers (`g.layers`, else every layer of the network that both log): layers and
   tests, one per layer; where one of them logs none of those, no tests and a note saying
-  so."""
+  so, or that a seed logs too few values (a short run)."""
   logged = [gradient_layers(r, g.network, g.metric) for r in (a, b)]
   layers = list(g.layers) or [layer for layer in logged[0] if layer in logged[1]]
   lacking = [r.algo for r, have in zip((a, b), logged) if not layers or set(layers) - set(have)]
@@ -456,14 +456,22 @@ def gradient_test(a: results.RunData, b: results.RunData, g: studies.Gradient) -
       "tests": [],
       "note": f"not tested: {' and '.join(lacking)} log no {what}",
     }
-  tests = [stats.welch_gradients(a, b, g.metric, g.network, layer) for layer in layers]
+  try:
+    tests = [stats.welch_gradients(a, b, g.metric, g.network, x, g.measure) for x in layers]
+  except stats.TooFewValues as e:
+    return {"layers": layers, "tests": [], "note": f"not tested: {e}"}
   return {"layers": layers, "tests": tests, "note": None}
 
 
 def gradient_words(first: str, second: str, g: dict) -> str:
   """A gradient claim in words: 'snac's actor gradients have a smaller norm than sac's,
-  in every layer'."""
+  in every layer', or '... norms fluctuate less, step to step, ...'."""
   size = "norm" if g["metric"] == "norm" else "mean magnitude"
+  if g["measure"] == "fluctuation":
+    return (
+      f"{first}'s {g['network']} gradient {size}s fluctuate "
+      f"{'less' if g['sign'] < 0 else 'more'}, step to step, than {second}'s, in every layer"
+    )
   return (
     f"{first}'s {g['network']} gradients have a {'smaller' if g['sign'] < 0 else 'larger'} "
     f"{size} than {second}'s, in every layer"
@@ -1109,11 +1117,14 @@ def gradients_table(comparison: dict) -> list[str]:
     "seed's value in a layer: the log of its average, over the logged steps both runs "
     "have after learning starts, of the gradient norm, or of the magnitude of the mean "
     "gradient (how far the mean swings from 0, step by step; not the mean averaged over "
-    "time first); a critic's layer: the mean of those logs over the critics. found: the "
-    "geometric means over seeds. Not tested: the paper's 'less variable', 'bounded', "
-    "'decrease as training progresses' and the critics' 'statistically indistinguishable' "
-    "gradients across depths (a claim of no difference, which a test of difference cannot "
-    "confirm). Holm over the primary tests: over "
+    "time first); for 'fluctuate less', the log of the std of the change of its log norm "
+    "from one logged step to the next (how much it jumps for its size: smaller norms "
+    "vary less by scale alone, and a slow trend hardly counts); a critic's "
+    "layer: the mean of those logs over the critics. found: the geometric means over "
+    "seeds. Not tested: the paper's 'bounded', 'decrease as training progresses', Figure "
+    "1's 'less variability' of the mean gradients and the critics' 'statistically "
+    "indistinguishable' gradients across depths (a claim of no difference, which a test "
+    "of difference cannot confirm). Holm over the primary tests: over "
     f"{_primary_count(comparison, 'gradient_claims')} of these claims, a family apart from "
     "the claims above.",
   ]

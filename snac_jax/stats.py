@@ -214,28 +214,47 @@ def welch_early(a: RunData, b: RunData, steps: int) -> dict:
   }
 
 
+class TooFewValues(ValueError):
+  """A seed logs too few values of a metric for a measure (a short run): nothing to test."""
+
+
 GRADIENT_METRICS = {"norm": "norm", "mean": "magnitude of the mean"}
+# How a seed's logged values of a layer are summed up: their average, or their
+# fluctuation, the std (ddof 0) of the change of their log from one logged step to the
+# next: how much they jump for their size, a slow trend hardly counting.
+GRADIENT_MEASURES = {
+  "average": "average",
+  "fluctuation": "fluctuation (std of the step-to-step change of the log)",
+}
 
 
 def gradient_size(
-  run: RunData, metric: str, network: str, layer: str, steps: np.ndarray | None = None
+  run: RunData,
+  metric: str,
+  network: str,
+  layer: str,
+  steps: np.ndarray | None = None,
+  measure: str = "average",
 ) -> dict:
-  """Each seed's gradient size in one layer over training, for claims of smaller gradients
-  (the paper's Figures 1, 2 and 6): the log of the seed's average, over its logged steps
-  after learning starts (those of `steps` alone, where given), of
-  `grad/<net>/<layer>/norm` (metric "norm") or of the absolute value of
-  `grad/<net>/<layer>/mean` ("mean": how far the mean gradient swings from 0, step by
-  step), for net `network` ("actor"), or the mean of those logs over every critic of the
-  run ("critic": critic0, critic1, ...). The exponential of its mean over seeds is their
-  geometric mean.
+  """Each seed's gradient size in one layer over training, for claims of smaller or less
+  variable gradients (the paper's Figures 1, 2 and 6): the log of the seed's `measure`
+  (average, or fluctuation: `GRADIENT_MEASURES`), over its logged steps after learning starts
+  (those of `steps` alone, where given), of `grad/<net>/<layer>/norm` (metric "norm") or
+  of the absolute value of `grad/<net>/<layer>/mean` ("mean": how far the mean gradient
+  swings from 0, step by step), for net `network` ("actor"), or the mean of those logs
+  over every critic of the run ("critic": critic0, critic1, ...). The exponential of its
+  mean over seeds is their geometric mean.
 
   Returns:
     A dict: values (one per seed, on the log scale), seeds, geometric_mean, n, and samples
     (steps, seeds, what, description). A one-line ValueError where the run logs no such
-    metric or a seed has no finite value of one.
+    metric; `TooFewValues`, one, where a seed has no finite value of one (fewer than 3 for
+    the fluctuation).
   """
   if metric not in GRADIENT_METRICS:
     raise ValueError(f"metric must be one of {', '.join(GRADIENT_METRICS)}, got {metric!r}")
+  if measure not in GRADIENT_MEASURES:
+    raise ValueError(f"measure must be one of {', '.join(GRADIENT_MEASURES)}, got {measure!r}")
   nets = [network]
   if network == "critic":
     nets = sorted({k.split("/")[1] for k in run.metrics if k.startswith("grad/critic")})
@@ -248,17 +267,25 @@ def gradient_size(
   kept = np.ones(len(run.log_steps), bool) if steps is None else np.isin(run.log_steps, steps)
   logged = np.stack([np.abs(run.metrics[n][:, kept]) for n in names])  # (nets, seeds, steps)
   counts = np.isfinite(logged).sum(axis=2)
-  if (counts == 0).any():
-    m, s = np.argwhere(counts == 0)[0]
-    raise ValueError(f"{run.path}: seed {run.seeds[s]} has no finite {names[m]}")
-  values = np.log(np.nanmean(logged, axis=2)).mean(axis=0)
+  least = 3 if measure == "fluctuation" else 1
+  if (counts < least).any():
+    m, s = np.argwhere(counts < least)[0]
+    few = "no finite" if least == 1 else f"fewer than {least} finite values of"
+    raise TooFewValues(f"{run.path}: seed {run.seeds[s]} has {few} {names[m]}")
+  if measure == "fluctuation":
+    jumps = lambda x: np.std(np.diff(np.log(x[np.isfinite(x)])))
+    size = np.array([[jumps(x) for x in net] for net in logged])
+  else:
+    size = np.nanmean(logged, axis=2)
+  values = np.log(size).mean(axis=0)
   used = run.log_steps[kept][np.isfinite(logged).any(axis=(0, 1))].tolist()
   seeds = run.seeds.tolist()
   where = f"{network}'s {layer}" + (
     f" (the mean over {len(nets)} critics)" if len(nets) > 1 else ""
   )
   what = (
-    f"the log of each seed's average {GRADIENT_METRICS[metric]} of the gradient of the "
+    f"the log of each seed's {GRADIENT_MEASURES[measure]} of the {GRADIENT_METRICS[metric]} "
+    f"of the gradient of the "
     f"{where} over its logged steps ({_span(used)}), each of {len(seeds)} seeds: "
     f"{len(seeds)} values"
   )
@@ -271,14 +298,16 @@ def gradient_size(
   }
 
 
-def welch_gradients(a: RunData, b: RunData, metric: str, network: str, layer: str) -> dict:
-  """Welch's two-sided t-test on one layer's gradient size (`gradient_size`) over the
-  logged steps both runs have, one value per seed, unpaired: the statistic is negative
-  when `a`'s gradients are the smaller. Returns the keys of `welch_early`, with the
-  geometric means for `mean` and both runs' `values`."""
+def welch_gradients(
+  a: RunData, b: RunData, metric: str, network: str, layer: str, measure: str = "average"
+) -> dict:
+  """Welch's two-sided t-test on one layer's gradient size (`gradient_size` by `measure`)
+  over the logged steps both runs have, one value per seed, unpaired: the statistic is
+  negative when `a`'s gradients are the smaller (or vary less). Returns the keys of
+  `welch_early`, with the geometric means for `mean` and both runs' `values`."""
   _same_task(a, b)
   common = np.intersect1d(a.log_steps, b.log_steps)
-  x, y = (gradient_size(r, metric, network, layer, common) for r in (a, b))
+  x, y = (gradient_size(r, metric, network, layer, common, measure) for r in (a, b))
   runs = [x["samples"], y["samples"]]
   welch = _welch(np.array(x["values"]), np.array(y["values"]), (a.algo, b.algo))
   return {

@@ -26,6 +26,7 @@ class Gradient(NamedTuple):
   sign: int  # -1: first's gradients are smaller; +1: larger
   source: str  # where the paper says it, in its words
   layers: tuple[str, ...] = ()  # none: every layer of the network that both runs log
+  measure: str = "average"  # or "fluctuation": how much it jumps between logged steps
 
 
 class Claim(NamedTuple):
@@ -55,8 +56,9 @@ def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
   return tuple(chosen.values())
 
 
-# Figures 1 and 2, of Humanoid: SNAC's gradients smaller than SAC's in every layer (their
-# "less variability" and "bounded" are not tested).
+# Figures 1 and 2, of Humanoid: SNAC's gradients smaller than SAC's in every layer, and
+# its norms less variable (for their size, step to step: smaller norms vary less by scale
+# alone); "bounded" and Figure 1's "less variability" of the mean gradients untested.
 _FIGURE_1 = (
   "Figure 1: SAC has large gradient estimates with excessive noise. When spectral "
   "normalization is applied (SNAC), the magnitudes of averaged gradient estimation is "
@@ -67,8 +69,12 @@ _FIGURE_2 = (
   "the norms are bounded and less variable"
 )
 _SMALLER = tuple(
-  Gradient(metric, network, -1, source)
-  for metric, source in (("norm", _FIGURE_2), ("mean", _FIGURE_1))
+  Gradient(metric, network, -1, source, measure=measure)
+  for metric, source, measure in (
+    ("norm", _FIGURE_2, "average"),
+    ("mean", _FIGURE_1, "average"),
+    ("norm", _FIGURE_2, "fluctuation"),
+  )
   for network in ("actor", "critic")
 )
 # Figure 6 shows the first and last layers; of the actor, those every depth has.

@@ -1311,11 +1311,27 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
     pair = json.loads((out / "comparison.json").read_text())["tasks"]["humanoid"]
     gradient_rows = pair["comparisons"]["snac vs sac"]["gradient_claims"]
     rows = {r["claim"]: r for r in gradient_rows if r["primary"]}
-    assert list(rows) == [
-      f"snac's {net} gradients have a smaller {size} than sac's, in every layer"
-      for size in ("norm", "mean magnitude")
+    fluctuate = [
+      f"snac's {net} gradient norms fluctuate less, step to step, than sac's, in every layer"
       for net in ("actor", "critic")
     ]
+    assert (
+      list(rows)
+      == [
+        f"snac's {net} gradients have a smaller {size} than sac's, in every layer"
+        for size in ("norm", "mean magnitude")
+        for net in ("actor", "critic")
+      ]
+      + fluctuate
+    )
+    # Two logged steps are too few to fluctuate: not tested, said so.
+    for claim, net in zip(fluctuate, ("actor", "critic0")):
+      row = rows.pop(claim)
+      assert row["pvalue"] is None and row["verdict"] == "not confirmed"
+      assert row["note"] == (
+        f"not tested: {paths[0]}: seed {first_seed} has fewer than 3 finite values of "
+        f"grad/{net}/layer0/norm"
+      )
     # Each seed's value is the log of its average over the logged steps (the wobble
     # averages out): the log of its scale, in every layer alike.
     want = {}
@@ -1344,14 +1360,14 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
     critic = rows["snac's critic gradients have a smaller norm than sac's, in every layer"]
     assert "layer0 (the mean over 2 critics)" in critic["samples"]
     # Holm over these four alone; the return claims' family keeps its own m.
-    assert {r["holm"]["m"] for r in rows.values()} == {4}
+    assert {r["holm"]["m"] for r in rows.values()} == {4}  # the 4 with p-values
     returns = [r for r in pair["comparisons"]["snac vs sac"]["claims"] if "holm" in r]
     assert {r["holm"]["m"] for r in returns} == {len(returns)}
     table = (out / "table.md").read_text()
     gradients = table.split("## Gradient claims")[1].split("## Learning")[0]
-    assert "Of 4 claims, each by its primary test: 2 confirmed, 1 opposite, 1 not" in gradients
+    assert "Of 6 claims, each by its primary test: 2 confirmed, 1 opposite, 3 not" in gradients
     # Seeds 0-4 are those looked at before the claims were tested: exploratory.
-    looked = [r["exploratory"] for r in rows.values()]
+    looked = [r["exploratory"] for r in rows.values()]  # the 4 tested
     if first_seed == 5:
       assert looked == [None] * 4 and "exploratory" not in gradients
     else:
@@ -1407,7 +1423,7 @@ def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(
   assert compare.main([*map(str, paths), "--study", "table1", "--out", str(tmp_path / "b")]) == 0
   pair = json.loads((tmp_path / "b" / "comparison.json").read_text())["tasks"]["humanoid"]
   rows = pair["comparisons"]["snac vs sac"]["gradient_claims"]
-  assert [r["verdict"] for r in rows] == ["not confirmed"] * 4
+  assert [r["verdict"] for r in rows] == ["not confirmed"] * 6
   assert rows[0]["note"] == "not tested: snac and sac log no norm gradients of the actor's layers"
   cells = "| – | – | – | n/a | n/a | – | **not confirmed** (not tested: snac and sac log no norm"
   assert cells in (tmp_path / "b" / "table.md").read_text()

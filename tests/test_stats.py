@@ -859,8 +859,8 @@ def test_gradient_size_is_the_log_of_each_seeds_average_over_the_steps_both_runs
   assert size["geometric_mean"] == pytest.approx(np.sqrt(8.0))
   assert size["samples"]["steps"] == [2000, 3000] and size["seeds"] == [3, 4]
   assert size["samples"]["description"] == (
-    "snac: the log of each seed's average norm of the gradient of the actor's layer0 over "
-    "its logged steps (steps 2000-3000), each of 2 seeds: 2 values"
+    "snac: the log of each seed's average of the norm of the gradient of the actor's layer0 "
+    "over its logged steps (steps 2000-3000), each of 2 seeds: 2 values"
   )
   # The mean's magnitude, step by step (|-1| and |3|), not the mean over steps (1).
   mean = stats.gradient_size(run, "mean", "actor", "layer0")
@@ -891,3 +891,23 @@ def test_gradient_size_is_the_log_of_each_seeds_average_over_the_steps_both_runs
   assert w["statistic"] == pytest.approx(want.statistic) and w["statistic"] < 0
   assert w["mean"] == pytest.approx([size["geometric_mean"], 4 * size["geometric_mean"]])
   assert [r["steps"] for r in w["samples"]["runs"]] == [[2000, 3000]] * 2
+
+
+def test_gradient_fluctuation_is_the_std_of_the_log_norms_step_to_step_change():
+  # Seed 3 doubles and halves (log changes +-log 2); seed 4 doubles twice, then stays
+  # (log 2, log 2, 0): the same fluctuation at any scale, a steady trend none.
+  nan = np.nan
+  norms = np.array([[nan, 1.0, 2.0, 1.0, 2.0], [nan, 10.0, 20.0, 40.0, 40.0]])
+  run = make_run(np.zeros((2, 5)), seeds=[3, 4], metrics={"grad/actor/mean/norm": norms})
+  jumps = stats.gradient_size(run, "norm", "actor", "mean", measure="fluctuation")
+  a = np.log(2.0)
+  np.testing.assert_allclose(jumps["values"], np.log([a * 2 * np.sqrt(2) / 3, a * np.sqrt(2) / 3]))
+  assert (
+    "fluctuation (std of the step-to-step change of the log) of the norm"
+    in (jumps["samples"]["what"])
+  )
+  short = make_run(np.zeros((1, 3)), metrics={"grad/actor/mean/norm": norms[:1, :3]})
+  with pytest.raises(stats.TooFewValues, match="seed 0 has fewer than 3 finite values of"):
+    stats.gradient_size(short, "norm", "actor", "mean", measure="fluctuation")
+  with pytest.raises(ValueError, match="measure must be one of average, fluctuation, got 'cv'"):
+    stats.gradient_size(run, "norm", "actor", "mean", measure="cv")
