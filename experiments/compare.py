@@ -300,6 +300,32 @@ def early_words(first: str, second: str, early: int, steps: int) -> str:
   )
 
 
+def claim_row(
+  claim, test, result, signed, sign, found, samples, seeds, steps, note, primary=False, why=None
+) -> dict:
+  """A claim row of `claims` and `gradient_claims` (their docstrings name its keys): the
+  test's `result` (its statistic and p-value) with the value `signed` whose sign gives the
+  direction found, against the claim's `sign`; `steps` the values' evaluation steps (None
+  where not tested)."""
+  return {
+    "claim": claim,
+    "test": test,
+    "primary": primary,
+    "samples": samples,
+    "seeds": seeds,
+    "steps": None if steps is None else _span_text(steps),
+    "statistic": result["statistic"],
+    "pvalue": result["pvalue"],
+    "signed": signed,
+    "expected_sign": sign,
+    "found": found,
+    "direction": _direction(signed, sign),
+    "verdict": stats.verdict(result["pvalue"], signed, sign),
+    "note": note,
+    "exploratory": why,
+  }
+
+
 def claims(pair: dict) -> list[dict]:
   """The claims of a pair, first against second, in its claim's directions
   (`pair["claim"]`: returns +1 higher, -1 lower; spread -1 less, +1 more; early +1 faster,
@@ -323,30 +349,7 @@ def claims(pair: dict) -> list[dict]:
   returns, spread_sign = pair["claim"]["returns"], pair["claim"]["spread"]
   higher, less = claim_words(first, second, returns, spread_sign)
   rows = []
-
-  def row(
-    claim, test, result, signed, sign, found, samples, seeds, steps, note, primary=False, why=None
-  ):
-    rows.append(
-      {
-        "claim": claim,
-        "test": test,
-        "primary": primary,
-        "samples": samples,
-        "seeds": seeds,
-        "steps": _span_text(steps),
-        "statistic": result["statistic"],
-        "pvalue": result["pvalue"],
-        "signed": signed,
-        "expected_sign": sign,
-        "found": found,
-        "direction": _direction(signed, sign),
-        "verdict": stats.verdict(result["pvalue"], signed, sign),
-        "note": note,
-        "exploratory": why,
-      }
-    )
-
+  row = lambda *args: rows.append(claim_row(*args))
   steps = lambda t: t["samples"]["runs"][0]["steps"]
   # The final window is the last 10% of training: the tail's test is the final one, unless
   # the final values are pooled evaluations (then both are given, the per-seed one beside).
@@ -489,66 +492,36 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
   first, second = pair["first"], pair["second"]
   rows = []
 
-  def row(claim, test, t, sign, primary, note, why, source):
-    runs = (t.get("samples") or {}).get("runs", [])
-    found = None
-    if t.get("mean") is not None:
-      smaller = first if t["mean"][0] < t["mean"][1] else second
-      found = (
-        f"{smaller} smaller (geometric mean over seeds: {first} {t['mean'][0]:.3g}, "
-        f"{second} {t['mean'][1]:.3g})"
-      )
-    rows.append(
-      {
-        "claim": claim,
-        "test": test,
-        "primary": primary,
-        "samples": t["samples"]["description"] if runs else None,
-        "seeds": [len(r["seeds"]) for r in runs],
-        "steps": _span_text(runs[0]["steps"]) if runs else None,
-        "statistic": t.get("statistic"),
-        "pvalue": t.get("pvalue"),
-        "signed": t.get("statistic"),
-        "values": t.get("values"),
-        "expected_sign": sign,
-        "found": found,
-        "direction": _direction(t.get("statistic"), sign),
-        "verdict": stats.verdict(t.get("pvalue"), t.get("statistic"), sign),
-        "note": note,
-        "exploratory": why,
-        "source": source,
-      }
-    )
+  def row(test, t, primary, found, note):
+    runs = t["samples"]["runs"] if t else []
+    samples = t["samples"]["description"] if t else None
+    seeds, steps = [len(r["seeds"]) for r in runs], runs[0]["steps"] if runs else None
+    t = t or {"statistic": None, "pvalue": None}
+    args = (claim, test, t, t["statistic"], sign, found, samples, seeds, steps, note, primary)
+    rows.append(claim_row(*args, why) | {"values": t.get("values"), "source": g["source"]})
+
+  def found(t, what):
+    a, b = t["mean"]
+    return f"{what}: {first} {a:.3g}, {second} {b:.3g} (geometric mean over seeds)"
 
   for g, result in zip(pair["claim"]["gradients"], tested):
     claim, sign, tests = gradient_words(first, second, g), g["sign"], result["tests"]
-    why, layers, source = pair["looks"]["gradients"], result["layers"], g["source"]
+    why, layers = pair["looks"]["gradients"], result["layers"]
     signed = [t["statistic"] for t in tests]
-    weakest, note = {}, result["note"]
+    weakest, note, summary = None, result["note"], None
     if None in signed:
       note = f"not tested: {tests[signed.index(None)]['note']} ({layers[signed.index(None)]})"
     elif tests:
       k = min(range(len(tests)), key=lambda i: signed[i] * sign)
       weakest, note = tests[k], tests[k]["note"]
-    row(
-      claim,
-      f"Welch's t-test per layer, the weakest of {len(layers)}",
-      weakest,
-      sign,
-      True,
-      note,
-      why,
-      source,
-    )
-    if weakest:
       ways = sum(_direction(t, sign) == "as claimed" for t in signed)
-      a, b = weakest["mean"]
-      rows[-1]["found"] = (
-        f"{ways} of {len(layers)} layers the way claimed; the weakest, {layers[k]}: {first} "
-        f"{a:.3g}, {second} {b:.3g} (geometric mean over seeds)"
+      summary = found(
+        weakest, f"{ways} of {len(layers)} layers the way claimed; the weakest, {layers[k]}"
       )
+    row(f"Welch's t-test per layer, the weakest of {len(layers)}", weakest, True, summary, note)
     for layer, t in zip(layers, tests):
-      row(claim, f"Welch's t-test, on logs, {layer}", t, sign, False, t["note"], why, source)
+      smaller = first if t["mean"][0] < t["mean"][1] else second
+      row(f"Welch's t-test, on logs, {layer}", t, False, found(t, f"{smaller} smaller"), t["note"])
   return rows
 
 

@@ -15,8 +15,9 @@ evaluations used is a one-line ValueError naming the run, seed and step.
 
 Early performance (`early_performance`, `welch_early`) is each seed's mean return over its
 evaluations up to a step, for claims of learning faster; gradient size (`gradient_size`,
-`welch_gradients`) each seed's average gradient norm or mean magnitude over training, on
-the log scale, for claims of smaller gradients. The `*_from_summary` tests and
+`welch_gradients`) each seed's average gradient norm or mean magnitude over training, or
+its norm's step-to-step fluctuation, on the log scale, for claims of smaller or less
+variable gradients. The `*_from_summary` tests and
 the powers (`welch_power`, `brown_forsythe_power`) take reported (mean, std, n) instead of
 runs: a paper's own numbers, and what a run of a planned seed count can be expected to
 show were they the truth.
