@@ -296,13 +296,32 @@ def _seeds_text(seeds) -> str:
   return f"seed{'s' if len(seeds) > 1 else ''} {_span(seeds)}"
 
 
+def _versions_differ(runs: list[RunData]) -> str:
+  """Where the runs' summary.json `versions` differ, each value with the seeds it trained
+  ("code 629ada2be453 (seeds 0-4) against 1f0c3e9a7d22 (seeds 5-9)"; "unrecorded" for a run
+  without them); empty where they agree."""
+  recorded = [(r.summary or {}).get("versions") for r in runs]
+  recorded = [v if isinstance(v, dict) else {} for v in recorded]
+  differ = [
+    k
+    for k in dict.fromkeys(k for v in recorded for k in v)
+    if len({v.get(k) for v in recorded}) > 1
+  ]
+  seeds = [_seeds_text([*r.seeds.tolist(), *r.dropped]) for r in runs]
+  return "; ".join(
+    f"{k} " + " against ".join(f"{v.get(k) or 'unrecorded'} ({s})" for v, s in zip(recorded, seeds))
+    for k in differ
+  )
+
+
 def join_runs(runs: list[RunData]) -> RunData:
   """One run of the seeds of several: runs of one algorithm and task trained apart (e.g.
   `--seed 0 --seeds 5` and `--seed 5 --seeds 5`, one program each) with the same settings
   but their seeds, which must differ (a seed dropped in one run included), and the same
   evaluation and logging steps. Seeds in increasing order; the path, config and summary
   are the first run's, `parts` every run's path; the notes say which seeds came from
-  which run. A one-line ValueError naming the runs where they cannot be joined."""
+  which run, and where the runs' code or library versions differ (they join). A one-line
+  ValueError naming the runs where they cannot be joined."""
   first, *others = runs
   if not others:
     return first
@@ -339,13 +358,16 @@ def join_runs(runs: list[RunData]) -> RunData:
   order = np.argsort(np.concatenate([r.seeds for r in runs]), kind="stable")
   stack = lambda arrays: np.concatenate(arrays)[order]
   whence = "; ".join(f"{_seeds_text(r.seeds.tolist())} from {r.path}" for r in runs)
+  trained_by = _versions_differ(runs)
   return dataclasses.replace(
     first,
     seeds=stack([r.seeds for r in runs]),
     eval_return=stack([r.eval_return for r in runs]),
     metrics={k: stack([r.metrics[k] for r in runs]) for k in first.metrics},
     dropped=tuple(sorted(s for r in runs for s in r.dropped)),
-    notes=tuple(n for r in runs for n in r.notes) + (f"joined: {whence}: {len(order)} seeds",),
+    notes=tuple(n for r in runs for n in r.notes)
+    + (f"joined: {whence}: {len(order)} seeds",)
+    + ((f"joined parts trained by different versions: {trained_by}",) if trained_by else ()),
     parts=tuple(r.path for r in runs),
   )
 

@@ -34,6 +34,7 @@ from snac_jax.logging import shortest
 from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
 from snac_jax.trainer import Layout, compile_programs, seed_keys
 from snac_jax.types import Metrics
+from snac_jax.versions import versions
 
 
 class _ActorOnly(NamedTuple):
@@ -159,7 +160,7 @@ def non_finite(finite: dict, runs: list[int]) -> dict[int, list[str]]:
 def summaries(host: HostState, places: Layout, config: TrainConfig, wall_s: float) -> list[dict]:
   """Per agent config: final evaluation return per seed (None if dropped), their mean and
   std (ddof 0), timings over every session, throughput (`env_steps_per_s_total` counts
-  every run of the program)."""
+  every run of the program), the card and what trained it (`snac_jax.versions.versions`)."""
   run_s, runs = host.train_s + host.eval_s, sum(len(r) for r in places.runs)
   out = []
   for seeds in places.runs:
@@ -180,6 +181,7 @@ def summaries(host: HostState, places: Layout, config: TrainConfig, wall_s: floa
         "env_steps_per_s_total": host.step * runs / run_s,
         "train_env_steps_per_s_per_seed": host.step / host.train_s,
         "device": jax.devices()[0].device_kind,
+        "versions": versions(),
       }
     )
   return out

@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -15,7 +16,7 @@ sys.path.insert(0, str(ROOT / "experiments"))
 import run  # noqa: E402
 from helpers import TINY_FLAGS, checkout_env, run_here  # noqa: E402
 
-from snac_jax import cli, envs, replay  # noqa: E402
+from snac_jax import cli, envs, replay, versions  # noqa: E402
 from snac_jax.logging import write_json  # noqa: E402
 
 
@@ -95,6 +96,9 @@ def test_tiny_run_writes_parseable_outputs_per_algorithm(tmp_path, capsys):
       400 / (summary["train_s"] + summary["eval_s"])
     )
     assert summary["final_return"] == [l["eval/return"] for l in lines[-2:]]
+    # What trained it: this package's source digest and the libraries' versions.
+    assert summary["versions"]["code"] == versions.code_digest()
+    assert summary["versions"]["jax"] == jax.__version__
     assert len(list((d / "tb").glob("seed*/events.out.tfevents.*"))) == 2
   # Side by side in one program: the two algorithms' metrics differ, their seeds' keys not.
   last = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]

@@ -1514,3 +1514,22 @@ def test_seeds_trained_in_two_programs_are_compared_as_one_run(tmp_path, capsys)
     train=DEFAULT_TRAIN | {"devices": 1, "nan_policy": "stop", "keep": 1},
   )
   assert compare.main([*map(str, paths[:2] + resumed), "--out", str(tmp_path / "r")]) == 0
+  # Parts trained by other code or libraries join, and the notes and table.md say so.
+  for path, code in zip((paths[0], resumed[0]), ("629ada2be453", "1f0c3e9a7d22")):
+    versions = {"code": code, "jax": "0.11.2", "flax": "0.12.10"}
+    (path / "summary.json").write_text(json.dumps({"versions": versions}))
+  assert compare.main([*map(str, paths[:2] + resumed), "--out", str(tmp_path / "v")]) == 0
+  snac = json.loads((tmp_path / "v" / "comparison.json").read_text())["tasks"]["walker2d"]
+  (note,) = [n for n in snac["algorithms"]["snac"]["notes"] if "versions" in n]
+  assert note == (
+    "joined parts trained by different versions: code 629ada2be453 (seeds 0-4) against "
+    "1f0c3e9a7d22 (seeds 5-9)"
+  )
+  assert f"- walker2d, snac: {note}." in (tmp_path / "v" / "table.md").read_text()
+  (paths[1] / "summary.json").write_text(json.dumps({"versions": {"jax": "0.10.2"}}))
+  assert compare.main([*map(str, paths[:2] + resumed), "--out", str(tmp_path / "w")]) == 0
+  sac = json.loads((tmp_path / "w" / "comparison.json").read_text())["tasks"]["walker2d"]
+  assert sac["algorithms"]["sac"]["notes"][-1] == (
+    "joined parts trained by different versions: jax 0.10.2 (seeds 0-4) against unrecorded "
+    "(seeds 5-9)"
+  )
