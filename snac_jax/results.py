@@ -44,6 +44,7 @@ class RunData:
     notes: what was noticed while loading: a last line left out, no `summary.json` or
       one older than the metrics (a run being continued to more steps), seeds dropped.
     parts: the run directories a joined run's seeds came from (`join_runs`); () for one.
+    origins: a joined run's run directory of each of `seeds`; () for one (see `origin`).
   """
 
   path: pathlib.Path
@@ -59,9 +60,12 @@ class RunData:
   summary: dict | None = None
   notes: tuple[str, ...] = ()
   parts: tuple[pathlib.Path, ...] = ()
+  origins: tuple[pathlib.Path, ...] = ()
 
   def __post_init__(self):
     """A one-line ValueError for arrays whose shapes do not match (seeds x steps)."""
+    if self.origins and len(self.origins) != len(self.seeds):
+      raise ValueError(f"RunData.origins has {len(self.origins)} paths for {len(self.seeds)} seeds")
     for name in ("seeds", "eval_steps", "log_steps"):
       if np.ndim(getattr(self, name)) != 1:
         raise ValueError(f"RunData.{name} must be 1-D, got shape {np.shape(getattr(self, name))}")
@@ -73,6 +77,10 @@ class RunData:
         raise ValueError(
           f"RunData.{name} has shape {np.shape(value)}, expected {expected} (seeds x {steps})"
         )
+
+  def origin(self, seed) -> pathlib.Path:
+    """The run directory that seed number `seed` came from: `path`, or a joined run's part."""
+    return self.origins[self.seeds.tolist().index(seed)] if self.origins else self.path
 
 
 def read_text(file: pathlib.Path) -> str:
@@ -359,6 +367,7 @@ def join_runs(runs: list[RunData]) -> RunData:
   stack = lambda arrays: np.concatenate(arrays)[order]
   whence = "; ".join(f"{_seeds_text(r.seeds.tolist())} from {r.path}" for r in runs)
   trained_by = _versions_differ(runs)
+  origins = [r.origin(s) for r in runs for s in r.seeds.tolist()]
   return dataclasses.replace(
     first,
     seeds=stack([r.seeds for r in runs]),
@@ -369,6 +378,7 @@ def join_runs(runs: list[RunData]) -> RunData:
     + (f"joined: {whence}: {len(order)} seeds",)
     + ((f"joined parts trained by different versions: {trained_by}",) if trained_by else ()),
     parts=tuple(r.path for r in runs),
+    origins=tuple(origins[i] for i in order),
   )
 
 

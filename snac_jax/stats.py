@@ -66,8 +66,9 @@ def _finite(run: RunData, columns) -> np.ndarray:
   values, steps = run.eval_return[:, columns], run.eval_steps[columns]
   if not np.isfinite(values).all():
     s, t = np.argwhere(~np.isfinite(values))[0]
+    seed = run.seeds[s]
     raise ValueError(
-      f"{run.path}: seed {run.seeds[s]} has evaluation return {values[s, t]} at step "
+      f"{run.origin(seed)}: seed {seed} has evaluation return {values[s, t]} at step "
       f"{steps[t]}; the statistics need finite returns"
     )
   return values
@@ -272,7 +273,7 @@ def gradient_size(
   if (counts < least).any():
     m, s = np.argwhere(counts < least)[0]
     few = "no finite" if least == 1 else f"fewer than {least} finite values of"
-    raise TooFewValues(f"{run.path}: seed {run.seeds[s]} has {few} {names[m]}")
+    raise TooFewValues(f"{run.origin(run.seeds[s])}: seed {run.seeds[s]} has {few} {names[m]}")
   if measure == "fluctuation":
     jumps = lambda x: np.std(np.diff(np.log(x[np.isfinite(x)])))
     size = np.array([[jumps(x) for x in net] for net in logged])

@@ -1514,6 +1514,12 @@ def test_seeds_trained_in_two_programs_are_compared_as_one_run(tmp_path, capsys)
     train=DEFAULT_TRAIN | {"devices": 1, "nan_policy": "stop", "keep": 1},
   )
   assert compare.main([*map(str, paths[:2] + resumed), "--out", str(tmp_path / "r")]) == 0
+  # An error about one seed names the part it came from.
+  broken = returns[1]["snac"].copy()
+  broken[2, 7] = np.nan
+  nan = write_synthetic(tmp_path / "nan", {"snac": broken}, env="walker2d", first_seed=5)
+  err = run_compare_expecting_error(capsys, tmp_path / "x", paths[0], nan[0], paths[1], resumed[1])
+  assert err.startswith(f"error: {nan[0]}: seed 7 has evaluation return nan at step 8000;")
   # Parts trained by other code or libraries join, and the notes and table.md say so.
   for path, code in zip((paths[0], resumed[0]), ("629ada2be453", "1f0c3e9a7d22")):
     versions = {"code": code, "jax": "0.11.2", "flax": "0.12.10"}
