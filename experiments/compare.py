@@ -445,22 +445,28 @@ def gradient_layers(run: results.RunData, network: str, metric: str) -> list[str
 
 
 def gradient_test(a: results.RunData, b: results.RunData, g: studies.Gradient) -> dict:
-  """The gradient claim `g` of a against b tested layer by layer (`stats.welch_gradients`)
-  over its layers (`g.layers`, else every layer of the network that both log): layers and
-  tests, one per layer; where one of them logs none of those, no tests and a note saying
-  so, or that a seed logs too few values (a short run)."""
-  logged = [gradient_layers(r, g.network, g.metric) for r in (a, b)]
-  layers = list(g.layers) or [layer for layer in logged[0] if layer in logged[1]]
-  lacking = [r.algo for r, have in zip((a, b), logged) if not layers or set(layers) - set(have)]
+  """The gradient claim `g` of a against b tested layer by layer (`stats.welch_gradients`;
+  a's alone for a decline, `stats.gradient_decline`) over its layers (`g.layers`, else every
+  layer of the network that both log): layers and tests, one per layer; where one of them
+  logs none of those, no tests and a note saying so, or that a seed logs too few values (a
+  short run)."""
+  alone = g.measure == "decline"  # of a alone (`stats.gradient_decline`)
+  runs = (a,) if alone else (a, b)
+  logged = [gradient_layers(r, g.network, g.metric) for r in runs]
+  layers = list(g.layers) or [layer for layer in logged[0] if layer in logged[-1]]
+  lacking = [r.algo for r, have in zip(runs, logged) if not layers or set(layers) - set(have)]
   if lacking:
     what = f"{g.metric} gradients of the {g.network}'s {', '.join(layers) or 'layers'}"
     return {
       "layers": layers,
       "tests": [],
-      "note": f"not tested: {' and '.join(lacking)} log no {what}",
+      "note": f"not tested: {' and '.join(lacking)} log{'s' * (len(lacking) == 1)} no {what}",
     }
   try:
-    tests = [stats.welch_gradients(a, b, g.metric, g.network, x, g.measure) for x in layers]
+    if alone:
+      tests = [stats.gradient_decline(a, g.metric, g.network, x) for x in layers]
+    else:
+      tests = [stats.welch_gradients(a, b, g.metric, g.network, x, g.measure) for x in layers]
   except stats.TooFewValues as e:
     return {"layers": layers, "tests": [], "note": f"not tested: {e}"}
   return {"layers": layers, "tests": tests, "note": None}
@@ -468,8 +474,13 @@ def gradient_test(a: results.RunData, b: results.RunData, g: studies.Gradient) -
 
 def gradient_words(first: str, second: str, g: dict) -> str:
   """A gradient claim in words: 'snac's actor gradients have a smaller norm than sac's,
-  in every layer', or '... norms fluctuate less, step to step, ...'."""
+  in every layer', or '... norms fluctuate less, step to step, ...', or of first alone,
+  'snac's actor gradient norms decrease as training progresses, in every layer'."""
   size = "norm" if g["metric"] == "norm" else "mean magnitude"
+  if g["measure"] == "decline":
+    return (
+      f"{first}'s {g['network']} gradient {size}s decrease as training progresses, in every layer"
+    )
   if g["measure"] == "fluctuation":
     return (
       f"{first}'s {g['network']} gradient {size}s fluctuate "
@@ -488,7 +499,9 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
   intersection-union test of its layers: the test of the layer least in the claim's
   direction (the smallest t times the claim's sign), confirmed only where every layer's
   is; beside it one row per layer (Welch's test on one value per seed,
-  `stats.welch_gradients`). Their own family, apart from `claims`'."""
+  `stats.welch_gradients`; for a decline of first's alone, the paired t-test of each seed's
+  last tenth against its first, `stats.gradient_decline`). Their own family, apart from
+  `claims`'."""
   first, second = pair["first"], pair["second"]
   rows = []
 
@@ -500,9 +513,12 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
     args = (claim, test, t, t["statistic"], sign, found, samples, seeds, steps, note, primary)
     rows.append(claim_row(*args, why) | {"values": t.get("values"), "source": g["source"]})
 
+  # What a test's two values are of: the two runs, or a decline's last and first steps.
+  labels = lambda t: [f"{first}'s {x}" for x in t["labels"]] if "labels" in t else [first, second]
+
   def found(t, what):
-    a, b = t["mean"]
-    return f"{what}: {first} {a:.3g}, {second} {b:.3g} (geometric mean over seeds)"
+    (a, b), names = t["mean"], labels(t)
+    return f"{what}: {names[0]} {a:.3g}, {names[1]} {b:.3g} (geometric mean over seeds)"
 
   for g, result in zip(pair["claim"]["gradients"], tested):
     claim, sign, tests = gradient_words(first, second, g), g["sign"], result["tests"]
@@ -510,7 +526,7 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
     signed = [t["statistic"] for t in tests]
     weakest, note, summary = None, result["note"], None
     if None in signed:
-      note = f"not tested: {tests[signed.index(None)]['note']} ({layers[signed.index(None)]})"
+      note = f"{tests[signed.index(None)]['note']} ({layers[signed.index(None)]})"
     elif tests:
       k = min(range(len(tests)), key=lambda i: signed[i] * sign)
       weakest, note = tests[k], tests[k]["note"]
@@ -518,10 +534,11 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
       summary = found(
         weakest, f"{ways} of {len(layers)} layers the way claimed; the weakest, {layers[k]}"
       )
-    row(f"Welch's t-test per layer, the weakest of {len(layers)}", weakest, True, summary, note)
+    test = "paired t-test" if g["measure"] == "decline" else "Welch's t-test"
+    row(f"{test} per layer, the weakest of {len(layers)}", weakest, True, summary, note)
     for layer, t in zip(layers, tests):
-      smaller = first if t["mean"][0] < t["mean"][1] else second
-      row(f"Welch's t-test, on logs, {layer}", t, False, found(t, f"{smaller} smaller"), t["note"])
+      smaller = labels(t)[0 if t["mean"][0] < t["mean"][1] else 1]
+      row(f"{test}, on logs, {layer}", t, False, found(t, f"{smaller} smaller"), t["note"])
   return rows
 
 
@@ -1085,7 +1102,7 @@ def gradients_table(comparison: dict) -> list[str]:
     *_looks(comparison, "gradient_claims"),
     "",
     "A claim holds of every layer: its primary test (the weakest of its layers, "
-    "intersection-union) is Welch's test of the layer least the way claimed, and confirms "
+    "intersection-union) is the test of the layer least the way claimed, and confirms "
     "the claim only where every layer's test does; each layer's test is beside it. A "
     "seed's value in a layer: the log of its average, over the logged steps both runs "
     "have after learning starts, of the gradient norm, or of the magnitude of the mean "
@@ -1093,8 +1110,11 @@ def gradients_table(comparison: dict) -> list[str]:
     "time first); for 'fluctuate less', the log of the std of the change of its log norm "
     "from one logged step to the next (how much it jumps for its size: smaller norms "
     "vary less by scale alone, and a slow trend hardly counts); a critic's "
-    "layer: the mean of those logs over the critics. found: the geometric means over "
-    "seeds. Not tested: the paper's 'bounded', 'decrease as training progresses', Figure "
+    "layer: the mean of those logs over the critics. Two runs' values: Welch's test. For "
+    "'decrease as training progresses', of one run: each seed's log average norm over "
+    "the last tenth of its logged steps after learning starts against the first tenth, "
+    "paired by seed (a net fall from start to end, not a steady one). found: the "
+    "geometric means over seeds. Not tested: the paper's 'bounded', Figure "
     "1's 'less variability' of the mean gradients and the critics' 'statistically "
     "indistinguishable' gradients across depths (a claim of no difference, which a test "
     "of difference cannot confirm). Holm over the primary tests: over "

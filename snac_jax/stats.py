@@ -325,6 +325,58 @@ def welch_gradients(
   }
 
 
+def gradient_decline(
+  run: RunData, metric: str, network: str, layer: str, fraction: float = 0.1
+) -> dict:
+  """Whether one layer's gradients fall over training, in one run (the paper's Section 4:
+  the norms "decrease as training progresses"): each seed's `gradient_size` (average)
+  over the first `fraction` of the run's logged steps after learning starts, and over the
+  last `fraction`, and the paired t-test (`scipy.stats.ttest_rel`, two-sided) of the last
+  against the first: the statistic is negative where the gradients fell. Returns the keys
+  of `welch_gradients`, `mean` and `values` last then first, and `labels` naming them;
+  `TooFewValues` where the run has fewer than 2 such logged steps."""
+  if not 0 < fraction <= 0.5:
+    raise ValueError(f"fraction must be in (0, 0.5], got {fraction!r}")
+  learning = gradient_size(run, metric, network, layer)["samples"]["steps"]
+  if len(learning) < 2:
+    raise TooFewValues(
+      f"{run.path} has {len(learning)} logged step of {network}'s {layer} gradients after "
+      f"learning starts: a decline needs 2 or more"
+    )
+  k = int(np.ceil(fraction * len(learning)))
+  first, last = (
+    gradient_size(run, metric, network, layer, s) for s in (learning[:k], learning[-k:])
+  )
+  x, y = np.array(last["values"]), np.array(first["values"])
+  if x.size < 2 or np.ptp(x - y) <= 1e-12 * np.abs(x - y).max():  # equal to rounding
+    why = "a paired test needs 2 or more seeds" if x.size < 2 else "every seed changed alike"
+    t = {"statistic": None, "pvalue": None, "df": None, "note": f"not tested: {why}"}
+  else:
+    result = stats.ttest_rel(x, y)
+    t = {"statistic": float(result.statistic), "pvalue": float(result.pvalue)}
+    t |= {"df": float(result.df), "note": None}
+  seeds, span = run.seeds.tolist(), lambda g: _span(g["samples"]["steps"])
+  what = (
+    f"the log of each seed's average {GRADIENT_METRICS[metric]} of the gradient of the "
+    f"{network}'s {layer} over the last {k} of its {len(learning)} logged steps after "
+    f"learning starts ({span(last)}) against the first {k} ({span(first)}), each of "
+    f"{len(seeds)} seeds"
+    + (" (a critic's: the mean over the critics)" if network == "critic" else "")
+  )
+  return {
+    "test": "paired t-test (scipy.stats.ttest_rel), two-sided, on logs",
+    **t,
+    "mean": [last["geometric_mean"], first["geometric_mean"]],
+    "values": [last["values"], first["values"]],
+    "labels": ["last", "first"],
+    "samples": {
+      "paired": True,
+      "runs": [{"steps": learning[:k] + learning[-k:], "seeds": seeds, "what": what}],
+      "description": f"{run.algo}: {what}; paired by seed",
+    },
+  }
+
+
 def _what(steps: list, seeds: int, samples: str, n: int) -> str:
   """The sample of `describe_samples` in words, without the algorithm."""
   if len(steps) == 1:

@@ -19,14 +19,16 @@ from snac_jax import cli, results
 
 class Gradient(NamedTuple):
   """What the paper says of two algorithms' gradient sizes over training, as compare.py
-  tests it (`stats.welch_gradients`): the sign of first minus second."""
+  tests it (`stats.welch_gradients`): the sign of first minus second; for a decline, of
+  first's alone, the sign of their change over training (`stats.gradient_decline`)."""
 
   metric: str  # "norm" (the gradient norm) or "mean" (the magnitude of the mean gradient)
   network: str  # "actor", or "critic" (every critic)
-  sign: int  # -1: first's gradients are smaller; +1: larger
+  sign: int  # -1: first's gradients are smaller (a decline: they fall); +1: larger
   source: str  # where the paper says it, in its words
   layers: tuple[str, ...] = ()  # none: every layer of the network that both runs log
-  measure: str = "average"  # or "fluctuation": how much it jumps between logged steps
+  # "average"; "fluctuation" (how much they jump between logged steps); "decline"
+  measure: str = "average"
 
 
 class Claim(NamedTuple):
@@ -58,7 +60,8 @@ def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
 
 # Figures 1 and 2, of Humanoid: SNAC's gradients smaller than SAC's in every layer, and
 # its norms less variable (for their size, step to step: smaller norms vary less by scale
-# alone); "bounded" and Figure 1's "less variability" of the mean gradients untested.
+# alone); Section 4: SNAC's norms fall over training, in every layer. "Bounded" and
+# Figure 1's "less variability" of the mean gradients untested.
 _FIGURE_1 = (
   "Figure 1: SAC has large gradient estimates with excessive noise. When spectral "
   "normalization is applied (SNAC), the magnitudes of averaged gradient estimation is "
@@ -68,6 +71,10 @@ _FIGURE_2 = (
   "Figure 2: SAC has large gradient norms. When spectral normalization is applied (SNAC), "
   "the norms are bounded and less variable"
 )
+_SECTION_4 = (
+  "Section 4: Unlike SAC, SNAC achieves well-behaved gradients. The gradient norms of all "
+  "layers of actor and critics are bounded and decrease as training progresses"
+)
 _SMALLER = tuple(
   Gradient(metric, network, -1, source, measure=measure)
   for metric, source, measure in (
@@ -76,6 +83,8 @@ _SMALLER = tuple(
     ("norm", _FIGURE_2, "fluctuation"),
   )
   for network in ("actor", "critic")
+) + tuple(
+  Gradient("norm", network, -1, _SECTION_4, measure="decline") for network in ("actor", "critic")
 )
 # Figure 6 shows the first and last layers; of the actor, those every depth has.
 _FIGURE_6 = (

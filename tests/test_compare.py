@@ -1315,6 +1315,10 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
       f"snac's {net} gradient norms fluctuate less, step to step, than sac's, in every layer"
       for net in ("actor", "critic")
     ]
+    decline = [
+      f"snac's {net} gradient norms decrease as training progresses, in every layer"
+      for net in ("actor", "critic")
+    ]
     assert (
       list(rows)
       == [
@@ -1323,7 +1327,14 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
         for net in ("actor", "critic")
       ]
       + fluctuate
+      + decline
     )
+    # Every seed's norms rise alike, by the wobble (0.9 to 1.1), from its first logged step
+    # of learning to its last: the paired test is undefined, said so.
+    for claim in decline:
+      row = rows.pop(claim)
+      assert row["pvalue"] is None and row["verdict"] == "not confirmed"
+      assert row["note"] == "not tested: every seed changed alike (layer0)"
     # Two logged steps are too few to fluctuate: not tested, said so.
     for claim, net in zip(fluctuate, ("actor", "critic0")):
       row = rows.pop(claim)
@@ -1365,7 +1376,7 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
     assert {r["holm"]["m"] for r in returns} == {len(returns)}
     table = (out / "table.md").read_text()
     gradients = table.split("## Gradient claims")[1].split("## Learning")[0]
-    assert "Of 6 claims, each by its primary test: 2 confirmed, 1 opposite, 3 not" in gradients
+    assert "Of 8 claims, each by its primary test: 2 confirmed, 1 opposite, 5 not" in gradients
     # Seeds 0-4 are those looked at before the claims were tested: exploratory.
     looked = [r["exploratory"] for r in rows.values()]  # the 4 tested
     if first_seed == 5:
@@ -1391,6 +1402,68 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
   assert row["verdict"] == "opposite" and row["found"].startswith(
     "3 of 4 layers the way claimed; the weakest, layer1"
   )
+
+
+def test_section_4s_falling_norms_are_tested_on_snac_alone_in_every_layer(tmp_path):
+  # Section 4: snac's norms "decrease as training progresses", in every layer. Here the
+  # actor's fall by about 3x in every layer; the critics' input layer rises. Sac's rise
+  # everywhere and count for nothing.
+  rng = np.random.default_rng(5)
+  fall = {"snac": 1 / 3, "sac": 3.0}
+  layers = {
+    "actor": ["layer0", "layer1", "mean", "log_std"],
+    "critic": ["layer0", "layer1", "layer2"],
+  }
+  paths = []
+  for algo in ("snac", "sac"):
+    lines = []
+    for seed in range(5):
+      change = fall[algo] * rng.lognormal(0, 0.2)
+      for step in range(1000, 21_000, 1000):
+        line = {"step": step, "seed": seed, "loss/critic": 1.0}
+        if step > 1000:  # learning starts after the first logged step
+          now = change ** ((step - 2000) / 18_000) * rng.lognormal(0, 0.05)
+          for net in ("actor", "critic0", "critic1"):
+            for layer in layers[net[:6]]:
+              rises = net != "actor" and layer == "layer0"
+              line[f"grad/{net}/{layer}/norm"] = 1 / now if rises else now
+        lines.append(line)
+      lines[-1]["eval/return"] = 100.0 + seed
+    write_run(tmp_path / algo, lines, algo=algo, env="humanoid", train=DEFAULT_TRAIN)
+    paths.append(tmp_path / algo)
+  out = tmp_path / "cmp"
+  assert compare.main([*map(str, paths), "--study", "table1", "--out", str(out)]) == 0
+  pair = json.loads((out / "comparison.json").read_text())["tasks"]["humanoid"]
+  rows = [
+    r
+    for r in pair["comparisons"]["snac vs sac"]["gradient_claims"]
+    if "decrease as training progresses" in r["claim"]
+  ]
+  actor, *actor_layers, critic = [r for r in rows if "actor" in r["claim"]] + [rows[5]]
+  assert (
+    actor["claim"] == "snac's actor gradient norms decrease as training progresses, in every layer"
+  )
+  assert actor["verdict"] == "confirmed" and actor["seeds"] == [5]
+  assert actor["found"].startswith("4 of 4 layers the way claimed; the weakest, ")
+  assert "snac's last" in actor["found"] and ", snac's first" in actor["found"]
+  assert actor["test"] == "paired t-test per layer, the weakest of 4"
+  assert [r["test"] for r in actor_layers] == [
+    f"paired t-test, on logs, {layer}" for layer in sorted(layers["actor"])
+  ]
+  assert all(r["found"].startswith("snac's last smaller: ") for r in actor_layers)
+  # The critics' input layer rises in every seed: the weakest, and opposite.
+  assert critic["primary"] and critic["verdict"] == "opposite"
+  assert critic["found"].startswith("2 of 3 layers the way claimed; the weakest, layer0")
+  # Each layer's test: scipy's paired t-test on each seed's logs, the last two of its 19
+  # logged steps of learning against the first two.
+  logs = {}
+  for l in (json.loads(x) for x in (paths[0] / "metrics.jsonl").read_text().splitlines()):
+    if "grad/actor/mean/norm" in l:
+      logs.setdefault(l["seed"], []).append(l["grad/actor/mean/norm"])
+  last = [np.log(np.mean(v[-2:])) for v in logs.values()]
+  first = [np.log(np.mean(v[:2])) for v in logs.values()]
+  (mean_row,) = [r for r in actor_layers if r["test"].endswith(", mean")]
+  assert mean_row["statistic"] == pytest.approx(sps.ttest_rel(last, first).statistic)
 
 
 def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(tmp_path):
@@ -1423,8 +1496,10 @@ def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(
   assert compare.main([*map(str, paths), "--study", "table1", "--out", str(tmp_path / "b")]) == 0
   pair = json.loads((tmp_path / "b" / "comparison.json").read_text())["tasks"]["humanoid"]
   rows = pair["comparisons"]["snac vs sac"]["gradient_claims"]
-  assert [r["verdict"] for r in rows] == ["not confirmed"] * 6
+  primary = [r for r in rows if r["primary"]]
+  assert [r["verdict"] for r in primary] == ["not confirmed"] * 8
   assert rows[0]["note"] == "not tested: snac and sac log no norm gradients of the actor's layers"
+  assert primary[-1]["note"] == "not tested: snac logs no norm gradients of the critic's layers"
   cells = "| – | – | – | n/a | n/a | – | **not confirmed** (not tested: snac and sac log no norm"
   assert cells in (tmp_path / "b" / "table.md").read_text()
 

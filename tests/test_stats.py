@@ -911,3 +911,57 @@ def test_gradient_fluctuation_is_the_std_of_the_log_norms_step_to_step_change():
     stats.gradient_size(short, "norm", "actor", "mean", measure="fluctuation")
   with pytest.raises(ValueError, match="measure must be one of average, fluctuation, got 'cv'"):
     stats.gradient_size(run, "norm", "actor", "mean", measure="cv")
+
+
+def test_gradient_decline_pairs_each_seeds_last_tenth_of_learning_with_its_first():
+  # 3 seeds, a step before learning starts, then 20 logged steps: the first and last
+  # tenth are 2 steps each. Seed norms fall by 10x, 2x and 4x (the middle steps count for
+  # nothing); a critic's layer pools its critics' logs.
+  rng = np.random.default_rng(0)
+  steps = 21
+  norms = np.full((3, steps), np.nan)
+  norms[:, 1:] = rng.uniform(0.5, 2.0, (3, 20))
+  norms[:, 1:3] = [[10.0, 10.0], [2.0, 8.0], [4.0, 4.0]]
+  norms[:, -2:] = [[1.0, 1.0], [2.0, 2.0], [1.0, 1.0]]
+  critic = norms * np.array([[1.0], [2.0], [3.0]])
+  metrics = {
+    "grad/actor/layer0/norm": norms,
+    "grad/critic0/layer0/norm": critic,
+    "grad/critic1/layer0/norm": critic * 4,
+  }
+  run = make_run(np.zeros((3, steps)), seeds=[0, 1, 2], algo="snac", metrics=metrics)
+  d = stats.gradient_decline(run, "norm", "actor", "layer0")
+  first, last = np.log([10.0, 5.0, 4.0]), np.log([1.0, 2.0, 1.0])
+  want = sps.ttest_rel(last, first)
+  assert d["statistic"] == pytest.approx(want.statistic) and d["statistic"] < 0
+  assert d["pvalue"] == pytest.approx(want.pvalue) and d["df"] == 2
+  np.testing.assert_allclose(d["values"], [last, first])
+  assert d["mean"] == pytest.approx(np.exp([last.mean(), first.mean()]))
+  assert d["labels"] == ["last", "first"] and d["samples"]["paired"]
+  assert d["samples"]["runs"][0]["steps"] == [2000, 3000, 20000, 21000]
+  assert d["samples"]["description"] == (
+    "snac: the log of each seed's average norm of the gradient of the actor's layer0 over "
+    "the last 2 of its 20 logged steps after learning starts (steps 20000-21000) against the "
+    "first 2 (steps 2000-3000), each of 3 seeds; paired by seed"
+  )
+  # A critic's: the mean of its critics' logs; scaling a seed's norms leaves its change.
+  c = stats.gradient_decline(run, "norm", "critic", "layer0")
+  assert c["statistic"] == pytest.approx(want.statistic)
+  np.testing.assert_allclose(c["values"][0], last + np.log([1.0, 2.0, 3.0]) + np.log(4) / 2)
+  # Every seed changing alike (to rounding) or one seed: no test, said so.
+  alike = make_run(
+    np.zeros((3, steps)),
+    seeds=[0, 1, 2],
+    metrics={"grad/actor/layer0/norm": norms * 0 + np.linspace(1, 2, steps)},
+  )
+  assert stats.gradient_decline(alike, "norm", "actor", "layer0")["note"] == (
+    "not tested: every seed changed alike"
+  )
+  one = make_run(np.zeros((1, steps)), metrics={"grad/actor/layer0/norm": norms[:1]})
+  d = stats.gradient_decline(one, "norm", "actor", "layer0")
+  assert d["pvalue"] is None and d["note"] == "not tested: a paired test needs 2 or more seeds"
+  short = make_run(np.zeros((3, 2)), metrics={"grad/actor/layer0/norm": norms[:, :2]})
+  with pytest.raises(stats.TooFewValues, match="has 1 logged step of actor's layer0 gradients"):
+    stats.gradient_decline(short, "norm", "actor", "layer0")
+  with pytest.raises(ValueError, match=r"fraction must be in \(0, 0.5\], got 0.6"):
+    stats.gradient_decline(run, "norm", "actor", "layer0", fraction=0.6)
