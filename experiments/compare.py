@@ -1114,10 +1114,12 @@ def gradients_table(comparison: dict) -> list[str]:
     "'decrease as training progresses', of one run: each seed's log average norm over "
     "the last tenth of its logged steps after learning starts against the first tenth, "
     "paired by seed (a net fall from start to end, not a steady one). found: the "
-    "geometric means over seeds. Not tested: the paper's 'bounded', Figure "
-    "1's 'less variability' of the mean gradients and the critics' 'statistically "
-    "indistinguishable' gradients across depths (a claim of no difference, which a test "
-    "of difference cannot confirm). Holm over the primary tests: over "
+    "geometric means over seeds. Not tested apart: Figure 1's 'less variability' of the "
+    "mean gradients (they swing about 0, so their spread across seeds or steps is their "
+    "magnitude, tested above). Not tested: the paper's 'bounded' (no finite run can show "
+    "it) and the critics' 'statistically indistinguishable' gradients across depths (a "
+    "claim of no difference, which a test of difference cannot confirm). Holm over the "
+    "primary tests: over "
     f"{_primary_count(comparison, 'gradient_claims')} of these claims, a family apart from "
     "the claims above.",
   ]

@@ -60,8 +60,9 @@ def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
 
 # Figures 1 and 2, of Humanoid: SNAC's gradients smaller than SAC's in every layer, and
 # its norms less variable (for their size, step to step: smaller norms vary less by scale
-# alone); Section 4: SNAC's norms fall over training, in every layer. "Bounded" and
-# Figure 1's "less variability" of the mean gradients untested.
+# alone); Section 4: SNAC's norms fall over training, in every layer. Untested: "bounded";
+# Figure 1's "less variability" of the mean gradients is their magnitude's claim (they swing
+# about 0).
 _FIGURE_1 = (
   "Figure 1: SAC has large gradient estimates with excessive noise. When spectral "
   "normalization is applied (SNAC), the magnitudes of averaged gradient estimation is "
