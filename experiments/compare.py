@@ -18,7 +18,8 @@ corrected for their number, paired tests, the probability of improvement, Welch'
 each seed's mean return up to --early-steps, each claim's verdict, the primary tests' also
 Holm-adjusted over all of them, each with the samples it used, and each claim tested on the
 paper's own final returns with its power at 5 and 10 seeds; with --study, the paper's
-claims of smaller gradients too, by Welch's test on each seed's gradient size, a family of
+claims of smaller gradients too, by Welch's test on each seed's gradient size, and of
+falling ones, by the t-test of each seed's rank correlation with the step, a family of
 their own; a verdict whose test was chosen after its data were seen is marked
 exploratory, `studies.LOOKS`), table.md (the runs compared, Table 1's layout where each
 task has one pair, else a row per pair, then both final-performance definitions, the
@@ -447,9 +448,9 @@ def gradient_layers(run: results.RunData, network: str, metric: str) -> list[str
 def gradient_test(a: results.RunData, b: results.RunData, g: studies.Gradient) -> dict:
   """The gradient claim `g` of a against b tested layer by layer (`stats.welch_gradients`;
   a's alone for a decline, `stats.gradient_decline`) over its layers (`g.layers`, else every
-  layer of the network that both log): layers and tests, one per layer; where one of them
-  logs none of those, no tests and a note saying so, or that a seed logs too few values (a
-  short run)."""
+  layer of the network that both log, or a logs for a decline): layers and tests, one per
+  layer; where one of them logs none of those, no tests and a note saying so, or that a
+  seed logs too few values (a short run)."""
   alone = g.measure == "decline"  # of a alone (`stats.gradient_decline`)
   runs = (a,) if alone else (a, b)
   logged = [gradient_layers(r, g.network, g.metric) for r in runs]
@@ -495,12 +496,12 @@ def gradient_words(first: str, second: str, g: dict) -> str:
 def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
   """The gradient claims of a pair (`pair["claim"]["gradients"]`), each tested by
   `gradient_test` (`tested`, in their order): rows of `claims`' keys, and the claim's
-  source and each run's values (the per-seed logs). Each claim's primary row is the
-  intersection-union test of its layers: the test of the layer least in the claim's
-  direction (the smallest t times the claim's sign), confirmed only where every layer's
-  is; beside it one row per layer (Welch's test on one value per seed,
-  `stats.welch_gradients`; for a decline of first's alone, the paired t-test of each seed's
-  last tenth against its first, `stats.gradient_decline`). Their own family, apart from
+  source and each run's values (the per-seed values tested). Each claim's primary row is
+  the intersection-union test of its layers: the test of the layer least in the claim's
+  direction (the largest one-sided p-value in that direction), confirmed only where every
+  layer's is; beside it one row per layer (Welch's test on one value per seed,
+  `stats.welch_gradients`; for a decline of first's alone, the t-test of each seed's rank
+  correlation with the step, `stats.gradient_decline`). Their own family, apart from
   `claims`'."""
   first, second = pair["first"], pair["second"]
   rows = []
@@ -513,32 +514,48 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
     args = (claim, test, t, t["statistic"], sign, found, samples, seeds, steps, note, primary)
     rows.append(claim_row(*args, why) | {"values": t.get("values"), "source": g["source"]})
 
-  # What a test's two values are of: the two runs, or a decline's last and first steps.
-  labels = lambda t: [f"{first}'s {x}" for x in t["labels"]] if "labels" in t else [first, second]
-
   def found(t, what):
-    (a, b), names = t["mean"], labels(t)
-    return f"{what}: {names[0]} {a:.3g}, {names[1]} {b:.3g} (geometric mean over seeds)"
+    if "described" in t:  # a decline, of first alone
+      return f"{what}: {t['described']}"
+    a, b = t["mean"]
+    return f"{what}: {first} {a:.3g}, {second} {b:.3g} (geometric mean over seeds)"
+
+  def lead(t):
+    """Which way one layer went: 'falls' or 'rises' (a decline), or which run is smaller."""
+    if "described" in t:
+      return "falls" if t["mean_rho"] < 0 else "rises"
+    return f"{first if t['mean'][0] < t['mean'][1] else second} smaller"
+
+  def one_sided(t):
+    """The test's one-sided p-value in the claim's direction."""
+    return (
+      t["pvalue"] / 2 if _direction(t["statistic"], sign) == "as claimed" else 1 - t["pvalue"] / 2
+    )
 
   for g, result in zip(pair["claim"]["gradients"], tested):
     claim, sign, tests = gradient_words(first, second, g), g["sign"], result["tests"]
-    why, layers = pair["looks"]["gradients"], result["layers"]
-    signed = [t["statistic"] for t in tests]
+    decline = g["measure"] == "decline"
+    why, layers = pair["looks"]["first_gradients" if decline else "gradients"], result["layers"]
+    untested = [
+      i for i, t in enumerate(tests) if t["statistic"] is None or not math.isfinite(t["statistic"])
+    ]
     weakest, note, summary = None, result["note"], None
-    if None in signed:
-      note = f"{tests[signed.index(None)]['note']} ({layers[signed.index(None)]})"
+    if untested:
+      note = (
+        f"{tests[untested[0]]['note'] or 'not tested: no finite statistic'} ({layers[untested[0]]})"
+      )
     elif tests:
-      k = min(range(len(tests)), key=lambda i: signed[i] * sign)
+      k = max(range(len(tests)), key=lambda i: one_sided(tests[i]))
       weakest, note = tests[k], tests[k]["note"]
-      ways = sum(_direction(t, sign) == "as claimed" for t in signed)
+      ways = sum(_direction(t["statistic"], sign) == "as claimed" for t in tests)
       summary = found(
         weakest, f"{ways} of {len(layers)} layers the way claimed; the weakest, {layers[k]}"
       )
-    test = "paired t-test" if g["measure"] == "decline" else "Welch's t-test"
+    test = "t-test of rank correlations" if decline else "Welch's t-test"
     row(f"{test} per layer, the weakest of {len(layers)}", weakest, True, summary, note)
     for layer, t in zip(layers, tests):
-      smaller = labels(t)[0 if t["mean"][0] < t["mean"][1] else 1]
-      row(f"{test}, on logs, {layer}", t, False, found(t, f"{smaller} smaller"), t["note"])
+      on = "" if decline else ", on logs"
+      row(f"{test}{on}, {layer}", t, False, found(t, lead(t)), t["note"])
   return rows
 
 
@@ -658,7 +675,8 @@ def compare(
         "welch": stats.welch(r, base_, window, samples),
         "welch_tail": stats.welch(r, base_, k),
         "welch_early": stats.welch_early(r, base_, early_steps),
-        "looks": {k: studies.looked_at(k, [r, base_]) for k in ("early", "gradients")},
+        "looks": {k: studies.looked_at(k, [r, base_]) for k in ("early", "gradients")}
+        | {"first_gradients": studies.looked_at("gradients", [r])},  # a claim of r's alone
         "spread": {
           "final": stats.seed_spread(r, base_, window),
           "tail": stats.seed_spread(r, base_, k),
@@ -1111,9 +1129,13 @@ def gradients_table(comparison: dict) -> list[str]:
     "from one logged step to the next (how much it jumps for its size: smaller norms "
     "vary less by scale alone, and a slow trend hardly counts); a critic's "
     "layer: the mean of those logs over the critics. Two runs' values: Welch's test. For "
-    "'decrease as training progresses', of one run: each seed's log average norm over "
-    "the last tenth of its logged steps after learning starts against the first tenth, "
-    "paired by seed (a net fall from start to end, not a steady one). found: the "
+    "'decrease as training progresses', of one run: each seed's Spearman rank correlation "
+    "of its log norm (a critic's layer: the mean of the critics' logs) with the step, over "
+    "its logged steps after learning starts, by the one-sample t-test against 0 (a trend "
+    "over the whole run, with no window to choose; found gives the first and last tenth's "
+    "norms beside it, which a rise early in training can leave the other way). A claim of "
+    "every layer is opposite where one layer goes significantly the other way, whatever "
+    "the others do (found counts the layers the way claimed). found: the "
     "geometric means over seeds. Not tested apart: Figure 1's 'less variability' of the "
     "mean gradients (they swing about 0, so their spread across seeds or steps is their "
     "magnitude, tested above). Not tested: the paper's 'bounded' (no finite run can show "

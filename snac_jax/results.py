@@ -79,7 +79,12 @@ class RunData:
         )
 
   def origin(self, seed) -> pathlib.Path:
-    """The run directory that seed number `seed` came from: `path`, or a joined run's part."""
+    """The run directory that seed number `seed` came from: `path`, or a joined run's part;
+    a one-line ValueError for a seed the run does not report."""
+    if seed not in self.seeds.tolist():
+      raise ValueError(
+        f"{self.path} reports no seed {seed} (its seeds: {_span(self.seeds.tolist())})"
+      )
     return self.origins[self.seeds.tolist().index(seed)] if self.origins else self.path
 
 
@@ -306,20 +311,25 @@ def _seeds_text(seeds) -> str:
 
 def _versions_differ(runs: list[RunData]) -> str:
   """Where the runs' summary.json `versions` differ, each value with the seeds it trained
-  ("code 629ada2be453 (seeds 0-4) against 1f0c3e9a7d22 (seeds 5-9)"; "unrecorded" for a run
-  without them); empty where they agree."""
+  ("code 629ada2be453 (seeds 0-4) against 1f0c3e9a7d22 (seeds 5-9)"; a library not
+  installed as "not installed", one not recorded as "unrecorded"), and the runs that
+  recorded none ("unrecorded for seed 9"); empty where they agree."""
   recorded = [(r.summary or {}).get("versions") for r in runs]
-  recorded = [v if isinstance(v, dict) else {} for v in recorded]
-  differ = [
-    k
-    for k in dict.fromkeys(k for v in recorded for k in v)
-    if len({v.get(k) for v in recorded}) > 1
-  ]
   seeds = [_seeds_text([*r.seeds.tolist(), *r.dropped]) for r in runs]
-  return "; ".join(
-    f"{k} " + " against ".join(f"{v.get(k) or 'unrecorded'} ({s})" for v, s in zip(recorded, seeds))
-    for k in differ
-  )
+  have = [(v, s) for v, s in zip(recorded, seeds) if isinstance(v, dict)]
+  missing = [s for v, s in zip(recorded, seeds) if not isinstance(v, dict)]
+  clauses = [f"unrecorded for {', '.join(missing)}"] if have and missing else []
+
+  def shown(v: dict, k: str) -> str:
+    if k not in v:
+      return "unrecorded"
+    return "not installed" if v[k] is None else v[k] if isinstance(v[k], str) else json.dumps(v[k])
+
+  for key in dict.fromkeys(k for v, _ in have for k in v):
+    values = [shown(v, key) for v, _ in have]
+    if len(set(values)) > 1:
+      clauses.append(f"{key} " + " against ".join(f"{x} ({s})" for x, (_, s) in zip(values, have)))
+  return "; ".join(clauses)
 
 
 def join_runs(runs: list[RunData]) -> RunData:

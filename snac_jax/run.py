@@ -34,7 +34,7 @@ from snac_jax.logging import shortest
 from snac_jax.sharding import device_count, make_mesh, make_sharded_train, run_sharding, sharded
 from snac_jax.trainer import Layout, compile_programs, seed_keys
 from snac_jax.types import Metrics
-from snac_jax.versions import versions
+from snac_jax.versions import session_versions, versions
 
 
 class _ActorOnly(NamedTuple):
@@ -78,6 +78,9 @@ class HostState:
   # checkpoints from before 2026-12-20
   identity: dict | None = None
   leaf_paths: str | None = None
+  # per session: the step it started at and what ran it (`versions.versions`); empty in
+  # checkpoints from before 2026-12-21
+  sessions: list[dict] = dataclasses.field(default_factory=list)
 
   @classmethod
   def fresh(cls, runs: int, places: Layout, identity: dict, paths: str) -> "HostState":
@@ -160,7 +163,7 @@ def non_finite(finite: dict, runs: list[int]) -> dict[int, list[str]]:
 def summaries(host: HostState, places: Layout, config: TrainConfig, wall_s: float) -> list[dict]:
   """Per agent config: final evaluation return per seed (None if dropped), their mean and
   std (ddof 0), timings over every session, throughput (`env_steps_per_s_total` counts
-  every run of the program), the card and what trained it (`snac_jax.versions.versions`)."""
+  every run of the program), the card and what trained it (`versions.session_versions`)."""
   run_s, runs = host.train_s + host.eval_s, sum(len(r) for r in places.runs)
   out = []
   for seeds in places.runs:
@@ -181,7 +184,7 @@ def summaries(host: HostState, places: Layout, config: TrainConfig, wall_s: floa
         "env_steps_per_s_total": host.step * runs / run_s,
         "train_env_steps_per_s_per_seed": host.step / host.train_s,
         "device": jax.devices()[0].device_kind,
-        "versions": versions(),
+        "versions": session_versions(host.sessions),
       }
     )
   return out
@@ -261,6 +264,7 @@ class Run:
         )
       if self.host.step > self.sched.steps:
         raise ValueError(f"the run is at step {self.host.step}, past --steps {self.sched.steps}")
+    self.host.sessions.append({"step": self.host.step, **versions()})
     if compiling is not None:
       compiling(self)  # may still stop the run: nothing is changed before it
     if self.damaged:

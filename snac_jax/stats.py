@@ -17,7 +17,8 @@ Early performance (`early_performance`, `welch_early`) is each seed's mean retur
 evaluations up to a step, for claims of learning faster; gradient size (`gradient_size`,
 `welch_gradients`) each seed's average gradient norm or mean magnitude over training, or
 its norm's step-to-step fluctuation, on the log scale, for claims of smaller or less
-variable gradients. The `*_from_summary` tests and
+variable gradients; `gradient_decline` each seed's rank correlation of a layer's gradients
+with the step, for a claim that they fall as training progresses. The `*_from_summary` tests and
 the powers (`welch_power`, `brown_forsythe_power`) take reported (mean, std, n) instead of
 runs: a paper's own numbers, and what a run of a planned seed count can be expected to
 show were they the truth.
@@ -230,33 +231,15 @@ GRADIENT_MEASURES = {
 }
 
 
-def gradient_size(
-  run: RunData,
-  metric: str,
-  network: str,
-  layer: str,
-  steps: np.ndarray | None = None,
-  measure: str = "average",
-) -> dict:
-  """Each seed's gradient size in one layer over training, for claims of smaller or less
-  variable gradients (the paper's Figures 1, 2 and 6): the log of the seed's `measure`
-  (average, or fluctuation: `GRADIENT_MEASURES`), over its logged steps after learning starts
-  (those of `steps` alone, where given), of `grad/<net>/<layer>/norm` (metric "norm") or
-  of the absolute value of `grad/<net>/<layer>/mean` ("mean": how far the mean gradient
-  swings from 0, step by step), for net `network` ("actor"), or the mean of those logs
-  over every critic of the run ("critic": critic0, critic1, ...). The exponential of its
-  mean over seeds is their geometric mean.
-
-  Returns:
-    A dict: values (one per seed, on the log scale), seeds, geometric_mean, n, and samples
-    (steps, seeds, what, description). A one-line ValueError where the run logs no such
-    metric; `TooFewValues`, one, where a seed has no finite value of one (fewer than 3 for
-    the fluctuation).
-  """
+def _layer_logs(
+  run: RunData, metric: str, network: str, layer: str, steps: np.ndarray | None = None
+) -> tuple[list[str], np.ndarray, np.ndarray]:
+  """The metric names of one layer (the actor's, or each critic's: critic0, critic1, ...),
+  their absolute values (nets, seeds, steps) over the run's logged steps (those of `steps`
+  alone, where given), NaN where not finite, and those steps; a one-line ValueError where
+  the run logs no such metric."""
   if metric not in GRADIENT_METRICS:
     raise ValueError(f"metric must be one of {', '.join(GRADIENT_METRICS)}, got {metric!r}")
-  if measure not in GRADIENT_MEASURES:
-    raise ValueError(f"measure must be one of {', '.join(GRADIENT_MEASURES)}, got {measure!r}")
   nets = [network]
   if network == "critic":
     nets = sorted({k.split("/")[1] for k in run.metrics if k.startswith("grad/critic")})
@@ -267,7 +250,44 @@ def gradient_size(
       f"have other layers"
     )
   kept = np.ones(len(run.log_steps), bool) if steps is None else np.isin(run.log_steps, steps)
-  logged = np.stack([np.abs(run.metrics[n][:, kept]) for n in names])  # (nets, seeds, steps)
+  logged = np.stack([np.abs(run.metrics[n][:, kept]) for n in names])
+  return names, np.where(np.isfinite(logged), logged, np.nan), run.log_steps[kept]
+
+
+def _where(network: str, layer: str, names: list[str]) -> str:
+  """'actor's layer0', or 'critic's layer0 (the mean over 2 critics)'."""
+  return f"{network}'s {layer}" + (
+    f" (the mean over {len(names)} critics)" if len(names) > 1 else ""
+  )
+
+
+def gradient_size(
+  run: RunData,
+  metric: str,
+  network: str,
+  layer: str,
+  steps: np.ndarray | None = None,
+  measure: str = "average",
+) -> dict:
+  """Each seed's gradient size in one layer over training, for claims of smaller or less
+  variable gradients (the paper's Figures 1, 2 and 6; `gradient_decline` uses it too): the
+  log of the seed's `measure` (average, or fluctuation: `GRADIENT_MEASURES`), over its
+  logged steps after learning starts (those of `steps` alone, where given), of
+  `grad/<net>/<layer>/norm` (metric "norm") or of the absolute value of
+  `grad/<net>/<layer>/mean` ("mean": how far the mean gradient swings from 0, step by
+  step), for net `network` ("actor"), or the mean of those logs over every critic of the
+  run ("critic": critic0, critic1, ...); non-finite values left out. The exponential of its
+  mean over seeds is their geometric mean.
+
+  Returns:
+    A dict: values (one per seed, on the log scale), seeds, geometric_mean, n, and samples
+    (steps, seeds, what, description). A one-line ValueError where the run logs no such
+    metric; `TooFewValues`, one, where a seed has no finite value of one (fewer than 3 for
+    the fluctuation).
+  """
+  if measure not in GRADIENT_MEASURES:
+    raise ValueError(f"measure must be one of {', '.join(GRADIENT_MEASURES)}, got {measure!r}")
+  names, logged, kept = _layer_logs(run, metric, network, layer, steps)
   counts = np.isfinite(logged).sum(axis=2)
   least = 3 if measure == "fluctuation" else 1
   if (counts < least).any():
@@ -280,16 +300,13 @@ def gradient_size(
   else:
     size = np.nanmean(logged, axis=2)
   values = np.log(size).mean(axis=0)
-  used = run.log_steps[kept][np.isfinite(logged).any(axis=(0, 1))].tolist()
+  used = kept[np.isfinite(logged).any(axis=(0, 1))].tolist()
   seeds = run.seeds.tolist()
-  where = f"{network}'s {layer}" + (
-    f" (the mean over {len(nets)} critics)" if len(nets) > 1 else ""
-  )
   what = (
     f"the log of each seed's {GRADIENT_MEASURES[measure]} of the {GRADIENT_METRICS[metric]} "
     f"of the gradient of the "
-    f"{where} over its logged steps ({_span(used)}), each of {len(seeds)} seeds: "
-    f"{len(seeds)} values"
+    f"{_where(network, layer, names)} over its logged steps ({_span(used)}), each of "
+    f"{len(seeds)} seeds: {len(seeds)} values"
   )
   return {
     "values": values.tolist(),
@@ -325,54 +342,68 @@ def welch_gradients(
   }
 
 
-def gradient_decline(
-  run: RunData, metric: str, network: str, layer: str, fraction: float = 0.1
-) -> dict:
-  """Whether one layer's gradients fall over training, in one run (the paper's Section 4:
-  the norms "decrease as training progresses"): each seed's `gradient_size` (average)
-  over the first `fraction` of the run's logged steps after learning starts, and over the
-  last `fraction`, and the paired t-test (`scipy.stats.ttest_rel`, two-sided) of the last
-  against the first: the statistic is negative where the gradients fell. Returns the keys
-  of `welch_gradients`, `mean` and `values` last then first, and `labels` naming them;
-  `TooFewValues` where the run has fewer than 2 such logged steps."""
-  if not 0 < fraction <= 0.5:
-    raise ValueError(f"fraction must be in (0, 0.5], got {fraction!r}")
-  learning = gradient_size(run, metric, network, layer)["samples"]["steps"]
-  if len(learning) < 2:
-    raise TooFewValues(
-      f"{run.path} has {len(learning)} logged step of {network}'s {layer} gradients after "
-      f"learning starts: a decline needs 2 or more"
-    )
-  k = int(np.ceil(fraction * len(learning)))
-  first, last = (
-    gradient_size(run, metric, network, layer, s) for s in (learning[:k], learning[-k:])
-  )
-  x, y = np.array(last["values"]), np.array(first["values"])
-  if x.size < 2 or np.ptp(x - y) <= 1e-12 * np.abs(x - y).max():  # equal to rounding
-    why = "a paired test needs 2 or more seeds" if x.size < 2 else "every seed changed alike"
+def gradient_decline(run: RunData, metric: str, network: str, layer: str) -> dict:
+  """Whether one layer's gradients fall as training progresses, in one run (the paper's
+  Section 4: the norms "decrease as training progresses"): each seed's Spearman rank
+  correlation (`scipy.stats.spearmanr`) of the log of the layer's `metric` (a critic
+  layer's: the mean of the critics' logs, step by step) with the step, over its logged
+  steps after learning starts, and the one-sample t-test (`scipy.stats.ttest_1samp`,
+  two-sided) of those correlations against 0: negative where they fall. A trend over the
+  whole run, with no window to choose; the layer's geometric mean over the first and the
+  last tenth of those steps are given beside it.
+
+  Returns:
+    A dict: test, statistic, pvalue, df, note (why not tested, or None), rho (per seed),
+    mean_rho, ends (the first and last tenth's geometric means), values ([rho]),
+    described (those in words) and samples (runs, description). The one-line ValueErrors
+    of `gradient_size`; `TooFewValues` where a seed has fewer than 3 such steps, or its
+    values do not change.
+  """
+  names, logged, kept = _layer_logs(run, metric, network, layer)
+  logs = np.log(logged).mean(axis=0)  # (seeds, steps): NaN where a critic has none
+  rho = []
+  for s, row in enumerate(logs):
+    ok = np.isfinite(row)
+    where = f"{run.origin(run.seeds[s])}: seed {run.seeds[s]}"
+    if ok.sum() < 3:
+      raise TooFewValues(f"{where} has fewer than 3 finite values of {names[0]}")
+    if np.ptp(row[ok]) == 0:
+      raise TooFewValues(f"{where}'s {names[0]} does not change: no trend to rank")
+    rho.append(float(stats.spearmanr(kept[ok], row[ok]).statistic))
+  x = np.array(rho)
+  if x.size < 2 or np.ptp(x) == 0:
+    why = "the test needs 2 or more seeds" if x.size < 2 else f"every seed's rho is {x[0]:.3g}"
     t = {"statistic": None, "pvalue": None, "df": None, "note": f"not tested: {why}"}
   else:
-    result = stats.ttest_rel(x, y)
+    result = stats.ttest_1samp(x, 0.0)
     t = {"statistic": float(result.statistic), "pvalue": float(result.pvalue)}
     t |= {"df": float(result.df), "note": None}
-  seeds, span = run.seeds.tolist(), lambda g: _span(g["samples"]["steps"])
+  learning = kept[np.isfinite(logs).any(axis=0)].tolist()
+  k = min(math.ceil(0.1 * len(learning)), len(learning) // 2)
+  ends = [
+    gradient_size(run, metric, network, layer, np.array(part))["geometric_mean"]
+    for part in (learning[:k], learning[-k:])
+  ]
+  seeds, size = run.seeds.tolist(), GRADIENT_METRICS[metric]
   what = (
-    f"the log of each seed's average {GRADIENT_METRICS[metric]} of the gradient of the "
-    f"{network}'s {layer} over the last {k} of its {len(learning)} logged steps after "
-    f"learning starts ({span(last)}) against the first {k} ({span(first)}), each of "
-    f"{len(seeds)} seeds"
-    + (" (a critic's: the mean over the critics)" if network == "critic" else "")
+    f"each seed's Spearman rank correlation of the log {size} of the gradient of the "
+    f"{_where(network, layer, names)} with the step, over its logged steps after learning "
+    f"starts ({_span(learning)}), each of {len(seeds)} seeds: {len(seeds)} values"
   )
   return {
-    "test": "paired t-test (scipy.stats.ttest_rel), two-sided, on logs",
+    "test": "one-sample t-test (scipy.stats.ttest_1samp), two-sided, of Spearman's rho "
+    "(scipy.stats.spearmanr) against 0",
     **t,
-    "mean": [last["geometric_mean"], first["geometric_mean"]],
-    "values": [last["values"], first["values"]],
-    "labels": ["last", "first"],
+    "rho": rho,
+    "mean_rho": float(x.mean()),
+    "ends": ends,
+    "values": [rho],
+    "described": f"rho {x.mean():+.2f} (mean over seeds); the {size} {ends[0]:.3g} over the "
+    f"first tenth of those steps, {ends[1]:.3g} over the last (geometric means over seeds)",
     "samples": {
-      "paired": True,
-      "runs": [{"steps": learning[:k] + learning[-k:], "seeds": seeds, "what": what}],
-      "description": f"{run.algo}: {what}; paired by seed",
+      "paired": False,
+      "runs": [{"steps": learning, "seeds": seeds, "what": what}],
+      "description": f"{run.algo}: {what}",
     },
   }
 

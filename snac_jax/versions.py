@@ -1,5 +1,6 @@
 """What trained a run: a digest of this package's source and the versions of the libraries
-its numbers depend on, recorded in each run's summary.json."""
+its numbers depend on, recorded at the start of each session and merged into each run's
+summary.json."""
 
 import functools
 import hashlib
@@ -7,24 +8,43 @@ import importlib.metadata
 import pathlib
 import platform
 
-LIBRARIES = ("jax", "jaxlib", "flax", "optax", "orbax-checkpoint", "brax", "mujoco", "mujoco-mjx")
+LIBRARIES = (
+  "jax",
+  "jaxlib",
+  "jax-cuda12-plugin",
+  "jax-cuda13-plugin",
+  "flax",
+  "optax",
+  "orbax-checkpoint",
+  "brax",
+  "mujoco",
+  "mujoco-mjx",
+  "numpy",
+  "scipy",
+)
 
 
 def source_digest(package: pathlib.Path) -> str:
   """The first 12 hex digits of the SHA-256 of the Python sources under `package` (each
-  file's path within it and its bytes, in path order)."""
+  file's path within it and its bytes, in path order; dotfiles and links to nothing left
+  out)."""
   digest = hashlib.sha256()
   for path in sorted(package.rglob("*.py")):
-    digest.update(path.relative_to(package).as_posix().encode() + b"\0")
-    digest.update(path.read_bytes() + b"\0")
+    if path.is_file() and not path.name.startswith("."):  # not an editor's lock or backup
+      digest.update(path.relative_to(package).as_posix().encode() + b"\0")
+      digest.update(path.read_bytes() + b"\0")
   return digest.hexdigest()[:12]
 
 
 @functools.cache
-def code_digest() -> str:
-  """snac_jax's `source_digest`: equal for equal code wherever it runs, with or without
-  its git history."""
-  return source_digest(pathlib.Path(__file__).parent)
+def code_digest() -> str | None:
+  """snac_jax's `source_digest` when first asked (a `Run` asks as it starts): equal for
+  equal code wherever it runs, with or without its git history; None where a source
+  cannot be read."""
+  try:
+    return source_digest(pathlib.Path(__file__).parent)
+  except OSError:
+    return None
 
 
 def versions() -> dict:
@@ -37,3 +57,16 @@ def versions() -> dict:
     except importlib.metadata.PackageNotFoundError:
       installed[name] = None
   return {"code": code_digest(), "python": platform.python_version(), **installed}
+
+
+def session_versions(sessions: list[dict]) -> dict:
+  """What trained a run over its sessions (each `{"step": ..., **versions()}`): each
+  field's value, or where the sessions differ each of their values in the order first
+  used, "a then b" (None, a library not installed, as "not installed"); {} where no
+  session was recorded."""
+  merged = {}
+  for key in dict.fromkeys(k for session in sessions for k in session if k != "step"):
+    values = list(dict.fromkeys(session.get(key) for session in sessions))
+    shown = ["not installed" if v is None else str(v) for v in values]
+    merged[key] = values[0] if len(values) == 1 else " then ".join(shown)
+  return merged

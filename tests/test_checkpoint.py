@@ -29,6 +29,7 @@ from helpers import (
 )
 
 import snac_jax as sj
+from snac_jax import versions
 from snac_jax.checkpoint import Checkpointer
 from snac_jax.config import TrainConfig
 from snac_jax.run import NonFiniteError, Run
@@ -134,6 +135,12 @@ def test_resumed_run_is_identical_to_uninterrupted(tmp_path):
     for k in a:
       np.testing.assert_array_equal(a[k], b[k], err_msg=k)  # bit-identical on CPU
   assert resumed.summary()["final_return"] == uninterrupted.summary()["final_return"]
+  # Each session records what ran it, from the step it started at; the same code twice
+  # gives the summary one value per field.
+  assert [s["step"] for s in resumed.host.sessions] == [0, 200]
+  assert resumed.host.sessions[0] == run.host.sessions[0]
+  assert resumed.summary()["versions"] == uninterrupted.summary()["versions"]
+  assert resumed.summary()["versions"]["code"] == versions.code_digest()
 
 
 @pytest.mark.slow

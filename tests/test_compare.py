@@ -1,6 +1,7 @@
 """experiments/compare.py on a tiny real program (sac and snac), plots.py's panels, and bad
 inputs failing before anything is written."""
 
+import dataclasses
 import json
 import math
 import os
@@ -1329,14 +1330,8 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
       + fluctuate
       + decline
     )
-    # Every seed's norms rise alike, by the wobble (0.9 to 1.1), from its first logged step
-    # of learning to its last: the paired test is undefined, said so.
-    for claim in decline:
-      row = rows.pop(claim)
-      assert row["pvalue"] is None and row["verdict"] == "not confirmed"
-      assert row["note"] == "not tested: every seed changed alike (layer0)"
-    # Two logged steps are too few to fluctuate: not tested, said so.
-    for claim, net in zip(fluctuate, ("actor", "critic0")):
+    # Two logged steps are too few to fluctuate, or to rank: not tested, said so.
+    for claim, net in zip(fluctuate + decline, ("actor", "critic0") * 2):
       row = rows.pop(claim)
       assert row["pvalue"] is None and row["verdict"] == "not confirmed"
       assert row["note"] == (
@@ -1406,8 +1401,8 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
 
 def test_section_4s_falling_norms_are_tested_on_snac_alone_in_every_layer(tmp_path):
   # Section 4: snac's norms "decrease as training progresses", in every layer. Here the
-  # actor's fall by about 3x in every layer; the critics' input layer rises. Sac's rise
-  # everywhere and count for nothing.
+  # actor's fall by about 3x in every layer, noisily; the critics' input layer rises. Sac's
+  # rise everywhere and count for nothing.
   rng = np.random.default_rng(5)
   fall = {"snac": 1 / 3, "sac": 3.0}
   layers = {
@@ -1422,9 +1417,9 @@ def test_section_4s_falling_norms_are_tested_on_snac_alone_in_every_layer(tmp_pa
       for step in range(1000, 21_000, 1000):
         line = {"step": step, "seed": seed, "loss/critic": 1.0}
         if step > 1000:  # learning starts after the first logged step
-          now = change ** ((step - 2000) / 18_000) * rng.lognormal(0, 0.05)
           for net in ("actor", "critic0", "critic1"):
             for layer in layers[net[:6]]:
+              now = change ** ((step - 2000) / 18_000) * rng.lognormal(0, 0.3)
               rises = net != "actor" and layer == "layer0"
               line[f"grad/{net}/{layer}/norm"] = 1 / now if rises else now
         lines.append(line)
@@ -1439,31 +1434,46 @@ def test_section_4s_falling_norms_are_tested_on_snac_alone_in_every_layer(tmp_pa
     for r in pair["comparisons"]["snac vs sac"]["gradient_claims"]
     if "decrease as training progresses" in r["claim"]
   ]
-  actor, *actor_layers, critic = [r for r in rows if "actor" in r["claim"]] + [rows[5]]
-  assert (
-    actor["claim"] == "snac's actor gradient norms decrease as training progresses, in every layer"
+  (actor, *actor_layers), (critic, *critic_layers) = rows[:5], rows[5:]
+  assert actor["claim"] == (
+    "snac's actor gradient norms decrease as training progresses, in every layer"
   )
   assert actor["verdict"] == "confirmed" and actor["seeds"] == [5]
+  assert actor["test"] == "t-test of rank correlations per layer, the weakest of 4"
   assert actor["found"].startswith("4 of 4 layers the way claimed; the weakest, ")
-  assert "snac's last" in actor["found"] and ", snac's first" in actor["found"]
-  assert actor["test"] == "paired t-test per layer, the weakest of 4"
   assert [r["test"] for r in actor_layers] == [
-    f"paired t-test, on logs, {layer}" for layer in sorted(layers["actor"])
+    f"t-test of rank correlations, {layer}" for layer in sorted(layers["actor"])
   ]
-  assert all(r["found"].startswith("snac's last smaller: ") for r in actor_layers)
+  assert all(r["found"].startswith("falls: rho -") for r in actor_layers)
   # The critics' input layer rises in every seed: the weakest, and opposite.
-  assert critic["primary"] and critic["verdict"] == "opposite"
-  assert critic["found"].startswith("2 of 3 layers the way claimed; the weakest, layer0")
-  # Each layer's test: scipy's paired t-test on each seed's logs, the last two of its 19
-  # logged steps of learning against the first two.
-  logs = {}
-  for l in (json.loads(x) for x in (paths[0] / "metrics.jsonl").read_text().splitlines()):
-    if "grad/actor/mean/norm" in l:
-      logs.setdefault(l["seed"], []).append(l["grad/actor/mean/norm"])
-  last = [np.log(np.mean(v[-2:])) for v in logs.values()]
-  first = [np.log(np.mean(v[:2])) for v in logs.values()]
-  (mean_row,) = [r for r in actor_layers if r["test"].endswith(", mean")]
-  assert mean_row["statistic"] == pytest.approx(sps.ttest_rel(last, first).statistic)
+  assert critic["verdict"] == "opposite"
+  assert critic["found"].startswith("2 of 3 layers the way claimed; the weakest, layer0: rho +")
+  assert critic_layers[0]["found"].startswith("rises: rho +")
+  # Each layer's test: scipy's one-sample t-test of each seed's Spearman correlation of
+  # its log norm (a critic's: the mean of the critics' logs) with the step, after learning
+  # starts; the first and last tenth's geometric means beside it.
+  metrics = [json.loads(x) for x in (paths[0] / "metrics.jsonl").read_text().splitlines()]
+  learning = [l for l in metrics if "grad/critic0/layer1/norm" in l]
+  rho, ends = [], []
+  for seed in range(5):
+    mine = [l for l in learning if l["seed"] == seed]
+    norms = np.array([[l[f"grad/critic{c}/layer1/norm"] for c in (0, 1)] for l in mine])
+    rho.append(sps.spearmanr([l["step"] for l in mine], np.log(norms).mean(axis=1)).statistic)
+    # 19 steps of learning: a tenth is 2 steps; per critic the log of their average.
+    ends.append([np.log(norms[part].mean(axis=0)).mean() for part in (slice(2), slice(-2, None))])
+  first, last = np.exp(np.mean(ends, axis=0))
+  (hidden,) = [r for r in critic_layers if r["test"].endswith(", layer1")]
+  want = sps.ttest_1samp(rho, 0.0)
+  assert hidden["statistic"] == pytest.approx(want.statistic) and hidden["statistic"] < 0
+  assert hidden["pvalue"] == pytest.approx(want.pvalue)
+  assert hidden["values"] == [pytest.approx(rho)]
+  assert hidden["samples"] == (
+    "snac: each seed's Spearman rank correlation of the log norm of the gradient of the "
+    "critic's layer1 (the mean over 2 critics) with the step, over its logged steps after "
+    "learning starts (steps 2000-20000), each of 5 seeds: 5 values"
+  )
+  ends = f"the norm {first:.3g} over the first tenth of those steps, {last:.3g} over the last"
+  assert ends in hidden["found"]
 
 
 def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(tmp_path):
@@ -1502,6 +1512,19 @@ def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(
   assert primary[-1]["note"] == "not tested: snac logs no norm gradients of the critic's layers"
   cells = "| – | – | – | n/a | n/a | – | **not confirmed** (not tested: snac and sac log no norm"
   assert cells in (tmp_path / "b" / "table.md").read_text()
+
+
+def test_a_joined_run_names_the_part_each_seed_came_from(tmp_path):
+  a = make_run(np.zeros((2, 3)), seeds=[0, 1])
+  b = dataclasses.replace(make_run(np.zeros((2, 3)), seeds=[2, 3]), path=tmp_path / "b")
+  joined = results.join_runs([b, a])
+  assert joined.seeds.tolist() == [0, 1, 2, 3]
+  assert [joined.origin(s) for s in range(4)] == [a.path, a.path, b.path, b.path]
+  assert a.origin(1) == a.path
+  with pytest.raises(ValueError, match=r"reports no seed 7 \(its seeds: 0-3\)$"):
+    joined.origin(7)
+  with pytest.raises(ValueError, match="RunData.origins has 1 paths for 2 seeds"):
+    dataclasses.replace(a, origins=(a.path,))
 
 
 def test_seeds_trained_in_two_programs_are_compared_as_one_run(tmp_path, capsys):
@@ -1611,6 +1634,16 @@ def test_seeds_trained_in_two_programs_are_compared_as_one_run(tmp_path, capsys)
   assert compare.main([*map(str, paths[:2] + resumed), "--out", str(tmp_path / "w")]) == 0
   sac = json.loads((tmp_path / "w" / "comparison.json").read_text())["tasks"]["walker2d"]
   assert sac["algorithms"]["sac"]["notes"][-1] == (
-    "joined parts trained by different versions: jax 0.10.2 (seeds 0-4) against unrecorded "
-    "(seeds 5-9)"
+    "joined parts trained by different versions: unrecorded for seeds 5-9"
+  )
+  # A value of another type (a damaged summary) is shown as written; a library recorded as
+  # not installed, or not recorded at all, says which.
+  versions = {"code": "629ada2be453", "jax": ["0.11.2"], "flax": None}
+  (paths[0] / "summary.json").write_text(json.dumps({"versions": versions}))
+  assert compare.main([*map(str, paths[:2] + resumed), "--out", str(tmp_path / "d")]) == 0
+  snac = json.loads((tmp_path / "d" / "comparison.json").read_text())["tasks"]["walker2d"]
+  assert snac["algorithms"]["snac"]["notes"][-1] == (
+    "joined parts trained by different versions: code 629ada2be453 (seeds 0-4) against "
+    '1f0c3e9a7d22 (seeds 5-9); jax ["0.11.2"] (seeds 0-4) against 0.11.2 (seeds 5-9); flax '
+    "not installed (seeds 0-4) against 0.12.10 (seeds 5-9)"
   )

@@ -913,55 +913,70 @@ def test_gradient_fluctuation_is_the_std_of_the_log_norms_step_to_step_change():
     stats.gradient_size(run, "norm", "actor", "mean", measure="cv")
 
 
-def test_gradient_decline_pairs_each_seeds_last_tenth_of_learning_with_its_first():
-  # 3 seeds, a step before learning starts, then 20 logged steps: the first and last
-  # tenth are 2 steps each. Seed norms fall by 10x, 2x and 4x (the middle steps count for
-  # nothing); a critic's layer pools its critics' logs.
+def test_gradient_decline_is_the_t_test_of_each_seeds_rank_correlation_with_the_step():
+  # 3 seeds, a step before learning starts, then 20 logged steps; a critic's layer pools
+  # its critics' logs step by step (one critic 4x the other: the same ranks).
   rng = np.random.default_rng(0)
   steps = 21
   norms = np.full((3, steps), np.nan)
-  norms[:, 1:] = rng.uniform(0.5, 2.0, (3, 20))
-  norms[:, 1:3] = [[10.0, 10.0], [2.0, 8.0], [4.0, 4.0]]
-  norms[:, -2:] = [[1.0, 1.0], [2.0, 2.0], [1.0, 1.0]]
-  critic = norms * np.array([[1.0], [2.0], [3.0]])
+  norms[:, 1:] = np.exp(
+    -np.linspace(0, 2, 20) * [[1.0], [0.5], [0.2]] + rng.normal(0, 0.3, (3, 20))
+  )
   metrics = {
     "grad/actor/layer0/norm": norms,
-    "grad/critic0/layer0/norm": critic,
-    "grad/critic1/layer0/norm": critic * 4,
+    "grad/critic0/layer0/norm": norms,
+    "grad/critic1/layer0/norm": norms * 4,
   }
   run = make_run(np.zeros((3, steps)), seeds=[0, 1, 2], algo="snac", metrics=metrics)
   d = stats.gradient_decline(run, "norm", "actor", "layer0")
-  first, last = np.log([10.0, 5.0, 4.0]), np.log([1.0, 2.0, 1.0])
-  want = sps.ttest_rel(last, first)
+  at = np.arange(2, 22) * 1000
+  rho = [sps.spearmanr(at, np.log(norms[s, 1:])).statistic for s in range(3)]
+  want = sps.ttest_1samp(rho, 0.0)
+  assert d["rho"] == pytest.approx(rho) and d["mean_rho"] == pytest.approx(np.mean(rho))
   assert d["statistic"] == pytest.approx(want.statistic) and d["statistic"] < 0
-  assert d["pvalue"] == pytest.approx(want.pvalue) and d["df"] == 2
-  np.testing.assert_allclose(d["values"], [last, first])
-  assert d["mean"] == pytest.approx(np.exp([last.mean(), first.mean()]))
-  assert d["labels"] == ["last", "first"] and d["samples"]["paired"]
-  assert d["samples"]["runs"][0]["steps"] == [2000, 3000, 20000, 21000]
+  assert d["pvalue"] == pytest.approx(want.pvalue) and d["df"] == 2 and d["note"] is None
+  # The first and last tenth (2 of the 20 steps) beside it: geometric means over seeds.
+  ends = [
+    np.exp(np.log(norms[:, part].mean(axis=1)).mean()) for part in (slice(1, 3), slice(-2, None))
+  ]
+  assert d["ends"] == pytest.approx(ends)
+  assert d["described"] == (
+    f"rho {np.mean(rho):+.2f} (mean over seeds); the norm {ends[0]:.3g} over the first "
+    f"tenth of those steps, {ends[1]:.3g} over the last (geometric means over seeds)"
+  )
+  assert d["samples"]["runs"][0]["steps"] == at.tolist()
   assert d["samples"]["description"] == (
-    "snac: the log of each seed's average norm of the gradient of the actor's layer0 over "
-    "the last 2 of its 20 logged steps after learning starts (steps 20000-21000) against the "
-    "first 2 (steps 2000-3000), each of 3 seeds; paired by seed"
+    "snac: each seed's Spearman rank correlation of the log norm of the gradient of the "
+    "actor's layer0 with the step, over its logged steps after learning starts (steps "
+    "2000-21000), each of 3 seeds: 3 values"
   )
-  # A critic's: the mean of its critics' logs; scaling a seed's norms leaves its change.
   c = stats.gradient_decline(run, "norm", "critic", "layer0")
-  assert c["statistic"] == pytest.approx(want.statistic)
-  np.testing.assert_allclose(c["values"][0], last + np.log([1.0, 2.0, 3.0]) + np.log(4) / 2)
-  # Every seed changing alike (to rounding) or one seed: no test, said so.
-  alike = make_run(
-    np.zeros((3, steps)),
-    seeds=[0, 1, 2],
-    metrics={"grad/actor/layer0/norm": norms * 0 + np.linspace(1, 2, steps)},
+  assert (
+    c["rho"] == pytest.approx(rho) and "(the mean over 2 critics)" in c["samples"]["description"]
   )
-  assert stats.gradient_decline(alike, "norm", "actor", "layer0")["note"] == (
-    "not tested: every seed changed alike"
+  # An infinite value is left out like a missing one, not ranked.
+  broken = norms.copy()
+  broken[0, 5] = np.inf
+  inf = make_run(np.zeros((3, steps)), seeds=[0, 1, 2], metrics={"grad/actor/layer0/norm": broken})
+  keep = np.arange(1, steps) != 5
+  assert stats.gradient_decline(inf, "norm", "actor", "layer0")["rho"][0] == pytest.approx(
+    sps.spearmanr(at[keep], np.log(norms[0, 1:][keep])).statistic
   )
+  # One seed, or every seed ranking alike: no test, said so.
   one = make_run(np.zeros((1, steps)), metrics={"grad/actor/layer0/norm": norms[:1]})
   d = stats.gradient_decline(one, "norm", "actor", "layer0")
-  assert d["pvalue"] is None and d["note"] == "not tested: a paired test needs 2 or more seeds"
-  short = make_run(np.zeros((3, 2)), metrics={"grad/actor/layer0/norm": norms[:, :2]})
-  with pytest.raises(stats.TooFewValues, match="has 1 logged step of actor's layer0 gradients"):
+  assert d["pvalue"] is None and d["note"] == "not tested: the test needs 2 or more seeds"
+  alike = np.tile(norms[:1], (3, 1))
+  same = make_run(np.zeros((3, steps)), seeds=[0, 1, 2], metrics={"grad/actor/layer0/norm": alike})
+  assert stats.gradient_decline(same, "norm", "actor", "layer0")["note"].startswith(
+    "not tested: every seed's rho is -"
+  )
+  # Too few steps, or a seed whose norm does not change: not tested at all.
+  short = make_run(np.zeros((3, 3)), metrics={"grad/actor/layer0/norm": norms[:, :3]})
+  with pytest.raises(stats.TooFewValues, match="seed 0 has fewer than 3 finite values of grad/"):
     stats.gradient_decline(short, "norm", "actor", "layer0")
-  with pytest.raises(ValueError, match=r"fraction must be in \(0, 0.5\], got 0.6"):
-    stats.gradient_decline(run, "norm", "actor", "layer0", fraction=0.6)
+  flat = norms.copy()
+  flat[2, 1:] = 1.0
+  flat = make_run(np.zeros((3, steps)), seeds=[0, 1, 2], metrics={"grad/actor/layer0/norm": flat})
+  with pytest.raises(stats.TooFewValues, match="seed 2's grad/actor/layer0/norm does not change"):
+    stats.gradient_decline(flat, "norm", "actor", "layer0")
