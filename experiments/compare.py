@@ -521,9 +521,9 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
     return f"{what}: {first} {a:.3g}, {second} {b:.3g} (geometric mean over seeds)"
 
   def lead(t):
-    """Which way one layer went: 'falls' or 'rises' (a decline), or which run is smaller."""
+    """Which way one layer went: 'trends down' or 'up' (a decline), or which run is smaller."""
     if "described" in t:
-      return "falls" if t["mean_rho"] < 0 else "rises"
+      return "no trend" if t["mean_rho"] == 0 else f"trends {'down' if t['mean_rho'] < 0 else 'up'}"
     return f"{first if t['mean'][0] < t['mean'][1] else second} smaller"
 
   def one_sided(t):
@@ -535,21 +535,24 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
   for g, result in zip(pair["claim"]["gradients"], tested):
     claim, sign, tests = gradient_words(first, second, g), g["sign"], result["tests"]
     decline = g["measure"] == "decline"
-    why, layers = pair["looks"]["first_gradients" if decline else "gradients"], result["layers"]
-    untested = [
-      i for i, t in enumerate(tests) if t["statistic"] is None or not math.isfinite(t["statistic"])
-    ]
+    why, layers = pair["looks"]["decline" if decline else "gradients"], result["layers"]
+    finite = lambda t: t["statistic"] is not None and math.isfinite(t["statistic"])
+    tested = [i for i, t in enumerate(tests) if finite(t) and t["pvalue"] is not None]
+    untested = [i for i in range(len(tests)) if i not in tested]
+    k = max(tested, key=lambda i: one_sided(tests[i])) if tested else None
+    # One layer significantly the other way refutes "every layer", whatever the others.
+    refuted = k is not None and stats.verdict(tests[k]["pvalue"], tests[k]["statistic"], sign)
     weakest, note, summary = None, result["note"], None
-    if untested:
-      note = (
-        f"{tests[untested[0]]['note'] or 'not tested: no finite statistic'} ({layers[untested[0]]})"
-      )
-    elif tests:
-      k = max(range(len(tests)), key=lambda i: one_sided(tests[i]))
+    if untested and refuted != "opposite":
+      t = tests[untested[0]]
+      said = t["note"] if (t["note"] or "").startswith("not tested") else None
+      note = f"{said or 'not tested: no finite statistic'} ({layers[untested[0]]})"
+    elif k is not None:
       weakest, note = tests[k], tests[k]["note"]
-      ways = sum(_direction(t["statistic"], sign) == "as claimed" for t in tests)
+      ways = sum(_direction(tests[i]["statistic"], sign) == "as claimed" for i in tested)
+      left = f" ({len(untested)} not tested)" if untested else ""
       summary = found(
-        weakest, f"{ways} of {len(layers)} layers the way claimed; the weakest, {layers[k]}"
+        weakest, f"{ways} of {len(layers)} layers the way claimed{left}; the weakest, {layers[k]}"
       )
     test = "t-test of rank correlations" if decline else "Welch's t-test"
     row(f"{test} per layer, the weakest of {len(layers)}", weakest, True, summary, note)
@@ -676,7 +679,7 @@ def compare(
         "welch_tail": stats.welch(r, base_, k),
         "welch_early": stats.welch_early(r, base_, early_steps),
         "looks": {k: studies.looked_at(k, [r, base_]) for k in ("early", "gradients")}
-        | {"first_gradients": studies.looked_at("gradients", [r])},  # a claim of r's alone
+        | {"decline": studies.looked_at("decline", [r])},  # a claim of r's alone
         "spread": {
           "final": stats.seed_spread(r, base_, window),
           "tail": stats.seed_spread(r, base_, k),

@@ -18,6 +18,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from snac_jax import versions
 from snac_jax.config import RESUMABLE
 
 _EVAL_PREFIX = "eval/"
@@ -311,20 +312,16 @@ def _seeds_text(seeds) -> str:
 
 def _versions_differ(runs: list[RunData]) -> str:
   """Where the runs' summary.json `versions` differ, each value with the seeds it trained
-  ("code 629ada2be453 (seeds 0-4) against 1f0c3e9a7d22 (seeds 5-9)"; a library not
-  installed as "not installed", one not recorded as "unrecorded"), and the runs that
-  recorded none ("unrecorded for seed 9"); empty where they agree."""
+  ("code 629ada2be453 (seeds 0-4) against 1f0c3e9a7d22 (seeds 5-9)"; `versions.shown`,
+  a field not recorded "unrecorded"), and the runs that recorded none ("unrecorded for
+  seed 9"); empty where they agree."""
   recorded = [(r.summary or {}).get("versions") for r in runs]
   seeds = [_seeds_text([*r.seeds.tolist(), *r.dropped]) for r in runs]
   have = [(v, s) for v, s in zip(recorded, seeds) if isinstance(v, dict)]
   missing = [s for v, s in zip(recorded, seeds) if not isinstance(v, dict)]
   clauses = [f"unrecorded for {', '.join(missing)}"] if have and missing else []
 
-  def shown(v: dict, k: str) -> str:
-    if k not in v:
-      return "unrecorded"
-    return "not installed" if v[k] is None else v[k] if isinstance(v[k], str) else json.dumps(v[k])
-
+  shown = lambda v, k: "unrecorded" if k not in v else versions.shown(k, v[k])
   for key in dict.fromkeys(k for v, _ in have for k in v):
     values = [shown(v, key) for v, _ in have]
     if len(set(values)) > 1:

@@ -78,8 +78,8 @@ class HostState:
   # checkpoints from before 2026-12-20
   identity: dict | None = None
   leaf_paths: str | None = None
-  # per session: the step it started at and what ran it (`versions.versions`); empty in
-  # checkpoints from before 2026-12-21
+  # per session: the step it started at and what ran it (`versions.versions`); checkpoints
+  # from before 2026-12-21 read as one session of no record, from step 0
   sessions: list[dict] = dataclasses.field(default_factory=list)
 
   @classmethod
@@ -99,6 +99,8 @@ class HostState:
     """From the host dict of checkpoint `where`; those written before a field existed get
     its default. A one-line ValueError naming `where` if it holds no host state."""
     names = {f.name for f in dataclasses.fields(cls)}
+    if isinstance(d, dict) and "sessions" not in d and d.get("step"):  # steps of no record
+      d = d | {"sessions": [{"step": 0}]}
     try:
       return cls(**{k: v for k, v in ({"run_order": "config"} | d).items() if k in names})
     except TypeError:  # not a dict, or a counter missing

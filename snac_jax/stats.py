@@ -354,10 +354,10 @@ def gradient_decline(run: RunData, metric: str, network: str, layer: str) -> dic
 
   Returns:
     A dict: test, statistic, pvalue, df, note (why not tested, or None), rho (per seed),
-    mean_rho, ends (the first and last tenth's geometric means), values ([rho]),
-    described (those in words) and samples (runs, description). The one-line ValueErrors
-    of `gradient_size`; `TooFewValues` where a seed has fewer than 3 such steps, or its
-    values do not change.
+    mean_rho, ends (the first and last tenth's geometric means; NaN where a seed or critic
+    has no value in one), values ([rho]), described (those in words) and samples (runs,
+    description); a seed whose values do not change counts as rho 0. The one-line
+    ValueErrors of `gradient_size`; `TooFewValues` where a seed has fewer than 3 such steps.
   """
   names, logged, kept = _layer_logs(run, metric, network, layer)
   logs = np.log(logged).mean(axis=0)  # (seeds, steps): NaN where a critic has none
@@ -367,28 +367,30 @@ def gradient_decline(run: RunData, metric: str, network: str, layer: str) -> dic
     where = f"{run.origin(run.seeds[s])}: seed {run.seeds[s]}"
     if ok.sum() < 3:
       raise TooFewValues(f"{where} has fewer than 3 finite values of {names[0]}")
-    if np.ptp(row[ok]) == 0:
-      raise TooFewValues(f"{where}'s {names[0]} does not change: no trend to rank")
-    rho.append(float(stats.spearmanr(kept[ok], row[ok]).statistic))
+    flat = np.ptp(row[ok]) == 0  # no trend: rho 0 (spearmanr's would be NaN)
+    rho.append(0.0 if flat else float(stats.spearmanr(kept[ok], row[ok]).statistic))
   x = np.array(rho)
-  if x.size < 2 or np.ptp(x) == 0:
+  if x.size < 2 or np.ptp(x) <= 1e-12 * np.abs(x).max():  # equal to rounding
     why = "the test needs 2 or more seeds" if x.size < 2 else f"every seed's rho is {x[0]:.3g}"
     t = {"statistic": None, "pvalue": None, "df": None, "note": f"not tested: {why}"}
   else:
     result = stats.ttest_1samp(x, 0.0)
     t = {"statistic": float(result.statistic), "pvalue": float(result.pvalue)}
     t |= {"df": float(result.df), "note": None}
-  learning = kept[np.isfinite(logs).any(axis=0)].tolist()
+  learning = kept[np.isfinite(logs).any(axis=0)]
   k = min(math.ceil(0.1 * len(learning)), len(learning) // 2)
-  ends = [
-    gradient_size(run, metric, network, layer, np.array(part))["geometric_mean"]
-    for part in (learning[:k], learning[-k:])
-  ]
+  with warnings.catch_warnings():  # a seed or critic with no value in a tenth: NaN, said so
+    warnings.simplefilter("ignore", RuntimeWarning)
+    ends = [
+      float(np.exp(np.log(np.nanmean(logged[:, :, np.isin(kept, part)], axis=2)).mean()))
+      for part in (learning[:k], learning[-k:])
+    ]
+  ends_text = ["n/a" if np.isnan(e) else f"{e:.3g}" for e in ends]
   seeds, size = run.seeds.tolist(), GRADIENT_METRICS[metric]
   what = (
     f"each seed's Spearman rank correlation of the log {size} of the gradient of the "
     f"{_where(network, layer, names)} with the step, over its logged steps after learning "
-    f"starts ({_span(learning)}), each of {len(seeds)} seeds: {len(seeds)} values"
+    f"starts ({_span(learning.tolist())}), each of {len(seeds)} seeds: {len(seeds)} values"
   )
   return {
     "test": "one-sample t-test (scipy.stats.ttest_1samp), two-sided, of Spearman's rho "
@@ -398,11 +400,11 @@ def gradient_decline(run: RunData, metric: str, network: str, layer: str) -> dic
     "mean_rho": float(x.mean()),
     "ends": ends,
     "values": [rho],
-    "described": f"rho {x.mean():+.2f} (mean over seeds); the {size} {ends[0]:.3g} over the "
-    f"first tenth of those steps, {ends[1]:.3g} over the last (geometric means over seeds)",
+    "described": f"rho {x.mean():+.2f} (mean over seeds); the {size} {ends_text[0]} over the "
+    f"first tenth of those steps, {ends_text[1]} over the last (geometric means over seeds)",
     "samples": {
       "paired": False,
-      "runs": [{"steps": learning, "seeds": seeds, "what": what}],
+      "runs": [{"steps": learning.tolist(), "seeds": seeds, "what": what}],
       "description": f"{run.algo}: {what}",
     },
   }

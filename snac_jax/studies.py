@@ -336,7 +336,9 @@ class Look(NamedTuple):
   algorithms and task that shares a seen seed's number and the `train` settings that, with
   it, fix the seed's environment keys and warm-up data, whatever the study or program."""
 
-  test: str  # the claim rows it covers: "early" (learning faster) or "gradients"
+  # the claim rows it covers: "early" (learning faster), "gradients" (two runs' gradient
+  # sizes) or "decline" (one run's falling norms)
+  test: str
   task: str
   algos: tuple[str, ...]
   seeds: tuple[int, ...]
@@ -365,6 +367,17 @@ LOOKS = (
     _HUMANOID_RUN,
     "the test was chosen (2026-12-21) after these seeds' gradients had been plotted and "
     "described (humanoid's sac and snac seeds 0-4 at 16 environments per seed)",
+  ),
+  Look(
+    "decline",
+    "humanoid",
+    ("snac",),
+    (0, 1, 2, 3, 4),
+    _HUMANOID_RUN,
+    "the test was chosen (2026-12-21) after these seeds' norms had been plotted and "
+    "described, and it replaced a test of the last tenth against the first whose verdicts "
+    "on them (opposite for the actor, not confirmed for the critics) turned on the window "
+    "(humanoid's snac seeds 0-4 at 16 environments per seed; PREDICTIONS.md, 13:51 UTC)",
   ),
 )
 

@@ -5,9 +5,11 @@ summary.json."""
 import functools
 import hashlib
 import importlib.metadata
+import json
 import pathlib
 import platform
 
+_ABSENT = "\0absent"  # a field a session did not record
 LIBRARIES = (
   "jax",
   "jaxlib",
@@ -26,12 +28,13 @@ LIBRARIES = (
 
 def source_digest(package: pathlib.Path) -> str:
   """The first 12 hex digits of the SHA-256 of the Python sources under `package` (each
-  file's path within it and its bytes, in path order; dotfiles and links to nothing left
-  out)."""
+  file's path within it and its bytes, in path order; files and folders named with a
+  leading dot, and links to nothing, left out)."""
   digest = hashlib.sha256()
   for path in sorted(package.rglob("*.py")):
-    if path.is_file() and not path.name.startswith("."):  # not an editor's lock or backup
-      digest.update(path.relative_to(package).as_posix().encode() + b"\0")
+    inner = path.relative_to(package).parts
+    if path.is_file() and not any(part.startswith(".") for part in inner):  # no editor files
+      digest.update("/".join(inner).encode() + b"\0")
       digest.update(path.read_bytes() + b"\0")
   return digest.hexdigest()[:12]
 
@@ -59,14 +62,24 @@ def versions() -> dict:
   return {"code": code_digest(), "python": platform.python_version(), **installed}
 
 
+def shown(key: str, value) -> str:
+  """A recorded value in words: a library recorded as None "not installed", the code's
+  digest as None "unreadable"."""
+  if value is None:
+    return "unreadable" if key == "code" else "not installed"
+  return value if isinstance(value, str) else json.dumps(value)
+
+
 def session_versions(sessions: list[dict]) -> dict:
-  """What trained a run over its sessions (each `{"step": ..., **versions()}`): each
-  field's value, or where the sessions differ each of their values in the order first
-  used, "a then b" (None, a library not installed, as "not installed"); {} where no
+  """What trained a run over its sessions (each `{"step": ..., **versions()}`; a session
+  recorded as `{"step": 0}` alone, one of checkpoints from before sessions were recorded):
+  each field's value, or where the sessions differ each of their values in the order first
+  used, "a then b" (`shown`; a field a session did not record "unrecorded"); {} where no
   session was recorded."""
   merged = {}
   for key in dict.fromkeys(k for session in sessions for k in session if k != "step"):
-    values = list(dict.fromkeys(session.get(key) for session in sessions))
-    shown = ["not installed" if v is None else str(v) for v in values]
-    merged[key] = values[0] if len(values) == 1 else " then ".join(shown)
+    values = list(dict.fromkeys(json.dumps(session.get(key, _ABSENT)) for session in sessions))
+    values = [json.loads(v) for v in values]
+    words = ["unrecorded" if v == _ABSENT else shown(key, v) for v in values]
+    merged[key] = values[0] if len(values) == 1 else " then ".join(words)
   return merged

@@ -1444,11 +1444,11 @@ def test_section_4s_falling_norms_are_tested_on_snac_alone_in_every_layer(tmp_pa
   assert [r["test"] for r in actor_layers] == [
     f"t-test of rank correlations, {layer}" for layer in sorted(layers["actor"])
   ]
-  assert all(r["found"].startswith("falls: rho -") for r in actor_layers)
+  assert all(r["found"].startswith("trends down: rho -") for r in actor_layers)
   # The critics' input layer rises in every seed: the weakest, and opposite.
   assert critic["verdict"] == "opposite"
   assert critic["found"].startswith("2 of 3 layers the way claimed; the weakest, layer0: rho +")
-  assert critic_layers[0]["found"].startswith("rises: rho +")
+  assert critic_layers[0]["found"].startswith("trends up: rho +")
   # Each layer's test: scipy's one-sample t-test of each seed's Spearman correlation of
   # its log norm (a critic's: the mean of the critics' logs) with the step, after learning
   # starts; the first and last tenth's geometric means beside it.
@@ -1474,6 +1474,48 @@ def test_section_4s_falling_norms_are_tested_on_snac_alone_in_every_layer(tmp_pa
   )
   ends = f"the norm {first:.3g} over the first tenth of those steps, {last:.3g} over the last"
   assert ends in hidden["found"]
+
+
+def test_one_layer_significantly_the_other_way_refutes_every_layer_though_another_is_untested():
+  g = studies.Gradient("norm", "actor", -1, "a source")
+  samples = {"runs": [{"seeds": [0, 1], "steps": [1000]}] * 2, "description": "d"}
+  layer = lambda statistic, pvalue, note=None: {
+    "statistic": statistic,
+    "pvalue": pvalue,
+    "note": note,
+    "mean": [1.0, 2.0],
+    "values": None,
+    "samples": samples,
+  }
+  pair = {
+    "first": "snac",
+    "second": "sac",
+    "claim": {"gradients": [g._asdict()]},
+    "looks": {"gradients": None, "decline": None},
+  }
+  untested = layer(None, None, "not tested: variance 0 (all values equal) in snac")
+  # The weakest of the tested layers is the one most the other way: opposite.
+  tests = [layer(-9.0, 0.001), untested, layer(4.0, 0.01)]
+  row = compare.gradient_claims(pair, [{"layers": ["a", "b", "c"], "tests": tests, "note": None}])[
+    0
+  ]
+  assert row["verdict"] == "opposite" and row["statistic"] == 4.0
+  assert row["found"].startswith("1 of 3 layers the way claimed (1 not tested); the weakest, c")
+  # Without one, an untested layer leaves the claim untested, said so.
+  tests = [layer(-9.0, 0.001), untested, layer(1.0, 0.4)]
+  row = compare.gradient_claims(pair, [{"layers": ["a", "b", "c"], "tests": tests, "note": None}])[
+    0
+  ]
+  assert row["verdict"] == "not confirmed" and row["pvalue"] is None
+  assert row["note"] == "not tested: variance 0 (all values equal) in snac (b)"
+  # An infinite statistic is not a test; its note gets the words "not tested".
+  tests = [layer(-9.0, 0.001), layer(float("-inf"), 0.0, "variance 0 in snac and sac")]
+  row = compare.gradient_claims(pair, [{"layers": ["a", "b"], "tests": tests, "note": None}])[0]
+  assert row["note"] == "not tested: no finite statistic (b)"
+  # The weakest by its one-sided p-value, not by t: Welch's degrees of freedom differ.
+  tests = [layer(-3.0, 0.04), layer(-3.5, 0.045)]
+  row = compare.gradient_claims(pair, [{"layers": ["a", "b"], "tests": tests, "note": None}])[0]
+  assert row["statistic"] == -3.5 and row["verdict"] == "confirmed"
 
 
 def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(tmp_path):

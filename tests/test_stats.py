@@ -971,12 +971,34 @@ def test_gradient_decline_is_the_t_test_of_each_seeds_rank_correlation_with_the_
   assert stats.gradient_decline(same, "norm", "actor", "layer0")["note"].startswith(
     "not tested: every seed's rho is -"
   )
-  # Too few steps, or a seed whose norm does not change: not tested at all.
+  # Correlations equal to rounding are alike too; too few steps: not tested at all.
+  # (every seed falls steadily, over 20, 10 and 5 steps: scipy's rho is -1, then -1 plus
+  # a unit of rounding twice).
+  steady = np.full((3, steps), np.nan)
+  steady[:, 1:] = np.exp(-np.linspace(0, 2, 20))
+  steady[1, 11:], steady[2, 6:] = np.nan, np.nan
+  nudged = make_run(
+    np.zeros((3, steps)), seeds=[0, 1, 2], metrics={"grad/actor/layer0/norm": steady}
+  )
+  d = stats.gradient_decline(nudged, "norm", "actor", "layer0")
+  assert d["pvalue"] is None and d["note"] == "not tested: every seed's rho is -1"
   short = make_run(np.zeros((3, 3)), metrics={"grad/actor/layer0/norm": norms[:, :3]})
   with pytest.raises(stats.TooFewValues, match="seed 0 has fewer than 3 finite values of grad/"):
     stats.gradient_decline(short, "norm", "actor", "layer0")
+  # A seed whose norm does not change has no trend: rho 0, not a reason to skip the test.
   flat = norms.copy()
   flat[2, 1:] = 1.0
   flat = make_run(np.zeros((3, steps)), seeds=[0, 1, 2], metrics={"grad/actor/layer0/norm": flat})
-  with pytest.raises(stats.TooFewValues, match="seed 2's grad/actor/layer0/norm does not change"):
-    stats.gradient_decline(flat, "norm", "actor", "layer0")
+  d = stats.gradient_decline(flat, "norm", "actor", "layer0")
+  assert d["rho"] == pytest.approx(rho[:2] + [0.0])
+  assert d["statistic"] == pytest.approx(sps.ttest_1samp(rho[:2] + [0.0], 0.0).statistic)
+  # A tenth with no value of a seed: its end is n/a, the test stands.
+  early = norms.copy()
+  early[0, 1:3] = np.nan
+  gap = make_run(np.zeros((3, steps)), seeds=[0, 1, 2], metrics={"grad/actor/layer0/norm": early})
+  d = stats.gradient_decline(gap, "norm", "actor", "layer0")
+  assert (
+    d["pvalue"] is not None
+    and np.isnan(d["ends"][0])
+    and "the norm n/a over the first" in d["described"]
+  )
