@@ -541,9 +541,11 @@ def gradient_claims(pair: dict, tested: list[dict]) -> list[dict]:
     untested = [i for i in range(len(tests)) if i not in tested]
     k = max(tested, key=lambda i: one_sided(tests[i])) if tested else None
     # One layer significantly the other way refutes "every layer", whatever the others.
-    refuted = k is not None and stats.verdict(tests[k]["pvalue"], tests[k]["statistic"], sign)
+    refuted = k is not None and (
+      stats.verdict(tests[k]["pvalue"], tests[k]["statistic"], sign) == "opposite"
+    )
     weakest, note, summary = None, result["note"], None
-    if untested and refuted != "opposite":
+    if untested and not refuted:
       t = tests[untested[0]]
       said = t["note"] if (t["note"] or "").startswith("not tested") else None
       note = f"{said or 'not tested: no finite statistic'} ({layers[untested[0]]})"

@@ -82,11 +82,10 @@ class RunData:
   def origin(self, seed) -> pathlib.Path:
     """The run directory that seed number `seed` came from: `path`, or a joined run's part;
     a one-line ValueError for a seed the run does not report."""
-    if seed not in self.seeds.tolist():
-      raise ValueError(
-        f"{self.path} reports no seed {seed} (its seeds: {_span(self.seeds.tolist())})"
-      )
-    return self.origins[self.seeds.tolist().index(seed)] if self.origins else self.path
+    seeds = self.seeds.tolist()
+    if seed not in seeds:
+      raise ValueError(f"{self.path} reports no seed {seed} (its seeds: {_span(seeds)})")
+    return self.origins[seeds.index(seed)] if self.origins else self.path
 
 
 def read_text(file: pathlib.Path) -> str:

@@ -379,12 +379,12 @@ def gradient_decline(run: RunData, metric: str, network: str, layer: str) -> dic
     t |= {"df": float(result.df), "note": None}
   learning = kept[np.isfinite(logs).any(axis=0)]
   k = min(math.ceil(0.1 * len(learning)), len(learning) // 2)
-  with warnings.catch_warnings():  # a seed or critic with no value in a tenth: NaN, said so
-    warnings.simplefilter("ignore", RuntimeWarning)
-    ends = [
-      float(np.exp(np.log(np.nanmean(logged[:, :, np.isin(kept, part)], axis=2)).mean()))
-      for part in (learning[:k], learning[-k:])
-    ]
+  ends = []
+  for part in (learning[:k], learning[-k:]):
+    try:
+      ends.append(gradient_size(run, metric, network, layer, part)["geometric_mean"])
+    except TooFewValues:  # a seed or critic with no value in this tenth: n/a
+      ends.append(float("nan"))
   ends_text = ["n/a" if np.isnan(e) else f"{e:.3g}" for e in ends]
   seeds, size = run.seeds.tolist(), GRADIENT_METRICS[metric]
   what = (

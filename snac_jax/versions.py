@@ -78,8 +78,9 @@ def session_versions(sessions: list[dict]) -> dict:
   session was recorded."""
   merged = {}
   for key in dict.fromkeys(k for session in sessions for k in session if k != "step"):
-    values = list(dict.fromkeys(json.dumps(session.get(key, _ABSENT)) for session in sessions))
-    values = [json.loads(v) for v in values]
+    values = []  # distinct, in order (a list: a damaged value may be unhashable)
+    for value in (session.get(key, _ABSENT) for session in sessions):
+      values += [] if value in values else [value]
     words = ["unrecorded" if v == _ABSENT else shown(key, v) for v in values]
     merged[key] = values[0] if len(values) == 1 else " then ".join(words)
   return merged
