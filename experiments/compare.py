@@ -15,7 +15,8 @@ IQM, and the same over the last 10% of training; per algorithm against the refer
 test on both, the spread tests on one value per seed (Brown-Forsythe, a permutation test)
 beside the paper's Wilcoxon test paired by step, Welch's test at every evaluation step
 corrected for their number, paired tests, the probability of improvement, Welch's test on
-each seed's mean return up to --early-steps, each claim's verdict, the primary tests' also
+each seed's mean return up to --early-steps (and the spread tests on it, where a claim
+says one algorithm starts steadier), each claim's verdict, the primary tests' also
 Holm-adjusted over all of them, each with the samples it used, and each claim tested on the
 paper's own final returns with its power at 5 and 10 seeds; with --study, the paper's
 claims of smaller gradients too, by Welch's test on each seed's gradient size, and of
@@ -96,8 +97,8 @@ def parse(argv):
     type=cli.positive_int,
     default=EARLY_STEPS,
     metavar="N",
-    help="early performance, tested where a claim says one algorithm learns faster: each "
-    "seed's mean return over its evaluations at steps <= N (default "
+    help="early performance, tested where a claim says one algorithm learns faster (or "
+    "spreads less early): each seed's mean return over its evaluations at steps <= N (default "
     f"{EARLY_STEPS:,}: Section 5.2.2's 'early part of the training', the one window the "
     "paper names)",
   )
@@ -223,6 +224,8 @@ def selection_text(window: int, samples: str, early: int = EARLY_STEPS) -> dict:
     f"each seed's evaluations at steps t <= {early:,} (the paper's 'early part of the "
     f"training (500k steps)' by default; a run that ends sooner: all of it), one value per "
     f"seed; statistic > 0 when the first learns faster",
+    "early_spread": "the spread tests (below) on early performance, one value per seed, "
+    "where a claim says one algorithm is steadier early",
     "spread": f"Brown-Forsythe test (the primary one) and a permutation test of the variance "
     f"ratio, two-sided, unpaired, on {per_seed} (final) and on {tail} (tail); "
     f"less_spread names the algorithm of the smaller variance (ddof 1); table.md's "
@@ -301,6 +304,14 @@ def early_words(first: str, second: str, early: int, steps: int) -> str:
   )
 
 
+def steady_words(first: str, second: str, spread: int, steps: int) -> str:
+  """The claim of a steadier (or less steady) start, in words, with the last step used."""
+  return (
+    f"{first} spreads {'less' if spread < 0 else 'more'} across seeds than {second} early "
+    f"(mean return over the first {steps:,} steps)"
+  )
+
+
 def claim_row(
   claim, test, result, signed, sign, found, samples, seeds, steps, note, primary=False, why=None
 ) -> dict:
@@ -330,7 +341,7 @@ def claim_row(
 def claims(pair: dict) -> list[dict]:
   """The claims of a pair, first against second, in its claim's directions
   (`pair["claim"]`: returns +1 higher, -1 lower; spread -1 less, +1 more; early +1 faster,
-  -1 slower; 0 none), under every test made.
+  -1 slower; early_spread -1 less, +1 more; 0 none), under every test made.
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
@@ -341,7 +352,8 @@ def claims(pair: dict) -> list[dict]:
   final performance, the final window's, or the last 10%'s where the final values are
   pooled; the others are reported beside it; `study_holm` adds their correction for
   number). Final return: Welch's t. Early learning: Welch's t on each seed's mean return
-  up to `compare`'s early_steps (the only test, so primary).
+  up to `compare`'s early_steps (the only test, so primary); its spread (a steadier start):
+  Brown-Forsythe (primary) and the permutation test on those values.
   Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
   value per seed, then the paper's Wilcoxon test paired by step (by W+ - W-).
@@ -388,6 +400,20 @@ def claims(pair: dict) -> list[dict]:
     )
     t = pair["welch_early"]
     welch_row(claim, t, early, "mean early return", t["note"], True, pair["looks"]["early"])
+  if steady := pair["claim"]["early_spread"]:
+    spread = pair["spread"]["early"]
+    bf, perm, runs = spread["brown_forsythe"], spread["permutation"], spread["samples"]["runs"]
+    claim = steady_words(first, second, steady, runs[0]["steps"][-1])
+    common = (spread["samples"]["description"], [len(r["seeds"]) for r in runs], runs[0]["steps"])
+    why = pair["looks"]["early"]
+    found = _spread_found(pair, bf)
+    row(
+      claim, "Brown-Forsythe", bf, bf["difference"], steady, found, *common, bf["note"], True, why
+    )
+    std = None if spread["variance"] is None else [math.sqrt(v) for v in spread["variance"]]
+    std = _found(pair, std, False, "std (ddof 1)")
+    test = "permutation, variance ratio"
+    row(claim, test, perm, perm["statistic"], steady, std, *common, perm["note"], False, why)
   if not spread_sign:
     return rows
   for spread in [pair["spread"]["final"]] + ([] if one else [pair["spread"]["tail"]]):
@@ -674,6 +700,7 @@ def compare(
           "returns": claim.returns,
           "spread": claim.spread,
           "early": claim.early,
+          "early_spread": claim.early_spread,
           "source": claim.source,
           "gradients": [g._asdict() for g in claim.gradients],
         },
@@ -685,6 +712,7 @@ def compare(
         "spread": {
           "final": stats.seed_spread(r, base_, window),
           "tail": stats.seed_spread(r, base_, k),
+          "early": stats.early_spread(r, base_, early_steps),
         },
         "wilcoxon": stats.wilcoxon_spread(r, base_),
         "curves": stats.curve_tests(r, base_),
@@ -1202,7 +1230,8 @@ def claims_table(comparison: dict) -> list[str]:
     "",
     f"Verdicts: {s['verdicts']}. (primary): the test whose verdict is the claim's, on one "
     f"value per seed of final performance (of early performance, for a claim of learning "
-    f"faster: {s['welch_early']}); the others are reported beside it. "
+    f"faster or of a steadier start: {s['welch_early']}; Brown-Forsythe for the "
+    f"latter); the others are reported beside it. "
     f"seeds: first vs second; steps: the evaluation steps of "
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
     f"direction: each algorithm's mean absolute deviation from its median), the "

@@ -14,14 +14,15 @@ has p-value None, and no SciPy warning escapes. A NaN or infinite return among t
 evaluations used is a one-line ValueError naming the run, seed and step.
 
 Early performance (`early_performance`, `welch_early`) is each seed's mean return over its
-evaluations up to a step, for claims of learning faster; gradient size (`gradient_size`,
-`welch_gradients`) each seed's average gradient norm or mean magnitude over training, or
-its norm's step-to-step fluctuation, on the log scale, for claims of smaller or less
-variable gradients; `gradient_decline` each seed's rank correlation of a layer's gradients
-with the step, for a claim that they fall as training progresses. The `*_from_summary` tests and
-the powers (`welch_power`, `brown_forsythe_power`) take reported (mean, std, n) instead of
-runs: a paper's own numbers, and what a run of a planned seed count can be expected to
-show were they the truth.
+evaluations up to a step, for claims of learning faster (`early_spread`: of a steadier
+start); gradient size (`gradient_size`, `welch_gradients`) each seed's average gradient
+norm or mean magnitude over training, or its norm's step-to-step fluctuation, on the log
+scale, for claims of smaller or less variable gradients; `gradient_decline` each seed's
+rank correlation of a layer's gradients with the step, for a claim that they fall as
+training progresses. The `*_from_summary` tests and the powers (`welch_power`,
+`brown_forsythe_power`) take reported (mean, std, n) instead of runs: a paper's own
+numbers, and what a run of a planned seed count can be expected to show were they the
+truth.
 """
 
 import contextlib
@@ -939,7 +940,33 @@ def seed_spread(
   _same_task(a, b)
   _check_resampling(seed, n_resamples)
   x, y = final_values(a, window)[:, 0], final_values(b, window)[:, 0]
-  names = (a.algo, b.algo)
+  spread = _spread(x, y, (a.algo, b.algo), seed, n_resamples)
+  return spread | {"samples": _pair_samples(a, b, window, "per_seed", False)}
+
+
+def early_spread(a: RunData, b: RunData, steps: int, seed: int = 0, n_resamples: int = 9999):
+  """`seed_spread`'s tests on early performance (`early_performance` up to `steps`), one
+  value per seed, for a claim of a steadier start: the keys of `seed_spread`; the note also
+  says where a run ends before `steps`."""
+  _same_task(a, b)
+  _check_resampling(seed, n_resamples)
+  early = early_performance(a, steps), early_performance(b, steps)
+  x, y = (np.array(e["returns"]) for e in early)
+  spread = _spread(x, y, (a.algo, b.algo), seed, n_resamples)
+  notes = dict.fromkeys(n for n in (early[0]["note"], early[1]["note"], spread["note"]) if n)
+  runs = [e["samples"] for e in early]
+  return spread | {
+    "note": "; ".join(notes) or None,
+    "samples": {
+      "paired": False,
+      "runs": runs,
+      "description": f"{_both(a, b, runs[0]['what'], runs[1]['what'], runs)}; unpaired",
+    },
+  }
+
+
+def _spread(x: np.ndarray, y: np.ndarray, names: tuple, seed: int, n_resamples: int) -> dict:
+  """`seed_spread`'s tests of one value per seed, x against y, but its samples."""
   constant = _constant(x, y)
   note = None
   bf = {"statistic": None, "pvalue": None, "note": None}
@@ -1005,7 +1032,6 @@ def seed_spread(
     "variance_ratio": ratio,
     "less_spread": less,
     "note": note,
-    "samples": _pair_samples(a, b, window, "per_seed", False),
   }
 
 

@@ -32,8 +32,8 @@ class Gradient(NamedTuple):
 
 
 class Claim(NamedTuple):
-  """What the paper says of two algorithms' final returns, spreads, early learning and
-  gradients, as compare.py tests it: the sign it gives first minus second (+1, -1, or 0
+  """What the paper says of two algorithms' final returns, spreads, early learning (and its
+  spread) and gradients, as compare.py tests it: the sign it gives first minus second (+1, -1, or 0
   where it says nothing)."""
 
   first: str
@@ -44,6 +44,8 @@ class Claim(NamedTuple):
   tasks: tuple[str, ...] = ()  # the tasks it is said of; none: every task of its study
   early: int = 0  # +1: first learns faster (a higher mean return early in training); -1: slower
   gradients: tuple[Gradient, ...] = ()
+  # -1: first is steadier early (its seeds' early returns spread less); +1: less steady
+  early_spread: int = 0
 
 
 def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
@@ -255,6 +257,7 @@ STUDIES = {
         "implementations of SNAC (SNAC_4 plateaus below it); " + _EARLY_4,
         early=-1,
         gradients=(Gradient("mean", "actor", +1, _FIGURE_6, _ACTOR_ENDS),),
+        early_spread=+1,
       ),
       Claim(
         "snac_4",
@@ -264,6 +267,7 @@ STUDIES = {
         _EARLY_4,
         early=+1,
         gradients=(Gradient("mean", "actor", -1, _FIGURE_6, _ACTOR_ENDS),),
+        early_spread=-1,
       ),
     ),
   ),

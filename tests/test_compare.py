@@ -754,7 +754,8 @@ def test_studies_claims_name_their_algorithms_with_a_direction():
     assert len(set(pairs)) == len(pairs), name
     for c in study.claims:
       assert {c.first, c.second} <= set(study.algos) and c.first != c.second, name
-      assert {c.returns, c.spread, c.early} <= {1, -1, 0} and (c.returns or c.spread or c.early)
+      signs = {c.returns, c.spread, c.early, c.early_spread}
+      assert signs <= {1, -1, 0} and signs != {0}, name
       assert c.source and set(c.tasks) <= set(ENV_NAMES), name
     for task in study.tasks:
       on = studies.claims_on(task, study.claims)
@@ -1266,6 +1267,49 @@ def test_a_claim_of_slower_learning_reads_the_other_way(tmp_path):
   row = next(r for r in pairs["comparisons"]["snac_4 vs snac"]["claims"] if "learns" in r["claim"])
   assert row["claim"] == "snac_4 learns faster than snac (mean return over the first 50,000 steps)"
   assert row["note"] == "the run ends at step 50,000, before 500,000: all of it is early"
+
+
+def test_snac_4s_steadier_start_is_tested_on_the_spread_of_early_returns(tmp_path):
+  # Section 5.2.2: SNAC_4 is "more ... stable than the other two implementations during
+  # the early part of the training". Here snac and snac_2's seeds scatter early, snac_4's
+  # agree; from 25k on every seed of every algorithm returns alike.
+  rng = np.random.default_rng(9)
+  early = (STEPS <= 25_000)[None]
+  scatter = np.array([[-1200.0], [-600.0], [0.0], [600.0], [1200.0]]) * early
+
+  def compared(root, scales):
+    returns = {a: rng.normal(1000.0, 50.0, size=(5, 50)) + scatter * k for a, k in scales.items()}
+    paths = write_synthetic(root, returns, env="humanoid")
+    args = [*map(str, paths), "--study", "depth", "--early-steps", "25000"]
+    assert compare.main([*args, "--out", str(root / "cmp")]) == 0
+    comparison = json.loads((root / "cmp" / "comparison.json").read_text())
+    pairs = comparison["tasks"]["humanoid"]["comparisons"]
+    rows = {
+      n: [r for r in p["claims"] if "early (mean return" in r["claim"]] for n, p in pairs.items()
+    }
+    return pairs, {n: r for n, r in rows.items() if r}
+
+  scales = {"sac": 1, "snac": 1, "snac_2[-3,-2]": 1, "snac_4": 0.02}
+  pairs, rows = compared(tmp_path / "a", scales)
+  assert set(rows) == {"snac_2[-3,-2] vs snac_4", "snac_4 vs snac"}
+  steadier, wilder = rows["snac_4 vs snac"], rows["snac_2[-3,-2] vs snac_4"]
+  assert [r["test"] for r in steadier] == ["Brown-Forsythe", "permutation, variance ratio"]
+  assert steadier[0]["claim"] == (
+    "snac_4 spreads less across seeds than snac early (mean return over the first 25,000 steps)"
+  )
+  assert wilder[0]["claim"].startswith("snac_2[-3,-2] spreads more across seeds than snac_4 early")
+  for r in (*steadier, *wilder):
+    assert (r["direction"], r["verdict"]) == ("as claimed", "confirmed"), r
+    assert r["seeds"] == [5, 5] and r["steps"] == "1000-25000 (25)"
+  # The Brown-Forsythe rows are primary, in the claims' Holm family; the permutation beside.
+  assert [r["primary"] for r in steadier] == [True, False] and "holm" in steadier[0]
+  spread = pairs["snac_4 vs snac"]["spread"]["early"]
+  assert spread["samples"]["runs"][0]["steps"] == STEPS[STEPS <= 25_000].tolist()
+  assert spread["less_spread"] == "snac_4"
+  # Where snac_4 is the one that scatters early, its claim reads the other way.
+  _, rows = compared(tmp_path / "b", {"sac": 1, "snac": 0.02, "snac_2[-3,-2]": 0.02, "snac_4": 1})
+  for r in rows["snac_4 vs snac"] + rows["snac_2[-3,-2] vs snac_4"]:
+    assert (r["direction"], r["verdict"]) == ("the other way", "opposite"), r
 
 
 def write_gradients(root, sizes: dict, env="humanoid", first_seed=0, layers=None) -> list:

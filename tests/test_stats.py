@@ -547,6 +547,29 @@ def test_seed_spread_is_brown_forsythe_and_a_permutation_test_from_scipy(window)
   assert not out["samples"]["paired"]
 
 
+def test_early_spread_tests_the_seeds_early_means_as_seed_spread_tests_final_ones():
+  # Steps 1000-3000; up to 2000 the early part: SPREAD_A's seeds agree there, SPREAD_B's
+  # scatter; the last evaluation says the opposite, and must not count.
+  a = make_run(np.array(SPREAD_A)[:, [1, 1, 0]], algo="snac_4")
+  b = make_run(np.array(SPREAD_B)[:, [1, 1, 0]] + np.arange(5.0)[:, None] * [[0, 0, 900]])
+  out = stats.early_spread(a, b, 2000, seed=4)
+  x, y = np.array(SPREAD_A)[:, 1], np.array(SPREAD_B)[:, 1]
+  bf = sps.levene(x, y, center="median")
+  assert (out["brown_forsythe"]["statistic"], out["brown_forsythe"]["pvalue"]) == pytest.approx(
+    (bf.statistic, bf.pvalue)
+  )
+  assert out["less_spread"] == "snac_4" and out["brown_forsythe"]["difference"] < 0
+  assert out["variance_ratio"] == pytest.approx(np.var(x, ddof=1) / np.var(y, ddof=1))
+  final = stats.seed_spread(make_run(np.c_[x, x], algo="snac_4"), make_run(np.c_[y, y]), seed=4)
+  assert out["permutation"] == final["permutation"]
+  runs = out["samples"]["runs"]
+  assert [r["steps"] for r in runs] == [[1000, 2000]] * 2 and out["note"] is None
+  assert out["samples"]["description"].startswith("snac_4 and sac each: the mean of the first 2")
+  # A run that ends before the early part's end: all of it is early, and the note says so.
+  late = stats.early_spread(a, b, 5000)
+  assert late["note"] == "the run ends at step 3,000, before 5,000: all of it is early"
+
+
 @pytest.mark.parametrize(
   "verdict_args, expected",
   [
