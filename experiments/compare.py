@@ -15,8 +15,8 @@ IQM, and the same over the last 10% of training; per algorithm against the refer
 test on both, the spread tests on one value per seed (Brown-Forsythe, a permutation test)
 beside the paper's Wilcoxon test paired by step, Welch's test at every evaluation step
 corrected for their number, paired tests, the probability of improvement, Welch's test on
-each seed's mean return up to --early-steps (and the spread tests on it, where a claim
-says one algorithm starts steadier), each claim's verdict, the primary tests' also
+each seed's mean return up to --early-steps and the spread tests on those values (a claim
+row where a claim says one algorithm starts steadier), each claim's verdict, the primary tests' also
 Holm-adjusted over all of them, each with the samples it used, and each claim tested on the
 paper's own final returns with its power at 5 and 10 seeds; with --study, the paper's
 claims of smaller gradients too, by Welch's test on each seed's gradient size, and of
@@ -224,8 +224,10 @@ def selection_text(window: int, samples: str, early: int = EARLY_STEPS) -> dict:
     f"each seed's evaluations at steps t <= {early:,} (the paper's 'early part of the "
     f"training (500k steps)' by default; a run that ends sooner: all of it), one value per "
     f"seed; statistic > 0 when the first learns faster",
-    "early_spread": "the spread tests (below) on early performance, one value per seed, "
-    "where a claim says one algorithm is steadier early",
+    "early_spread": f"the spread tests (below) on early performance (steps t <= {early:,}), "
+    f"one value per seed, for every pair; a claim row where a claim says one algorithm "
+    f"starts steadier (the spread across seeds of their early returns; how much one seed's "
+    f"curve jumps is not tested)",
     "spread": f"Brown-Forsythe test (the primary one) and a permutation test of the variance "
     f"ratio, two-sided, unpaired, on {per_seed} (final) and on {tail} (tail); "
     f"less_spread names the algorithm of the smaller variance (ddof 1); table.md's "
@@ -405,7 +407,8 @@ def claims(pair: dict) -> list[dict]:
     bf, perm, runs = spread["brown_forsythe"], spread["permutation"], spread["samples"]["runs"]
     claim = steady_words(first, second, steady, runs[0]["steps"][-1])
     common = (spread["samples"]["description"], [len(r["seeds"]) for r in runs], runs[0]["steps"])
-    why = pair["looks"]["early"]
+    looks = (pair["looks"]["early"], pair["looks"]["early_spread"])
+    why = "; ".join(filter(None, looks)) or None
     found = _spread_found(pair, bf)
     row(
       claim, "Brown-Forsythe", bf, bf["difference"], steady, found, *common, bf["note"], True, why
@@ -707,7 +710,9 @@ def compare(
         "welch": stats.welch(r, base_, window, samples),
         "welch_tail": stats.welch(r, base_, k),
         "welch_early": stats.welch_early(r, base_, early_steps),
-        "looks": {k: studies.looked_at(k, [r, base_]) for k in ("early", "gradients")}
+        "looks": {
+          k: studies.looked_at(k, [r, base_]) for k in ("early", "early_spread", "gradients")
+        }
         | {"decline": studies.looked_at("decline", [r])},  # a claim of r's alone
         "spread": {
           "final": stats.seed_spread(r, base_, window),
@@ -1229,17 +1234,17 @@ def claims_table(comparison: dict) -> list[str]:
     *sources,
     "",
     f"Verdicts: {s['verdicts']}. (primary): the test whose verdict is the claim's, on one "
-    f"value per seed of final performance (of early performance, for a claim of learning "
-    f"faster or of a steadier start: {s['welch_early']}; Brown-Forsythe for the "
-    f"latter); the others are reported beside it. "
+    f"value per seed of final performance (of early performance for a claim of learning "
+    f"faster, {s['welch_early']}; for a claim of a steadier start, Brown-Forsythe on the "
+    f"same values); the others are reported beside it. "
     f"seeds: first vs second; steps: the evaluation steps of "
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
     f"direction: each algorithm's mean absolute deviation from its median), the "
     f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (its "
     f"direction from W+ - W-; found: each algorithm's mean std across seeds over the steps). "
     f"Holm over the primary tests: the primary p-value adjusted by Holm's method over "
-    f"{_primary_count(comparison)} (every claim of return, spread and early learning of this "
-    f"comparison with a p-value; the gradient claims are a family apart), "
+    f"{_primary_count(comparison)} (every claim of return, spread, early learning and a "
+    f"steadier start of this comparison with a p-value; the gradient claims are a family apart), "
     f"and the verdict at it; the verdict column tests each claim alone (the paper names no "
     f"correction for number).",
     *gradients_table(comparison),

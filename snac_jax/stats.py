@@ -946,17 +946,20 @@ def seed_spread(
 
 def early_spread(a: RunData, b: RunData, steps: int, seed: int = 0, n_resamples: int = 9999):
   """`seed_spread`'s tests on early performance (`early_performance` up to `steps`), one
-  value per seed, for a claim of a steadier start: the keys of `seed_spread`; the note also
-  says where a run ends before `steps`."""
+  value per seed, for a claim of a steadier start: the keys of `seed_spread`; each test's
+  note and the whole's also say where a run ends before `steps`."""
   _same_task(a, b)
   _check_resampling(seed, n_resamples)
   early = early_performance(a, steps), early_performance(b, steps)
   x, y = (np.array(e["returns"]) for e in early)
   spread = _spread(x, y, (a.algo, b.algo), seed, n_resamples)
-  notes = dict.fromkeys(n for n in (early[0]["note"], early[1]["note"], spread["note"]) if n)
+  ends = (early[0]["note"], early[1]["note"])
+  joined = lambda note: "; ".join(dict.fromkeys(filter(None, (*ends, note)))) or None
+  for test in ("brown_forsythe", "permutation"):
+    spread[test]["note"] = joined(spread[test]["note"])
   runs = [e["samples"] for e in early]
   return spread | {
-    "note": "; ".join(notes) or None,
+    "note": joined(spread["note"]),
     "samples": {
       "paired": False,
       "runs": runs,

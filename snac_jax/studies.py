@@ -340,8 +340,9 @@ class Look(NamedTuple):
   algorithms and task that shares a seen seed's number and the `train` settings that, with
   it, fix the seed's environment keys and warm-up data, whatever the study or program."""
 
-  # the claim rows it covers: "early" (learning faster), "gradients" (two runs' gradient
-  # sizes) or "decline" (one run's falling norms)
+  # the claim rows it covers: "early" (the early window: learning faster and a steadier
+  # start), "early_spread" (a steadier start), "gradients" (two runs' gradient sizes) or
+  # "decline" (one run's falling norms)
   test: str
   task: str
   algos: tuple[str, ...]
@@ -362,6 +363,16 @@ LOOKS = (
     "the test's window (500k steps) was chosen after a look at these seeds' data (humanoid's "
     "sac and snac seeds 0-4 at 16 environments per seed; PREDICTIONS.md, 2026-12-21 07:55 "
     "UTC)",
+  ),
+  Look(
+    "early_spread",
+    "humanoid",
+    ("sac", "snac"),
+    (0, 1, 2, 3, 4),
+    _HUMANOID_RUN,
+    "the test was chosen (2026-12-21) after these seeds' early curves had been plotted and "
+    "their early returns tested (humanoid's sac and snac seeds 0-4 at 16 environments per "
+    "seed; PREDICTIONS.md, 16:30 UTC)",
   ),
   Look(
     "gradients",

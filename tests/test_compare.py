@@ -1197,7 +1197,7 @@ def test_a_claim_of_faster_learning_is_tested_on_the_early_returns(tmp_path, cap
     assert row["verdict"] == "confirmed" and row["direction"] == "as claimed"
     # Seeds 0-5 hold humanoid's seeds 0-4 that the window was chosen after: exploratory,
     # in the row, the verdict's cell, its footnote and the tally.
-    assert row["exploratory"] == studies.LOOKS[0].why
+    assert row["exploratory"] == next(k.why for k in studies.LOOKS if k.test == "early")
     table = pathlib.Path(str(out) + "40", "table.md").read_text()
     assert "| **confirmed** (exploratory) |" in table
     assert f"- humanoid, {row['claim']}: {row['exploratory']}." in table
@@ -1277,10 +1277,10 @@ def test_snac_4s_steadier_start_is_tested_on_the_spread_of_early_returns(tmp_pat
   early = (STEPS <= 25_000)[None]
   scatter = np.array([[-1200.0], [-600.0], [0.0], [600.0], [1200.0]]) * early
 
-  def compared(root, scales):
+  def compared(root, scales, early=25_000):
     returns = {a: rng.normal(1000.0, 50.0, size=(5, 50)) + scatter * k for a, k in scales.items()}
     paths = write_synthetic(root, returns, env="humanoid")
-    args = [*map(str, paths), "--study", "depth", "--early-steps", "25000"]
+    args = [*map(str, paths), "--study", "depth"] + ["--early-steps", str(early)] * bool(early)
     assert compare.main([*args, "--out", str(root / "cmp")]) == 0
     comparison = json.loads((root / "cmp" / "comparison.json").read_text())
     pairs = comparison["tasks"]["humanoid"]["comparisons"]
@@ -1306,10 +1306,19 @@ def test_snac_4s_steadier_start_is_tested_on_the_spread_of_early_returns(tmp_pat
   spread = pairs["snac_4 vs snac"]["spread"]["early"]
   assert spread["samples"]["runs"][0]["steps"] == STEPS[STEPS <= 25_000].tolist()
   assert spread["less_spread"] == "snac_4"
+  # snac's seeds 0-4 at 16 environments were seen (`studies.LOOKS`): the window was chosen
+  # after a look, and so was this test; snac_2[-3,-2] against snac_4 shares no seen data.
+  why = steadier[0]["exploratory"]
+  assert "window (500k steps)" in why and "early curves had been plotted" in why
+  assert wilder[0]["exploratory"] is None and steadier[1]["exploratory"] == why
   # Where snac_4 is the one that scatters early, its claim reads the other way.
   _, rows = compared(tmp_path / "b", {"sac": 1, "snac": 0.02, "snac_2[-3,-2]": 0.02, "snac_4": 1})
   for r in rows["snac_4 vs snac"] + rows["snac_2[-3,-2] vs snac_4"]:
     assert (r["direction"], r["verdict"]) == ("the other way", "opposite"), r
+  # At the default window the runs end first: each row says all of them is early.
+  _, rows = compared(tmp_path / "c", scales, early=None)
+  ends = "the run ends at step 50,000, before 500,000: all of it is early"
+  assert [r["note"] for r in rows["snac_4 vs snac"]] == [ends, ends]
 
 
 def write_gradients(root, sizes: dict, env="humanoid", first_seed=0, layers=None) -> list:
@@ -1421,7 +1430,7 @@ def test_the_papers_gradient_claims_are_tested_in_every_layer_as_a_family_of_the
     if first_seed == 5:
       assert looked == [None] * 4 and "exploratory" not in gradients
     else:
-      assert looked == [studies.LOOKS[1].why] * 4
+      assert looked == [next(k.why for k in studies.LOOKS if k.test == "gradients")] * 4
       assert "| **confirmed** (exploratory) | < 0.001: confirmed (exploratory) |" in gradients
       assert "Exploratory (the test chosen after a look): 2 confirmed, 1 opposite" in gradients
   # One layer the other way is enough to leave "every layer" unconfirmed: the weakest.

@@ -567,7 +567,9 @@ def test_early_spread_tests_the_seeds_early_means_as_seed_spread_tests_final_one
   assert out["samples"]["description"].startswith("snac_4 and sac each: the mean of the first 2")
   # A run that ends before the early part's end: all of it is early, and the note says so.
   late = stats.early_spread(a, b, 5000)
-  assert late["note"] == "the run ends at step 3,000, before 5,000: all of it is early"
+  ends = "the run ends at step 3,000, before 5,000: all of it is early"
+  assert late["note"] == late["brown_forsythe"]["note"] == ends
+  assert late["permutation"]["note"] == ends
 
 
 @pytest.mark.parametrize(
