@@ -16,7 +16,9 @@ test on both, the spread tests on one value per seed (Brown-Forsythe, a permutat
 beside the paper's Wilcoxon test paired by step, Welch's test at every evaluation step
 corrected for their number, paired tests, the probability of improvement, Welch's test on
 each seed's mean return up to --early-steps and the spread tests on those values (a claim
-row where a claim says one algorithm starts steadier), each claim's verdict, the primary tests' also
+row where a claim says one algorithm starts steadier), Welch's test on each seed's mean
+policy entropy up to then where a claim says one policy is more concentrated early, each
+claim's verdict, the primary tests' also
 Holm-adjusted over all of them, each with the samples it used, and each claim tested on the
 paper's own final returns with its power at 5 and 10 seeds; with --study, the paper's
 claims of smaller gradients too, by Welch's test on each seed's gradient size, and of
@@ -228,6 +230,10 @@ def selection_text(window: int, samples: str, early: int = EARLY_STEPS) -> dict:
     f"one value per seed, for every pair; a claim row where a claim says one algorithm "
     f"starts steadier (the spread across seeds of their early returns; how much one seed's "
     f"curve jumps is not tested)",
+    "welch_entropy": f"Welch's t-test, two-sided, unpaired, on each seed's mean `entropy` (the "
+    f"policy's entropy estimate on its sampled batch) over its logged steps t <= {early:,}, "
+    f"one value per seed, where a claim says one policy is more concentrated early (else "
+    f"null); statistic > 0 when the first's is the higher",
     "spread": f"Brown-Forsythe test (the primary one) and a permutation test of the variance "
     f"ratio, two-sided, unpaired, on {per_seed} (final) and on {tail} (tail); "
     f"less_spread names the algorithm of the smaller variance (ddof 1); table.md's "
@@ -306,6 +312,24 @@ def early_words(first: str, second: str, early: int, steps: int) -> str:
   )
 
 
+def entropy_words(first: str, second: str, entropy: int, steps: int) -> str:
+  """The claim of a more (or less) concentrated policy early, in words, with the last step
+  used."""
+  return (
+    f"{first}'s policy is {'more' if entropy < 0 else 'less'} concentrated than {second}'s "
+    f"early (mean policy entropy over the first {steps:,} steps)"
+  )
+
+
+def early_entropy(a: results.RunData, b: results.RunData, steps: int) -> dict:
+  """`stats.welch_early_metric` of the policy's entropy up to `steps`; where a run logs
+  none (or a seed has no value by then), not tested, with a note saying why."""
+  try:
+    return stats.welch_early_metric(a, b, "entropy", steps)
+  except ValueError as e:  # stats.TooFewValues is one
+    return {"statistic": None, "pvalue": None, "note": f"not tested: {e}", "mean": None}
+
+
 def steady_words(first: str, second: str, spread: int, steps: int) -> str:
   """The claim of a steadier (or less steady) start, in words, with the last step used."""
   return (
@@ -343,7 +367,8 @@ def claim_row(
 def claims(pair: dict) -> list[dict]:
   """The claims of a pair, first against second, in its claim's directions
   (`pair["claim"]`: returns +1 higher, -1 lower; spread -1 less, +1 more; early +1 faster,
-  -1 slower; early_spread -1 less, +1 more; 0 none), under every test made.
+  -1 slower; early_spread -1 less, +1 more; entropy -1 lower, +1 higher; 0 none), under
+  every test made.
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
   steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
@@ -355,7 +380,8 @@ def claims(pair: dict) -> list[dict]:
   pooled; the others are reported beside it; `study_holm` adds their correction for
   number). Final return: Welch's t. Early learning: Welch's t on each seed's mean return
   up to `compare`'s early_steps (the only test, so primary); its spread (a steadier start):
-  Brown-Forsythe (primary) and the permutation test on those values.
+  Brown-Forsythe (primary) and the permutation test on those values; a more concentrated
+  policy early: Welch's t on each seed's mean logged entropy up to early_steps (primary).
   Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
   value per seed, then the paper's Wilcoxon test paired by step (by W+ - W-).
@@ -402,6 +428,15 @@ def claims(pair: dict) -> list[dict]:
     )
     t = pair["welch_early"]
     welch_row(claim, t, early, "mean early return", t["note"], True, pair["looks"]["early"])
+  if concentrated := pair["claim"]["entropy"]:
+    t, why = pair["welch_entropy"], pair["looks"]["early"]
+    if "samples" in t:
+      claim = entropy_words(first, second, concentrated, steps(t)[-1])
+      welch_row(claim, t, concentrated, "mean early entropy", t["note"], True, why)
+    else:  # not tested: a run logs no entropy
+      claim = entropy_words(first, second, concentrated, steps(pair["welch_early"])[-1])
+      test = "Welch's t-test"
+      row(claim, test, t, None, concentrated, None, None, [], None, t["note"], True, why)
   if steady := pair["claim"]["early_spread"]:
     spread = pair["spread"]["early"]
     bf, perm, runs = spread["brown_forsythe"], spread["permutation"], spread["samples"]["runs"]
@@ -704,12 +739,15 @@ def compare(
           "spread": claim.spread,
           "early": claim.early,
           "early_spread": claim.early_spread,
+          "entropy": claim.entropy,
           "source": claim.source,
           "gradients": [g._asdict() for g in claim.gradients],
         },
         "welch": stats.welch(r, base_, window, samples),
         "welch_tail": stats.welch(r, base_, k),
         "welch_early": stats.welch_early(r, base_, early_steps),
+        # where claimed alone: TD3's policies have no entropy
+        "welch_entropy": early_entropy(r, base_, early_steps) if claim.entropy else None,
         "looks": {
           k: studies.looked_at(k, [r, base_]) for k in ("early", "early_spread", "gradients")
         }
@@ -1236,17 +1274,18 @@ def claims_table(comparison: dict) -> list[str]:
     f"Verdicts: {s['verdicts']}. (primary): the test whose verdict is the claim's, on one "
     f"value per seed of final performance (of early performance for a claim of learning "
     f"faster, {s['welch_early']}; for a claim of a steadier start, Brown-Forsythe on the "
-    f"same values); the others are reported beside it. "
-    f"seeds: first vs second; steps: the evaluation steps of "
+    f"same values; for a more concentrated policy early, Welch's test on each seed's mean "
+    f"logged policy entropy up to the same step); the others are reported beside it. "
+    f"seeds: first vs second; steps: the evaluation (or, for entropy, logged) steps of "
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
     f"direction: each algorithm's mean absolute deviation from its median), the "
     f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (its "
     f"direction from W+ - W-; found: each algorithm's mean std across seeds over the steps). "
     f"Holm over the primary tests: the primary p-value adjusted by Holm's method over "
-    f"{_primary_count(comparison)} (every claim of return, spread, early learning and a "
-    f"steadier start of this comparison with a p-value; the gradient claims are a family apart), "
-    f"and the verdict at it; the verdict column tests each claim alone (the paper names no "
-    f"correction for number).",
+    f"{_primary_count(comparison)} (every claim of return, spread, early learning, a "
+    f"steadier start and early entropy of this comparison with a p-value; the gradient "
+    f"claims are a family apart), and the verdict at it; the verdict column tests each "
+    f"claim alone (the paper names no correction for number).",
     *gradients_table(comparison),
     "",
     "## Learning curves compared at each evaluation step",

@@ -201,9 +201,14 @@ def welch_early(a: RunData, b: RunData, steps: int) -> dict:
   higher mean return early in training). Returns the keys of `welch`; the note also says
   where a run ends before `steps`."""
   _same_task(a, b)
-  x, y = early_performance(a, steps), early_performance(b, steps)
+  return _welch_of(a, b, early_performance(a, steps), early_performance(b, steps), "returns")
+
+
+def _welch_of(a: RunData, b: RunData, x: dict, y: dict, key: str) -> dict:
+  """Welch's test of two runs' per-seed samples (`x[key]` against `y[key]`, each with its
+  mean, note and samples), with both runs' notes and samples."""
   runs = [x["samples"], y["samples"]]
-  welch = _welch(np.array(x["returns"]), np.array(y["returns"]), (a.algo, b.algo))
+  welch = _welch(np.array(x[key]), np.array(y[key]), (a.algo, b.algo))
   notes = dict.fromkeys(n for n in (x["note"], y["note"], welch["note"]) if n)
   return {
     "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided",
@@ -220,6 +225,58 @@ def welch_early(a: RunData, b: RunData, steps: int) -> dict:
 
 class TooFewValues(ValueError):
   """A seed logs too few values of a metric for a measure (a short run): nothing to test."""
+
+
+def early_metric(run: RunData, metric: str, steps: int) -> dict:
+  """Each seed's mean of a logged training metric (`run.metrics[metric]`, e.g. `entropy`,
+  the policy's entropy estimate on the sampled batch) over its logged steps t <= `steps`
+  that have a finite value (the update metrics: those after learning starts), for a claim
+  of what an algorithm does early in training.
+
+  Returns:
+    A dict: values (one per seed), seeds, mean and std (ddof 0) over them, n, samples
+    (steps, seeds, description) and note (None, or that the run ends before `steps`). A
+    one-line ValueError where the run logs no `metric`; `TooFewValues` where a seed has
+    no value by `steps`.
+  """
+  if not _count(steps) or steps < 1:
+    raise ValueError(f"the early part of training must be a positive step count, got {steps!r}")
+  if metric not in run.metrics:
+    raise ValueError(f"{run.path} logs no {metric}")
+  logged = run.metrics[metric][:, run.log_steps <= steps]
+  logged = np.where(np.isfinite(logged), logged, np.nan)
+  for s, row in enumerate(logged):
+    if np.isnan(row).all():
+      where = f"{run.origin(run.seeds[s])}: seed {run.seeds[s]}"
+      raise TooFewValues(f"{where} has no finite value of {metric} by step {steps:,}")
+  used = run.log_steps[run.log_steps <= steps][~np.isnan(logged).all(axis=0)].tolist()
+  values = np.nanmean(logged, axis=1)
+  seeds = run.seeds.tolist()
+  note = None
+  if run.log_steps[-1] < steps:
+    note = f"the run ends at step {run.log_steps[-1]:,}, before {steps:,}: all of it is early"
+  what = (
+    f"the mean of its {metric} over {len(used)} logged steps ({_span(used)}) of each of "
+    f"{len(seeds)} seeds: {len(seeds)} values"
+  )
+  return {
+    "values": values.tolist(),
+    "seeds": seeds,
+    "mean": float(np.mean(values)),
+    "std": float(np.std(values)),
+    "n": values.size,
+    "samples": {"steps": used, "seeds": seeds, "what": what, "description": f"{run.algo}: {what}"},
+    "note": note,
+  }
+
+
+def welch_early_metric(a: RunData, b: RunData, metric: str, steps: int) -> dict:
+  """Welch's two-sided t-test on `early_metric` up to `steps`, one value per seed,
+  unpaired: the statistic is positive when `a`'s mean is the higher. Returns the keys of
+  `welch_early`; the errors of `early_metric`."""
+  _same_task(a, b)
+  x, y = early_metric(a, metric, steps), early_metric(b, metric, steps)
+  return _welch_of(a, b, x, y, "values")
 
 
 GRADIENT_METRICS = {"norm": "norm", "mean": "magnitude of the mean"}

@@ -32,9 +32,9 @@ class Gradient(NamedTuple):
 
 
 class Claim(NamedTuple):
-  """What the paper says of two algorithms' final returns, spreads, early learning (and its
-  spread) and gradients, as compare.py tests it: the sign it gives first minus second (+1, -1, or 0
-  where it says nothing)."""
+  """What the paper says of two algorithms' final returns, spreads, early learning (its
+  spread, and the policy's entropy) and gradients, as compare.py tests it: the sign it
+  gives first minus second (+1, -1, or 0 where it says nothing)."""
 
   first: str
   second: str
@@ -46,6 +46,8 @@ class Claim(NamedTuple):
   gradients: tuple[Gradient, ...] = ()
   # -1: first is steadier early (its seeds' early returns spread less); +1: less steady
   early_spread: int = 0
+  # -1: first's policy is more concentrated early (a lower mean entropy); +1: less
+  entropy: int = 0
 
 
 def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
@@ -159,6 +161,12 @@ _EARLY_4 = (
   "and stable than the other two implementations during the early part of the training "
   "(500k steps)"
 )
+_CONCENTRATED = (
+  "Section 5.2.2: Constraining all the hidden layers of the deeper actor network of SNAC_4 "
+  "makes the network extremely smooth and significantly reduces the magnitudes of the "
+  "gradients. As a result, the Gaussian policy becomes too concentrated too early in the "
+  "training causing under-exploration"
+)
 
 # Algorithms in the order of the paper's tables (Table 1 has SNAC first).
 STUDIES = {
@@ -254,20 +262,22 @@ STUDIES = {
         +1,
         0,
         "Section 5.2.2: SNAC_2 has the best asymptotic performance among different "
-        "implementations of SNAC (SNAC_4 plateaus below it); " + _EARLY_4,
+        "implementations of SNAC (SNAC_4 plateaus below it); " + _EARLY_4 + "; " + _CONCENTRATED,
         early=-1,
         gradients=(Gradient("mean", "actor", +1, _FIGURE_6, _ACTOR_ENDS),),
         early_spread=+1,
+        entropy=+1,
       ),
       Claim(
         "snac_4",
         "snac",
         0,
         0,
-        _EARLY_4,
+        _EARLY_4 + "; " + _CONCENTRATED,
         early=+1,
         gradients=(Gradient("mean", "actor", -1, _FIGURE_6, _ACTOR_ENDS),),
         early_spread=-1,
+        entropy=-1,
       ),
     ),
   ),

@@ -572,6 +572,27 @@ def test_early_spread_tests_the_seeds_early_means_as_seed_spread_tests_final_one
   assert late["permutation"]["note"] == ends
 
 
+def test_early_metric_is_each_seeds_mean_of_its_logged_values_up_to_the_step():
+  # Logged at 1000-4000; nothing at 1000 (before learning starts), an inf at 2000 of seed 1.
+  entropy = np.array([[np.nan, -2.0, -4.0, 9.0], [np.nan, np.inf, -6.0, 9.0]])
+  run = make_run(np.zeros((2, 4)), algo="snac_4", metrics={"entropy": entropy})
+  out = stats.early_metric(run, "entropy", 3000)
+  assert out["values"] == [-3.0, -6.0] and out["mean"] == -4.5 and out["note"] is None
+  assert out["samples"]["steps"] == [2000, 3000]
+  other = make_run(np.zeros((2, 4)), metrics={"entropy": entropy[::-1] + 10})
+  t = stats.welch_early_metric(run, other, "entropy", 3000)
+  reference = sps.ttest_ind([-3.0, -6.0], [4.0, 7.0], equal_var=False)
+  assert (t["statistic"], t["pvalue"]) == pytest.approx((reference.statistic, reference.pvalue))
+  assert t["samples"]["description"].startswith("snac_4 and sac each: the mean of its entropy")
+  assert stats.early_metric(run, "entropy", 9000)["note"] == (
+    "the run ends at step 4,000, before 9,000: all of it is early"
+  )
+  with pytest.raises(stats.TooFewValues, match="seed 0 has no finite value of entropy by step"):
+    stats.early_metric(run, "entropy", 1000)
+  with pytest.raises(ValueError, match="logs no alpha"):
+    stats.early_metric(run, "alpha", 3000)
+
+
 @pytest.mark.parametrize(
   "verdict_args, expected",
   [
