@@ -17,20 +17,19 @@ beside the paper's Wilcoxon test paired by step, Welch's test at every evaluatio
 corrected for their number, paired tests, the probability of improvement, Welch's test on
 each seed's mean return up to --early-steps and the spread tests on those values (a claim
 row where a claim says one algorithm starts steadier), Welch's test on each seed's mean
-policy entropy up to then where a claim says one policy is more concentrated early, each
-claim's verdict, the primary tests' also
-Holm-adjusted over all of them, each with the samples it used, and each claim tested on the
-paper's own final returns with its power at 5 and 10 seeds; with --study, the paper's
-claims of smaller gradients too, by Welch's test on each seed's gradient size, and of
-falling ones, by the t-test of each seed's rank correlation with the step, a family of
-their own; a verdict whose test was chosen after its data were seen is marked
-exploratory, `studies.LOOKS`), table.md (the runs compared, Table 1's layout where each
-task has one pair, else a row per pair, then both final-performance definitions, the
+logged log std of its policy's Gaussian (and, beside it, of the squashed policy's entropy)
+up to then where a claim says one policy is more concentrated early, each claim's verdict,
+the primary tests' also Holm-adjusted over all of them, each with the samples it used, and
+each claim tested on the paper's own final returns with its power at 5 and 10 seeds; with
+--study, the paper's claims of smaller gradients too, by Welch's test on each seed's
+gradient size, and of falling ones, by the t-test of each seed's rank correlation with the
+step, a family of their own; a verdict whose test was chosen after its data were seen is
+marked exploratory, `studies.LOOKS`), table.md (the runs compared, Table 1's layout where
+each task has one pair, else a row per pair, then both final-performance definitions, the
 claims, the gradient claims, the step-by-step comparison and the paper's own numbers),
-curves.json
-(per-seed evaluation curves) and PNG figures (returns.png, curve_tests_<task>.png,
-gradients_mean_<task>.png, gradients_norm_<task>.png, sigma_<task>.png and, for a sweep,
-sweep_<field>_<task>.png).
+curves.json (per-seed evaluation curves) and PNG figures (returns.png,
+curve_tests_<task>.png, gradients_mean_<task>.png, gradients_norm_<task>.png,
+sigma_<task>.png and, for a sweep, sweep_<field>_<task>.png).
 """
 
 import argparse
@@ -230,10 +229,13 @@ def selection_text(window: int, samples: str, early: int = EARLY_STEPS) -> dict:
     f"one value per seed, for every pair; a claim row where a claim says one algorithm "
     f"starts steadier (the spread across seeds of their early returns; how much one seed's "
     f"curve jumps is not tested)",
-    "welch_entropy": f"Welch's t-test, two-sided, unpaired, on each seed's mean `entropy` (the "
-    f"policy's entropy estimate on its sampled batch) over its logged steps t <= {early:,}, "
-    f"one value per seed, where a claim says one policy is more concentrated early (else "
-    f"null); statistic > 0 when the first's is the higher",
+    "welch_policy": f"where a claim says one policy is more concentrated early (else null): "
+    f"Welch's t-test, two-sided, unpaired, on each seed's mean over its logged steps "
+    f"t <= {early:,} (after warm-up: one update's batch of replay states each) of "
+    f"`policy/log_std`, the mean log std of the policy's Gaussian before tanh (primary), "
+    f"and of `entropy`, the squashed policy's entropy estimate (beside it: the tanh's "
+    f"Jacobian lowers it for wide Gaussians too), one value per seed; statistic > 0 when "
+    f"the first's is the higher",
     "spread": f"Brown-Forsythe test (the primary one) and a permutation test of the variance "
     f"ratio, two-sided, unpaired, on {per_seed} (final) and on {tail} (tail); "
     f"less_spread names the algorithm of the smaller variance (ddof 1); table.md's "
@@ -312,22 +314,40 @@ def early_words(first: str, second: str, early: int, steps: int) -> str:
   )
 
 
-def entropy_words(first: str, second: str, entropy: int, steps: int) -> str:
+# A policy's concentration, logged per update (`snac_jax.agents.sac`): the primary measure
+# first, the Gaussian's own spread before tanh; the squashed policy's entropy beside it
+# (its log-density has the tanh's Jacobian, so it falls for wide Gaussians too).
+POLICY_METRICS = {
+  "policy/log_std": "mean log std of the Gaussian (before tanh)",
+  "entropy": "mean entropy of the squashed policy",
+}
+
+
+def policy_words(first: str, second: str, sign: int, steps: int) -> str:
   """The claim of a more (or less) concentrated policy early, in words, with the last step
   used."""
   return (
-    f"{first}'s policy is {'more' if entropy < 0 else 'less'} concentrated than {second}'s "
-    f"early (mean policy entropy over the first {steps:,} steps)"
+    f"{first}'s policy is {'more' if sign < 0 else 'less'} concentrated than {second}'s "
+    f"early (over the first {steps:,} steps)"
   )
 
 
-def early_entropy(a: results.RunData, b: results.RunData, steps: int) -> dict:
-  """`stats.welch_early_metric` of the policy's entropy up to `steps`; where a run logs
-  none (or a seed has no value by then), not tested, with a note saying why."""
-  try:
-    return stats.welch_early_metric(a, b, "entropy", steps)
-  except ValueError as e:  # stats.TooFewValues is one
-    return {"statistic": None, "pvalue": None, "note": f"not tested: {e}", "mean": None}
+def early_policy(a: results.RunData, b: results.RunData, steps: int) -> dict:
+  """Per metric of `POLICY_METRICS`, `stats.welch_early_metric` up to `steps`; where a run
+  logs none (or a seed has no value by then), not tested, with a note saying why; a note
+  where either run tunes α towards a target entropy."""
+  tuned = [r.algo for r in (a, b) if r.config.get("agent", {}).get("autotune_alpha")]
+  out = {}
+  for metric in POLICY_METRICS:
+    try:
+      t = stats.welch_early_metric(a, b, metric, steps)
+    except ValueError as e:  # stats.TooFewValues is one
+      t = {"statistic": None, "pvalue": None, "note": f"not tested: {e}", "mean": None}
+    if tuned:
+      tuning = f"{' and '.join(tuned)} tune{'s' * (len(tuned) == 1)} α towards a target entropy"
+      t["note"] = "; ".join(filter(None, (t["note"], tuning)))
+    out[metric] = t
+  return out
 
 
 def steady_words(first: str, second: str, spread: int, steps: int) -> str:
@@ -341,10 +361,10 @@ def steady_words(first: str, second: str, spread: int, steps: int) -> str:
 def claim_row(
   claim, test, result, signed, sign, found, samples, seeds, steps, note, primary=False, why=None
 ) -> dict:
-  """A claim row of `claims` and `gradient_claims` (their docstrings name its keys): the
-  test's `result` (its statistic and p-value) with the value `signed` whose sign gives the
-  direction found, against the claim's `sign`; `steps` the values' evaluation steps (None
-  where not tested)."""
+  """A claim row of `claims` and `gradient_claims` (their docstrings name its keys): the test's
+  `result` (its statistic and p-value) with the value `signed` whose sign gives the
+  direction found, against the claim's `sign`; `steps` the values' evaluation (or logged)
+  steps (None where not tested)."""
   return {
     "claim": claim,
     "test": test,
@@ -367,21 +387,23 @@ def claim_row(
 def claims(pair: dict) -> list[dict]:
   """The claims of a pair, first against second, in its claim's directions
   (`pair["claim"]`: returns +1 higher, -1 lower; spread -1 less, +1 more; early +1 faster,
-  -1 slower; early_spread -1 less, +1 more; entropy -1 lower, +1 higher; 0 none), under
-  every test made.
+  -1 slower; early_spread -1 less, +1 more; policy_std -1 more concentrated, +1 less;
+  0 none), under every test made.
 
   Each row: claim, test, samples, seeds (each algorithm's count), steps (the evaluation
-  steps, in words), statistic, pvalue, signed (the value whose sign gives the direction
-  found), expected_sign (the claim's), found (that direction in words), direction ("as
-  claimed", "the other way", or None without one, whatever the p-value), verdict, note,
-  exploratory (why the test was chosen after a look at its data, `pair["looks"]`, or None)
-  and primary (the one test per claim whose verdict is the claim's: on one value per seed of
-  final performance, the final window's, or the last 10%'s where the final values are
-  pooled; the others are reported beside it; `study_holm` adds their correction for
-  number). Final return: Welch's t. Early learning: Welch's t on each seed's mean return
-  up to `compare`'s early_steps (the only test, so primary); its spread (a steadier start):
-  Brown-Forsythe (primary) and the permutation test on those values; a more concentrated
-  policy early: Welch's t on each seed's mean logged entropy up to early_steps (primary).
+  steps, or for a policy the logged ones, in words), statistic, pvalue, signed (the value
+  whose sign gives the direction found), expected_sign (the claim's), found (that
+  direction in words), direction ("as claimed", "the other way", or None without one,
+  whatever the p-value), verdict, note, exploratory (why the test was chosen after a look
+  at its data, `pair["looks"]`, or None) and primary (the one test per claim whose verdict
+  is the claim's: on one value per seed of final performance, the final window's, or the
+  last 10%'s where the final values are pooled; the others are reported beside it;
+  `study_holm` adds their correction for number). Final return: Welch's t. Early learning:
+  Welch's t on each seed's mean return up to `compare`'s early_steps (the only test, so
+  primary); its spread (a steadier start): Brown-Forsythe (primary) and the permutation
+  test on those values; a more concentrated policy early: Welch's t on each seed's mean
+  logged `policy/log_std` up to early_steps (primary), and on its mean `entropy` beside
+  it.
   Spread across seeds: Brown-Forsythe (signed by the difference of mean absolute
   deviations from the median) and the permutation test (by the log variance ratio) on one
   value per seed, then the paper's Wilcoxon test paired by step (by W+ - W-).
@@ -428,15 +450,22 @@ def claims(pair: dict) -> list[dict]:
     )
     t = pair["welch_early"]
     welch_row(claim, t, early, "mean early return", t["note"], True, pair["looks"]["early"])
-  if concentrated := pair["claim"]["entropy"]:
-    t, why = pair["welch_entropy"], pair["looks"]["early"]
-    if "samples" in t:
-      claim = entropy_words(first, second, concentrated, steps(t)[-1])
-      welch_row(claim, t, concentrated, "mean early entropy", t["note"], True, why)
-    else:  # not tested: a run logs no entropy
-      claim = entropy_words(first, second, concentrated, steps(pair["welch_early"])[-1])
-      test = "Welch's t-test"
-      row(claim, test, t, None, concentrated, None, None, [], None, t["note"], True, why)
+  if concentrated := pair["claim"]["policy_std"]:
+    looks = (pair["looks"]["early"], pair["looks"]["policy"])
+    tests = pair["welch_policy"]
+    tested = [t for t in tests.values() if "samples" in t]
+    last = steps(tested[0] if tested else pair["welch_early"])[-1]
+    claim = policy_words(first, second, concentrated, last)
+    for (metric, what), t in zip(POLICY_METRICS.items(), tests.values()):
+      test, primary = f"Welch's t-test, {metric}", metric == "policy/log_std"
+      if "samples" not in t:  # not tested: a run logs no such metric
+        row(claim, test, t, None, concentrated, None, None, [], None, t["note"], primary)
+        continue
+      runs = t["samples"]["runs"]
+      found = _found(pair, t["mean"], True, what)
+      why = "; ".join(filter(None, looks)) or None
+      common = (t["samples"]["description"], [len(r["seeds"]) for r in runs], runs[0]["steps"])
+      row(claim, test, t, t["statistic"], concentrated, found, *common, t["note"], primary, why)
   if steady := pair["claim"]["early_spread"]:
     spread = pair["spread"]["early"]
     bf, perm, runs = spread["brown_forsythe"], spread["permutation"], spread["samples"]["runs"]
@@ -739,17 +768,18 @@ def compare(
           "spread": claim.spread,
           "early": claim.early,
           "early_spread": claim.early_spread,
-          "entropy": claim.entropy,
+          "policy_std": claim.policy_std,
           "source": claim.source,
           "gradients": [g._asdict() for g in claim.gradients],
         },
         "welch": stats.welch(r, base_, window, samples),
         "welch_tail": stats.welch(r, base_, k),
         "welch_early": stats.welch_early(r, base_, early_steps),
-        # where claimed alone: TD3's policies have no entropy
-        "welch_entropy": early_entropy(r, base_, early_steps) if claim.entropy else None,
+        # where claimed alone: TD3's policies have no spread
+        "welch_policy": early_policy(r, base_, early_steps) if claim.policy_std else None,
         "looks": {
-          k: studies.looked_at(k, [r, base_]) for k in ("early", "early_spread", "gradients")
+          k: studies.looked_at(k, [r, base_])
+          for k in ("early", "early_spread", "policy", "gradients")
         }
         | {"decline": studies.looked_at("decline", [r])},  # a claim of r's alone
         "spread": {
@@ -1275,16 +1305,17 @@ def claims_table(comparison: dict) -> list[str]:
     f"value per seed of final performance (of early performance for a claim of learning "
     f"faster, {s['welch_early']}; for a claim of a steadier start, Brown-Forsythe on the "
     f"same values; for a more concentrated policy early, Welch's test on each seed's mean "
-    f"logged policy entropy up to the same step); the others are reported beside it. "
-    f"seeds: first vs second; steps: the evaluation (or, for entropy, logged) steps of "
+    f"logged log std of its Gaussian up to the same step); the others are reported beside "
+    f"it. seeds: first vs second; steps: the evaluation (or, for a policy, logged) steps of "
     f"the values (count). Brown-Forsythe's statistic is its F (unsigned; found gives the "
     f"direction: each algorithm's mean absolute deviation from its median), the "
     f"permutation test's log(var(first) / var(second)), Wilcoxon's min(W+, W-) (its "
     f"direction from W+ - W-; found: each algorithm's mean std across seeds over the steps). "
     f"Holm over the primary tests: the primary p-value adjusted by Holm's method over "
     f"{_primary_count(comparison)} (every claim of return, spread, early learning, a "
-    f"steadier start and early entropy of this comparison with a p-value; the gradient "
-    f"claims are a family apart), and the verdict at it; the verdict column tests each "
+    f"steadier start and a concentrated policy of this comparison with a p-value: claims "
+    f"of what the runs do; the gradient claims, of their gradients, are a family apart), "
+    f"and the verdict at it; the verdict column tests each "
     f"claim alone (the paper names no correction for number).",
     *gradients_table(comparison),
     "",

@@ -33,7 +33,7 @@ class Gradient(NamedTuple):
 
 class Claim(NamedTuple):
   """What the paper says of two algorithms' final returns, spreads, early learning (its
-  spread, and the policy's entropy) and gradients, as compare.py tests it: the sign it
+  spread, and the policy's concentration) and gradients, as compare.py tests it: the sign it
   gives first minus second (+1, -1, or 0 where it says nothing)."""
 
   first: str
@@ -46,8 +46,8 @@ class Claim(NamedTuple):
   gradients: tuple[Gradient, ...] = ()
   # -1: first is steadier early (its seeds' early returns spread less); +1: less steady
   early_spread: int = 0
-  # -1: first's policy is more concentrated early (a lower mean entropy); +1: less
-  entropy: int = 0
+  # -1: first's policy is more concentrated early (a smaller Gaussian std); +1: less
+  policy_std: int = 0
 
 
 def claims_on(task: str, claims: tuple[Claim, ...]) -> tuple[Claim, ...]:
@@ -266,7 +266,7 @@ STUDIES = {
         early=-1,
         gradients=(Gradient("mean", "actor", +1, _FIGURE_6, _ACTOR_ENDS),),
         early_spread=+1,
-        entropy=+1,
+        policy_std=+1,
       ),
       Claim(
         "snac_4",
@@ -277,7 +277,7 @@ STUDIES = {
         early=+1,
         gradients=(Gradient("mean", "actor", -1, _FIGURE_6, _ACTOR_ENDS),),
         early_spread=-1,
-        entropy=-1,
+        policy_std=-1,
       ),
     ),
   ),
@@ -350,9 +350,10 @@ class Look(NamedTuple):
   algorithms and task that shares a seen seed's number and the `train` settings that, with
   it, fix the seed's environment keys and warm-up data, whatever the study or program."""
 
-  # the claim rows it covers: "early" (the early window: learning faster and a steadier
-  # start), "early_spread" (a steadier start), "gradients" (two runs' gradient sizes) or
-  # "decline" (one run's falling norms)
+  # the claim rows it covers: "early" (the early window: learning faster, a steadier start
+  # and a concentrated policy), "early_spread" (a steadier start), "policy" (a
+  # concentrated policy), "gradients" (two runs' gradient sizes) or "decline" (one run's
+  # falling norms)
   test: str
   task: str
   algos: tuple[str, ...]

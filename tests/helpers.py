@@ -135,11 +135,11 @@ def make_run(
 
 
 def write_run(
-  path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="", train=None
+  path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="", train=None, agent=None
 ) -> None:
-  """A run directory: config.json (train: env and `train`) and metrics.jsonl of `lines`
-  (then `tail`, unterminated)."""
+  """A run directory: config.json (agent: `agent`; train: env and `train`) and
+  metrics.jsonl of `lines` (then `tail`, unterminated)."""
   path.mkdir(parents=True)
-  config = {"algo": algo, "agent": {}, "train": {"env": env, **(train or {})}}
+  config = {"algo": algo, "agent": agent or {}, "train": {"env": env, **(train or {})}}
   (path / "config.json").write_text(json.dumps(config))
   (path / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines) + tail)

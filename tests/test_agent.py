@@ -37,12 +37,14 @@ def test_update_matches_numpy_reference(name):
   np.testing.assert_allclose(metrics["q/mean"], q.mean(), rtol=1e-4, atol=1e-5)
 
   # The actor step is taken against the critics after their own step.
-  action, log_prob = ref_sample(*ref_actor(state.actor, obs, h), key_actor)
+  mean, log_std = ref_actor(state.actor, obs, h)
+  action, log_prob = ref_sample(mean, log_std, key_actor)
   q_pi = ref_critics(new.critic, obs, action, h, n)
   np.testing.assert_allclose(
     metrics["loss/actor"], np.mean(0.2 * log_prob - q_pi.min(0)), rtol=1e-4
   )
   np.testing.assert_allclose(metrics["entropy"], -log_prob.mean(), rtol=1e-4)
+  np.testing.assert_allclose(metrics["policy/log_std"], log_std.mean(), rtol=1e-4, atol=1e-6)
 
   # Polyak: θ̄' = τθ' + (1 − τ)θ̄, with θ' the critics after this step.
   jax.tree.map(
@@ -170,6 +172,7 @@ def test_metric_names():
     agent.init(jax.random.key(0)), random_batch(jax.random.key(1), 3)
   )
   expected = {"loss/critic", "loss/actor", "alpha", "q/mean", "q/target", "entropy", "lipschitz"}
+  expected |= {"policy/log_std"}
   for net, layers in (
     ("actor", ["layer0", "layer1", "layer2", "mean", "log_std"]),
     ("critic0", ["layer0", "layer1", "layer2", "layer3"]),

@@ -1321,57 +1321,75 @@ def test_snac_4s_steadier_start_is_tested_on_the_spread_of_early_returns(tmp_pat
   assert [r["note"] for r in rows["snac_4 vs snac"]] == [ends, ends]
 
 
-def test_snac_4s_concentrated_policy_is_tested_on_its_early_entropy(tmp_path):
+def test_snac_4s_concentrated_policy_is_tested_on_its_gaussians_early_spread(tmp_path):
   # Section 5.2.2: SNAC_4's "Gaussian policy becomes too concentrated too early in the
-  # training". Each seed logs an entropy from 2,000 steps on (none before learning starts):
-  # snac_4's lower up to 25k, every algorithm's alike after.
+  # training". Each seed logs its Gaussian's log std and its policy's entropy from 2,000
+  # steps on (none before learning starts): snac_4's both lower up to 25k, alike after.
   rng = np.random.default_rng(10)
+  algos = ("sac", "snac", "snac_2[-3,-2]", "snac_4")
 
-  def compared(root, low, logs=("sac", "snac", "snac_2[-3,-2]", "snac_4")):
+  def compared(root, low, logs=algos, tuned=()):
     paths = []
-    for algo in ("sac", "snac", "snac_2[-3,-2]", "snac_4"):
+    for algo in algos:
       lines = []
-      for s in range(5):
-        for t in STEPS:
-          line = {"step": int(t), "seed": s, "eval/return": float(rng.normal(1000.0, 50.0))}
-          if t > 1000 and algo in logs:
-            drop = 3.0 if algo == low and t <= 25_000 else 0.0
-            line["entropy"] = float(rng.normal(-5.0 - drop, 0.5))
-          lines.append(line)
-      write_run(root / algo, lines, algo=algo, env="humanoid", train=DEFAULT_TRAIN)
+      for s, t in ((s, t) for s in range(5) for t in STEPS):
+        line = {"step": int(t), "seed": s, "eval/return": float(rng.normal(1000.0, 50.0))}
+        if t > 1000 and algo in logs:
+          drop = 1.0 if algo == low and t <= 25_000 else 0.0
+          line["policy/log_std"] = float(rng.normal(-1.0 - drop, 0.2))
+          line["entropy"] = float(rng.normal(-5.0 - 3 * drop, 0.5))
+        lines.append(line)
+      agent = {"autotune_alpha": algo in tuned}
+      write_run(root / algo, lines, algo=algo, env="humanoid", train=DEFAULT_TRAIN, agent=agent)
       paths.append(root / algo)
     args = [*map(str, paths), "--study", "depth", "--early-steps", "25000"]
     assert compare.main([*args, "--out", str(root / "cmp")]) == 0
     comparison = json.loads((root / "cmp" / "comparison.json").read_text())
     pairs = comparison["tasks"]["humanoid"]["comparisons"]
-    rows = {n: [r for r in p["claims"] if "entropy" in r["claim"]] for n, p in pairs.items()}
+    rows = {n: [r for r in p["claims"] if "concentrated" in r["claim"]] for n, p in pairs.items()}
     return pairs, {n: r for n, r in rows.items() if r}
 
   pairs, rows = compared(tmp_path / "a", "snac_4")
   assert set(rows) == {"snac_2[-3,-2] vs snac_4", "snac_4 vs snac"}
-  ((lower,), (higher,)) = rows["snac_4 vs snac"], rows["snac_2[-3,-2] vs snac_4"]
-  assert lower["claim"] == (
-    "snac_4's policy is more concentrated than snac's early (mean policy entropy over the "
-    "first 25,000 steps)"
+  lower, higher = rows["snac_4 vs snac"], rows["snac_2[-3,-2] vs snac_4"]
+  assert [r["test"] for r in lower] == [
+    "Welch's t-test, policy/log_std",
+    "Welch's t-test, entropy",
+  ]
+  assert [r["primary"] for r in lower] == [True, False] and "holm" in lower[0]
+  assert lower[0]["claim"] == (
+    "snac_4's policy is more concentrated than snac's early (over the first 25,000 steps)"
   )
-  assert higher["claim"].startswith("snac_2[-3,-2]'s policy is less concentrated than snac_4's")
-  for r in (lower, higher):
-    assert (r["direction"], r["verdict"], r["primary"]) == ("as claimed", "confirmed", True)
-    assert r["test"] == "Welch's t-test" and "holm" in r and r["steps"] == "2000-25000 (24)"
-  assert lower["samples"].startswith(
-    "snac_4 and snac each: the mean of its entropy over 24 logged steps (steps 2000-25000)"
+  assert higher[0]["claim"].startswith("snac_2[-3,-2]'s policy is less concentrated than")
+  for r in (*lower, *higher):
+    assert (r["direction"], r["verdict"]) == ("as claimed", "confirmed"), r
+    assert r["steps"] == "2000-25000 (24)" and r["note"] is None
+  assert lower[0]["samples"].startswith(
+    "snac_4 and snac each: the mean of its policy/log_std over 24 logged steps (steps 2000-"
   )
-  # Not claimed of sac and snac: not computed, so TD3's runs (no entropy) compare too.
-  assert pairs["snac vs sac"]["welch_entropy"] is None
-  # snac_4's the higher entropy early: the other way; a run without entropy: not tested.
+  # In the claims' Holm family: every primary row of the comparison with a p-value.
+  primary = [r for p in pairs.values() for r in p["claims"] if r["primary"]]
+  assert lower[0]["holm"]["m"] == sum(r["pvalue"] is not None for r in primary)
+  # snac's seeds 0-4 at 16 environments were seen: the early window's look; the other pair
+  # shares no seen data.
+  assert "window (500k steps)" in lower[0]["exploratory"] and higher[0]["exploratory"] is None
+  # Not claimed of sac and snac: not computed, so TD3's runs (no policy std) compare too.
+  assert pairs["snac vs sac"]["welch_policy"] is None
+  # snac's Gaussian the narrower early: the other way.
   _, rows = compared(tmp_path / "b", "snac")
-  assert rows["snac_4 vs snac"][0]["verdict"] == "opposite"
+  assert [r["verdict"] for r in rows["snac_4 vs snac"]] == ["opposite"] * 2
+  # A run that logs neither: not tested, and not counted as an exploratory verdict.
   _, rows = compared(tmp_path / "c", "snac_4", logs=("sac", "snac_2[-3,-2]", "snac_4"))
-  (untested,) = rows["snac_4 vs snac"]
-  assert untested["verdict"] == "not confirmed" and untested["pvalue"] is None
-  assert untested["note"].startswith("not tested: ") and untested["note"].endswith(
-    "snac logs no entropy"
-  )
+  for r in rows["snac_4 vs snac"]:
+    assert (r["verdict"], r["pvalue"], r["exploratory"]) == ("not confirmed", None, None)
+    assert r["note"].startswith("not tested: ") and r["note"].endswith(
+      "snac logs no " + (r["test"].split(", ")[1])
+    )
+  # Where α is tuned towards a target entropy, each row says so.
+  _, rows = compared(tmp_path / "d", "snac_4", tuned=("snac_4",))
+  assert [r["note"] for r in rows["snac_4 vs snac"]] == [
+    "snac_4 tunes α towards a target entropy"
+  ] * 2
 
 
 def write_gradients(root, sizes: dict, env="humanoid", first_seed=0, layers=None) -> list:

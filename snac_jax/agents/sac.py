@@ -72,7 +72,7 @@ def make_sac(
     action, log_prob = networks.sample_tanh_gaussian(mean, log_std, key)
     q, _ = critics(critic_net, obs, action, False, c)
     q = common.masked(q, present, jnp.inf)
-    return losses.actor_loss(q, log_prob, alpha), (log_prob, net.spectral)
+    return losses.actor_loss(q, log_prob, alpha), (log_prob, jnp.mean(log_std), net.spectral)
 
   def update(state, batch):
     common.check_state(state, init)
@@ -101,7 +101,7 @@ def make_sac(
     )
 
     # The actor improves against the critics just updated (as in the reference PyTorch SAC).
-    actor_loss, (log_prob, actor_spectral), actor_grads, actor_params, actor_opt = (
+    actor_loss, (log_prob, mean_log_std, actor_spectral), actor_grads, actor_params, actor_opt = (
       common.gradient_step(
         actor_loss_fn,
         state.actor.params,
@@ -123,6 +123,7 @@ def make_sac(
       "q/mean": common.q_mean(q, present),
       "q/target": jnp.mean(target),
       "entropy": -jnp.mean(log_prob),
+      "policy/log_std": mean_log_std,
     }
     if members.any_normalised:
       metrics["lipschitz"] = c
