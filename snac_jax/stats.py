@@ -184,8 +184,15 @@ def early_performance(run: RunData, steps: int) -> dict:
   what = "evaluation" if k == 1 else f"{k} evaluations"
   what = f"the mean of the first {what} ({_span(used)}) of each of {len(seeds)} seeds"
   what += f": {len(seeds)} values"
+  return _per_seed(run, "returns", values, used, what, note)
+
+
+def _per_seed(run: RunData, key: str, values: np.ndarray, used: list, what: str, note) -> dict:
+  """A per-seed sample of `run` (`values` under `key`, one per seed) with its mean, std
+  (ddof 0), n, samples (the `used` steps, described by `what`) and note."""
+  seeds = run.seeds.tolist()
   return {
-    "returns": values.tolist(),
+    key: values.tolist(),
     "seeds": seeds,
     "mean": float(np.mean(values)),
     "std": float(np.std(values)),
@@ -259,15 +266,7 @@ def early_metric(run: RunData, metric: str, steps: int) -> dict:
     f"the mean of its {metric} over {len(used)} logged steps ({_span(used)}) of each of "
     f"{len(seeds)} seeds: {len(seeds)} values"
   )
-  return {
-    "values": values.tolist(),
-    "seeds": seeds,
-    "mean": float(np.mean(values)),
-    "std": float(np.std(values)),
-    "n": values.size,
-    "samples": {"steps": used, "seeds": seeds, "what": what, "description": f"{run.algo}: {what}"},
-    "note": note,
-  }
+  return _per_seed(run, "values", values, used, what, note)
 
 
 def welch_early_metric(a: RunData, b: RunData, metric: str, steps: int) -> dict:
