@@ -422,24 +422,25 @@ def claims(pair: dict) -> list[dict]:
   note_of = lambda note, same: "; ".join(n for n in (note, both if same else None) if n) or None
   welch_one = one and per_seed
 
-  def welch_row(claim, t, sign, what, note, primary, why=None):
+  def common(t):
+    """A test's samples, each run's seed count and the steps of its values."""
     runs = t["samples"]["runs"]
+    return t["samples"]["description"], [len(r["seeds"]) for r in runs], runs[0]["steps"]
+
+  def welch_row(claim, t, sign, what, note, primary, why=None, test="Welch's t-test"):
     found = _found(pair, t["mean"], True, what)
-    seeds = [len(r["seeds"]) for r in runs]
-    row(
-      claim,
-      "Welch's t-test",
-      t,
-      t["statistic"],
-      sign,
-      found,
-      t["samples"]["description"],
-      seeds,
-      runs[0]["steps"],
-      note,
-      primary,
-      why,
-    )
+    row(claim, test, t, t["statistic"], sign, found, *common(t), note, primary, why)
+
+  def spread_rows(claim, spread, sign, note, primary, why=None):
+    """Brown-Forsythe's row (`primary` or not), then the permutation test's beside it;
+    `note` gives each row's note from its test's."""
+    bf, perm, var = spread["brown_forsythe"], spread["permutation"], spread["variance"]
+    tested = (bf, bf["difference"], sign, _spread_found(pair, bf), *common(spread))
+    row(claim, "Brown-Forsythe", *tested, note(bf["note"]), primary, why)
+    std = None if var is None else [math.sqrt(v) for v in var]
+    std = _found(pair, std, False, "std (ddof 1)")
+    tested = (perm, perm["statistic"], sign, std, *common(spread))
+    row(claim, "permutation, variance ratio", *tested, note(perm["note"]), False, why)
 
   for t in (pair["welch"],) + (() if welch_one else (pair["welch_tail"],)) if returns else ():
     primary = t is (pair["welch"] if per_seed else pair["welch_tail"])
@@ -461,59 +462,18 @@ def claims(pair: dict) -> list[dict]:
       if "samples" not in t:  # not tested: a run logs no such metric
         row(claim, test, t, None, concentrated, None, None, [], None, t["note"], primary)
         continue
-      runs = t["samples"]["runs"]
-      found = _found(pair, t["mean"], True, what)
       why = "; ".join(filter(None, looks)) or None
-      common = (t["samples"]["description"], [len(r["seeds"]) for r in runs], runs[0]["steps"])
-      row(claim, test, t, t["statistic"], concentrated, found, *common, t["note"], primary, why)
+      welch_row(claim, t, concentrated, what, t["note"], primary, why, test)
   if steady := pair["claim"]["early_spread"]:
     spread = pair["spread"]["early"]
-    bf, perm, runs = spread["brown_forsythe"], spread["permutation"], spread["samples"]["runs"]
-    claim = steady_words(first, second, steady, runs[0]["steps"][-1])
-    common = (spread["samples"]["description"], [len(r["seeds"]) for r in runs], runs[0]["steps"])
+    claim = steady_words(first, second, steady, steps(spread)[-1])
     looks = (pair["looks"]["early"], pair["looks"]["early_spread"])
-    why = "; ".join(filter(None, looks)) or None
-    found = _spread_found(pair, bf)
-    row(
-      claim, "Brown-Forsythe", bf, bf["difference"], steady, found, *common, bf["note"], True, why
-    )
-    std = None if spread["variance"] is None else [math.sqrt(v) for v in spread["variance"]]
-    std = _found(pair, std, False, "std (ddof 1)")
-    test = "permutation, variance ratio"
-    row(claim, test, perm, perm["statistic"], steady, std, *common, perm["note"], False, why)
+    spread_rows(claim, spread, steady, lambda n: n, True, "; ".join(filter(None, looks)) or None)
   if not spread_sign:
     return rows
   for spread in [pair["spread"]["final"]] + ([] if one else [pair["spread"]["tail"]]):
-    bf, perm, var = spread["brown_forsythe"], spread["permutation"], spread["variance"]
-    runs = spread["samples"]["runs"]
-    common = (
-      spread["samples"]["description"],
-      [len(r["seeds"]) for r in runs],
-      runs[0]["steps"],
-    )
-    row(
-      less,
-      "Brown-Forsythe",
-      bf,
-      bf["difference"],
-      spread_sign,
-      _spread_found(pair, bf),
-      *common,
-      note_of(bf["note"], one),
-      spread is pair["spread"]["final"],
-    )
-    std = None if var is None else [math.sqrt(v) for v in var]
-    std = _found(pair, std, False, "std (ddof 1)")
-    row(
-      less,
-      "permutation, variance ratio",
-      perm,
-      perm["statistic"],
-      spread_sign,
-      std,
-      *common,
-      note_of(perm["note"], one),
-    )
+    note = lambda n: note_of(n, one)
+    spread_rows(less, spread, spread_sign, note, spread is pair["spread"]["final"])
   w = pair["wilcoxon"]
   row(
     less,

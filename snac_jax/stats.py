@@ -214,7 +214,6 @@ def welch_early(a: RunData, b: RunData, steps: int) -> dict:
 def _welch_of(a: RunData, b: RunData, x: dict, y: dict, key: str) -> dict:
   """Welch's test of two runs' per-seed samples (`x[key]` against `y[key]`, each with its
   mean, note and samples), with both runs' notes and samples."""
-  runs = [x["samples"], y["samples"]]
   welch = _welch(np.array(x[key]), np.array(y[key]), (a.algo, b.algo))
   notes = dict.fromkeys(n for n in (x["note"], y["note"], welch["note"]) if n)
   return {
@@ -222,12 +221,15 @@ def _welch_of(a: RunData, b: RunData, x: dict, y: dict, key: str) -> dict:
     **welch,
     "note": "; ".join(notes) or None,
     "mean": [x["mean"], y["mean"]],
-    "samples": {
-      "paired": False,
-      "runs": runs,
-      "description": f"{_both(a, b, runs[0]['what'], runs[1]['what'], runs)}; unpaired",
-    },
+    "samples": _unpaired(a, b, [x["samples"], y["samples"]]),
   }
+
+
+def _unpaired(a: RunData, b: RunData, runs: list[dict]) -> dict:
+  """The samples of an unpaired two-run test: each run's (with its `what`) and both in
+  words."""
+  what = _both(a, b, runs[0]["what"], runs[1]["what"], runs)
+  return {"paired": False, "runs": runs, "description": f"{what}; unpaired"}
 
 
 class TooFewValues(ValueError):
@@ -384,18 +386,13 @@ def welch_gradients(
   _same_task(a, b)
   common = np.intersect1d(a.log_steps, b.log_steps)
   x, y = (gradient_size(r, metric, network, layer, common, measure) for r in (a, b))
-  runs = [x["samples"], y["samples"]]
   welch = _welch(np.array(x["values"]), np.array(y["values"]), (a.algo, b.algo))
   return {
     "test": "Welch's t-test (scipy.stats.ttest_ind, equal_var=False), two-sided, on logs",
     **welch,
     "mean": [x["geometric_mean"], y["geometric_mean"]],
     "values": [x["values"], y["values"]],
-    "samples": {
-      "paired": False,
-      "runs": runs,
-      "description": f"{_both(a, b, runs[0]['what'], runs[1]['what'], runs)}; unpaired",
-    },
+    "samples": _unpaired(a, b, [x["samples"], y["samples"]]),
   }
 
 
@@ -1013,15 +1010,8 @@ def early_spread(a: RunData, b: RunData, steps: int, seed: int = 0, n_resamples:
   joined = lambda note: "; ".join(dict.fromkeys(filter(None, (*ends, note)))) or None
   for test in ("brown_forsythe", "permutation"):
     spread[test]["note"] = joined(spread[test]["note"])
-  runs = [e["samples"] for e in early]
-  return spread | {
-    "note": joined(spread["note"]),
-    "samples": {
-      "paired": False,
-      "runs": runs,
-      "description": f"{_both(a, b, runs[0]['what'], runs[1]['what'], runs)}; unpaired",
-    },
-  }
+  samples = _unpaired(a, b, [e["samples"] for e in early])
+  return spread | {"note": joined(spread["note"]), "samples": samples}
 
 
 def _spread(x: np.ndarray, y: np.ndarray, names: tuple, seed: int, n_resamples: int) -> dict:
