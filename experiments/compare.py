@@ -98,10 +98,11 @@ def parse(argv):
     type=cli.positive_int,
     default=EARLY_STEPS,
     metavar="N",
-    help="early performance, tested where a claim says one algorithm learns faster (or "
-    "spreads less early): each seed's mean return over its evaluations at steps <= N (default "
-    f"{EARLY_STEPS:,}: Section 5.2.2's 'early part of the training', the one window the "
-    "paper names)",
+    help="the early part of training, tested where a claim says one algorithm learns faster "
+    "or spreads less early (each seed's mean return over its evaluations at steps <= N) or "
+    "that its policy is more concentrated early (each seed's mean logged policy/log_std up "
+    f"to N); default {EARLY_STEPS:,}: Section 5.2.2's 'early part of the training', the one "
+    "window the paper names",
   )
   p.add_argument(
     "--allow-different-steps",
