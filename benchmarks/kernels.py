@@ -18,7 +18,8 @@ Parts:
           (its --update-algos; without the logged metrics unless --update-metrics).
   chunk   kernels per iteration of the trainer's chunk (`--chunk 16x10`: 16 environments
           per run, 10 runs, as throughput.py's ours part builds it; `16xpaper`: its
-          whole-paper program, 40 runs, with 1e5-transition buffers): the iteration's own,
+          whole-paper program, 40 runs, with 1e5-transition buffers; an agent per depth,
+          one with --pad-depths): the iteration's own,
           its loops (the physics step's), and each branch of its switch (the trainer's
           order: warm-up, learning, learning with the logged metrics).
 
@@ -291,6 +292,9 @@ def main(argv=None) -> dict:
     help="num_envs x runs of the chunk part (default 16x10; runs 'paper': throughput.py's "
     "WHOLE_PAPER program, 40 runs)",
   )
+  p.add_argument(
+    "--pad-depths", action="store_true", help="the chunk's presets of different depths as one agent"
+  )
   p.add_argument("--env", default="humanoid", help="task (default humanoid)")
   p.add_argument("--lever", choices=throughput.LEVERS, help="count with this speed lever applied")
   p.add_argument(
@@ -304,6 +308,7 @@ def main(argv=None) -> dict:
     env=args.env,
     update_algos=("sac+snac@10",),
     update_unlogged_only=not args.update_metrics,
+    pad_depths=args.pad_depths,
   )
   if args.update_algos:
     try:

@@ -51,7 +51,7 @@ import numpy as np
 import snac_jax as sj
 from snac_jax import envs, replay, studies
 from snac_jax.cli import Parser, positive_ints
-from snac_jax.config import TrainConfig
+from snac_jax.config import TrainConfig, padded_fields
 from snac_jax.run import Run
 from snac_jax.trainer import layout, make_train, seed_keys
 
@@ -105,6 +105,7 @@ class Settings:
   profile: tuple = (16, 10)  # (num_envs, runs) of the profiled program
   profile_top: int = 40  # kernels kept in the profile's row
   profile_keep: str = ""  # copy the trace (perfetto JSON, gzipped) here
+  pad_depths: bool = False  # the ours part's programs: TrainConfig.pad_depths
 
 
 # The tests' tiny run (tests/helpers.py TINY, sac and snac): its program is in their cache.
@@ -189,8 +190,8 @@ def random_batch(key, runs, batch_size, obs_size, action_size) -> sj.Transition:
 
 
 # Every config the paper's humanoid studies train, in one program (issue 24's "whole-paper"
-# row, `--ours 16xpaper`; the `paper` study's): 8 presets, 5 seeds each, one agent since
-# critic count and depth are padded (`config.PADDED`).
+# row, `--ours 16xpaper`; the `paper` study's): 8 presets, 5 seeds each, an agent per depth
+# (three; one with --pad-depths).
 WHOLE_PAPER = studies.STUDIES["paper"].algos
 
 
@@ -485,6 +486,7 @@ def _train_config(s: Settings, num_envs: int, runs: int | str) -> tuple[list, Tr
     eval_every=chunk,
     steps=chunk * (1 + s.timed_chunks),
     episode_length=s.episode_length,
+    pad_depths=s.pad_depths,
   )
   return names, cfg
 
@@ -511,8 +513,9 @@ def _run_chunks(
       "num_envs": cfg.num_envs,
       "utd": 1,
       "agents": names,
-      # updates per step: one per agent group (since 2026-12-18 critic count and depth pad)
-      "groups": len(layout([sj.preset(n) for n in names], 1).groups),
+      # updates per step: one per agent group (critic counts padded, depths with pad_depths)
+      "groups": len(layout([sj.preset(n) for n in names], 1, padded_fields(cfg)).groups),
+      "pad_depths": cfg.pad_depths,
       "seeds_per_agent": cfg.seeds,
       "buffer_size": cfg.buffer_size,
       "chunk_steps": chunk,
@@ -934,6 +937,11 @@ def main(argv=None) -> dict:
     "(a GPU's; none on a CPU)",
   )
   p.add_argument("--keep-trace", help="copy the profile part's trace (perfetto JSON) here")
+  p.add_argument(
+    "--pad-depths",
+    action="store_true",
+    help="the ours part trains presets of different depths as one padded agent",
+  )
   p.add_argument("--lever", choices=LEVERS, help="measure with this speed lever applied")
   p.add_argument("--out", required=True, help="directory for the JSON files")
   args = p.parse_args(argv)
@@ -948,6 +956,8 @@ def main(argv=None) -> dict:
     settings = dataclasses.replace(settings, profile_keep=args.keep_trace)
   if args.count_kernels:
     settings = dataclasses.replace(settings, count_kernels=True)
+  if args.pad_depths:
+    settings = dataclasses.replace(settings, pad_depths=True)
   if args.ours:
     try:
       chosen = tuple(parse_ours(item) for item in args.ours.split(","))

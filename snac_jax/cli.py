@@ -60,6 +60,7 @@ TRAIN_FLAGS = (
   "keep",
   "nan_policy",
   "devices",
+  "pad_depths",
 )
 # Flags of the training command: TrainConfig's defaults, but 16 environments per seed
 # (the paper's protocol is --num-envs 1) and a checkpoint every 50,000 steps; None means
@@ -269,6 +270,17 @@ def add_run_flags(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> Non
     ("--coordinator", dict(help="HOST:PORT of process 0, with --distributed")),
     ("--num-processes", dict(type=int, help="processes in all, with --distributed")),
     ("--process-id", dict(type=int, help="this process's index, with --distributed")),
+    (
+      "--pad-depths",
+      dict(
+        action="store_true",
+        default=None,
+        help="train presets of different depths (snac_2, snac_4 beside sac) as one agent "
+        "padded to the deepest: fewer kernels and one compile, but every run computes at "
+        "the deepest shape, which costs more at the paper study's 40 runs (default: an "
+        "agent per depth)",
+      ),
+    ),
     (
       "--brax-solver",
       dict(
@@ -588,7 +600,8 @@ def load_program(directory) -> Program:
       directory,
       tuple(algos),
       tuple(AgentConfig.from_dict(a) for a in agents),
-      validate_train(TrainConfig(**config["train"])),
+      # programs written from 2026-12-18 until pad_depths was recorded padded depths
+      validate_train(TrainConfig(**{"pad_depths": True} | config["train"])),
       config.get("solver"),  # absent in programs written before it was recorded
       grid_as_given(config.get("sweep", {}), algos),
     )

@@ -32,7 +32,8 @@ class AgentConfig:
   normalised and their Lipschitz constant, learning rates, γ, τ, α and its tuning, TD3's
   noises and delay): configs that differ only in them are one agent with one compiled
   update, vmapped over all their runs; so are configs that differ in those of `PADDED`
-  (held at the largest value, the rest masked). The others are shape (sizes and
+  (held at the largest value, the rest masked; depths only with `TrainConfig.pad_depths`,
+  `padded_fields`). The others are shape (sizes and
   switches): configs that differ there are separate agents (`shape_key`). The agent
   reads every field on the host when it is built; the per-run values reach the update in
   its state, not through this config: as a pytree it has no leaves (every field static).
@@ -143,7 +144,8 @@ RUN_DATA = (
 # Shape fields in which the configs of one agent may differ all the same: the agent is
 # built at their largest value and each config's state masks what it lacks (snac_one's
 # absent second critic, the hidden layers sac has and snac_4 has more of: they pass their
-# input by), so its numbers are those of the config trained alone.
+# input by), so its numbers are those of the config trained alone. A program pads depths
+# only with `TrainConfig.pad_depths` (`padded_fields`).
 PADDED = ("n_critics", "hidden_layers")
 
 
@@ -346,9 +348,21 @@ class TrainConfig:
   # seeds of every agent config; None: the most devices the seeds divide over. Not part of
   # a run's identity: a resumed run may use another count.
   devices: int | None = None
+  # Train agent configs of different depths as one agent, padded to the deepest
+  # (`PADDED`): one update of fewer kernels, but every run computes at the deepest shape.
+  # Off, each depth is an agent of its own: the paper study's 40 humanoid runs update in
+  # 2,231 µs against 3,355 padded (H100, 2026-12-21, benchmarks/RESULTS.md). Critic counts
+  # are padded either way (snac_one in sac's agent: 502 µs against 671 apart).
+  pad_depths: bool = False
 
   def to_dict(self) -> dict:
     return dataclasses.asdict(self)
+
+
+def padded_fields(cfg: TrainConfig) -> tuple[str, ...]:
+  """The fields of `PADDED` in which the agent configs of one agent of `cfg`'s program may
+  differ: critic counts, and depths with `pad_depths`."""
+  return tuple(f for f in PADDED if cfg.pad_depths or f != "hidden_layers")
 
 
 class Schedule(NamedTuple):
@@ -401,8 +415,9 @@ def validate_train(cfg: TrainConfig) -> TrainConfig:
       raise ValueError(f"{name} must be a non-negative integer, got {getattr(cfg, name)!r}")
   if not _integer(cfg.keep) or cfg.keep <= 0:
     raise ValueError(f"keep must be a positive integer, got {cfg.keep!r}")
-  if not isinstance(cfg.fast_solver, bool):
-    raise ValueError(f"fast_solver must be True or False, got {cfg.fast_solver!r}")
+  for name in ("fast_solver", "pad_depths"):
+    if not isinstance(getattr(cfg, name), bool):
+      raise ValueError(f"{name} must be True or False, got {getattr(cfg, name)!r}")
   if cfg.nan_policy not in ("stop", "drop"):
     raise ValueError(f"nan_policy must be 'stop' or 'drop', got {cfg.nan_policy!r}")
   if cfg.devices is not None and (not _integer(cfg.devices) or cfg.devices <= 0):

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from snac_jax.config import AgentConfig, TrainConfig, as_configs
+from snac_jax.config import AgentConfig, TrainConfig, as_configs, padded_fields
 from snac_jax.trainer import Train, device_count, layout, make_train, multi_host_message
 
 AXIS = "runs"
@@ -87,5 +87,5 @@ def make_sharded_train(
     metrics_like=lambda: jax.tree.map(
       lambda x: jnp.concatenate([x] * devices), local.metrics_like()
     ),
-    layout=layout(configs, config.seeds),
+    layout=layout(configs, config.seeds, padded_fields(config)),
   )

@@ -281,8 +281,8 @@ STUDIES = {
       ),
     ),
   ),
-  # Tables 2 and 3 and the depth study in one program per task: every config is one agent
-  # (`config.PADDED`), so a task's whole study costs about one program's time.
+  # Tables 2 and 3 and the depth study in one program per task: one agent per depth
+  # (`TrainConfig.pad_depths` joins them), so a task's whole study is one program.
   "paper": Study(
     (
       "sac",
@@ -502,8 +502,9 @@ def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
 
 # What study.json's flags hold, by flag: the JSON types their values may have.
 _FLAG_TYPES = {
-  **{k: int for k in cli.TRAIN_FLAGS if k not in ("env", "nan_policy")},
+  **{k: int for k in cli.TRAIN_FLAGS if k not in ("env", "nan_policy", "pad_depths")},
   "nan_policy": str,
+  "pad_depths": bool,
   "width": int,
   "actor_sn_layers": list,
   "critic_sn_layers": list,

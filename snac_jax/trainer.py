@@ -22,6 +22,7 @@ from snac_jax.config import (
   AgentConfig,
   TrainConfig,
   as_configs,
+  padded_fields,
   schedule,
   shape_key,
 )
@@ -34,10 +35,10 @@ from snac_jax.types import Metrics
 class Layout(NamedTuple):
   """Where each agent config's runs are among all runs of a program.
 
-  Configs that differ only in per-run data, critic count and depth (`shape_key`: sac,
-  snac, snac_one, the snac_2 variants and snac_4) are one agent, a group, whose update is
-  vmapped over all their runs; configs of other shapes (algorithm, width, static
-  settings) form groups of their own.
+  Configs that differ only in per-run data and critic count (`shape_key`: sac, snac and
+  snac_one), and with `TrainConfig.pad_depths` in depth too (the snac_2 variants and
+  snac_4 with them), are one agent, a group, whose update is vmapped over all their runs;
+  configs of other shapes (algorithm, width, static settings) form groups of their own.
   Runs are ordered seed by seed: for each seed, one run of every config, group by group
   (and within a group in given order); a group's states order its runs the same way. So
   the runs of any block of seeds are contiguous in every array: the block a device holds
@@ -52,7 +53,8 @@ class Layout(NamedTuple):
 
 def layout(configs: Sequence[AgentConfig], seeds: int, padded: tuple[str, ...] = PADDED) -> Layout:
   """Groups `configs` by shape (in order of first appearance; `padded`: the shape fields
-  in which one agent's configs may differ) and places their runs."""
+  in which one agent's configs may differ, a program's `padded_fields`) and places their
+  runs."""
   key_of = lambda c: shape_key(c, padded)
   keys = list(dict.fromkeys(key_of(c) for c in configs))
   groups = tuple(tuple(i for i, c in enumerate(configs) if key_of(c) == key) for key in keys)
@@ -115,7 +117,7 @@ def make_train(agent_config: AgentConfig | Sequence[AgentConfig], config: TrainC
   )
   obs_size, action_size = env.observation_size, env.action_size
   seeds, n, n_updates = config.seeds, config.num_envs, config.num_envs * config.utd
-  places = layout(configs, seeds)
+  places = layout(configs, seeds, padded_fields(config))
   agents = [make_agent([configs[i] for i in g], obs_size, action_size) for g in places.groups]
   per_seed = lambda x: x.reshape((seeds, len(configs)) + x.shape[1:])
 

@@ -342,6 +342,22 @@ def test_agent_flags_set_every_preset(tmp_path):
     cli.parse(["--actor-sn-layers", "top"])
 
 
+def test_pad_depths_is_a_flag_saved_with_the_program_and_older_programs_padded(tmp_path):
+  flags = {"env": "inverted_pendulum", "buffer_size": 1000, "seeds": 1}
+  assert cli.parse([]).pad_depths is None and cli.parse(["--pad-depths"]).pad_depths is True
+  for given, padded in (({}, False), ({"pad_depths": True}, True)):
+    program = cli.make_program(tmp_path / str(padded), ["sac", "snac_4"], flags | given)
+    assert program.train.pad_depths is padded
+    program.dir.mkdir()
+    write_json(program.dir / "config.json", program.config())
+    assert cli.load_program(program.dir).train.pad_depths is padded
+  # A program written before the field (from 2026-12-18, when depths joined one agent).
+  config = json.loads((program.dir / "config.json").read_text())
+  del config["train"]["pad_depths"]
+  write_json(program.dir / "config.json", config)
+  assert cli.load_program(program.dir).train.pad_depths is True
+
+
 def test_a_sweep_of_fields_out_of_alphabetical_order_resumes_with_its_flags(tmp_path):
   # config.json's keys come back sorted; the grid keeps the order it was given in, which
   # its run names hold, so a resume that repeats --algo and --sweep is the same program.

@@ -233,6 +233,7 @@ def test_agent_config_that_is_not_one_is_a_one_line_type_error(config):
     (dict(seed=2**32 - 1, seeds=2), "seed must be an integer from 0 to 4294967294"),
     (dict(warmup=True), "warmup must be a non-negative integer, got True"),
     (dict(keep=True), "keep must be a positive integer, got True"),
+    (dict(pad_depths="yes"), "pad_depths must be True or False, got 'yes'"),
   ],
 )
 def test_bad_train_config_is_a_one_line_value_error(fields, message):

@@ -70,13 +70,39 @@ def test_seeds_and_agent_configs_in_one_program_equal_each_alone():
   assert not any(k.startswith("sigma/") for k in last[0])
 
 
+@pytest.mark.slow
+def test_depths_padded_into_one_agent_train_as_in_an_agent_each():
+  """sac and snac_2[-1] with --pad-depths (one agent of two hidden layers) log what they
+  log as two agents, the default, to float rounding."""
+  agents = [sj.preset("sac", width=16), sj.preset("snac_2[-1]", width=16)]
+  logged = {}
+  for pad in (False, True):
+    loggers = [Recorder(), Recorder()]
+    train(agents, TrainConfig(**TINY | dict(seeds=1, pad_depths=pad)), loggers)
+    logged[pad] = [r.lines for r in loggers]
+  for apart, padded in zip(logged[False], logged[True]):
+    assert [s for s, _, _ in apart] == [s for s, _, _ in padded]
+    for (_, a, _), (_, b, _) in zip(apart, padded):
+      assert set(a) == set(b)
+      for k in a:
+        np.testing.assert_allclose(
+          np.asarray(a[k]), np.asarray(b[k]), rtol=2e-4, atol=1e-5, err_msg=k
+        )
+  assert any(k.startswith("grad/actor/layer2/") for _, m, _ in logged[True][1] for k in m)
+  assert not any(k.startswith("grad/actor/layer2/") for _, m, _ in logged[True][0] for k in m)
+
+
 def test_layout_groups_configs_that_differ_only_in_run_data_critics_and_depth():
+  from snac_jax.config import padded_fields
   from snac_jax.diagnostics import own_metrics
   from snac_jax.trainer import layout
 
   names = ("snac", "td3", "sac", "snac_one", "snac_2[-1]")
   configs = [sj.preset(n) for n in names]
-  places = layout(configs, seeds=3)
+  # A program pads critic counts, and depths only with pad_depths.
+  assert layout(configs, 1, padded_fields(TrainConfig())).groups == ((0, 2, 3), (1,), (4,))
+  assert padded_fields(TrainConfig(pad_depths=True)) == sj.config.PADDED
+  places = layout(configs, seeds=3, padded=padded_fields(TrainConfig(pad_depths=True)))
   assert places.groups == ((0, 2, 3, 4), (1,))
   # Seed by seed: each seed's five runs are snac, sac, snac_one, snac_2[-1] | td3.
   assert places.runs == tuple(range(p, 15, 5) for p in (0, 4, 1, 2, 3))
