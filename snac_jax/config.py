@@ -22,6 +22,9 @@ ENV_NAMES = (
   "inverted_pendulum",
   "inverted_double_pendulum",
 )
+# The tasks whose MJX solver settings `TrainConfig.fast_solver` changes (`snac_jax.envs`);
+# every other task steps with Brax's own in every version.
+FAST_SOLVER_ENVS = ("halfcheetah", "walker2d")
 
 
 @struct.dataclass
@@ -338,7 +341,7 @@ class TrainConfig:
   # and how many checkpoints to keep.
   checkpoint_every: int = 0
   keep: int = 2
-  # Give the tasks of `envs.FAST_SOLVER_ENVS` (halfcheetah, walker2d) the MJX solver
+  # Give the tasks of `FAST_SOLVER_ENVS` (halfcheetah, walker2d) the MJX solver
   # settings Brax uses for ant and humanoid (`envs.FAST_SOLVER`); False keeps Brax's own.
   fast_solver: bool = True
   # What a non-finite loss or parameter of one seed does: "stop" the run, or "drop" the

@@ -42,7 +42,7 @@ warnings.filterwarnings(
 
 from brax import envs as brax_envs  # noqa: E402
 
-from snac_jax.config import ENV_NAMES  # noqa: E402
+from snac_jax.config import ENV_NAMES, FAST_SOLVER_ENVS  # noqa: E402
 from snac_jax.types import Transition  # noqa: E402
 
 
@@ -247,7 +247,6 @@ FAST_SOLVER = {
   "opt.iterations": 1,
   "opt.ls_iterations": 4,
 }
-FAST_SOLVER_ENVS = ("halfcheetah", "walker2d")
 
 
 def make_env(

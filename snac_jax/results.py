@@ -19,7 +19,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from snac_jax import versions
-from snac_jax.config import RESUMABLE
+from snac_jax.config import FAST_SOLVER_ENVS, RESUMABLE, AgentConfig
 
 _EVAL_PREFIX = "eval/"
 
@@ -282,9 +282,9 @@ def at_steps(run: RunData, steps) -> RunData:
   )
 
 
-# Train settings that do not change a seed's data: its number and count, and what a
-# resumed run may change but its steps.
-_NOT_DATA = ("seed", "seeds", *(k for k in RESUMABLE if k != "steps"))
+# Train settings that do not shape a run's data: its seeds, what a resume may change, and
+# whether depths shared one padded agent (the same numbers to float rounding).
+_NOT_DATA = ("seed", "seeds", "pad_depths", *(k for k in RESUMABLE if k != "steps"))
 
 
 def _span(seeds) -> str:
@@ -297,8 +297,14 @@ def _span(seeds) -> str:
 
 def _data_settings(config: dict) -> dict:
   """A run config's settings that shape its seeds' data, flat ("agent.tau", "train.utd",
-  "solver")."""
-  flat = {f"agent.{k}": v for k, v in (config.get("agent") or {}).items()}
+  "solver"); the agent's as this version reads them (`AgentConfig.from_dict`: a field a
+  version before it lacked at its default, what that version did), else as written."""
+  agent = config.get("agent") or {}
+  try:
+    agent = AgentConfig.from_dict(agent).to_dict()
+  except (TypeError, ValueError):
+    pass
+  flat = {f"agent.{k}": v for k, v in agent.items()}
   train = (config.get("train") or {}).items()
   flat |= {f"train.{k}": v for k, v in train if k not in _NOT_DATA}
   return flat | {"solver": config.get("solver")}
@@ -333,19 +339,30 @@ def join_runs(runs: list[RunData]) -> RunData:
   `--seed 0 --seeds 5` and `--seed 5 --seeds 5`, one program each) with the same settings
   but their seeds, which must differ (a seed dropped in one run included), and the same
   evaluation and logging steps. Seeds in increasing order; the path, config and summary
-  are the first run's, `parts` every run's path; the notes say which seeds came from
-  which run, and where the runs' code or library versions differ (they join). A one-line
-  ValueError naming the runs where they cannot be joined."""
+  are the first run's, `parts` every run's path, the metrics those every run logs; the
+  notes say which seeds came from which run, and where the runs' code or library versions
+  differ (they join), or what an older version did not record: metrics (left out), the
+  solver settings (joined outside `FAST_SOLVER_ENVS`, whose settings never changed). A
+  one-line ValueError naming the runs where they cannot be joined."""
   first, *others = runs
   if not others:
     return first
   owner = {s: first.path for s in [*first.seeds.tolist(), *first.dropped]}
   settings = _data_settings(first.config)
+  # Outside FAST_SOLVER_ENVS every version stepped with Brax's own solver settings: a part
+  # from before they were recorded joins the parts that record them.
+  recorded = [r.config["solver"] for r in runs if r.config.get("solver") is not None]
+  unrecorded = [r for r in runs if r.config.get("solver") is None] if recorded else []
+  lenient = first.env not in FAST_SOLVER_ENVS and recorded
+  if lenient:
+    settings["solver"] = recorded[0]
   for run in others:
     where = f"{first.path} and {run.path} ({first.algo} on {first.env})"
     if (first.algo, first.env) != (run.algo, run.env):
       raise ValueError(f"{first.path} and {run.path} are not runs of one algorithm and task")
     other = _data_settings(run.config)
+    if lenient and other["solver"] is None:
+      other["solver"] = settings["solver"]
     if differ := sorted(
       k for k in settings.keys() | other.keys() if settings.get(k) != other.get(k)
     ):
@@ -367,22 +384,33 @@ def join_runs(runs: list[RunData]) -> RunData:
           f"{where} have different {steps} ({ends(a)} against {ends(b)}): only runs of the "
           f"same steps join, each finished"
         )
-    if set(first.metrics) != set(run.metrics):
-      raise ValueError(f"{where} log different metrics: only runs of the same metrics join")
   order = np.argsort(np.concatenate([r.seeds for r in runs]), kind="stable")
   stack = lambda arrays: np.concatenate(arrays)[order]
   whence = "; ".join(f"{_seeds_text(r.seeds.tolist())} from {r.path}" for r in runs)
   trained_by = _versions_differ(runs)
+  # Parts of one setting log different metrics only where their versions did.
+  kept = [k for k in first.metrics if all(k in r.metrics for r in runs)]
+  left = sorted({k for r in runs for k in r.metrics} - set(kept))
+  older = []
+  if unrecorded:
+    seeds = _seeds_text([s for r in unrecorded for s in [*r.seeds.tolist(), *r.dropped]])
+    older.append(
+      f"solver settings unrecorded for {seeds} (a version before they were recorded): "
+      f"{first.env} steps with Brax's own in every version"
+    )
+  if left:
+    older.append(f"metrics not logged by every part, left out: {', '.join(left)}")
   origins = [r.origin(s) for r in runs for s in r.seeds.tolist()]
   return dataclasses.replace(
     first,
     seeds=stack([r.seeds for r in runs]),
     eval_return=stack([r.eval_return for r in runs]),
-    metrics={k: stack([r.metrics[k] for r in runs]) for k in first.metrics},
+    metrics={k: stack([r.metrics[k] for r in runs]) for k in kept},
     dropped=tuple(sorted(s for r in runs for s in r.dropped)),
     notes=tuple(n for r in runs for n in r.notes)
     + (f"joined: {whence}: {len(order)} seeds",)
-    + ((f"joined parts trained by different versions: {trained_by}",) if trained_by else ()),
+    + ((f"joined parts trained by different versions: {trained_by}",) if trained_by else ())
+    + tuple(older),
     parts=tuple(r.path for r in runs),
     origins=tuple(origins[i] for i in order),
   )

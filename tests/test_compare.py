@@ -1680,6 +1680,52 @@ def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(
   assert cells in (tmp_path / "b" / "table.md").read_text()
 
 
+def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path, capsys):
+  # Humanoid seeds 0-4 of 2026-12-14 (an agent config without the later fields, no solver
+  # record, no policy/log_std) and seeds 5-9 of today's version.
+  solver = {"disableflags": 32768, "iterations": 1, "ls_iterations": 4, "solver": 2}
+  old = {"algo": "sac", "hidden_layers": 1, "sn_layers": [-2], "width": 256, "tau": 0.005}
+  new = results.AgentConfig.from_dict(old).to_dict()
+  rng = np.random.default_rng(3)
+
+  def part(root, env, first_seed, agent, recorded, extra):
+    lines = [
+      {"step": int(t), "seed": first_seed + s, "eval/return": float(rng.normal(1000, 50))}
+      | ({"loss/critic": 1.0, **extra} if t % 2000 == 0 else {})
+      for t in STEPS
+      for s in range(5)
+    ]
+    path = root / env / "snac"
+    train = DEFAULT_TRAIN | ({"devices": None, "pad_depths": False} if recorded else {})
+    write_run(path, lines, "snac", env, train=train, agent=agent)
+    if recorded:
+      config = json.loads((path / "config.json").read_text())
+      (path / "config.json").write_text(json.dumps(config | {"solver": solver}))
+    return path
+
+  for env in ("walker2d", "humanoid"):
+    parts = [
+      part(tmp_path / "old", env, 0, old, False, {}),
+      part(tmp_path / "new", env, 5, new, True, {"policy/log_std": -1.0}),
+    ]
+    runs = [results.load_run(p) for p in parts]
+    if env == "walker2d":  # its solver settings changed between versions: not known
+      with pytest.raises(ValueError, match=r"differ in solver \(null against \{"):
+        results.join_runs(runs)
+      continue
+    joined = results.join_runs(runs)
+    assert joined.seeds.tolist() == list(range(10)) and list(joined.metrics) == ["loss/critic"]
+    assert joined.notes[-2:] == (
+      "solver settings unrecorded for seeds 0-4 (a version before they were recorded): "
+      "humanoid steps with Brax's own in every version",
+      "metrics not logged by every part, left out: policy/log_std",
+    )
+  # An agent setting that differs is still refused.
+  other = part(tmp_path / "tau", "humanoid", 10, new | {"tau": 0.01}, True, {})
+  with pytest.raises(ValueError, match=r"differ in agent.tau \(0.005 against 0.01\)"):
+    results.join_runs([results.load_run(p) for p in (parts[1], other)])
+
+
 def test_a_joined_run_names_the_part_each_seed_came_from(tmp_path):
   a = make_run(np.zeros((2, 3)), seeds=[0, 1])
   b = dataclasses.replace(make_run(np.zeros((2, 3)), seeds=[2, 3]), path=tmp_path / "b")
