@@ -178,6 +178,19 @@ def test_a_part_of_the_paper_study_alone_is_one_program_of_its_algorithms(
   assert compared == [[str(program.dir), "--study", study, "--out", str(directory / "comparison")]]
 
 
+def test_pad_depths_is_a_study_flag_that_its_programs_and_a_resume_keep(monkeypatch, tmp_path):
+  programs = []
+  monkeypatch.setattr(cli, "train_program", lambda program, **k: programs.append(program) or 0)
+  monkeypatch.setattr(paper.compare, "main", lambda argv: 0)
+  for given in ([], ["--pad-depths"]):
+    assert paper.main(["depth", *TINY, *given, "--out", str(tmp_path / str(len(given)))]) == 0
+  assert [p.train.pad_depths for p in programs] == [False, True]
+  (directory,) = (tmp_path / "1").iterdir()
+  assert json.loads((directory / "study.json").read_text())["flags"]["pad_depths"] is True
+  assert paper.main(["--resume", str(directory), "--no-progress"]) == 0
+  assert programs[-1].train.pad_depths is True
+
+
 @pytest.mark.slow
 def test_resume_of_a_finished_study_only_compares_again(
   trained, compare_calls, monkeypatch, capsys, tmp_path
