@@ -600,7 +600,8 @@ def load_program(directory) -> Program:
       directory,
       tuple(algos),
       tuple(AgentConfig.from_dict(a) for a in agents),
-      # programs written from 2026-12-18 until pad_depths was recorded padded depths
+      # a program written before pad_depths was recorded reads as padded: from 2026-12-18
+      # on they were (one from before padded nothing, and its checkpoint's groups refuse it)
       validate_train(TrainConfig(**{"pad_depths": True} | config["train"])),
       config.get("solver"),  # absent in programs written before it was recorded
       grid_as_given(config.get("sweep", {}), algos),

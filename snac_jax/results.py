@@ -283,7 +283,8 @@ def at_steps(run: RunData, steps) -> RunData:
 
 
 # Train settings that do not shape a run's data: its seeds, what a resume may change, and
-# whether depths shared one padded agent (the same numbers to float rounding).
+# whether depths shared one padded agent (the same computation; its numbers differ by
+# float rounding, which training compounds, as between runs on two cards).
 _NOT_DATA = ("seed", "seeds", "pad_depths", *(k for k in RESUMABLE if k != "steps"))
 
 
@@ -342,18 +343,24 @@ def join_runs(runs: list[RunData]) -> RunData:
   are the first run's, `parts` every run's path, the metrics those every run logs; the
   notes say which seeds came from which run, and where the runs' code or library versions
   differ (they join), or what an older version did not record: metrics (left out), the
-  solver settings (joined outside `FAST_SOLVER_ENVS`, whose settings never changed). A
-  one-line ValueError naming the runs where they cannot be joined."""
+  solver settings (joined outside `FAST_SOLVER_ENVS`, where they never changed; refused
+  inside). A one-line ValueError naming the runs where they cannot be joined."""
   first, *others = runs
   if not others:
     return first
   owner = {s: first.path for s in [*first.seeds.tolist(), *first.dropped]}
   settings = _data_settings(first.config)
   # Outside FAST_SOLVER_ENVS every version stepped with Brax's own solver settings: a part
-  # from before they were recorded joins the parts that record them.
+  # from before they were recorded joins the parts that record them. Inside, no such part
+  # joins: those tasks' settings changed between versions.
   recorded = [r.config["solver"] for r in runs if r.config.get("solver") is not None]
-  unrecorded = [r for r in runs if r.config.get("solver") is None] if recorded else []
-  lenient = first.env not in FAST_SOLVER_ENVS and recorded
+  unrecorded = [r for r in runs if r.config.get("solver") is None]
+  if unrecorded and first.env in FAST_SOLVER_ENVS:
+    raise ValueError(
+      f"{unrecorded[0].path} records no solver settings (a version before they were), and "
+      f"{first.env}'s changed between versions: it joins no other run"
+    )
+  lenient = bool(recorded)
   if lenient:
     settings["solver"] = recorded[0]
   for run in others:
@@ -392,7 +399,7 @@ def join_runs(runs: list[RunData]) -> RunData:
   kept = [k for k in first.metrics if all(k in r.metrics for r in runs)]
   left = sorted({k for r in runs for k in r.metrics} - set(kept))
   older = []
-  if unrecorded:
+  if unrecorded and recorded:
     seeds = _seeds_text([s for r in unrecorded for s in [*r.seeds.tolist(), *r.dropped]])
     older.append(
       f"solver settings unrecorded for {seeds} (a version before they were recorded): "

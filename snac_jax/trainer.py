@@ -18,7 +18,6 @@ from jax.sharding import NamedSharding, PartitionSpec
 from snac_jax import envs, replay
 from snac_jax.agents import make_agent
 from snac_jax.config import (
-  PADDED,
   AgentConfig,
   TrainConfig,
   as_configs,
@@ -51,7 +50,7 @@ class Layout(NamedTuple):
   slots: tuple[range, ...]  # per group: the positions of its configs within each seed's runs
 
 
-def layout(configs: Sequence[AgentConfig], seeds: int, padded: tuple[str, ...] = PADDED) -> Layout:
+def layout(configs: Sequence[AgentConfig], seeds: int, padded: tuple[str, ...]) -> Layout:
   """Groups `configs` by shape (in order of first appearance; `padded`: the shape fields
   in which one agent's configs may differ, a program's `padded_fields`) and places their
   runs."""

@@ -134,12 +134,26 @@ def make_run(
   )
 
 
+# The MJX solver settings a run directory records (`envs.solver_settings`' form).
+SOLVER = {"disableflags": 32768, "iterations": 1, "ls_iterations": 4, "solver": 2}
+
+
 def write_run(
-  path: pathlib.Path, lines: list[dict], algo="sac", env="hopper", tail="", train=None, agent=None
+  path: pathlib.Path,
+  lines: list[dict],
+  algo="sac",
+  env="hopper",
+  tail="",
+  train=None,
+  agent=None,
+  solver=SOLVER,
 ) -> None:
-  """A run directory: config.json (agent: `agent`; train: env and `train`) and
-  metrics.jsonl of `lines` (then `tail`, unterminated)."""
+  """A run directory: config.json (agent: `agent`; train: env and `train`; `solver`, None
+  for none, as versions before they were recorded wrote) and metrics.jsonl of `lines`
+  (then `tail`, unterminated)."""
   path.mkdir(parents=True)
   config = {"algo": algo, "agent": agent or {}, "train": {"env": env, **(train or {})}}
+  if solver is not None:
+    config["solver"] = solver
   (path / "config.json").write_text(json.dumps(config))
   (path / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines) + tail)

@@ -19,7 +19,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 import compare  # noqa: E402
 import run  # noqa: E402
-from helpers import TINY_SHARED, as_flags, make_run, write_run  # noqa: E402
+from helpers import SOLVER, TINY_SHARED, as_flags, make_run, write_run  # noqa: E402
 
 from snac_jax import ENV_NAMES, plots, results, stats, studies  # noqa: E402
 
@@ -1683,7 +1683,6 @@ def test_the_depth_studys_policy_gradient_claim_uses_the_layers_every_depth_has(
 def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path, capsys):
   # Humanoid seeds 0-4 of 2026-12-14 (an agent config without the later fields, no solver
   # record, no policy/log_std) and seeds 5-9 of today's version.
-  solver = {"disableflags": 32768, "iterations": 1, "ls_iterations": 4, "solver": 2}
   old = {"algo": "sac", "hidden_layers": 1, "sn_layers": [-2], "width": 256, "tau": 0.005}
   new = results.AgentConfig.from_dict(old).to_dict()
   rng = np.random.default_rng(3)
@@ -1697,10 +1696,9 @@ def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path,
     ]
     path = root / env / "snac"
     train = DEFAULT_TRAIN | ({"devices": None, "pad_depths": False} if recorded else {})
-    write_run(path, lines, "snac", env, train=train, agent=agent)
-    if recorded:
-      config = json.loads((path / "config.json").read_text())
-      (path / "config.json").write_text(json.dumps(config | {"solver": solver}))
+    write_run(
+      path, lines, "snac", env, train=train, agent=agent, solver=SOLVER if recorded else None
+    )
     return path
 
   for env in ("walker2d", "humanoid"):
@@ -1710,7 +1708,7 @@ def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path,
     ]
     runs = [results.load_run(p) for p in parts]
     if env == "walker2d":  # its solver settings changed between versions: not known
-      with pytest.raises(ValueError, match=r"differ in solver \(null against \{"):
+      with pytest.raises(ValueError, match="records no solver settings .* walker2d's changed"):
         results.join_runs(runs)
       continue
     joined = results.join_runs(runs)
@@ -1724,6 +1722,41 @@ def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path,
   other = part(tmp_path / "tau", "humanoid", 10, new | {"tau": 0.01}, True, {})
   with pytest.raises(ValueError, match=r"differ in agent.tau \(0.005 against 0.01\)"):
     results.join_runs([results.load_run(p) for p in (parts[1], other)])
+
+
+def test_the_agent_fields_a_joined_older_part_may_lack_keep_their_defaults():
+  # join_runs reads a field an older part's agent config lacks at its default, so a field
+  # joins this table only with the default that the versions before it behaved as (the
+  # Lipschitz constant and schedule, per-network layer lists and the TD3 noises were added
+  # so). A change here must say how older runs read.
+  assert results.AgentConfig().to_dict() == {
+    "algo": "sac",
+    "hidden_layers": 1,
+    "width": 256,
+    "sn_layers": [],
+    "actor_sn_layers": None,
+    "critic_sn_layers": None,
+    "lipschitz": 1.0,
+    "lipschitz_final": None,
+    "lipschitz_schedule": "constant",
+    "lipschitz_steps": 1_000_000,
+    "sn_power_steps": 1,
+    "n_critics": 2,
+    "autotune_alpha": False,
+    "actor_lr": 3e-4,
+    "critic_lr": 3e-4,
+    "alpha_lr": 3e-4,
+    "gamma": 0.99,
+    "tau": 0.005,
+    "init_alpha": 0.2,
+    "target_entropy": None,
+    "log_std_min": -20.0,
+    "log_std_max": 2.0,
+    "policy_noise": 0.2,
+    "noise_clip": 0.5,
+    "policy_delay": 2,
+    "exploration_noise": 0.1,
+  }
 
 
 def test_a_joined_run_names_the_part_each_seed_came_from(tmp_path):

@@ -138,7 +138,7 @@ def test_study_trains_its_algorithms_side_by_side_then_compares(study, trained):
       (400, 1),
     ]
     assert {l["step"] for l in lines if "loss/critic" in l} == {200, 400}
-    # Its own layers and critics only, though it trains in one agent with deeper configs.
+    # Its own layers and critics only, though it trains in one agent with other configs.
     agent, names = preset(algo), {k for l in lines for k in l}
     layers = lambda net: {k.split("/")[2] for k in names if k.startswith(f"grad/{net}/")}
     hidden = [f"layer{i}" for i in range(agent.hidden_layers + 1)]

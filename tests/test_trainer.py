@@ -131,7 +131,7 @@ def test_layout_groups_configs_that_differ_only_in_run_data_critics_and_depth():
   }
   tuned = sj.preset("sac", autotune_alpha=True)
   assert own_metrics(metrics, tuned, 2) == sac | {"loss/alpha": 5}
-  assert layout([configs[0], tuned, sj.preset("sac", actor_lr=1e-3)], 1).groups == ((0, 1, 2),)
+  assert layout([configs[0], tuned, sj.preset("sac", actor_lr=1e-3)], 1, ()).groups == ((0, 1, 2),)
   assert own_metrics(metrics, configs[4], 2) == common | {
     "sigma/actor/mean": 2,
     "sigma/critic0/layer3": 3,
