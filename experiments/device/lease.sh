@@ -12,7 +12,8 @@
 # root, with $STEP naming the step's own directory DIR/<name>); '#' lines are comments.
 # DIR lives on the GPU machine (e.g. /tmp/lease); only $OUT comes back: DIR/progress (each
 # step's start, end and exit status), machine.txt, and lease.tgz with every step's log and
-# output less checkpoints and TensorBoard files.
+# output less checkpoints and TensorBoard files (and less saved policies where it would
+# pass 15 MiB: a file over 16 MiB does not come back).
 # A second `start` into a DIR that holds a lease is refused (a lost reply is no reason to
 # start the steps twice); DIR may be relative.
 set -uo pipefail
@@ -46,5 +47,10 @@ case $cmd in
     done
     cp "$dir/progress" "$dir/machine.txt" "$OUT/"
     (cd "$dir" && tar czf "$OUT/lease.tgz" --exclude=checkpoints --exclude=tb --exclude=./src .)
+    # a file over 16 MiB does not come back: then without the saved policies
+    if [ "$(stat -c %s "$OUT/lease.tgz")" -gt 15728640 ]; then
+      (cd "$dir" && tar czf "$OUT/lease.tgz" --exclude=checkpoints --exclude=tb --exclude=./src \
+        --exclude=policy .)
+    fi
     cat "$dir/progress"; ls -la "$OUT"; tail -n 4 "$dir"/*.log;;
 esac
