@@ -348,27 +348,26 @@ def join_runs(runs: list[RunData]) -> RunData:
   first, *others = runs
   if not others:
     return first
-  owner = {s: first.path for s in [*first.seeds.tolist(), *first.dropped]}
-  settings = _data_settings(first.config)
+  for run in others:
+    if (first.algo, first.env) != (run.algo, run.env):
+      raise ValueError(f"{first.path} and {run.path} are not runs of one algorithm and task")
   # Outside FAST_SOLVER_ENVS every version stepped with Brax's own solver settings: a part
-  # from before they were recorded joins the parts that record them. Inside, no such part
-  # joins: those tasks' settings changed between versions.
-  recorded = [r.config["solver"] for r in runs if r.config.get("solver") is not None]
+  # from before they were recorded joins the parts that record them (compared with the
+  # first that does). Inside, no such part joins: those tasks' settings changed.
+  recorded = [r for r in runs if r.config.get("solver") is not None]
   unrecorded = [r for r in runs if r.config.get("solver") is None]
   if unrecorded and first.env in FAST_SOLVER_ENVS:
     raise ValueError(
       f"{unrecorded[0].path} records no solver settings (a version before they were), and "
       f"{first.env}'s changed between versions: it joins no other run"
     )
-  lenient = bool(recorded)
-  if lenient:
-    settings["solver"] = recorded[0]
-  for run in others:
-    where = f"{first.path} and {run.path} ({first.algo} on {first.env})"
-    if (first.algo, first.env) != (run.algo, run.env):
-      raise ValueError(f"{first.path} and {run.path} are not runs of one algorithm and task")
+  reference = recorded[0] if recorded and unrecorded else first
+  owner = {s: reference.path for s in [*reference.seeds.tolist(), *reference.dropped]}
+  settings = _data_settings(reference.config)
+  for run in (r for r in runs if r is not reference):
+    where = f"{reference.path} and {run.path} ({first.algo} on {first.env})"
     other = _data_settings(run.config)
-    if lenient and other["solver"] is None:
+    if run.config.get("solver") is None:
       other["solver"] = settings["solver"]
     if differ := sorted(
       k for k in settings.keys() | other.keys() if settings.get(k) != other.get(k)

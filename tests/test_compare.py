@@ -1718,10 +1718,17 @@ def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path,
       "humanoid steps with Brax's own in every version",
       "metrics not logged by every part, left out: policy/log_std",
     )
-  # An agent setting that differs is still refused.
+  # An agent setting that differs is still refused, and so are recorded solver settings
+  # that differ, naming the two parts that recorded them.
   other = part(tmp_path / "tau", "humanoid", 10, new | {"tau": 0.01}, True, {})
   with pytest.raises(ValueError, match=r"differ in agent.tau \(0.005 against 0.01\)"):
     results.join_runs([results.load_run(p) for p in (parts[1], other)])
+  moved = part(tmp_path / "solver", "humanoid", 15, new, True, {"policy/log_std": -1.0})
+  config = json.loads((moved / "config.json").read_text())
+  config["solver"] = SOLVER | {"iterations": 4}
+  (moved / "config.json").write_text(json.dumps(config))
+  with pytest.raises(ValueError, match=f"^{parts[1]} and {moved} .* differ in solver"):
+    results.join_runs([results.load_run(p) for p in (parts[0], parts[1], moved)])
 
 
 def test_the_agent_fields_a_joined_older_part_may_lack_keep_their_defaults():

@@ -11,9 +11,8 @@
 # PLAN is a file of steps, one a line: a name, then the command (run from the repository
 # root, with $STEP naming the step's own directory DIR/<name>); '#' lines are comments.
 # DIR lives on the GPU machine (e.g. /tmp/lease); only $OUT comes back: DIR/progress (each
-# step's start, end and exit status), machine.txt, and lease.tgz with every step's log and
-# output less checkpoints and TensorBoard files (and less saved policies where it would
-# pass 15 MiB: a file over 16 MiB does not come back).
+# step's start, end and exit status), machine.txt, lease.tgz with every step's log and
+# output less checkpoints, TensorBoard files and saved policies, and policy.tgz with those.
 # A second `start` into a DIR that holds a lease is refused (a lost reply is no reason to
 # start the steps twice); DIR may be relative.
 set -uo pipefail
@@ -46,11 +45,13 @@ case $cmd in
       sleep 5
     done
     cp "$dir/progress" "$dir/machine.txt" "$OUT/"
-    (cd "$dir" && tar czf "$OUT/lease.tgz" --exclude=checkpoints --exclude=tb --exclude=./src .)
-    # a file over 16 MiB does not come back: then without the saved policies
-    if [ "$(stat -c %s "$OUT/lease.tgz")" -gt 15728640 ]; then
-      (cd "$dir" && tar czf "$OUT/lease.tgz" --exclude=checkpoints --exclude=tb --exclude=./src \
-        --exclude=policy .)
-    fi
+    # the saved policies apart (a file over 16 MiB does not come back: a warning names it)
+    (cd "$dir" && tar czf "$OUT/lease.tgz" --exclude=checkpoints --exclude=tb --exclude=./src \
+      --exclude=policy .)
+    policies=$(cd "$dir" && find . -path ./src -prune -o -type d -name policy -print)
+    [ -n "$policies" ] && (cd "$dir" && tar czf "$OUT/policy.tgz" $policies)
+    for f in "$OUT"/*.tgz; do
+      [ "$(stat -c %s "$f")" -gt 16777216 ] && echo "warning: $f is over 16 MiB and will not come back"
+    done
     cat "$dir/progress"; ls -la "$OUT"; tail -n 4 "$dir"/*.log;;
 esac
