@@ -6,6 +6,7 @@ holds `study.json` (the study, its algorithms and tasks, and the flags given), o
 program directory per task (`<task>/`, see `snac_jax.cli`) and `comparison/`.
 """
 
+import argparse
 import dataclasses
 import datetime
 import json
@@ -500,20 +501,19 @@ def new_plan(name: str, tasks: str | None, flags: dict, out) -> Plan:
   return Plan(directory, record, tuple(_program(directory, record, t) for t in tasks))
 
 
-# What study.json's flags hold, by flag: the JSON types their values may have.
-_FLAG_TYPES = {
-  **{k: int for k in cli.TRAIN_FLAGS if k not in ("env", "nan_policy", "pad_depths")},
-  "nan_policy": str,
-  "pad_depths": bool,
-  "width": int,
-  "actor_sn_layers": list,
-  "critic_sn_layers": list,
-  "lipschitz": (int, float),
-  "lipschitz_final": (int, float),
-  "lipschitz_schedule": str,
-  "lipschitz_steps": int,
-  "brax_solver": bool,
-}
+def _flag_types() -> dict:
+  """What study.json's flags hold, by flag: the JSON types their values may have, by how
+  the training command's parser reads each (a switch: bool; a list of layers: list)."""
+  parser = argparse.ArgumentParser(add_help=False)
+  cli.add_run_flags(parser)
+  json_types = {int: int, float: (int, float), cli.layer_list: list, None: str}
+  taken = {*cli.TRAIN_FLAGS, *cli.AGENT_FLAGS, "brax_solver"} - {"env"}
+  return {
+    a.dest: bool if a.nargs == 0 else json_types[a.type] for a in parser._actions if a.dest in taken
+  }
+
+
+_FLAG_TYPES = _flag_types()
 
 
 def load_record(directory) -> dict:
