@@ -30,7 +30,7 @@ from helpers import (
 
 import snac_jax as sj
 from snac_jax import versions
-from snac_jax.checkpoint import Checkpointer
+from snac_jax.checkpoint import CHECKSUMS, Checkpointer
 from snac_jax.config import TrainConfig
 from snac_jax.run import NonFiniteError, Run
 from snac_jax.trainer import preflight
@@ -85,7 +85,7 @@ def test_arrays_of_other_shapes_than_the_checkpoints_are_refused_in_one_line(tmp
 
 
 def test_a_changed_byte_is_named_and_the_older_checkpoint_restores(tmp_path):
-  from snac_jax.checkpoint import CHECKSUMS, DamagedCheckpoint
+  from snac_jax.checkpoint import DamagedCheckpoint
 
   state = {"a": jnp.arange(50_000.0), "b": jnp.ones(3)}
   checkpointer = Checkpointer(tmp_path, keep=2)
@@ -276,10 +276,16 @@ def cli(*flags, wait=True):
 
 
 def wait_for_checkpoint(run_dir, after, proc, timeout=300):
+  """The newest step after `after` whole on disk: Orbax's rename done and its checksums
+  written (a step seen between the two is not yet a checkpoint the run keeps)."""
   start = time.perf_counter()
   while time.perf_counter() - start < timeout:
     steps = (
-      [int(p.name) for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit()]
+      [
+        int(p.name)
+        for p in (run_dir / "checkpoints").iterdir()
+        if p.name.isdigit() and (p / CHECKSUMS).is_file()
+      ]
       if (run_dir / "checkpoints").is_dir()
       else []
     )
