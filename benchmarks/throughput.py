@@ -10,7 +10,7 @@ Parts:
   update   µs per `update` for 1, 5, 10 and 32 vmapped runs: sac, snac, and both as one
            agent (the trainer's grouping), with the logged diagnostics and without.
   stages   where an iteration's time goes: environment step (three ways), replay buffer,
-           acting, and the physics step of each task (those of envs.FAST_SOLVER_ENVS with
+           acting, and the physics step of each task (those of config.FAST_SOLVER_ENVS with
            either solver).
   ours     the trainer's program at the paper protocol (num_envs=1, utd=1) and with
            num_envs=16, for 1, 5, 10 (5 seeds x sac/snac) and 32 (16 x sac/snac) runs.

@@ -657,7 +657,7 @@ def resumed_program(
   if program.solver is not None and program.solver != program.solver_now():
     raise ValueError(
       f"{directory} stepped {program.train.env} with MJX solver settings {program.solver}, "
-      f"this version with {program.solver_now()} (snac_jax.envs.FAST_SOLVER_ENVS); resume "
+      f"this version with {program.solver_now()} (snac_jax.config.FAST_SOLVER_ENVS); resume "
       "it with the version that started it"
     )
   changes = {k: v for k, v in flags.items() if k in RESUMABLE and v is not None}

@@ -383,7 +383,7 @@ def join_runs(runs: list[RunData]) -> RunData:
       )
     owner |= {s: run.path for s in trained}
     for steps in ("eval_steps", "log_steps"):
-      a, b = getattr(first, steps), getattr(run, steps)
+      a, b = getattr(reference, steps), getattr(run, steps)
       if not np.array_equal(a, b):
         ends = lambda x: f"{len(x)} ending at {x[-1]:,}" if len(x) else "none"
         raise ValueError(

@@ -1687,11 +1687,11 @@ def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path,
   new = results.AgentConfig.from_dict(old).to_dict()
   rng = np.random.default_rng(3)
 
-  def part(root, env, first_seed, agent, recorded, extra):
+  def part(root, env, first_seed, agent, recorded, extra, steps=STEPS):
     lines = [
       {"step": int(t), "seed": first_seed + s, "eval/return": float(rng.normal(1000, 50))}
       | ({"loss/critic": 1.0, **extra} if t % 2000 == 0 else {})
-      for t in STEPS
+      for t in steps
       for s in range(5)
     ]
     path = root / env / "snac"
@@ -1729,6 +1729,11 @@ def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path,
   (moved / "config.json").write_text(json.dumps(config))
   with pytest.raises(ValueError, match=f"^{parts[1]} and {moved} .* differ in solver"):
     results.join_runs([results.load_run(p) for p in (parts[0], parts[1], moved)])
+  # An older part cut short is named beside the part it is compared with, first or not.
+  short = part(tmp_path / "short", "humanoid", 20, old, False, {}, STEPS[:30])
+  for order in ((short, parts[1]), (parts[1], short)):
+    with pytest.raises(ValueError, match=f"^{parts[1]} and {short} .* eval_steps \\(50 "):
+      results.join_runs([results.load_run(p) for p in order])
 
 
 def test_the_agent_fields_a_joined_older_part_may_lack_keep_their_defaults():
