@@ -78,7 +78,10 @@ def test_depths_padded_into_one_agent_train_as_in_an_agent_each():
   logged = {}
   for pad in (False, True):
     loggers = [Recorder(), Recorder()]
-    train(agents, TrainConfig(**TINY | dict(seeds=1, pad_depths=pad)), loggers)
+    run = Run(agents, TrainConfig(**TINY | dict(seeds=1, pad_depths=pad)), loggers)
+    assert run.places.groups == (((0, 1),) if pad else ((0,), (1,)))  # one agent, or two
+    run.advance()
+    run.finish()
     logged[pad] = [r.lines for r in loggers]
   for apart, padded in zip(logged[False], logged[True]):
     assert [s for s, _, _ in apart] == [s for s, _, _ in padded]
