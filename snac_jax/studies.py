@@ -559,16 +559,30 @@ def load_record(directory) -> dict:
   return record
 
 
+def _pads_depths(program_dir: pathlib.Path) -> bool:
+  """Whether the program started in `program_dir` pads depths; False where none started
+  (or its config.json cannot be read: `_program` names that)."""
+  try:
+    return cli.load_program(program_dir).train.pad_depths
+  except ValueError:
+    return False
+
+
 def resumed_plan(directory, name: str | None, tasks: str | None, flags: dict) -> Plan:
   """The study of `directory` with the flags a resume may change (`cli.RESUMABLE`) applied;
   a study name, tasks or other flags given must equal the study's (one-line ValueError).
-  Started programs continue, unstarted ones start; each is checked, nothing is created."""
+  Started programs continue, unstarted ones start (depths padded where a study from before
+  pad_depths was recorded padded its started ones); each is checked, nothing is created."""
   directory = pathlib.Path(directory)
   record = load_record(directory)
   if name is not None and name != record["study"]:
     raise ValueError(f"study {name} conflicts with {directory}'s, {record['study']}")
   if tasks is not None and list(parse_tasks(tasks, record["study"])) != record["tasks"]:
     raise ValueError(f"--tasks {tasks} conflicts with the study's {','.join(record['tasks'])}")
+  if "pad_depths" not in record["flags"] and any(
+    _pads_depths(directory / task) for task in record["tasks"]
+  ):
+    record = record | {"flags": record["flags"] | {"pad_depths": True}}
   saved = settings(record["flags"])
   saved |= saved.pop("agent")  # the agent flags given (None: each preset's own)
   programs = lambda record: [_program(directory, record, t) for t in record["tasks"]]

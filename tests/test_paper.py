@@ -191,6 +191,35 @@ def test_pad_depths_is_a_study_flag_that_its_programs_and_a_resume_keep(monkeypa
   assert programs[-1].train.pad_depths is True
 
 
+@pytest.mark.parametrize("older", [False, True])
+def test_a_study_resumes_its_unstarted_tasks_padded_as_its_started_ones(
+  older, monkeypatch, tmp_path
+):
+  # A version before pad_depths was recorded padded depths: its study.json lacks the flag,
+  # its programs' config.json the field (they read as padded). This version's lack the flag
+  # too, but their programs record pad_depths false.
+  def start(program, **kwargs):  # the first task starts, then the study is interrupted
+    program.dir.mkdir(parents=True)
+    config = program.config()
+    if older:
+      del config["train"]["pad_depths"]
+    (program.dir / "config.json").write_text(json.dumps(config))
+    return 130
+
+  monkeypatch.setattr(cli, "train_program", start)
+  tasks = ["--tasks", "inverted_pendulum,inverted_double_pendulum"]
+  assert paper.main(["depth", *tasks, *TINY[2:], "--out", str(tmp_path)]) == 130
+  (directory,) = tmp_path.iterdir()
+  assert "pad_depths" not in json.loads((directory / "study.json").read_text())["flags"]
+  programs = []
+  monkeypatch.setattr(cli, "train_program", lambda program, **k: programs.append(program) or 0)
+  monkeypatch.setattr(paper.compare, "main", lambda argv: 0)
+  assert paper.main(["--resume", str(directory), "--no-progress"]) == 0
+  assert [p.train.pad_depths for p in programs] == [older, older]
+  code = paper.main(["--resume", str(directory), "--pad-depths", "--no-progress"])
+  assert code == (0 if older else 2)
+
+
 @pytest.mark.slow
 def test_resume_of_a_finished_study_only_compares_again(
   trained, compare_calls, monkeypatch, capsys, tmp_path
