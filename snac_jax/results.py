@@ -298,7 +298,8 @@ def _span(seeds) -> str:
 
 def _data_settings(config: dict) -> dict:
   """A run config's settings that shape its seeds' data, flat ("agent.tau", "train.utd",
-  "solver"); the agent's as this version reads them (`AgentConfig.from_dict`: a field a
+  "solver"; train.fast_solver only where it changes the solver); the agent's as this
+  version reads them (`AgentConfig.from_dict`: a field a
   version before it lacked at its default, what that version did), else as written."""
   agent = config.get("agent") or {}
   try:
@@ -306,8 +307,10 @@ def _data_settings(config: dict) -> dict:
   except (TypeError, ValueError):
     pass
   flat = {f"agent.{k}": v for k, v in agent.items()}
-  train = (config.get("train") or {}).items()
-  flat |= {f"train.{k}": v for k, v in train if k not in _NOT_DATA}
+  train = config.get("train") or {}
+  # fast_solver changes only FAST_SOLVER_ENVS' settings (the solver record says what ran)
+  ignored = _NOT_DATA + (() if train.get("env") in FAST_SOLVER_ENVS else ("fast_solver",))
+  flat |= {f"train.{k}": v for k, v in train.items() if k not in ignored}
   return flat | {"solver": config.get("solver")}
 
 

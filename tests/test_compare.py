@@ -1729,6 +1729,13 @@ def test_a_part_of_an_older_version_joins_where_what_it_lacks_is_known(tmp_path,
   (moved / "config.json").write_text(json.dumps(config))
   with pytest.raises(ValueError, match=f"^{parts[1]} and {moved} .* differ in solver"):
     results.join_runs([results.load_run(p) for p in (parts[0], parts[1], moved)])
+  # --brax-solver changes nothing on humanoid (not a FAST_SOLVER_ENVS task): such a part
+  # joins one trained without it, their recorded solver settings equal.
+  brax = part(tmp_path / "brax", "humanoid", 25, new, True, {"policy/log_std": -1.0})
+  config = json.loads((brax / "config.json").read_text())
+  config["train"]["fast_solver"] = False
+  (brax / "config.json").write_text(json.dumps(config))
+  assert results.join_runs([results.load_run(p) for p in (parts[1], brax)]).seeds.size == 10
   # An older part cut short is named beside the part it is compared with, first or not.
   short = part(tmp_path / "short", "humanoid", 20, old, False, {}, STEPS[:30])
   for order in ((short, parts[1]), (parts[1], short)):
