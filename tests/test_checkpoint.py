@@ -683,11 +683,11 @@ def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   # A width no other test compiles: no cache entry, so the interrupt lands while compiling.
   wider = ["--env", TINY["env"], "--algo", "snac", *as_flags(**TINY_SHARED | {"width": 12})]
   proc = cli(*wider, "--steps", "400", "--out", str(out), "--no-progress", wait=False)
-  deadline = time.perf_counter() + 120
-  while not out.is_dir() or not any(out.iterdir()):  # the program directory exists: compiling
-    assert time.perf_counter() < deadline and proc.poll() is None
-    time.sleep(0.05)
-  time.sleep(0.5)
+  # The line that says it compiles comes once the run's SIGINT handler is in place.
+  before = []
+  while not (line := proc.stderr.readline()).startswith("compiling the training"):
+    assert line, "".join(before)  # it ended before compiling
+    before.append(line)
   sent = time.perf_counter()
   proc.send_signal(signal.SIGINT)
   _, err = proc.communicate(timeout=60)
