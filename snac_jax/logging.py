@@ -18,9 +18,54 @@ from rich.progress import (
   TextColumn,
   TimeElapsedColumn,
 )
-from tensorboardX import SummaryWriter
+from tensorboardX.event_file_writer import EventsWriter
+from tensorboardX.proto.event_pb2 import Event, SessionLog
+from tensorboardX.proto.summary_pb2 import Summary
 
 _CPU_WARN_S = 600  # a CPU run expected to last longer than this says so
+
+
+class EventFile:
+  """One seed's TensorBoard events in `directory` (an event file per session), written as
+  they come: tensorboardX's EventsWriter, with no writer thread or exit hook, so what
+  `flush` returns after is on disk, and a write that fails raises here, an OSError naming
+  `directory`. `purge`: a resumed session's first step, from which TensorBoard hides what
+  earlier sessions logged (as tensorboardX's SummaryWriter does with purge_step)."""
+
+  def __init__(self, directory: pathlib.Path, purge: int | None = None):
+    self.directory, self.failed = directory, False
+    self.writer = self._named(self._open)
+    if purge is not None:
+      start = Event(step=purge, session_log=SessionLog(status=SessionLog.START))
+      self._named(self.writer.write_event, start)
+
+  def _open(self) -> EventsWriter:
+    self.directory.mkdir(parents=True, exist_ok=True)
+    # its name holds the second and the host; the suffix keeps two in one second apart
+    return EventsWriter(str(self.directory / "events"), f".{time.time_ns()}")
+
+  def _named(self, write, *args):
+    try:
+      return write(*args)
+    except OSError as e:
+      self.failed = True
+      raise OSError(e.errno, e.strerror, str(self.directory)) from None
+
+  def scalars(self, step: int, values: dict[str, float]) -> None:
+    summary = Summary(value=[Summary.Value(tag=k, simple_value=v) for k, v in values.items()])
+    self._named(self.writer.write_event, Event(wall_time=time.time(), step=step, summary=summary))
+
+  def flush(self) -> None:
+    self._named(self.writer.flush)
+
+  def close(self) -> None:
+    """Closes the file; raises where its last bytes could not be written, unless a write
+    had failed already (the error that stopped the run was that one)."""
+    try:
+      self.writer.close()
+    except OSError as e:
+      if not self.failed:
+        raise OSError(e.errno, e.strerror, str(self.directory)) from None
 
 
 def hms(seconds: float) -> str:
@@ -202,7 +247,7 @@ class RunLogger:
   ):
     self.dir = pathlib.Path(run_dir)
     self.resume, self.config = resume, config
-    self.metrics_file = None
+    self.metrics_file, self.writers = None, []
     self.metrics_path = self.dir / "metrics.jsonl"
     self.logged = logged_lines(self.metrics_path) if resume else []
     if not resume:
@@ -256,9 +301,9 @@ class RunLogger:
     # unbuffered: a logging point's lines are written whole or not at all (`append_whole`)
     self.metrics_file = open(path, "ab" if self.resume else "wb", buffering=0)
     purge = first_step + 1 if self.resume else None  # TensorBoard drops events past it
-    self.writers = [
-      SummaryWriter(str(self.dir / "tb" / f"seed{s}"), purge_step=purge) for s in self.seeds
-    ]
+    self.writers = []  # those opened, for `close`, if one cannot be
+    for s in self.seeds:
+      self.writers.append(EventFile(self.dir / "tb" / f"seed{s}", purge))
     self.progress.add(self.name, self.total, first_step)
     self.started, self.first_step = time.perf_counter(), first_step
     self.t0 = None
@@ -277,9 +322,8 @@ class RunLogger:
     text = "".join(json.dumps(line) + "\n" for line in lines.values())
     append_whole(self.metrics_file, text.encode(), self.metrics_path)
     for i, line in lines.items():
-      for k, v in line.items():
-        if k not in ("step", "seed") and math.isfinite(v):
-          self.writers[i].add_scalar(k, v, step)
+      finite = {k: v for k, v in line.items() if k not in ("step", "seed") and math.isfinite(v)}
+      self.writers[i].scalars(step, finite)
     for writer in self.writers:  # what a checkpoint covers must be on disk before it
       writer.flush()
     # The time left at the rate since learning began, or at the first logging point of a

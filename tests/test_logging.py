@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers import checkout_env
 from rich.console import Console
 
 from snac_jax.config import TrainConfig, schedule
@@ -210,3 +211,91 @@ def test_names_with_brackets_print_whole(tmp_path):
   display.add(name, 300, 0)
   display.stop()
   assert name in out.getvalue()
+
+
+def events(directory) -> list:
+  """Every Event of the TensorBoard files in `directory`, file by file (TFRecord: length,
+  its CRC, the Event, its CRC)."""
+  import struct
+
+  from tensorboardX.proto.event_pb2 import Event
+
+  found = []
+  for path in sorted(directory.glob("events.out.tfevents.*")):
+    data, at = path.read_bytes(), 0
+    while at < len(data):
+      (n,) = struct.unpack("<Q", data[at : at + 8])
+      found.append(Event.FromString(data[at + 12 : at + 12 + n]))
+      at += 12 + n + 4
+  return found
+
+
+def test_tensorboard_gets_each_seeds_finite_metrics_and_a_resume_hides_what_it_redoes(tmp_path):
+  logger = RunLogger(tmp_path / "run", CONFIG, seeds=[3, 4], progress=False)
+  logger.start(SCHED)
+  for step in (100, 200):
+    logger.log(step, {"loss/critic": np.asarray([step, np.nan]), "alpha": np.asarray([0.2, 0.3])})
+  logger.close()
+  resumed = RunLogger(tmp_path / "run", CONFIG, seeds=[3, 4], progress=False, resume=True)
+  resumed.start(SCHED, first_step=100)
+  resumed.log(200, {"loss/critic": np.asarray([-1.0, -2.0]), "alpha": np.asarray([0.5, 0.6])})
+  resumed.close()
+  scalars = lambda seed: [
+    (e.step, v.tag, round(v.simple_value, 6))
+    for e in events(tmp_path / "run" / "tb" / f"seed{seed}")
+    for v in e.summary.value
+  ]
+  assert scalars(3) == [
+    (100, "alpha", 0.2),
+    (100, "loss/critic", 100.0),
+    (200, "alpha", 0.2),
+    (200, "loss/critic", 200.0),
+    (200, "alpha", 0.5),
+    (200, "loss/critic", -1.0),
+  ]
+  assert scalars(4) == [
+    (100, "alpha", 0.3),
+    (200, "alpha", 0.3),
+    (200, "alpha", 0.6),
+    (200, "loss/critic", -2.0),
+  ]
+  # the resumed session's file starts by hiding the steps from 101 on (TensorBoard's purge)
+  starts = [e.step for e in events(tmp_path / "run" / "tb" / "seed3") if e.HasField("session_log")]
+  assert starts == [101]
+
+
+def test_a_full_disk_under_tensorboard_is_one_named_error_and_nothing_at_exit(tmp_path):
+  # In a process of its own, whose stderr shows what an exit hook or writer thread would print.
+  import subprocess
+  import sys
+
+  disk = tmp_path / "disk"
+  disk.mkdir()
+  subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], check=True)
+  try:
+    script = f"""
+import errno, pathlib
+from snac_jax.logging import EventFile
+disk = pathlib.Path({str(disk)!r})
+events = EventFile(disk / "tb" / "seed0")
+with open(disk / "filler", "wb", buffering=0) as f:
+  try:
+    while True:
+      f.write(bytes(4096))
+  except OSError:
+    pass
+try:
+  for step in range(1000):
+    events.scalars(step, {{"loss/critic": 1.0}})
+    events.flush()
+except OSError as e:
+  print(e.errno == errno.ENOSPC, e.filename)
+events.close()
+"""
+    proc = subprocess.run(
+      [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=checkout_env()
+    )
+  finally:
+    subprocess.run(["umount", str(disk)], check=True)
+  assert proc.returncode == 0 and proc.stdout == f"True {disk / 'tb' / 'seed0'}\n", proc
+  assert proc.stderr == ""
