@@ -313,7 +313,8 @@ def main(argv=None) -> dict:
   if args.update_algos:
     try:
       settings = dataclasses.replace(
-        settings, update_algos=throughput.parse_update_algos(args.update_algos)
+        settings,
+        update_algos=throughput.parse_update_algos(args.update_algos, settings.update_runs),
       )
     except ValueError as e:
       p.error(f"--update-algos: {e}")

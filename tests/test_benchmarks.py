@@ -167,6 +167,20 @@ def test_kernel_census_counts_each_loop_body_once_per_trip():
     kernels.parse("hello")
 
 
+@pytest.mark.parametrize(
+  "flags, message",
+  [
+    (["--update-algos", "sac+snac@10,snac_4@5", "--spec", "absent.txtpb"], "--spec: absent.txtpb"),
+    (["--update-algos", "sac+snac@3"], "--update-algos: 'sac+snac@3': 3 runs do not split"),
+  ],
+)
+def test_kernel_census_flags_are_checked_before_it_compiles(flags, message, tmp_path, capsys):
+  kernels = _script("kernels")
+  with pytest.raises(SystemExit) as exit:
+    kernels.main(["--part", "update", *flags, "--out", str(tmp_path)])
+  assert exit.value.code == 2 and message in capsys.readouterr().err
+
+
 def _sac_run(path: pathlib.Path, env: str, finals: list[float]) -> None:
   """A program directory of one sac run with two evaluations per seed, the last `finals`."""
   (path / "sac").mkdir(parents=True)
