@@ -1,9 +1,11 @@
 """Host-side sinks for a run directory: config.json, metrics.jsonl, TensorBoard, progress."""
 
+import contextlib
 import json
 import math
 import os
 import pathlib
+import socket
 import time
 
 import jax
@@ -18,54 +20,59 @@ from rich.progress import (
   TextColumn,
   TimeElapsedColumn,
 )
-from tensorboardX.event_file_writer import EventsWriter
 from tensorboardX.proto.event_pb2 import Event, SessionLog
 from tensorboardX.proto.summary_pb2 import Summary
+from tensorboardX.record_writer import RecordWriter
 
 _CPU_WARN_S = 600  # a CPU run expected to last longer than this says so
 
 
 class EventFile:
-  """One seed's TensorBoard events in `directory` (an event file per session), written as
-  they come: tensorboardX's EventsWriter, with no writer thread or exit hook, so what
-  `flush` returns after is on disk, and a write that fails raises here, an OSError naming
-  `directory`. `purge`: a resumed session's first step, from which TensorBoard hides what
-  earlier sessions logged (as tensorboardX's SummaryWriter does with purge_step)."""
+  """One seed's TensorBoard events, a file per session in `directory`, written as they come
+  (tensorboardX's RecordWriter: no writer thread or exit hook), so that what `flush` returns
+  after is on disk (fsync'd), and a write that fails raises here, an OSError naming the
+  file. `purge`: a resumed session's first step, from which TensorBoard hides what earlier
+  sessions logged (as tensorboardX's SummaryWriter does with purge_step). `failed`: a write
+  of it (or of a sibling, `RunLogger` sets it) failed already."""
 
   def __init__(self, directory: pathlib.Path, purge: int | None = None):
-    self.directory, self.failed = directory, False
-    self.writer = self._named(self._open)
+    # the name TensorBoard looks for; the nanoseconds keep two sessions of one second apart
+    name = f"events.out.tfevents.{int(time.time())}.{socket.gethostname()}.{time.time_ns()}"
+    self.path, self.failed = directory / name, False
+    self.records = self._named(self._open)
+    self._write(Event(wall_time=time.time(), file_version="brain.Event:2"))
     if purge is not None:
-      start = Event(step=purge, session_log=SessionLog(status=SessionLog.START))
-      self._named(self.writer.write_event, start)
+      self._write(Event(step=purge, session_log=SessionLog(status=SessionLog.START)))
 
-  def _open(self) -> EventsWriter:
-    self.directory.mkdir(parents=True, exist_ok=True)
-    # its name holds the second and the host; the suffix keeps two in one second apart
-    return EventsWriter(str(self.directory / "events"), f".{time.time_ns()}")
+  def _open(self) -> RecordWriter:
+    self.path.parent.mkdir(parents=True, exist_ok=True)
+    return RecordWriter(str(self.path))
 
   def _named(self, write, *args):
     try:
       return write(*args)
     except OSError as e:
       self.failed = True
-      raise OSError(e.errno, e.strerror, str(self.directory)) from None
+      raise OSError(e.errno, e.strerror, str(self.path)) from None
+
+  def _write(self, event: Event) -> None:
+    self._named(self.records.write, event.SerializeToString())
 
   def scalars(self, step: int, values: dict[str, float]) -> None:
     summary = Summary(value=[Summary.Value(tag=k, simple_value=v) for k, v in values.items()])
-    self._named(self.writer.write_event, Event(wall_time=time.time(), step=step, summary=summary))
+    self._write(Event(wall_time=time.time(), step=step, summary=summary))
 
   def flush(self) -> None:
-    self._named(self.writer.flush)
+    self._named(self.records.flush)
 
   def close(self) -> None:
-    """Closes the file; raises where its last bytes could not be written, unless a write
-    had failed already (the error that stopped the run was that one)."""
+    """Closes the file (its descriptor also where its last bytes cannot be written); raises
+    then, unless a write had failed already (the error that stopped the run was that one)."""
     try:
-      self.writer.close()
+      self.records.close()
     except OSError as e:
       if not self.failed:
-        raise OSError(e.errno, e.strerror, str(self.directory)) from None
+        raise OSError(e.errno, e.strerror, str(self.path)) from None
 
 
 def hms(seconds: float) -> str:
@@ -302,8 +309,9 @@ class RunLogger:
     self.metrics_file = open(path, "ab" if self.resume else "wb", buffering=0)
     purge = first_step + 1 if self.resume else None  # TensorBoard drops events past it
     self.writers = []  # those opened, for `close`, if one cannot be
-    for s in self.seeds:
-      self.writers.append(EventFile(self.dir / "tb" / f"seed{s}", purge))
+    with self._tensorboard():
+      for s in self.seeds:
+        self.writers.append(EventFile(self.dir / "tb" / f"seed{s}", purge))
     self.progress.add(self.name, self.total, first_step)
     self.started, self.first_step = time.perf_counter(), first_step
     self.t0 = None
@@ -321,11 +329,12 @@ class RunLogger:
         lines[i] |= {k: shortest(np.asarray(v)[i]) for k, v in sorted(metrics.items())}
     text = "".join(json.dumps(line) + "\n" for line in lines.values())
     append_whole(self.metrics_file, text.encode(), self.metrics_path)
-    for i, line in lines.items():
-      finite = {k: v for k, v in line.items() if k not in ("step", "seed") and math.isfinite(v)}
-      self.writers[i].scalars(step, finite)
-    for writer in self.writers:  # what a checkpoint covers must be on disk before it
-      writer.flush()
+    with self._tensorboard():
+      for i, line in lines.items():
+        finite = {k: v for k, v in line.items() if k not in ("step", "seed") and math.isfinite(v)}
+        self.writers[i].scalars(step, finite)
+      for writer in self.writers:  # what a checkpoint covers must be on disk before it
+        writer.flush()
     # The time left at the rate since learning began, or at the first logging point of a
     # session that started learning, since its first step. None while warm-up steps (much
     # cheaper than learning ones) are all it has timed.
@@ -363,15 +372,34 @@ class RunLogger:
       p = p.replace(info=tuple(sorted(dict(p.info, name=self.name).items())))
       policy.save(p, self.dir / "policy" / f"seed{seed}.msgpack")
 
+  @contextlib.contextmanager
+  def _tensorboard(self):
+    """Where a TensorBoard write fails, the other seeds' files hold unwritten bytes too:
+    their closing then raises nothing more (the error raised is this one)."""
+    try:
+      yield
+    except OSError:
+      for writer in self.writers:
+        writer.failed = True
+      raise
+
   def close(self) -> None:
-    """Stops the progress display (a shared one too: the run is over) and the sinks."""
+    """Stops the progress display (a shared one too: the run is over) and the sinks, every
+    one; raises the first error of the last writes, if any."""
     if self.metrics_file is None:
       return
     self.progress.stop()
     self.metrics_file.close()
     self.metrics_file = None
-    for writer in self.writers:
-      writer.close()
+    error = None
+    for writer in self.writers:  # each closes; after a failure, silently
+      try:
+        with self._tensorboard():
+          writer.close()
+      except OSError as e:
+        error = error or e
+    if error:
+      raise error
 
   def finish(self, summary: dict) -> None:
     self.close()

@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 import types
 
@@ -683,11 +684,14 @@ def test_ctrl_c_while_compiling_exits_at_once_with_one_line(tmp_path):
   # A width no other test compiles: no cache entry, so the interrupt lands while compiling.
   wider = ["--env", TINY["env"], "--algo", "snac", *as_flags(**TINY_SHARED | {"width": 12})]
   proc = cli(*wider, "--steps", "400", "--out", str(out), "--no-progress", wait=False)
-  # The line that says it compiles comes once the run's SIGINT handler is in place.
-  before = []
+  # The line that says it compiles comes once the run's SIGINT handler is in place (a run
+  # stalled before it is killed after 120 s, which ends the wait).
+  before, stalled = [], threading.Timer(120, proc.kill)
+  stalled.start()
   while not (line := proc.stderr.readline()).startswith("compiling the training"):
     assert line, "".join(before)  # it ended before compiling
     before.append(line)
+  stalled.cancel()
   sent = time.perf_counter()
   proc.send_signal(signal.SIGINT)
   _, err = proc.communicate(timeout=60)

@@ -265,37 +265,47 @@ def test_tensorboard_gets_each_seeds_finite_metrics_and_a_resume_hides_what_it_r
 
 
 def test_a_full_disk_under_tensorboard_is_one_named_error_and_nothing_at_exit(tmp_path):
-  # In a process of its own, whose stderr shows what an exit hook or writer thread would print.
+  # The run's tb/ on a small disk of its own (its metrics.jsonl has room), filled once the
+  # logger starts; in a process of its own, whose stderr (-X dev: unclosed files too) shows
+  # what a writer thread, an exit hook or a sibling seed's unwritten bytes would print.
   import subprocess
   import sys
 
-  disk = tmp_path / "disk"
-  disk.mkdir()
-  subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], check=True)
+  run = tmp_path / "run"
+  (run / "tb").mkdir(parents=True)
+  subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(run / "tb")], check=True)
   try:
     script = f"""
 import errno, pathlib
-from snac_jax.logging import EventFile
-disk = pathlib.Path({str(disk)!r})
-events = EventFile(disk / "tb" / "seed0")
-with open(disk / "filler", "wb", buffering=0) as f:
+import numpy as np
+from snac_jax.config import TrainConfig, schedule
+from snac_jax.logging import RunLogger
+run = pathlib.Path({str(run)!r})
+config = {{"algo": "snac", "train": {{"warmup": 0}}}}
+logger = RunLogger(run, config, seeds=[0, 1, 2], progress=False)
+train = TrainConfig(env="inverted_pendulum", steps=10**6, log_every=100, eval_every=100)
+logger.start(schedule(train))
+with open(run / "tb" / "filler", "wb", buffering=0) as f:
   try:
     while True:
       f.write(bytes(4096))
   except OSError:
     pass
 try:
-  for step in range(1000):
-    events.scalars(step, {{"loss/critic": 1.0}})
-    events.flush()
+  for step in range(100, 10**6, 100):
+    logger.log(step, {{"loss/critic": np.ones(3), "alpha": np.ones(3)}})
 except OSError as e:
-  print(e.errno == errno.ENOSPC, e.filename)
-events.close()
+  print(e.errno == errno.ENOSPC, pathlib.Path(e.filename).parent.parent == run / "tb")
+logger.close()
 """
     proc = subprocess.run(
-      [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=checkout_env()
+      [sys.executable, "-X", "dev", "-c", script],
+      capture_output=True,
+      text=True,
+      timeout=120,
+      env=checkout_env(),
     )
   finally:
-    subprocess.run(["umount", str(disk)], check=True)
-  assert proc.returncode == 0 and proc.stdout == f"True {disk / 'tb' / 'seed0'}\n", proc
+    subprocess.run(["umount", str(run / "tb")], check=True)
+  assert proc.returncode == 0 and proc.stdout == "True True\n", proc
   assert proc.stderr == ""

@@ -39,3 +39,7 @@ def test_every_training_step_of_a_plan_makes_its_program(plan, monkeypatch, tmp_
     assert ",".join(programs[-1].algos) == algos
     assert programs[-1].train.steps >= 1_000_000 or "--steps" in argv  # a cell's, or as given
   assert not any(tmp_path.iterdir())  # checked only: nothing was created
+
+
+def test_the_plans_have_training_steps_to_check():
+  assert len(PLANS) >= 19  # those of 2026-12-21 (a, b, ... m) among them
