@@ -299,8 +299,8 @@ def _span(seeds) -> str:
 def _data_settings(config: dict) -> dict:
   """A run config's settings that shape its seeds' data, flat ("agent.tau", "train.utd",
   "solver"; train.fast_solver only where it changes the solver); the agent's as this
-  version reads them (`AgentConfig.from_dict`: a field a
-  version before it lacked at its default, what that version did), else as written."""
+  version reads them (`AgentConfig.from_dict`: a field a version before it lacked at its
+  default, what that version did), else as written."""
   agent = config.get("agent") or {}
   try:
     agent = AgentConfig.from_dict(agent).to_dict()
