@@ -381,17 +381,44 @@ def gradient_step(loss_fn, params, opt_state, tx, *args):
   return loss, aux, grads, optax.apply_updates(params, updates), opt_state
 
 
-def critic_step(critics, tx, net: NetState, opt_state, batch: Transition, target, c, present):
-  """One gradient step of the critic ensemble on ½(Q(s, a) − y)² (each critic takes its
-  power step in this pass; the critics not `present` add 0): (loss, q, grads, new net,
-  new opt_state)."""
+def critic_step(
+  critics,
+  tx,
+  net: NetState,
+  target_net: NetState,
+  opt_state,
+  batch: Transition,
+  next_action,
+  target_of,
+  c,
+  present,
+):
+  """The targets' Q̄(s', a') (with their own power step), the regression target
+  y = `target_of(Q̄)` (the critics not `present` give +inf, so a minimum ignores them),
+  then one gradient step of the critic ensemble on ½(Q(s, a) − y)² (each critic takes its
+  power step in this pass; the critics not `present` add 0).
+
+  Returns:
+    (loss, q, y, grads, new net, new target_net, new opt_state); target_net's parameters
+    are left for the caller's Polyak step.
+  """
+  next_q, target_net = critics(target_net, batch.next_obs, next_action, True, c)
+  target = target_of(masked(next_q, present, jnp.inf))
 
   def loss_fn(params):
     q, new = critics(net.replace(params=params), batch.obs, batch.action, True, c)
     return critic_loss(masked(q, present, target), target), (q, new.spectral)
 
   loss, (q, spectral), grads, params, opt_state = gradient_step(loss_fn, net.params, opt_state, tx)
-  return loss, q, grads, net.replace(params=params, spectral=spectral), opt_state
+  return (
+    loss,
+    q,
+    target,
+    grads,
+    net.replace(params=params, spectral=spectral),
+    target_net,
+    opt_state,
+  )
 
 
 def network_metrics(actor_grads, actor_spectral, critic_grads, critic_spectral) -> Metrics:

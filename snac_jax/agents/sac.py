@@ -86,18 +86,20 @@ def make_sac(
       actor, state.actor, batch.next_obs, update_stats=False, lipschitz=c
     )
     next_action, next_log_prob = networks.sample_tanh_gaussian(mean, log_std, key_next)
-    next_q, target_net = critics(state.target_critic, batch.next_obs, next_action, True, c)
-    target = losses.soft_target(
-      batch.reward,
-      batch.done,
-      common.masked(next_q, present, jnp.inf),
-      next_log_prob,
-      alpha,
-      state.hyper.gamma,
+    target_of = lambda next_q: losses.soft_target(
+      batch.reward, batch.done, next_q, next_log_prob, alpha, state.hyper.gamma
     )
-
-    critic_loss, q, critic_grads, critic_net, critic_opt = common.critic_step(
-      critics, critic_tx, state.critic, state.critic_opt, batch, target, c, present
+    critic_loss, q, target, critic_grads, critic_net, target_net, critic_opt = common.critic_step(
+      critics,
+      critic_tx,
+      state.critic,
+      state.target_critic,
+      state.critic_opt,
+      batch,
+      next_action,
+      target_of,
+      c,
+      present,
     )
 
     # The actor improves against the critics just updated (as in the reference PyTorch SAC).

@@ -95,13 +95,20 @@ def make_td3(
       actor, state.target_actor, batch.next_obs, update_stats=True, lipschitz=c
     )
     next_action = losses.smoothed(next_action, key_noise, hyper.policy_noise, hyper.noise_clip)
-    next_q, target_critic = critics(state.target_critic, batch.next_obs, next_action, True, c)
-    target = losses.target(
-      batch.reward, batch.done, common.masked(next_q, present, jnp.inf), hyper.gamma
-    )
-
-    critic_loss, q, critic_grads, critic_net, critic_opt = common.critic_step(
-      critics, critic_tx, state.critic, state.critic_opt, batch, target, c, present
+    target_of = lambda next_q: losses.target(batch.reward, batch.done, next_q, hyper.gamma)
+    critic_loss, q, target, critic_grads, critic_net, target_critic, critic_opt = (
+      common.critic_step(
+        critics,
+        critic_tx,
+        state.critic,
+        state.target_critic,
+        state.critic_opt,
+        batch,
+        next_action,
+        target_of,
+        c,
+        present,
+      )
     )
 
     # Delayed: the actor and both targets move on every `policy_delay`-th update, the 2nd,
