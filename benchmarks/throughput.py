@@ -58,7 +58,37 @@ from snac_jax.trainer import layout, make_train, seed_keys
 PARTS = ("update", "stages", "ours", "brax", "profile", "halfcheetah")
 # Speed levers measured before the agents adopt one (issue 24), applied before any agent
 # is built; the numbers stay equal to float rounding.
-LEVERS = {"flat-adam": "Adam over one flat vector per network (optax.flatten)"}
+LEVERS = {
+  "flat-adam": "Adam over one flat vector per network (optax.flatten)",
+  "stacked-critics": "the targets' pass and the critics' pass as one pass of both stacked",
+}
+
+
+def stacked_critic_step(
+  critics, tx, net, target_net, opt_state, batch, next_action, target_of, c, present
+):
+  """`agents.common.critic_step` with the targets on (s', a') and the critics on (s, a)
+  as one pass of the two ensembles stacked (the targets' parameters without gradient)."""
+  from snac_jax.agents import common
+  from snac_jax.losses.sac import critic_loss
+
+  both = lambda target, online: jnp.stack([target, online])
+  obs, action = both(batch.next_obs, batch.obs), both(next_action, batch.action)
+  frozen = target_net.replace(params=jax.lax.stop_gradient(target_net.params))
+
+  def loss_fn(params):
+    nets = jax.tree.map(both, frozen, net.replace(params=params))
+    qs, new = jax.vmap(lambda n, o, a: critics(n, o, a, True, c))(nets, obs, action)
+    target = target_of(common.masked(qs[0], present, jnp.inf))
+    loss = critic_loss(common.masked(qs[1], present, target), target)
+    return loss, (qs[1], target, new.spectral)
+
+  loss, (q, target, spectral), grads, params, opt_state = common.gradient_step(
+    loss_fn, net.params, opt_state, tx
+  )
+  half = lambda i: jax.tree.map(lambda x: x[i], spectral)
+  new_target = target_net.replace(spectral=half(0))
+  return loss, q, target, grads, net.replace(params=params, spectral=half(1)), new_target, opt_state
 
 
 def apply_lever(name: str) -> None:
@@ -69,6 +99,8 @@ def apply_lever(name: str) -> None:
 
   if name == "flat-adam":
     common.adam = lambda lr: optax.flatten(optax.inject_hyperparams(optax.adam)(learning_rate=lr))
+  elif name == "stacked-critics":
+    common.critic_step = stacked_critic_step
 
 
 @dataclasses.dataclass(frozen=True)

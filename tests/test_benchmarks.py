@@ -11,9 +11,13 @@ import math
 import pathlib
 import sys
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 from helpers import TINY_FLAGS
+
+import snac_jax as sj
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))  # as when a script runs: its folder's modules
@@ -230,6 +234,41 @@ def test_one_agent_starts_equal_and_stays_within_rounding(tmp_path):
   for row in out["rows"]:
     parts = ("state", "metrics") if row["updates"] else ("state",)  # metrics after updates
     assert all(row[part]["max_scaled_diff"] < 1e-3 for part in parts), row
+
+
+@pytest.mark.parametrize("algos", [("sac", "snac"), ("td3", "sn_td3"), ("snac_one", "snac")])
+def test_stacked_critics_lever_updates_as_the_agents_do(algos, monkeypatch):
+  """The lever's one pass of targets and critics gives the two passes' states and metrics
+  after several updates, for one agent of two configs vmapped over their runs."""
+  from snac_jax.agents import common, make_agent
+  from snac_jax.types import Transition
+
+  throughput = _throughput()
+  agent = make_agent([sj.preset(a, width=16) for a in algos], 5, 2)
+  states = jax.vmap(agent.init)(jax.random.split(jax.random.key(0), 2), jnp.arange(2))
+  k = jax.random.split(jax.random.key(1), 5)
+  batch = Transition(
+    obs=jax.random.normal(k[0], (2, 32, 5)),
+    action=jax.random.uniform(k[1], (2, 32, 2), minval=-1, maxval=1),
+    reward=jax.random.normal(k[2], (2, 32)),
+    done=(jax.random.uniform(k[3], (2, 32)) < 0.2).astype(jnp.float32),
+    next_obs=jax.random.normal(k[4], (2, 32, 5)),
+  )
+
+  def train(step):
+    monkeypatch.setattr(common, "critic_step", step)
+    update, out = jax.jit(jax.vmap(agent.update)), states
+    for _ in range(4):
+      out, metrics = update(out, batch)
+    return jax.random.key_data(out.key), out.replace(key=None), metrics
+
+  ours, lever = train(common.critic_step), train(throughput.stacked_critic_step)
+  assert len(jax.tree.leaves(ours)) > 30
+  assert not np.allclose(
+    ours[1].critic.params["layer0"]["kernel"], states.critic.params["layer0"]["kernel"]
+  )
+  for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(lever), strict=True):
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
 def test_faults_trains_the_tests_tiny_program():
