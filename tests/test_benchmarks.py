@@ -236,7 +236,9 @@ def test_one_agent_starts_equal_and_stays_within_rounding(tmp_path):
     assert all(row[part]["max_scaled_diff"] < 1e-3 for part in parts), row
 
 
-@pytest.mark.parametrize("algos", [("sac", "snac"), ("td3", "sn_td3"), ("snac_one", "snac")])
+@pytest.mark.parametrize(
+  "algos", [("sac", "snac"), ("td3", "sn_td3"), ("snac_one", "snac"), ("snac_2[-1]", "snac_4")]
+)
 def test_stacked_critics_lever_updates_as_the_agents_do(algos, monkeypatch):
   """The lever's one pass of targets and critics gives the two passes' states and metrics
   after several updates, for one agent of two configs vmapped over their runs."""
