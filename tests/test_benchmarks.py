@@ -307,7 +307,16 @@ def test_faults_quick_resumes_each_killed_run_to_the_uninterrupted_numbers(tmp_p
 
 @pytest.mark.parametrize(
   "name",
-  ["checkpoint", "faults", "kernels", "one_agent", "sharding", "solver_returns", "throughput"],
+  [
+    "checkpoint",
+    "faults",
+    "kernels",
+    "one_agent",
+    "sharding",
+    "solver_fidelity",
+    "solver_returns",
+    "throughput",
+  ],
 )
 def test_a_bad_flag_of_a_benchmark_is_one_line(name, capsys):
   with pytest.raises(SystemExit) as info:
@@ -343,6 +352,14 @@ def test_a_bad_flag_of_a_benchmark_is_one_line(name, capsys):
     ("checkpoint", ["--algo", "foo"], "error: unknown preset 'foo'"),
     ("checkpoint", ["--env", "pong"], "error: unknown env 'pong'"),
     ("checkpoint", ["--seeds", "0"], "error: argument --seeds: must be a positive integer"),
+    ("solver_fidelity", ["--env", "pong"], "error: argument --env: invalid choice: 'pong'"),
+    (
+      "solver_fidelity",
+      ["--env", "hopper", "--only", "brax,newton9"],
+      "error: --only: settings are brax, fast, ",
+    ),
+    ("solver_fidelity", ["--env", "hopper", "--only", "fast"], "error: --only: settings are"),
+    ("solver_fidelity", ["--env", "hopper", "--steps", "5"], "error: --steps must be at least 6"),
   ],
 )
 def test_a_bad_value_of_a_benchmark_is_one_line_before_anything_is_written(
@@ -354,6 +371,21 @@ def test_a_bad_value_of_a_benchmark_is_one_line_before_anything_is_written(
   (line,) = capsys.readouterr().err.splitlines()
   assert line.startswith(message), line
   assert not any(tmp_path.iterdir())
+
+
+def test_solver_fidelity_puts_brax_settings_at_no_distance_and_another_at_some(tmp_path):
+  argv = ["--env", "inverted_double_pendulum", "--only", "brax,fast,newton2-ls4-euler"]
+  argv += ["--envs", "4", "--steps", "20", "--horizon", "3", "--out", str(tmp_path)]
+  out = _script("solver_fidelity").main(argv)
+  assert json.loads((tmp_path / "solver_fidelity_inverted_double_pendulum.json").read_text()) == out
+  assert out["samples"] == 2 and [r["setting"] for r in out["rows"]] == argv[3].split(",")
+  brax, fast, _ = out["rows"]
+  gaps = ("one_step_velocity_gap", "one_step_reward_gap", "horizon_return_gap")
+  assert all(brax[g] == 0 for g in gaps)
+  assert fast["one_step_velocity_gap"] > 0 and fast["options"]["opt.iterations"] == 1
+  assert all(
+    math.isfinite(r[g]) and r[g] >= 0 and r["ms_per_step"] > 0 for r in out["rows"] for g in gaps
+  )
 
 
 def test_solver_returns_without_runs_is_one_line_and_writes_nothing(tmp_path, capsys):

@@ -1,0 +1,150 @@
+"""How far MJX solver settings step a task from Brax's own settings, and their cost (issue 23).
+
+  python benchmarks/solver_fidelity.py --env hopper --out DIR     # every setting (CPU: ~7 min)
+  python benchmarks/solver_fidelity.py --env walker2d --only brax,fast --out DIR
+
+States come from rollouts of random actions under Brax's settings, `--envs` environments
+for `--steps` steps, with fresh resets where an episode ends. At every tenth state, each
+setting takes one step with the same action as Brax's. The one-step figure is the norm of
+the difference between their velocities after it, over the norm of the velocity change that
+Brax's step made. The horizon figure runs `--horizon` steps of one random action sequence
+from the first five of those states, under each setting. It compares each environment's
+summed reward until its episode ends, as the mean absolute difference over the mean absolute
+sum. The time is this machine's, per step of all the environments: only a ratio between
+settings, never a GPU's time. A setting's returns after training are another question
+(`solver_returns.py`); this only says which settings are worth that question.
+"""
+
+import datetime
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax import envs as brax_envs
+
+from snac_jax.cli import Parser, positive_int
+from snac_jax.config import ENV_NAMES
+
+_N, _E = mujoco.mjtSolver.mjSOL_NEWTON, mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+# name -> the options replaced in Brax's system ("brax" replaces none; "fast" is
+# `snac_jax.envs.FAST_SOLVER`); "euler" keeps the implicit Euler damping the fast one drops.
+SETTINGS = {
+  "brax": {},
+  "fast": {"opt.solver": _N, "opt.iterations": 1, "opt.ls_iterations": 4, "opt.disableflags": _E},
+  "newton1-ls4-euler": {"opt.solver": _N, "opt.iterations": 1, "opt.ls_iterations": 4},
+  "newton2-ls4-euler": {"opt.solver": _N, "opt.iterations": 2, "opt.ls_iterations": 4},
+  "newton2-ls8-euler": {"opt.solver": _N, "opt.iterations": 2, "opt.ls_iterations": 8},
+  "newton4-ls4-euler": {"opt.solver": _N, "opt.iterations": 4, "opt.ls_iterations": 4},
+  "brax-no-euler": {"opt.disableflags": _E},
+}
+
+
+def stepper(env_name: str, options: dict):
+  env = brax_envs.get_environment(env_name, backend="mjx")
+  if options:
+    env.sys = env.sys.tree_replace(options)
+  return env, jax.jit(jax.vmap(env.step))
+
+
+def sample_states(env, step, num_envs: int, steps: int, key) -> list:
+  """(state, action) at every tenth step of random-action rollouts, reset where done."""
+  reset = jax.jit(jax.vmap(env.reset))
+  state, samples = reset(jax.random.split(key, num_envs)), []
+  for t in range(steps):
+    key, k_action, k_reset = jax.random.split(key, 3)
+    action = jax.random.uniform(k_action, (num_envs, env.action_size), minval=-1, maxval=1)
+    if t % 10 == 5:
+      samples.append((state, action))
+    after, fresh = step(state, action), reset(jax.random.split(k_reset, num_envs))
+    ended = lambda x, after=after: jnp.reshape(after.done > 0, (-1,) + (1,) * (x.ndim - 1))
+    state = jax.tree.map(lambda f, x: jnp.where(ended(x), f, x), fresh, after)
+  return samples
+
+
+def horizon_return(step, state, horizon: int, action_size: int, key) -> jax.Array:
+  total, alive = jnp.zeros(state.reward.shape), jnp.ones(state.reward.shape)
+  for _ in range(horizon):
+    key, k = jax.random.split(key)
+    state = step(state, jax.random.uniform(k, (alive.shape[0], action_size), minval=-1, maxval=1))
+    total, alive = total + alive * state.reward, alive * (1 - state.done)
+  return total
+
+
+def main(argv=None) -> dict:
+  p = Parser(description=__doc__.splitlines()[0])
+  p.add_argument("--env", required=True, choices=ENV_NAMES, help="task")
+  p.add_argument("--only", help=f"comma-separated settings (default all: {','.join(SETTINGS)})")
+  p.add_argument("--envs", type=positive_int, default=64, help="environments (default 64)")
+  p.add_argument("--steps", type=positive_int, default=150, help="rollout steps (default 150)")
+  p.add_argument("--horizon", type=positive_int, default=30, help="horizon steps (default 30)")
+  p.add_argument("--out", type=pathlib.Path, required=True, help="directory for the JSON")
+  args = p.parse_args(argv)
+  names = args.only.split(",") if args.only else list(SETTINGS)
+  unknown = [n for n in names if n not in SETTINGS]
+  if unknown or "brax" not in names:
+    p.error(f"--only: settings are {', '.join(SETTINGS)} and must include brax, got {args.only!r}")
+  if args.steps < 6:
+    p.error(
+      f"--steps must be at least 6 (a state is taken at step 5 of every 10), got {args.steps}"
+    )
+  env, reference = stepper(args.env, SETTINGS["brax"])
+  samples = sample_states(env, reference, args.envs, args.steps, jax.random.PRNGKey(0))
+  rows = []
+  for name in names:
+    step = stepper(args.env, SETTINGS[name])[1] if name != "brax" else reference
+    one_step, reward = [], []
+    for state, action in samples:
+      ours, theirs = step(state, action), reference(state, action)
+      change = theirs.pipeline_state.qvel - state.pipeline_state.qvel
+      gap = ours.pipeline_state.qvel - theirs.pipeline_state.qvel
+      one_step.append(float(jnp.linalg.norm(gap) / jnp.linalg.norm(change)))
+      reward.append(float(jnp.mean(jnp.abs(ours.reward - theirs.reward))))
+    horizon = []
+    for state, _ in samples[:5]:
+      key = jax.random.PRNGKey(7)
+      ours = horizon_return(step, state, args.horizon, env.action_size, key)
+      theirs = horizon_return(reference, state, args.horizon, env.action_size, key)
+      horizon.append(float(jnp.mean(jnp.abs(ours - theirs)) / jnp.mean(jnp.abs(theirs))))
+    state, action = samples[0]
+    jax.block_until_ready(step(state, action))
+    start = time.perf_counter()
+    for _ in range(10):
+      jax.block_until_ready(step(state, action))
+    row = {
+      "setting": name,
+      "options": {k: int(v) for k, v in SETTINGS[name].items()},
+      "one_step_velocity_gap": float(np.mean(one_step)),
+      "one_step_reward_gap": float(np.mean(reward)),
+      "horizon_return_gap": float(np.mean(horizon)),
+      "ms_per_step": (time.perf_counter() - start) / 10 * 1e3,
+    }
+    rows.append(row)
+    print(
+      f"{args.env} {name:18s} one-step velocity gap {row['one_step_velocity_gap']:.4f}, "
+      f"reward gap {row['one_step_reward_gap']:.5f}, {args.horizon}-step return gap "
+      f"{row['horizon_return_gap']:.4f}, {row['ms_per_step']:.1f} ms per step",
+      flush=True,
+    )
+  out = {
+    "env": args.env,
+    "date": datetime.date.today().isoformat(),
+    "command": " ".join(["benchmarks/solver_fidelity.py", *(argv or sys.argv[1:])]),
+    "device": jax.devices()[0].device_kind,
+    "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__},
+    "envs": args.envs,
+    "samples": len(samples),
+    "horizon": args.horizon,
+    "rows": rows,
+  }
+  args.out.mkdir(parents=True, exist_ok=True)
+  (args.out / f"solver_fidelity_{args.env}.json").write_text(json.dumps(out, indent=2) + "\n")
+  return out
+
+
+if __name__ == "__main__":
+  main()
