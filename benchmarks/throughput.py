@@ -68,16 +68,17 @@ def stacked_critic_step(
   critics, tx, net, target_net, opt_state, batch, next_action, target_of, c, present
 ):
   """`agents.common.critic_step` with the targets on (s', a') and the critics on (s, a)
-  as one pass of the two ensembles stacked (the targets' parameters without gradient)."""
+  as one pass of the two ensembles stacked. The gradient goes to the critics alone, but
+  its backward pass runs over both halves: 21% more FLOPs per sac+snac update at
+  humanoid's sizes (XLA's cost analysis on a CPU)."""
   from snac_jax.agents import common
   from snac_jax.losses.sac import critic_loss
 
   both = lambda target, online: jnp.stack([target, online])
   obs, action = both(batch.next_obs, batch.obs), both(next_action, batch.action)
-  frozen = target_net.replace(params=jax.lax.stop_gradient(target_net.params))
 
   def loss_fn(params):
-    nets = jax.tree.map(both, frozen, net.replace(params=params))
+    nets = jax.tree.map(both, target_net, net.replace(params=params))
     qs, new = jax.vmap(lambda n, o, a: critics(n, o, a, True, c))(nets, obs, action)
     target = target_of(common.masked(qs[0], present, jnp.inf))
     loss = critic_loss(common.masked(qs[1], present, target), target)

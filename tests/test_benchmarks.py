@@ -264,8 +264,14 @@ def test_stacked_critics_lever_updates_as_the_agents_do(algos, monkeypatch):
       out, metrics = update(out, batch)
     return jax.random.key_data(out.key), out.replace(key=None), metrics
 
-  ours, lever = train(common.critic_step), train(throughput.stacked_critic_step)
-  assert len(jax.tree.leaves(ours)) > 30
+  traced = []  # the lever's run must trace the lever, not reuse the first run's program
+
+  def stacked(*args):
+    traced.append(True)
+    return throughput.stacked_critic_step(*args)
+
+  ours, lever = train(common.critic_step), train(stacked)
+  assert traced and len(jax.tree.leaves(ours)) > 30
   assert not np.allclose(
     ours[1].critic.params["layer0"]["kernel"], states.critic.params["layer0"]["kernel"]
   )
