@@ -22,6 +22,9 @@ Parts:
           one with --pad-depths): the iteration's own,
           its loops (the physics step's), and each branch of its switch (the trainer's
           order: warm-up, learning, learning with the logged metrics).
+  physics kernels per step of --env's environments (--chunk's runs x num_envs of them)
+          under each of --settings (solver_fidelity.py's), a loop of unknown trip count
+          counted once: the cost of the solver settings on a GPU.
 
 A kernel here is a fusion (GEMM fusions counted apart), a custom call (cuBLAS, cuSOLVER)
 or a copy, times the trip counts of the loops around it, and each loop condition once per
@@ -45,13 +48,14 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import solver_fidelity
 import throughput
 
 import snac_jax as sj
 from snac_jax.cli import Parser
 from snac_jax.trainer import make_train, seed_keys
 
-PARTS = ("update", "chunk")
+PARTS = ("update", "chunk", "physics")
 SPEC = pathlib.Path(__file__).resolve().parent / "gpu_specs" / "h100_sxm.txtpb"
 LAUNCH_NOTHING = {
   "parameter",
@@ -279,9 +283,39 @@ def part_chunk(s: throughput.Settings, sharding, num_envs: int, runs: int | str)
   return [row]
 
 
+def part_physics(env_name: str, names: list[str], sharding, num_envs: int) -> list[dict]:
+  rows = []
+  for name in names:
+    env = solver_fidelity.stepper(env_name, solver_fidelity.SETTINGS[name])[0]
+    keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+    like = (
+      jax.eval_shape(jax.vmap(env.reset), keys),
+      jax.ShapeDtypeStruct((num_envs, env.action_size), jnp.float32),
+    )
+    entry, comps = parse(compiled_text(jax.vmap(env.step), like, sharding))
+    loops = [{"what": l.what, "trip": l.trip} for c in comps.values() for l in c.loops]
+    rows.append(
+      {
+        "env": env_name,
+        "setting": name,
+        "num_envs": num_envs,
+        "per_step": summary(total(comps, entry)),
+        "loops": loops,
+      }
+    )
+    print(
+      f"physics {env_name} {name}: {rows[-1]['per_step']['kernels']} kernels per step of "
+      f"{num_envs} environments (loops: {[l['trip'] for l in loops]}, None: once)",
+      flush=True,
+    )
+  return rows
+
+
 def main(argv=None) -> dict:
   p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--part", action="append", choices=PARTS, help="part to count (default: both)")
+  p.add_argument(
+    "--part", action="append", choices=PARTS, help="part to count (default: update and chunk)"
+  )
   p.add_argument("--update-algos", help="as throughput.py's (default: sac+snac@10)")
   p.add_argument(
     "--update-metrics", action="store_true", help="count the updates that log metrics too"
@@ -296,6 +330,12 @@ def main(argv=None) -> dict:
     "--pad-depths", action="store_true", help="the chunk's presets of different depths as one agent"
   )
   p.add_argument("--env", default="humanoid", help="task (default humanoid)")
+  p.add_argument(
+    "--settings",
+    default="brax,newton4-ls4-euler",
+    help="the physics part's solver settings, comma-separated: names of "
+    "solver_fidelity.py's SETTINGS (default brax,newton4-ls4-euler)",
+  )
   p.add_argument("--lever", choices=throughput.LEVERS, help="count with this speed lever applied")
   p.add_argument(
     "--spec", type=pathlib.Path, default=SPEC, help="the card (a GpuTargetConfigProto)"
@@ -323,6 +363,9 @@ def main(argv=None) -> dict:
     num_envs, runs = int(num_envs), runs if runs == "paper" else int(runs)
   except ValueError:
     p.error(f"--chunk: {args.chunk!r} is not NUM_ENVSxRUNS, e.g. 16x10 or 16xpaper")
+  solver_settings = args.settings.split(",")
+  if unknown := [name for name in solver_settings if name not in solver_fidelity.SETTINGS]:
+    p.error(f"--settings: {unknown[0]!r} is not one of {', '.join(solver_fidelity.SETTINGS)}")
   if not args.spec.is_file():
     p.error(f"--spec: {args.spec} is not a file")
   jax.config.update("jax_platforms", "cpu")  # compile for the card, run nothing on it
@@ -342,12 +385,18 @@ def main(argv=None) -> dict:
     "lever": args.lever,
     "results": {},
   }
-  for part in args.part or PARTS:
-    rows = (
-      part_update(settings, sharding)
-      if part == "update"
-      else part_chunk(settings, sharding, num_envs, runs)
-    )
+  for part in args.part or ("update", "chunk"):
+    if part == "update":
+      rows = part_update(settings, sharding)
+    elif part == "chunk":
+      rows = part_chunk(settings, sharding, num_envs, runs)
+    else:
+      rows = part_physics(
+        args.env,
+        solver_settings,
+        sharding,
+        num_envs * (runs if runs != "paper" else 5 * len(throughput.WHOLE_PAPER)),
+      )
     result["results"][part] = rows
     (out / "kernels.json").write_text(json.dumps(result, indent=1))
   return result

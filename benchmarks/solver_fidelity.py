@@ -6,13 +6,15 @@
 States come from rollouts of random actions under Brax's settings, `--envs` environments
 for `--steps` steps, with fresh resets where an episode ends. At every tenth state, each
 setting takes one step with the same action as Brax's. The one-step figure is the norm of
-the difference between their velocities after it, over the norm of the velocity change that
-Brax's step made. The horizon figure runs `--horizon` steps of one random action sequence
-from the first five of those states, under each setting. It compares each environment's
-summed reward until its episode ends, as the mean absolute difference over the mean absolute
-sum. The time is this machine's, per step of all the environments: only a ratio between
-settings, never a GPU's time. A setting's returns after training are another question
-(`solver_returns.py`); this only says which settings are worth that question.
+the difference between their velocities after it, over the norm of the velocity change
+that Brax's step made; the count of states stepped otherwise is of those whose position or
+velocity differs at all after it. The horizon figure runs `--horizon` steps of one random
+action sequence from the first five of those states, under each setting. It compares each
+environment's summed reward until its episode ends, as the mean absolute difference over
+the mean absolute sum. The time is this machine's, per step of all the environments: only
+a ratio between settings, never a GPU's time. A setting's returns after training are
+another question (`solver_returns.py`); this only says which settings are worth that
+question.
 """
 
 import datetime
@@ -97,13 +99,15 @@ def main(argv=None) -> dict:
   rows = []
   for name in names:
     step = stepper(args.env, SETTINGS[name])[1] if name != "brax" else reference
-    one_step, reward = [], []
+    one_step, reward, differ = [], [], 0
     for state, action in samples:
       ours, theirs = step(state, action), reference(state, action)
       change = theirs.pipeline_state.qvel - state.pipeline_state.qvel
       gap = ours.pipeline_state.qvel - theirs.pipeline_state.qvel
       one_step.append(float(jnp.linalg.norm(gap) / jnp.linalg.norm(change)))
       reward.append(float(jnp.mean(jnp.abs(ours.reward - theirs.reward))))
+      moved = jnp.concatenate([gap, ours.pipeline_state.qpos - theirs.pipeline_state.qpos], -1)
+      differ += int(jnp.sum(jnp.any(moved != 0, axis=-1)))
     horizon = []
     for state, _ in samples[:5]:
       key = jax.random.PRNGKey(7)
@@ -121,13 +125,15 @@ def main(argv=None) -> dict:
       "one_step_velocity_gap": float(np.mean(one_step)),
       "one_step_reward_gap": float(np.mean(reward)),
       "horizon_return_gap": float(np.mean(horizon)),
+      "states_stepped_otherwise": differ,  # of samples x envs: any position or velocity differs
       "ms_per_step": (time.perf_counter() - start) / 10 * 1e3,
     }
     rows.append(row)
     print(
       f"{args.env} {name:18s} one-step velocity gap {row['one_step_velocity_gap']:.4f}, "
       f"reward gap {row['one_step_reward_gap']:.5f}, {args.horizon}-step return gap "
-      f"{row['horizon_return_gap']:.4f}, {row['ms_per_step']:.1f} ms per step",
+      f"{row['horizon_return_gap']:.4f}, {differ} of {len(samples) * args.envs} states stepped "
+      f"otherwise, {row['ms_per_step']:.1f} ms per step",
       flush=True,
     )
   out = {

@@ -176,6 +176,7 @@ def test_kernel_census_counts_each_loop_body_once_per_trip():
   [
     (["--update-algos", "sac+snac@10,snac_4@5", "--spec", "absent.txtpb"], "--spec: absent.txtpb"),
     (["--update-algos", "sac+snac@3"], "--update-algos: 'sac+snac@3': 3 runs do not split"),
+    (["--settings", "brax,newton9"], "--settings: 'newton9' is not one of brax, fast, "),
   ],
 )
 def test_kernel_census_flags_are_checked_before_it_compiles(flags, message, tmp_path, capsys):
@@ -387,8 +388,9 @@ def test_solver_fidelity_puts_brax_settings_at_no_distance_and_another_at_some(t
   assert out["samples"] == 2 and [r["setting"] for r in out["rows"]] == argv[3].split(",")
   brax, fast, _ = out["rows"]
   gaps = ("one_step_velocity_gap", "one_step_reward_gap", "horizon_return_gap")
-  assert all(brax[g] == 0 for g in gaps)
+  assert all(brax[g] == 0 for g in gaps) and brax["states_stepped_otherwise"] == 0
   assert fast["one_step_velocity_gap"] > 0 and fast["options"]["opt.iterations"] == 1
+  assert 0 < fast["states_stepped_otherwise"] <= 2 * 4
   assert all(
     math.isfinite(r[g]) and r[g] >= 0 and r["ms_per_step"] > 0 for r in out["rows"] for g in gaps
   )
