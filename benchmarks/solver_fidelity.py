@@ -11,10 +11,10 @@ that Brax's step made; the count of states stepped otherwise is of those whose p
 velocity differs at all after it. The horizon figure runs `--horizon` steps of one random
 action sequence from the first five of those states, under each setting. It compares each
 environment's summed reward until its episode ends, as the mean absolute difference over
-the mean absolute sum. The time is this machine's, per step of all the environments: only
-a ratio between settings, never a GPU's time. A setting's returns after training are
-another question (`solver_returns.py`); this only says which settings are worth that
-question.
+the mean absolute sum. The time is per step of all the environments on the device it ran
+on (10 steps after one to compile): a GPU's only when run on one. A setting's returns
+after training are another question (`solver_returns.py`); this only says which settings
+are worth that question.
 """
 
 import datetime
