@@ -7,17 +7,19 @@ States come from rollouts of random actions under Brax's settings, `--envs` envi
 for `--steps` steps, with fresh resets where an episode ends. At every tenth state, each
 setting takes one step with the same action as Brax's. The one-step figure is the norm of
 the difference between their velocities after it, over the norm of the velocity change
-that Brax's step made; the count of states stepped otherwise is of those whose position or
-velocity differs at all after it. The horizon figure runs `--horizon` steps of one random
-action sequence from the first five of those states, under each setting. It compares each
-environment's summed reward until its episode ends, as the mean absolute difference over
-the mean absolute sum. The time is per step of all the environments on the device it ran
-on (10 steps after one to compile): a GPU's only when run on one. A setting's returns
+that Brax's step made. A state is stepped otherwise where its position, velocity or
+acceleration differs at all after the step, and the largest such difference is kept. The
+horizon figure runs `--horizon` steps of one random action sequence from the first five
+of those states, under each setting. It compares each environment's summed reward until
+its episode ends, as the mean absolute difference over the mean absolute sum. The time is
+per step of all the environments on the device it ran on, over up to five sampled states
+spread over the rollouts, twice each: a GPU's only when run on one. A setting's returns
 after training are another question (`solver_returns.py`); this only says which settings
 are worth that question.
 """
 
 import datetime
+import importlib.metadata
 import json
 import pathlib
 import sys
@@ -44,6 +46,9 @@ SETTINGS = {
   "newton4-ls4-euler": {"opt.solver": _N, "opt.iterations": 4, "opt.ls_iterations": 4},
   "brax-no-euler": {"opt.disableflags": _E},
 }
+# what "stepped otherwise" compares after a step: position, velocity and the acceleration the
+# next step's solver starts from
+_COMPARED = ("qpos", "qvel", "qacc")
 
 
 def stepper(env_name: str, options: dict):
@@ -99,41 +104,48 @@ def main(argv=None) -> dict:
   rows = []
   for name in names:
     step = stepper(args.env, SETTINGS[name])[1] if name != "brax" else reference
-    one_step, reward, differ = [], [], 0
+    one_step, reward, differ, largest = [], [], 0, 0.0
     for state, action in samples:
       ours, theirs = step(state, action), reference(state, action)
       change = theirs.pipeline_state.qvel - state.pipeline_state.qvel
       gap = ours.pipeline_state.qvel - theirs.pipeline_state.qvel
       one_step.append(float(jnp.linalg.norm(gap) / jnp.linalg.norm(change)))
       reward.append(float(jnp.mean(jnp.abs(ours.reward - theirs.reward))))
-      moved = jnp.concatenate([gap, ours.pipeline_state.qpos - theirs.pipeline_state.qpos], -1)
+      moved = jnp.concatenate(
+        [getattr(ours.pipeline_state, f) - getattr(theirs.pipeline_state, f) for f in _COMPARED],
+        -1,
+      )
       differ += int(jnp.sum(jnp.any(moved != 0, axis=-1)))
+      largest = max(largest, float(jnp.max(jnp.abs(moved))))
     horizon = []
     for state, _ in samples[:5]:
       key = jax.random.PRNGKey(7)
       ours = horizon_return(step, state, args.horizon, env.action_size, key)
       theirs = horizon_return(reference, state, args.horizon, env.action_size, key)
       horizon.append(float(jnp.mean(jnp.abs(ours - theirs)) / jnp.mean(jnp.abs(theirs))))
-    state, action = samples[0]
-    jax.block_until_ready(step(state, action))
+    timed = samples[:: max(1, len(samples) // 5)][:5]  # early and late in the rollouts
+    jax.block_until_ready(step(*timed[0]))
     start = time.perf_counter()
-    for _ in range(10):
-      jax.block_until_ready(step(state, action))
+    for _ in range(2):
+      for state, action in timed:
+        jax.block_until_ready(step(state, action))
+    ms = (time.perf_counter() - start) / (2 * len(timed)) * 1e3
     row = {
       "setting": name,
       "options": {k: int(v) for k, v in SETTINGS[name].items()},
       "one_step_velocity_gap": float(np.mean(one_step)),
       "one_step_reward_gap": float(np.mean(reward)),
       "horizon_return_gap": float(np.mean(horizon)),
-      "states_stepped_otherwise": differ,  # of samples x envs: any position or velocity differs
-      "ms_per_step": (time.perf_counter() - start) / 10 * 1e3,
+      "states_stepped_otherwise": differ,  # of samples x envs: any of _COMPARED differs
+      "largest_state_gap": largest,  # the largest absolute difference in any of _COMPARED
+      "ms_per_step": ms,
     }
     rows.append(row)
     print(
       f"{args.env} {name:18s} one-step velocity gap {row['one_step_velocity_gap']:.4f}, "
       f"reward gap {row['one_step_reward_gap']:.5f}, {args.horizon}-step return gap "
       f"{row['horizon_return_gap']:.4f}, {differ} of {len(samples) * args.envs} states stepped "
-      f"otherwise, {row['ms_per_step']:.1f} ms per step",
+      f"otherwise (largest gap {largest:.1e}), {ms:.1f} ms per step",
       flush=True,
     )
   out = {
@@ -141,7 +153,11 @@ def main(argv=None) -> dict:
     "date": datetime.date.today().isoformat(),
     "command": " ".join(["benchmarks/solver_fidelity.py", *(argv or sys.argv[1:])]),
     "device": jax.devices()[0].device_kind,
-    "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__},
+    "versions": {
+      "jax": jax.__version__,
+      "mujoco": mujoco.__version__,
+      "mujoco-mjx": importlib.metadata.version("mujoco-mjx"),
+    },
     "envs": args.envs,
     "samples": len(samples),
     "horizon": args.horizon,

@@ -389,8 +389,10 @@ def test_solver_fidelity_puts_brax_settings_at_no_distance_and_another_at_some(t
   brax, fast, _ = out["rows"]
   gaps = ("one_step_velocity_gap", "one_step_reward_gap", "horizon_return_gap")
   assert all(brax[g] == 0 for g in gaps) and brax["states_stepped_otherwise"] == 0
+  assert brax["largest_state_gap"] == 0 < fast["largest_state_gap"]
   assert fast["one_step_velocity_gap"] > 0 and fast["options"]["opt.iterations"] == 1
   assert 0 < fast["states_stepped_otherwise"] <= 2 * 4
+  assert {"jax", "mujoco", "mujoco-mjx"} <= out["versions"].keys()
   assert all(
     math.isfinite(r[g]) and r[g] >= 0 and r["ms_per_step"] > 0 for r in out["rows"] for g in gaps
   )
