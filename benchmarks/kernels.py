@@ -391,12 +391,8 @@ def main(argv=None) -> dict:
     elif part == "chunk":
       rows = part_chunk(settings, sharding, num_envs, runs)
     else:
-      rows = part_physics(
-        args.env,
-        solver_settings,
-        sharding,
-        num_envs * (runs if runs != "paper" else 5 * len(throughput.WHOLE_PAPER)),
-      )
+      names, seeds = throughput.agent_presets(runs)  # the chunk's runs
+      rows = part_physics(args.env, solver_settings, sharding, num_envs * seeds * len(names))
     result["results"][part] = rows
     (out / "kernels.json").write_text(json.dumps(result, indent=1))
   return result

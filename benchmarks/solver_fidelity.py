@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 from brax import envs as brax_envs
 
+from snac_jax import envs
 from snac_jax.cli import Parser, positive_int
 from snac_jax.config import ENV_NAMES
 
@@ -39,7 +40,7 @@ _N, _E = mujoco.mjtSolver.mjSOL_NEWTON, mujoco.mjtDisableBit.mjDSBL_EULERDAMP
 # `snac_jax.envs.FAST_SOLVER`); "euler" keeps the implicit Euler damping the fast one drops.
 SETTINGS = {
   "brax": {},
-  "fast": {"opt.solver": _N, "opt.iterations": 1, "opt.ls_iterations": 4, "opt.disableflags": _E},
+  "fast": envs.FAST_SOLVER,
   "newton1-ls4-euler": {"opt.solver": _N, "opt.iterations": 1, "opt.ls_iterations": 4},
   "newton2-ls4-euler": {"opt.solver": _N, "opt.iterations": 2, "opt.ls_iterations": 4},
   "newton2-ls8-euler": {"opt.solver": _N, "opt.iterations": 2, "opt.ls_iterations": 8},
@@ -101,12 +102,18 @@ def main(argv=None) -> dict:
     )
   env, reference = stepper(args.env, SETTINGS["brax"])
   samples = sample_states(env, reference, args.envs, args.steps, jax.random.PRNGKey(0))
+  # Brax's own steps, taken once: every setting is compared with them
+  theirs_after = [reference(state, action) for state, action in samples]
+  key = jax.random.PRNGKey(7)  # one action sequence for every setting's horizon
+  theirs_horizon = [
+    horizon_return(reference, state, args.horizon, env.action_size, key) for state, _ in samples[:5]
+  ]
   rows = []
   for name in names:
     step = stepper(args.env, SETTINGS[name])[1] if name != "brax" else reference
     one_step, reward, differ, largest = [], [], 0, 0.0
-    for state, action in samples:
-      ours, theirs = step(state, action), reference(state, action)
+    for (state, action), theirs in zip(samples, theirs_after, strict=True):
+      ours = step(state, action)
       change = theirs.pipeline_state.qvel - state.pipeline_state.qvel
       gap = ours.pipeline_state.qvel - theirs.pipeline_state.qvel
       one_step.append(float(jnp.linalg.norm(gap) / jnp.linalg.norm(change)))
@@ -118,10 +125,8 @@ def main(argv=None) -> dict:
       differ += int(jnp.sum(jnp.any(moved != 0, axis=-1)))
       largest = max(largest, float(jnp.max(jnp.abs(moved))))
     horizon = []
-    for state, _ in samples[:5]:
-      key = jax.random.PRNGKey(7)
+    for (state, _), theirs in zip(samples[:5], theirs_horizon):
       ours = horizon_return(step, state, args.horizon, env.action_size, key)
-      theirs = horizon_return(reference, state, args.horizon, env.action_size, key)
       horizon.append(float(jnp.mean(jnp.abs(ours - theirs)) / jnp.mean(jnp.abs(theirs))))
     timed = samples[:: max(1, len(samples) // 5)][:5]  # early and late in the rollouts
     jax.block_until_ready(step(*timed[0]))
