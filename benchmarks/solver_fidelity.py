@@ -2,20 +2,24 @@
 
   python benchmarks/solver_fidelity.py --env hopper --out DIR     # every setting (CPU: ~7 min)
   python benchmarks/solver_fidelity.py --env walker2d --only brax,fast --out DIR
+  python benchmarks/solver_fidelity.py --env hopper --policy RUN/sac/policy/seed0.msgpack ...
 
-States come from rollouts of random actions under Brax's settings, `--envs` environments
-for `--steps` steps, with fresh resets where an episode ends. At every tenth state, each
-setting takes one step with the same action as Brax's. The one-step figure is the norm of
-the difference between their velocities after it, over the norm of the velocity change
-that Brax's step made. A state is stepped otherwise where its position, velocity or
-acceleration differs at all after the step, and the largest such difference is kept. The
-horizon figure runs `--horizon` steps of one random action sequence from the first five
-of those states, under each setting. It compares each environment's summed reward until
-its episode ends, as the mean absolute difference over the mean absolute sum. The time is
-per step of all the environments on the device it ran on, over up to five sampled states
-spread over the rollouts, twice each: a GPU's only when run on one. A setting's returns
-after training are another question (`solver_returns.py`); this only says which settings
-are worth that question.
+States come from rollouts under Brax's settings, `--envs` environments for `--steps` steps,
+with fresh resets where an episode ends. Their actions are uniform random, or with
+`--policy` a trained policy's as the trainer collects them (SAC's sampled action, TD3's
+with its exploration noise), so that the states are those of a task being learnt. At every
+tenth state, each setting takes one step with the same action as Brax's. The one-step
+figure is the norm of the difference between their velocities after it, over the norm of
+the velocity change that Brax's step made. A state is stepped otherwise where its
+position, velocity or acceleration differs at all after the step, and the largest such
+difference is kept. The horizon figure runs `--horizon` steps from the first five of those
+states under each setting, with actions drawn from one key sequence (random ones, or the
+policy's for each setting's own states). It compares each environment's summed reward
+until its episode ends, as the mean absolute difference over the mean absolute sum. The
+time is per step of all the environments on the device it ran on, over up to five sampled
+states spread over the rollouts, twice each: a GPU's only when run on one. A setting's
+returns after training are another question (`solver_returns.py`); this only says which
+settings are worth that question.
 """
 
 import datetime
@@ -59,13 +63,38 @@ def stepper(env_name: str, options: dict):
   return env, jax.jit(jax.vmap(env.step))
 
 
-def sample_states(env, step, num_envs: int, steps: int, key) -> list:
-  """(state, action) at every tenth step of random-action rollouts, reset where done."""
+def random_actions(action_size: int):
+  """`act(obs, key)`: uniform actions in [-1, 1], one row per observation."""
+  return lambda obs, key: jax.random.uniform(key, (obs.shape[0], action_size), minval=-1, maxval=1)
+
+
+def policy_actions(policy):
+  """`act(obs, key)`: the policy's actions as the trainer collects them, one key per row."""
+  one = lambda o, k: policy.act(o, k, deterministic=False)
+  return jax.jit(lambda obs, key: jax.vmap(one)(obs, jax.random.split(key, obs.shape[0])))
+
+
+def load_policy(path: pathlib.Path, env_name: str, env):
+  """The policy file for `env_name`; a one-line error naming the file where it is not."""
+  import snac_jax
+
+  policy = snac_jax.load_policy(path)
+  task = dict(policy.info).get("env")
+  if task not in (None, env_name) or policy.obs_size != env.observation_size:
+    raise ValueError(
+      f"{path} is a policy of {task or 'an unnamed task'} with {policy.obs_size} observations, "
+      f"not of {env_name} ({env.observation_size})"
+    )
+  return policy
+
+
+def sample_states(env, step, act, num_envs: int, steps: int, key) -> list:
+  """(state, action) at every tenth step of rollouts acting with `act`, reset where done."""
   reset = jax.jit(jax.vmap(env.reset))
   state, samples = reset(jax.random.split(key, num_envs)), []
   for t in range(steps):
     key, k_action, k_reset = jax.random.split(key, 3)
-    action = jax.random.uniform(k_action, (num_envs, env.action_size), minval=-1, maxval=1)
+    action = act(state.obs, k_action)
     if t % 10 == 5:
       samples.append((state, action))
     after, fresh = step(state, action), reset(jax.random.split(k_reset, num_envs))
@@ -74,11 +103,11 @@ def sample_states(env, step, num_envs: int, steps: int, key) -> list:
   return samples
 
 
-def horizon_return(step, state, horizon: int, action_size: int, key) -> jax.Array:
+def horizon_return(step, state, horizon: int, act, key) -> jax.Array:
   total, alive = jnp.zeros(state.reward.shape), jnp.ones(state.reward.shape)
   for _ in range(horizon):
     key, k = jax.random.split(key)
-    state = step(state, jax.random.uniform(k, (alive.shape[0], action_size), minval=-1, maxval=1))
+    state = step(state, act(state.obs, k))
     total, alive = total + alive * state.reward, alive * (1 - state.done)
   return total
 
@@ -90,6 +119,11 @@ def main(argv=None) -> dict:
   p.add_argument("--envs", type=positive_int, default=64, help="environments (default 64)")
   p.add_argument("--steps", type=positive_int, default=150, help="rollout steps (default 150)")
   p.add_argument("--horizon", type=positive_int, default=30, help="horizon steps (default 30)")
+  p.add_argument(
+    "--policy",
+    type=pathlib.Path,
+    help="a trained policy file of --env: act with it (default uniform random actions)",
+  )
   p.add_argument("--out", type=pathlib.Path, required=True, help="directory for the JSON")
   args = p.parse_args(argv)
   names = args.only.split(",") if args.only else list(SETTINGS)
@@ -101,12 +135,20 @@ def main(argv=None) -> dict:
       f"--steps must be at least 6 (a state is taken at step 5 of every 10), got {args.steps}"
     )
   env, reference = stepper(args.env, SETTINGS["brax"])
-  samples = sample_states(env, reference, args.envs, args.steps, jax.random.PRNGKey(0))
+  if args.policy is None:
+    act, actions = random_actions(env.action_size), "uniform random"
+  else:
+    try:
+      policy = load_policy(args.policy, args.env, env)
+    except (OSError, ValueError) as e:
+      p.error(f"--policy: {e}")
+    act, actions = policy_actions(policy), {"policy": str(args.policy), **dict(policy.info)}
+  samples = sample_states(env, reference, act, args.envs, args.steps, jax.random.PRNGKey(0))
   # Brax's own steps, taken once: every setting is compared with them
   theirs_after = [reference(state, action) for state, action in samples]
   key = jax.random.PRNGKey(7)  # one action sequence for every setting's horizon
   theirs_horizon = [
-    horizon_return(reference, state, args.horizon, env.action_size, key) for state, _ in samples[:5]
+    horizon_return(reference, state, args.horizon, act, key) for state, _ in samples[:5]
   ]
   rows = []
   for name in names:
@@ -126,7 +168,7 @@ def main(argv=None) -> dict:
       largest = max(largest, float(jnp.max(jnp.abs(moved))))
     horizon = []
     for (state, _), theirs in zip(samples[:5], theirs_horizon):
-      ours = horizon_return(step, state, args.horizon, env.action_size, key)
+      ours = horizon_return(step, state, args.horizon, act, key)
       horizon.append(float(jnp.mean(jnp.abs(ours - theirs)) / jnp.mean(jnp.abs(theirs))))
     timed = samples[:: max(1, len(samples) // 5)][:5]  # early and late in the rollouts
     jax.block_until_ready(step(*timed[0]))
@@ -163,6 +205,7 @@ def main(argv=None) -> dict:
       "mujoco": mujoco.__version__,
       "mujoco-mjx": importlib.metadata.version("mujoco-mjx"),
     },
+    "actions": actions,
     "envs": args.envs,
     "samples": len(samples),
     "horizon": args.horizon,

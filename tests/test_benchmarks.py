@@ -367,6 +367,11 @@ def test_a_bad_flag_of_a_benchmark_is_one_line(name, capsys):
     ),
     ("solver_fidelity", ["--env", "hopper", "--only", "fast"], "error: --only: settings are"),
     ("solver_fidelity", ["--env", "hopper", "--steps", "5"], "error: --steps must be at least 6"),
+    (
+      "solver_fidelity",
+      ["--env", "hopper", "--policy", "/nonexistent/seed0.msgpack"],
+      "error: --policy: /nonexistent/seed0.msgpack does not exist",
+    ),
   ],
 )
 def test_a_bad_value_of_a_benchmark_is_one_line_before_anything_is_written(
@@ -396,6 +401,63 @@ def test_solver_fidelity_puts_brax_settings_at_no_distance_and_another_at_some(t
   assert all(
     math.isfinite(r[g]) and r[g] >= 0 and r["ms_per_step"] > 0 for r in out["rows"] for g in gaps
   )
+  assert out["actions"] == "uniform random"
+
+
+def _untrained_policy(tmp_path, env_name: str):
+  from brax import envs as brax_envs
+
+  import snac_jax as sj
+
+  env = brax_envs.get_environment(env_name, backend="mjx")
+  cfg = sj.preset("sac", width=16)
+  agent = sj.make_agent(cfg, obs_size=env.observation_size, action_size=env.action_size)
+  policy = sj.policy.from_agent_state(
+    agent.init(jax.random.key(0)),
+    cfg,
+    env.observation_size,
+    env.action_size,
+    env=env_name,
+    seed=3,
+    step=0,
+  )
+  return sj.policy.save(policy, tmp_path / "seed3.msgpack")
+
+
+def test_solver_fidelity_with_a_policy_steps_the_states_it_visits(tmp_path):
+  path = _untrained_policy(tmp_path, "inverted_double_pendulum")
+  argv = ["--env", "inverted_double_pendulum", "--only", "brax,fast", "--envs", "4"]
+  argv += ["--steps", "20", "--horizon", "3"]
+  out = _script("solver_fidelity").main(
+    [*argv, "--policy", str(path), "--out", str(tmp_path / "p")]
+  )
+  random = _script("solver_fidelity").main([*argv, "--out", str(tmp_path / "r")])
+  assert out["actions"] == {
+    "policy": str(path),
+    "env": "inverted_double_pendulum",
+    "seed": 3,
+    "step": 0,
+  }
+  (brax, fast), (_, fast_random) = out["rows"], random["rows"]
+  assert brax["states_stepped_otherwise"] == 0 and brax["largest_state_gap"] == 0
+  assert fast["largest_state_gap"] > 0
+  # other actions, so other states and gaps than the random actions' run
+  assert fast["one_step_velocity_gap"] != fast_random["one_step_velocity_gap"]
+
+
+def test_solver_fidelity_refuses_a_policy_of_another_task_before_sampling(tmp_path, capsys):
+  path = _untrained_policy(tmp_path, "inverted_pendulum")
+  with pytest.raises(SystemExit) as info:
+    _script("solver_fidelity").main(
+      ["--env", "hopper", "--policy", str(path), "--out", str(tmp_path / "out")]
+    )
+  assert info.value.code == 2
+  (line,) = capsys.readouterr().err.splitlines()
+  assert line.endswith(
+    f"error: --policy: {path} is a policy of inverted_pendulum with 4 observations, "
+    "not of hopper (11)"
+  ), line
+  assert not (tmp_path / "out").exists()
 
 
 def test_solver_returns_without_runs_is_one_line_and_writes_nothing(tmp_path, capsys):
