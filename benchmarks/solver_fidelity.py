@@ -80,10 +80,11 @@ def load_policy(path: pathlib.Path, env_name: str, env):
 
   policy = snac_jax.load_policy(path)
   task = dict(policy.info).get("env")
-  if task not in (None, env_name) or policy.obs_size != env.observation_size:
+  sizes = (policy.obs_size, policy.action_size)
+  if task not in (None, env_name) or sizes != (env.observation_size, env.action_size):
     raise ValueError(
-      f"{path} is a policy of {task or 'an unnamed task'} with {policy.obs_size} observations, "
-      f"not of {env_name} ({env.observation_size})"
+      f"{path} is a policy of {task or 'an unnamed task'} with {sizes[0]} observations and "
+      f"{sizes[1]} actions, not of {env_name} ({env.observation_size} and {env.action_size})"
     )
   return policy
 

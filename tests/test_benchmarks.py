@@ -445,19 +445,43 @@ def test_solver_fidelity_with_a_policy_steps_the_states_it_visits(tmp_path):
   assert fast["one_step_velocity_gap"] != fast_random["one_step_velocity_gap"]
 
 
-def test_solver_fidelity_refuses_a_policy_of_another_task_before_sampling(tmp_path, capsys):
+def test_solver_fidelity_refuses_a_policy_of_another_task_before_sampling(
+  tmp_path, capsys, monkeypatch
+):
   path = _untrained_policy(tmp_path, "inverted_pendulum")
+  script = _script("solver_fidelity")
+  monkeypatch.setattr(script, "sample_states", lambda *a: 1 / 0)
   with pytest.raises(SystemExit) as info:
-    _script("solver_fidelity").main(
-      ["--env", "hopper", "--policy", str(path), "--out", str(tmp_path / "out")]
-    )
+    script.main(["--env", "hopper", "--policy", str(path), "--out", str(tmp_path / "out")])
   assert info.value.code == 2
   (line,) = capsys.readouterr().err.splitlines()
   assert line.endswith(
-    f"error: --policy: {path} is a policy of inverted_pendulum with 4 observations, "
-    "not of hopper (11)"
+    f"error: --policy: {path} is a policy of inverted_pendulum with 4 observations and 1 "
+    "actions, not of hopper (11 and 3)"
   ), line
   assert not (tmp_path / "out").exists()
+
+
+def test_solver_fidelity_acts_with_the_policy_as_the_trainer_collects(tmp_path):
+  import snac_jax as sj
+
+  script = _script("solver_fidelity")
+  policy = sj.load_policy(_untrained_policy(tmp_path, "inverted_double_pendulum"))
+  obs, key = jax.random.normal(jax.random.key(1), (5, policy.obs_size)), jax.random.key(2)
+  acted = script.policy_actions(policy)(obs, key)
+  sampled = jax.vmap(lambda o, k: policy.act(o, k, deterministic=False))(
+    obs, jax.random.split(key, 5)
+  )
+  np.testing.assert_allclose(acted, sampled, rtol=1e-6, atol=1e-6)
+  assert not np.allclose(acted, jax.vmap(policy.act)(obs), atol=1e-3)  # sampled, not the mean
+  # the horizon acts on each step's own observations with the act it is given
+  env, step = script.stepper("inverted_double_pendulum", {})
+  state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 2))
+  seen = []
+  record = lambda o, k: seen.append(o) or jnp.zeros((o.shape[0], env.action_size))
+  script.horizon_return(step, state, 3, record, key)
+  assert len(seen) == 3 and np.array_equal(seen[0], state.obs)
+  assert not np.array_equal(seen[1], seen[0])
 
 
 def test_solver_returns_without_runs_is_one_line_and_writes_nothing(tmp_path, capsys):
