@@ -653,7 +653,10 @@ def resumed_program(
         f"{', '.join(sorted(map(repr, saved)))}"
       )
   if brax_solver and program.train.fast_solver:
-    raise ValueError("--brax-solver conflicts with the run's solver settings (the fast ones)")
+    raise ValueError(
+      "--brax-solver conflicts with the program's fast_solver true (its config.json): a "
+      "program keeps the solver flag it started with"
+    )
   if program.solver is not None and program.solver != program.solver_now():
     raise ValueError(
       f"{directory} stepped {program.train.env} with MJX solver settings {program.solver}, "

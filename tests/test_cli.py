@@ -442,6 +442,12 @@ def test_a_resume_takes_an_agent_flag_equal_to_what_the_configs_train_with(tmp_p
   assert str(info.value) == (
     "--algo sac,snac conflicts with the program's snac,sac (in another order; leave --algo out)"
   )
+  with pytest.raises(ValueError) as info:
+    cli.resumed_program(program.dir, {}, brax_solver=True)
+  assert str(info.value) == (
+    "--brax-solver conflicts with the program's fast_solver true (its config.json): a program "
+    "keeps the solver flag it started with"
+  )
 
 
 @pytest.mark.slow
