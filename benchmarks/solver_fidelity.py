@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 from brax import envs as brax_envs
 
+import snac_jax
 from snac_jax import envs
 from snac_jax.cli import Parser, positive_int
 from snac_jax.config import ENV_NAMES
@@ -76,8 +77,6 @@ def policy_actions(policy):
 
 def load_policy(path: pathlib.Path, env_name: str, env):
   """The policy file for `env_name`; a one-line error naming the file where it is not."""
-  import snac_jax
-
   policy = snac_jax.load_policy(path)
   task = dict(policy.info).get("env")
   sizes = (policy.obs_size, policy.action_size)
